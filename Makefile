@@ -1,0 +1,40 @@
+# flexjoint: two commands do everything on a fresh machine (Debian 12, Python 3.11, no ROS).
+#   make demo   set up, build, run the single-joint ILC campaign on the ROS graph, write a report
+#   make test   set up, build, run the test suite
+#   make bench  speed figures (graph vs twin vs real time, trainer time)
+PYTHON ?= python3
+VENV   := .venv
+VPY    := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+WS     := ros2_ws
+BUILT  := $(WS)/install/.built
+SRC    := $(shell find src -name '*.py' -o -name '*.yaml' -o -name 'package.xml' -o -name 'setup.cfg' | sort)
+DEMO_ARGS ?= --iterations 5 --overwrite
+
+.PHONY: all setup build test demo bench clean
+
+all: test
+
+setup: $(STAMP)
+$(STAMP): requirements.txt constraints.txt
+	@test -x $(VPY) || $(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install --disable-pip-version-check -q -r requirements.txt -c constraints.txt
+	@touch $@
+
+build: $(BUILT)
+$(BUILT): $(STAMP) $(SRC)
+	cd $(WS) && ../$(VENV)/bin/colcon --log-base log build --symlink-install --base-paths ../src \
+		--event-handlers console_cohesion- 2>&1 | tail -n 3
+	@touch $@
+
+test: build
+	$(VPY) -m pytest -q
+
+demo: build
+	. $(WS)/install/setup.sh && $(WS)/install/flexjoint_ilc/lib/flexjoint_ilc/campaign --name demo $(DEMO_ARGS)
+
+bench: build
+	. $(WS)/install/setup.sh && $(VPY) bench/bench.py
+
+clean:
+	rm -rf $(WS)/build $(WS)/install $(WS)/log

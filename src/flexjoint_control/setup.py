@@ -1,0 +1,27 @@
+from glob import glob
+
+from setuptools import setup
+
+package_name = 'flexjoint_control'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=[package_name],
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob(package_name + '/config/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='flexjoint developers',
+    maintainer_email='dev@flexjoint.invalid',
+    description='Real-time controllers (feedforward + PID, friction compensation, DOB, ARC) and controller node (seed ch. 6-7).',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'controller_node = flexjoint_control.controller_node:main',
+        ],
+    },
+)

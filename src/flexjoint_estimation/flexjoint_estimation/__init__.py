@@ -1,0 +1,1 @@
+"""Load-side state estimators (KKF/DKF) and estimator node (seed ch. 3-5)."""

@@ -1,0 +1,27 @@
+from glob import glob
+
+from setuptools import setup
+
+package_name = 'flexjoint_estimation'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=[package_name],
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob(package_name + '/config/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='flexjoint developers',
+    maintainer_email='dev@flexjoint.invalid',
+    description='Load-side state estimators (KKF/DKF) and estimator node (seed ch. 3-5).',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'estimator_node = flexjoint_estimation.estimator_node:main',
+        ],
+    },
+)

@@ -1,0 +1,29 @@
+from glob import glob
+
+from setuptools import setup
+
+package_name = 'flexjoint_ilc'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=[package_name],
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob(package_name + '/config/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='flexjoint developers',
+    maintainer_email='dev@flexjoint.invalid',
+    description='Iterative learning control: laws, bag recorder, trainer, learning campaigns (seed ch. 8-10).',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'recorder_node = flexjoint_ilc.recorder_node:main',
+            'trainer = flexjoint_ilc.trainer:main',
+            'campaign = flexjoint_ilc.campaign:main',
+        ],
+    },
+)

@@ -1,0 +1,28 @@
+from glob import glob
+
+from setuptools import setup
+
+package_name = 'flexjoint_sim'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=[package_name],
+    package_data={'flexjoint_sim': ['config/*.yaml']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob(package_name + '/config/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='flexjoint developers',
+    maintainer_email='dev@flexjoint.invalid',
+    description='Flexible-joint robot plant simulator: models, sensors, trajectories, plant node (seed ch. 2, App. A/B).',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'plant_node = flexjoint_sim.plant_node:main',
+        ],
+    },
+)
