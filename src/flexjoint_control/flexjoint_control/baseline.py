@@ -1,0 +1,195 @@
+"""Baseline flexible-joint tracking controller: F1/F2 feedforward + motor-side P-PI feedback.
+
+Seed ch. 6 §6.2.3, Eqs. (6.7)-(6.9) (spec 05 §A.4, §A.11.1-A.11.3) and ch. 8 §8.2.2, Eq. (8.3)
+(spec 06 §1.4). Joint-count generic: every quantity is a vector over joints, every law acts
+joint by joint (the seed's decentralised structure).
+
+Signal names (spec 06 §0.3): q_ld desired load trajectory (the *plan*), q_md = F1 q_ld motor
+reference, tau_ln = F2 q_md linear feedforward, tau_fb = C(q_md - q_m), u = tau_ln + tau_fb + tau_nl
+(tau_nl: the plan's per-sample torque feedforward, learned by the torque-update ILC).
+
+The feedforward tables are computed once per plan, offline, before the run starts (seed §8.2.2:
+"computed offline before iteration k starts"); the real-time step is a table lookup + PID.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .lti import apply_rational
+
+
+@dataclass(frozen=True)
+class NominalJoints:
+    """Nominal (controller-side) two-mass parameters per joint, motor-side units (spec 01 §0.4)."""
+    N: np.ndarray
+    Jm: np.ndarray
+    Jl: np.ndarray
+    kj: np.ndarray
+    dj: np.ndarray
+    dm: np.ndarray
+    dl: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(np.size(self.N))
+
+    @classmethod
+    def from_params(cls, *params) -> "NominalJoints":
+        """Stack objects with attributes N, Jm, Jl, kj, dj, dm, dl (e.g. SingleJointParams)."""
+        get = lambda k: np.array([float(getattr(p, k)) for p in params])  # noqa: E731
+        return cls(**{k: get(k) for k in ("N", "Jm", "Jl", "kj", "dj", "dm", "dl")})
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """C(s) = (k_v + k_i/s)(s + k_p), Eq. (6.9); defaults are the seed's testbed gains (§6.4.2)."""
+    kp: float = 30.0
+    kv: float = 0.3
+    ki: float = 1.0
+    integrator_limit: float = 1.0  # N·m, spec 05 A.11.3 project choice
+
+
+FEEDFORWARD_MODES = ("ch6", "exact")
+
+
+def feedforward_filters(nom: NominalJoints, i: int, mode: str):
+    """(num, den) of F1 and F2F1 for joint i, highest power first.
+
+    ch6  : Eqs. (6.8), (6.7) with f_l = F = 0: q_md = N q_ld + N J_l/k_j q_ld'',
+           tau_ln = J_m q_md'' + J_l/N q_ld''  (joint damping neglected, spec 05 A.4).
+    exact: Eq. (8.3): F1 = P_mu P_lu^-1, F2 F1 = P_lu^-1 (spec 06 §1.4; improper by 3).
+    """
+    N, Jm, Jl, kj, dj, dm, dl = (float(getattr(nom, k)[i]) for k in ("N", "Jm", "Jl", "kj", "dj", "dm", "dl"))
+    if mode == "ch6":
+        f1 = (np.array([N * Jl / kj, 0.0, N]), np.array([1.0]))
+        # J_m s^2 F1 + J_l/N s^2
+        f2f1 = (np.polyadd(Jm * np.polymul([1.0, 0.0, 0.0], f1[0]), [Jl / N, 0.0, 0.0]), np.array([1.0]))
+        return f1, f2f1
+    if mode == "exact":
+        Jd = Jm * (dj + dl) + Jl * (dj / N**2 + dm)           # Eq. (2.9a)
+        Jk = Jm * kj + Jl * kj / N**2 + (dj + dl) * dm + dj * dl / N**2  # Eq. (2.9b)
+        delta = np.array([Jm * Jl, Jd, Jk, kj * (dm + dl / N**2), 0.0])
+        den = np.array([dj, kj]) / N                          # numerator of P_lu, Eq. (2.8b)
+        f1 = (np.array([Jl, dj + dl, kj]), den)
+        f2f1 = (delta, den)
+        return f1, f2f1
+    raise ValueError(f"feedforward mode must be one of {FEEDFORWARD_MODES}, got {mode!r}")
+
+
+@dataclass
+class PlanTables:
+    """Per-sample reference and feedforward for one plan (rows = samples j, cols = joints)."""
+    q_md: np.ndarray      # motor reference (motor side, rad)
+    dq_md: np.ndarray     # its rate
+    tau_ln: np.ndarray    # linear feedforward F2 q_md (N·m, motor side)
+    tau_nl: np.ndarray    # plan's extra per-sample torque (N·m)
+
+    @property
+    def n_samples(self) -> int:
+        return self.q_md.shape[0]
+
+
+class PlanError(ValueError):
+    """A plan that cannot be executed (wrong shape, non-finite, wrong sample time)."""
+
+
+def plan_tables(nom: NominalJoints, q_ld: np.ndarray, Ts: float, mode: str = "exact",
+                tau_nl: np.ndarray | None = None) -> PlanTables:
+    """Offline F1/F2 evaluation of a sampled load-side plan q_ld (shape (Ns, n))."""
+    q_ld = np.asarray(q_ld, dtype=float)
+    if q_ld.ndim == 1:
+        q_ld = q_ld[:, None]
+    if q_ld.ndim != 2 or q_ld.shape[1] != nom.n:
+        raise PlanError(f"plan has shape {q_ld.shape}, expected (samples, {nom.n})")
+    if q_ld.shape[0] < 5:
+        raise PlanError(f"plan has {q_ld.shape[0]} samples; at least 5 are needed")
+    if not np.all(np.isfinite(q_ld)):
+        raise PlanError("plan contains non-finite positions")
+    if tau_nl is None:
+        tau_nl = np.zeros_like(q_ld)
+    tau_nl = np.asarray(tau_nl, dtype=float).reshape(q_ld.shape)
+    if not np.all(np.isfinite(tau_nl)):
+        raise PlanError("plan contains non-finite torque feedforward")
+    q_md = np.empty_like(q_ld)
+    dq_md = np.empty_like(q_ld)
+    tau_ln = np.empty_like(q_ld)
+    for i in range(nom.n):
+        (b1, a1), (b2, a2) = feedforward_filters(nom, i, mode)
+        q_md[:, i] = apply_rational(b1, a1, q_ld[:, i], Ts)
+        dq_md[:, i] = apply_rational(np.polymul(b1, [1.0, 0.0]), a1, q_ld[:, i], Ts)
+        tau_ln[:, i] = apply_rational(b2, a2, q_ld[:, i], Ts)
+    return PlanTables(q_md, dq_md, tau_ln, tau_nl)
+
+
+@dataclass
+class ControlOutput:
+    u: np.ndarray          # saturated total torque command
+    q_md: np.ndarray
+    dq_md: np.ndarray
+    tau_ln: np.ndarray
+    tau_fb: np.ndarray
+    tau_nl: np.ndarray
+    saturated: np.ndarray  # bool per joint
+
+
+@dataclass
+class BaselineController:
+    """F1/F2 + P-PI controller over a precomputed plan (spec 05 A.11 order of operations)."""
+    nominal: NominalJoints
+    gains: PIDGains = field(default_factory=PIDGains)
+    Ts: float = 1e-3
+    torque_limit: np.ndarray | float = 5.0
+    feedforward: str = "exact"
+
+    def __post_init__(self):
+        if self.feedforward not in FEEDFORWARD_MODES:
+            raise ValueError(f"feedforward must be one of {FEEDFORWARD_MODES}")
+        n = self.nominal.n
+        self.torque_limit = np.broadcast_to(np.asarray(self.torque_limit, dtype=float), (n,)).copy()
+        self.tables: PlanTables | None = None
+        self.x_I = np.zeros(n)
+        self._hold_q: np.ndarray | None = None
+
+    # -- plan handling -------------------------------------------------------------------
+    def load_plan(self, q_ld: np.ndarray, tau_nl: np.ndarray | None = None) -> PlanTables:
+        self.tables = plan_tables(self.nominal, q_ld, self.Ts, self.feedforward, tau_nl)
+        return self.tables
+
+    def reset(self) -> None:
+        """New execution: clear the PI integrator (seed: every iteration starts identically)."""
+        self.x_I[:] = 0.0
+        self._hold_q = None
+
+    # -- real-time step ------------------------------------------------------------------
+    def step(self, j: int | None, th_m: np.ndarray, dth_m: np.ndarray) -> ControlOutput:
+        """Torque for plan sample j (clamped to the plan's end); j=None holds the current position."""
+        n = self.nominal.n
+        if j is None or self.tables is None:
+            if self._hold_q is None:
+                self._hold_q = np.array(th_m, dtype=float)
+            q_md, dq_md, tau_ln, tau_nl = self._hold_q, np.zeros(n), np.zeros(n), np.zeros(n)
+        else:
+            tb = self.tables
+            jj = min(max(int(j), 0), tb.n_samples - 1)
+            q_md, dq_md, tau_ln, tau_nl = tb.q_md[jj], tb.dq_md[jj], tb.tau_ln[jj], tb.tau_nl[jj]
+            if jj == tb.n_samples - 1:
+                dq_md = np.zeros(n)  # hold the final point at rest
+        g = self.gains
+        e_m = th_m - q_md                      # measured minus desired (spec 05 §0.2)
+        s_m = (dth_m - dq_md) + g.kp * e_m
+        x_I_new = np.clip(self.x_I + self.Ts * g.ki * s_m, -g.integrator_limit, g.integrator_limit)
+        tau_fb = -(g.kv * s_m + x_I_new)
+        u_raw = tau_ln + tau_nl + tau_fb
+        sat = np.abs(u_raw) > self.torque_limit
+        # conditional integration (A.11): freeze the integrator where it pushes into saturation
+        pushing = sat & (np.sign(-s_m) == np.sign(u_raw))
+        self.x_I = np.where(pushing, self.x_I, x_I_new)
+        u = np.clip(u_raw, -self.torque_limit, self.torque_limit)
+        return ControlOutput(u, np.asarray(q_md), np.asarray(dq_md), np.asarray(tau_ln), tau_fb,
+                             np.asarray(tau_nl), sat)
+
+    def safe_torque(self) -> np.ndarray:
+        """Torque commanded when inputs are bad or stale (DESIGN principle 7)."""
+        return np.zeros(self.nominal.n)

@@ -1,0 +1,53 @@
+"""Topic, service and message-type names shared by every flexjoint node, recorder and bag reader.
+
+ROS-free constants (the one place a topic name is spelled). All names are relative so that a
+namespace or remapping moves the whole graph; only /clock is absolute (ROS convention).
+Conventions (DESIGN.md §6): motor encoders are reported in load-side scale (motor angle / N),
+as a robot driver does; torques are motor-side N·m in JointState.effort.
+"""
+
+CLOCK = "/clock"
+JOINT_STATES = "joint_states"                  # motor encoders, load-side scale (+ backward-difference velocity, applied torque)
+LOAD_IMU_1 = "load/imu_1"                      # gyro (angular_velocity.z) + accelerometer 1 (linear_acceleration.x, tangential)
+LOAD_IMU_2 = "load/imu_2"                      # accelerometer 2 (linear_acceleration.x); no gyro (covariance[0] = -1)
+LOAD_ENCODER = "load/joint_states"             # 144k counts/rev load encoder: evaluation and offline learning only
+GROUND_TRUTH = "ground_truth/joint_states"     # simulator truth: load angle, velocity, effort = joint (spring) torque
+COMMAND = "effort_command"                     # JointState.effort = motor torque command; stamp = state it answers
+CONTROLLER_REFERENCE = "controller/reference"  # JointState: position = motor reference / N, velocity = rate / N, effort = tau_ln
+LOAD_ESTIMATE = "load_estimate"                # JointState: estimated load angle / velocity
+ESTIMATOR_BIAS = "load_estimate/bias"          # Imu: angular_velocity.z = gyro bias b_v, linear_acceleration.x = accel bias b_a (rad/s^2)
+PLAN = "plan"                                  # JointTrajectory (latched): load-side plan + per-sample torque feedforward
+DESIRED = "ilc/desired"                        # JointTrajectory (latched): the desired load trajectory of the campaign
+ITERATION_META = "ilc/iteration_meta"          # std_msgs/String JSON (latched): what the recorder needs to open a bag
+DIAGNOSTICS = "diagnostics"                    # diagnostic_msgs/DiagnosticArray from every node
+
+PLANT_RESET = "plant/reset"                    # std_srvs/Trigger: back to the initial state (clock keeps running)
+PLANT_RUN = "plant/run"                        # std_srvs/SetBool: start / pause stepping
+ESTIMATOR_RESET = "estimator/reset"            # std_srvs/Trigger
+RECORDER_STOP = "recorder/stop"                # std_srvs/Trigger: close the bag once every stream is complete
+
+TYPES = {
+    CLOCK: "rosgraph_msgs/msg/Clock",
+    JOINT_STATES: "sensor_msgs/msg/JointState",
+    LOAD_IMU_1: "sensor_msgs/msg/Imu",
+    LOAD_IMU_2: "sensor_msgs/msg/Imu",
+    LOAD_ENCODER: "sensor_msgs/msg/JointState",
+    GROUND_TRUTH: "sensor_msgs/msg/JointState",
+    COMMAND: "sensor_msgs/msg/JointState",
+    CONTROLLER_REFERENCE: "sensor_msgs/msg/JointState",
+    LOAD_ESTIMATE: "sensor_msgs/msg/JointState",
+    ESTIMATOR_BIAS: "sensor_msgs/msg/Imu",
+    PLAN: "trajectory_msgs/msg/JointTrajectory",
+    DESIRED: "trajectory_msgs/msg/JointTrajectory",
+    ITERATION_META: "std_msgs/msg/String",
+    DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
+}
+
+# 1 kHz streams of one iteration; a complete iteration bag has exactly N_s samples on each.
+SAMPLE_TOPICS = (JOINT_STATES, LOAD_IMU_1, LOAD_IMU_2, LOAD_ENCODER, GROUND_TRUTH, COMMAND,
+                 CONTROLLER_REFERENCE, LOAD_ESTIMATE)
+# latched topics recorded once per iteration
+LATCHED_TOPICS = (PLAN, DESIRED, ITERATION_META)
+# what the trainer may read (never ground truth: DESIGN §5, spec 06 §12.1)
+TRAINER_TOPICS = (PLAN, DESIRED, ITERATION_META, LOAD_ENCODER, JOINT_STATES, COMMAND,
+                  CONTROLLER_REFERENCE, LOAD_ESTIMATE)

@@ -1,0 +1,289 @@
+"""Plant node: owns /clock, simulates the robot, publishes sensors and ground truth.
+
+Thin ROS shell around flexjoint_sim.single_joint (spec 01 §3.4 recipe). Two modes:
+  lockstep : advance one period only when the command answering the current sample arrived
+             (timeout -> ERROR diagnostic, safe torque, continue: never a silent hang);
+  realtime : wall-clock paced; the latest fresh command is applied, a stale one gives zero torque.
+The simulated clock never goes backwards; ~/reset only restores the physical state.
+"""
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_srvs.srv import SetBool, Trigger
+
+from . import interfaces as ifc
+from .params import load_single_joint_config
+from .rosutil import Diagnostics, declare, ns_from_stamp, qos_stream, run_node, stamp_from_ns, wall_timer
+from .single_joint import SingleJointPlant
+
+
+class SingleJointAdapter:
+    """Uniform array interface over the single-joint plant (the 6-DOF arm plugs in the same way)."""
+
+    def __init__(self, config_file: str | None, seed: int):
+        self.cfg = load_single_joint_config(config_file or None)
+        self.plant = SingleJointPlant(self.cfg, seed=seed)
+        self.n = 1
+        self.N = np.array([self.cfg.plant.N])
+        self.Ts = self.cfg.Ts
+        s = self.cfg.sensors
+        self.gyro_var, self.accel_var = s.gyro_noise_var, s.accel_noise_var
+
+    def reset(self, seed: int) -> None:
+        self.plant.reset(seed=seed)
+
+    def sense(self):
+        return self.plant.sense()
+
+    def step(self, u: np.ndarray) -> float:
+        return self.plant.step(float(u[0]))
+
+
+class PlantNode(Node):
+    def __init__(self):
+        super().__init__("plant")
+        self.robot = declare(self, "robot", "single_joint", "robot model: single_joint")
+        config_file = declare(self, "config_file", "", "model YAML (empty: packaged default)")
+        self.mode = declare(self, "mode", "lockstep", "lockstep | realtime")
+        self.joint_names = list(declare(self, "joint_names", ["joint1"], "joint names"))
+        self.noise_seed = int(declare(self, "noise_seed", 0, "base RNG seed; reset r uses noise_seed + r"))
+        self.run_steps = int(declare(self, "run_steps", 0, "pause after this many steps per run (0: never)"))
+        autostart = bool(declare(self, "autostart", False, "start stepping at launch"))
+        self.lockstep_timeout = float(declare(self, "lockstep_timeout_s", 2.0, "wall time to wait for a command"))
+        self.command_timeout = float(declare(self, "command_timeout_s", 0.01, "realtime: command older than this -> 0 torque"))
+        self.publish_truth = bool(declare(self, "publish_ground_truth", True, "publish simulator truth"))
+        if self.robot != "single_joint":
+            raise ValueError(f"robot '{self.robot}' is not available yet (single_joint)")
+        if self.mode not in ("lockstep", "realtime"):
+            raise ValueError(f"mode must be lockstep or realtime, got {self.mode!r}")
+
+        self.sim = SingleJointAdapter(config_file, self.noise_seed)
+        if len(self.joint_names) != self.sim.n:
+            raise ValueError(f"joint_names has {len(self.joint_names)} entries, robot has {self.sim.n} joints")
+        self.Ts_ns = int(round(self.sim.Ts * 1e9))
+        self.step_count = 0          # global step counter -> sim time (never reset)
+        self.steps_in_run = 0
+        self.reset_count = 0
+        self.running = False
+        self.awaiting_since = None   # wall time the current sample was published (lockstep)
+        self.lock = threading.RLock()
+        self.last_cmd = None         # (stamp_ns, u, wall) of the latest valid command
+
+        q = qos_stream()
+        self.pub_clock = self.create_publisher(Clock, ifc.CLOCK, 10)
+        self.pub_js = self.create_publisher(JointState, ifc.JOINT_STATES, q)
+        self.pub_imu1 = self.create_publisher(Imu, ifc.LOAD_IMU_1, q)
+        self.pub_imu2 = self.create_publisher(Imu, ifc.LOAD_IMU_2, q)
+        self.pub_lenc = self.create_publisher(JointState, ifc.LOAD_ENCODER, q)
+        self.pub_gt = self.create_publisher(JointState, ifc.GROUND_TRUTH, q)
+        self.create_subscription(JointState, ifc.COMMAND, self.on_command, qos_stream(100))
+        self.create_service(Trigger, ifc.PLANT_RESET, self.on_reset)
+        self.create_service(SetBool, ifc.PLANT_RUN, self.on_run)
+        self.diag = Diagnostics(self)
+        wall_timer(self, 0.05, self.on_watchdog)
+        wall_timer(self, 1.0, self._publish_diag)
+        self._rt_thread = None
+        self._u_applied = 0.0
+        self._init_messages()
+        self._set_status("paused")
+        self.get_logger().info(
+            f"plant '{self.robot}' ready: mode={self.mode}, Ts={self.sim.Ts * 1e3:.3f} ms, joints={self.joint_names}")
+        if autostart:
+            self._start()
+
+    # -- helpers ------------------------------------------------------------------------
+    @property
+    def t_ns(self) -> int:
+        return self.step_count * self.Ts_ns
+
+    def _set_status(self, state: str, level: str = "ok", message: str | None = None):
+        self.diag.set(level, message or f"{state} at step {self.step_count}", state=state,
+                      step=self.step_count, t_ns=self.t_ns, steps_in_run=self.steps_in_run,
+                      resets=self.reset_count, mode=self.mode)
+        self.diag.publish(stamp_from_ns(self.t_ns))
+
+    def _publish_diag(self):
+        self.diag.publish(stamp_from_ns(self.t_ns))
+
+    def _init_messages(self):
+        """Message objects are built once and refilled each period (allocation-free hot path)."""
+        self.m_js = JointState(name=self.joint_names)
+        self.m_imu1, self.m_imu2 = Imu(), Imu()
+        self.m_imu1.header.frame_id, self.m_imu2.header.frame_id = "load_accel_1", "load_accel_2"
+        for m in (self.m_imu1, self.m_imu2):
+            m.orientation_covariance[0] = -1.0
+            m.linear_acceleration_covariance[0::4] = [self.sim.accel_var] * 3
+        self.m_imu1.angular_velocity_covariance[0::4] = [self.sim.gyro_var] * 3
+        self.m_imu2.angular_velocity_covariance[0] = -1.0   # this unit has no gyro
+        self.m_lenc = JointState(name=self.joint_names)
+        self.m_gt = JointState(name=self.joint_names)
+        self.m_clock = Clock()
+
+    def _publish_sample(self):
+        s = self.sim.sense()
+        st = stamp_from_ns(self.t_ns)
+        N = float(self.sim.N[0])
+        # the control loop's input first: the controller computes while the rest is published
+        js = self.m_js
+        js.header.stamp = st
+        js.position, js.velocity, js.effort = [s.th_m_enc / N], [s.dth_m_enc / N], [self._u_applied]
+        self.pub_js.publish(js)
+        self.m_clock.clock = st
+        self.pub_clock.publish(self.m_clock)
+        imu1, imu2 = self.m_imu1, self.m_imu2
+        imu1.header.stamp = imu2.header.stamp = st
+        imu1.angular_velocity.z = float(s.gyro)
+        imu1.linear_acceleration.x = float(s.a1)
+        imu2.linear_acceleration.x = float(s.a2)
+        self.pub_imu1.publish(imu1)
+        self.pub_imu2.publish(imu2)
+        le = self.m_lenc
+        le.header.stamp, le.position = st, [float(s.th_l_enc)]
+        self.pub_lenc.publish(le)
+        if self.publish_truth:
+            gt = self.m_gt
+            gt.header.stamp = st
+            gt.position, gt.velocity, gt.effort = [float(s.th_l)], [float(s.dth_l)], [float(s.tau_s)]
+            self.pub_gt.publish(gt)
+
+    def _advance(self, u: np.ndarray):
+        self._u_applied = float(self.sim.step(u))
+        self.step_count += 1
+        self.steps_in_run += 1
+        if self.run_steps > 0 and self.steps_in_run >= self.run_steps:
+            self.running = False
+            self.awaiting_since = None
+            self._set_status("paused", message=f"run complete: {self.steps_in_run} steps, t={self.t_ns * 1e-9:.3f} s")
+            return False
+        return True
+
+    def _validate(self, msg: JointState) -> np.ndarray | None:
+        n = self.sim.n
+        if msg.name and list(msg.name) != self.joint_names:
+            self.diag.problem("bad_command_names", f"rejected command: joint names {list(msg.name)} != {self.joint_names}")
+            return None
+        if len(msg.effort) != n:
+            self.diag.problem("bad_command_length", f"rejected command: {len(msg.effort)} efforts for {n} joints")
+            return None
+        u = np.asarray(msg.effort, dtype=float)
+        if not np.all(np.isfinite(u)):
+            self.diag.problem("bad_command_nonfinite", "rejected command: non-finite effort")
+            return None
+        return u
+
+    # -- lockstep -----------------------------------------------------------------------
+    def _start(self):
+        with self.lock:
+            if self.running:
+                return
+            self.running = True
+            self.steps_in_run = 0
+            self._set_status("running")
+            if self.mode == "lockstep":
+                self._publish_sample()
+                self.awaiting_since = time.monotonic()
+            else:
+                self._rt_thread = threading.Thread(target=self._realtime_loop, daemon=True)
+                self._rt_thread.start()
+
+    def on_command(self, msg: JointState):
+        stamp = ns_from_stamp(msg.header.stamp)
+        with self.lock:
+            u = self._validate(msg)
+            if u is None:
+                return
+            self.last_cmd = (stamp, u, time.monotonic())
+            if self.mode != "lockstep" or not self.running or self.awaiting_since is None:
+                return
+            if stamp != self.t_ns:
+                if stamp > self.t_ns:
+                    self.diag.problem("command_future", f"command stamped {stamp} ns ahead of sim time {self.t_ns} ns")
+                return  # stale answers to earlier samples are ignored silently
+            if self._advance(u):
+                self._publish_sample()
+                self.awaiting_since = time.monotonic()
+
+    def on_watchdog(self):
+        with self.lock:
+            if self.mode == "lockstep" and self.running and self.awaiting_since is not None:
+                waited = time.monotonic() - self.awaiting_since
+                if waited > self.lockstep_timeout:
+                    self.diag.problem(
+                        "lockstep_timeout",
+                        f"lockstep: no valid command for step {self.step_count} (t={self.t_ns * 1e-9:.3f} s) "
+                        f"within {self.lockstep_timeout:.2f} s; applying safe torque 0 and continuing",
+                        level="error")
+                    if self._advance(np.zeros(self.sim.n)):
+                        self._publish_sample()
+                        self.awaiting_since = time.monotonic()
+
+    # -- realtime -----------------------------------------------------------------------
+    def _realtime_loop(self):
+        Ts = self.sim.Ts
+        next_t = time.monotonic()
+        with self.lock:
+            self._publish_sample()
+        while rclpy.ok():
+            next_t += Ts
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -0.1:
+                next_t = time.monotonic()  # fell far behind: do not try to catch up
+            with self.lock:
+                if not self.running:
+                    return
+                u = np.zeros(self.sim.n)
+                if self.last_cmd is not None and time.monotonic() - self.last_cmd[2] <= self.command_timeout:
+                    u = self.last_cmd[1]
+                else:
+                    self.diag.problem("command_stale", "realtime: no fresh command; applying safe torque 0")
+                if not self._advance(u):
+                    return
+                self._publish_sample()
+
+    # -- services -----------------------------------------------------------------------
+    def on_reset(self, req, resp):
+        with self.lock:
+            seed = self.noise_seed + self.reset_count
+            self.sim.reset(seed)
+            self._u_applied = 0.0
+            self.reset_count += 1
+            self.last_cmd = None
+            was_running = self.running
+            self._set_status("running" if was_running else "paused", message=f"reset (seed {seed})")
+            if was_running and self.mode == "lockstep":
+                self._publish_sample()
+                self.awaiting_since = time.monotonic()
+        resp.success = True
+        resp.message = json.dumps({"t_ns": self.t_ns, "step": self.step_count, "seed": seed})
+        self.get_logger().info(f"reset to initial state at t={self.t_ns * 1e-9:.3f} s (noise seed {seed})")
+        return resp
+
+    def on_run(self, req, resp):
+        if req.data:
+            self._start()
+        else:
+            with self.lock:
+                self.running = False
+                self.awaiting_since = None
+                self._set_status("paused")
+        resp.success = True
+        resp.message = json.dumps({"t_ns": self.t_ns, "step": self.step_count, "running": self.running})
+        return resp
+
+
+def main(args=None):
+    run_node(PlantNode, "plant", args)
+
+
+if __name__ == "__main__":
+    main()
