@@ -1,0 +1,134 @@
+"""Start a graph of flexjoint nodes as separate processes (the project's stand-in for `ros2 launch`).
+
+Each node is the installed executable `<install>/<pkg>/lib/<pkg>/<node>`, exactly what
+`ros2 run <pkg> <node> --ros-args -p name:=value` starts on a ROS machine. Every process gets its
+own log file and is killed (process group) when the graph stops, also on errors.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+PACKAGES = ("flexjoint_sim", "flexjoint_estimation", "flexjoint_control", "flexjoint_ilc")
+
+
+def find_install() -> Path:
+    """The colcon install space: $FLEXJOINT_INSTALL, a sourced prefix, or the repo's ros2_ws/install."""
+    cands = []
+    if os.environ.get("FLEXJOINT_INSTALL"):
+        cands.append(Path(os.environ["FLEXJOINT_INSTALL"]))
+    for var in ("COLCON_PREFIX_PATH", "AMENT_PREFIX_PATH"):
+        for p in filter(None, os.environ.get(var, "").split(os.pathsep)):
+            p = Path(p)
+            cands += [p, p.parent]
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        cands.append(parent / "ros2_ws" / "install")
+    for c in cands:
+        if (c / "flexjoint_ilc" / "lib" / "flexjoint_ilc").is_dir():
+            return c
+    raise FileNotFoundError("flexjoint install space not found: run `make build` (colcon build in ros2_ws) "
+                            "or set FLEXJOINT_INSTALL")
+
+
+def sourced_env(install: Path) -> dict:
+    """os.environ as after `. install/setup.sh` (what a shell on a ROS machine would have)."""
+    setup = install / "setup.sh"
+    if not setup.is_file():
+        raise FileNotFoundError(f"{setup} not found: run `make build`")
+    out = subprocess.run(["sh", "-c", f'. "{setup}" && env -0'], capture_output=True, check=True,
+                         env=dict(os.environ, COLCON_CURRENT_PREFIX=str(install)))
+    env = dict(item.split("=", 1) for item in out.stdout.decode().split("\0") if "=" in item)
+    env.pop("COLCON_CURRENT_PREFIX", None)
+    return env
+
+
+def ros_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (list, tuple)):
+        return "[" + ",".join(ros_value(x) for x in v) + "]"
+    if isinstance(v, str):
+        return "'" + v.replace("'", "''") + "'"   # YAML single-quoted: '' and '1.0' stay strings
+    return str(v)
+
+
+@dataclass
+class NodeSpec:
+    package: str
+    executable: str
+    params: dict = field(default_factory=dict)
+    name: str | None = None
+
+
+class Graph:
+    """A running set of node processes; use as a context manager."""
+
+    def __init__(self, nodes: list[NodeSpec], log_dir: Path, domain_id: int | None = None,
+                 install: Path | None = None):
+        self.nodes = nodes
+        self.log_dir = Path(log_dir)
+        self.install = install or find_install()
+        self.env = sourced_env(self.install)
+        self.env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        self.env["PYTHONUNBUFFERED"] = "1"
+        if domain_id is not None:
+            self.env["ROS_DOMAIN_ID"] = str(domain_id)
+        self.procs: list[tuple[NodeSpec, subprocess.Popen, Path]] = []
+
+    def command(self, spec: NodeSpec) -> list[str]:
+        exe = self.install / spec.package / "lib" / spec.package / spec.executable
+        if not exe.exists():
+            raise FileNotFoundError(f"{exe} not found: rebuild with `make build`")
+        cmd = [str(exe), "--ros-args"]
+        if spec.name:
+            cmd += ["-r", f"__node:={spec.name}"]
+        for k, v in spec.params.items():
+            cmd += ["-p", f"{k}:={ros_value(v)}"]
+        return cmd
+
+    def start(self) -> "Graph":
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        for spec in self.nodes:
+            log = self.log_dir / f"{spec.name or spec.executable}.log"
+            fh = open(log, "w")
+            p = subprocess.Popen(self.command(spec), stdout=fh, stderr=subprocess.STDOUT, env=self.env,
+                                 start_new_session=True)
+            self.procs.append((spec, p, log))
+        return self
+
+    def check_alive(self) -> None:
+        for spec, p, log in self.procs:
+            if p.poll() is not None:
+                tail = log.read_text()[-2000:] if log.exists() else ""
+                raise RuntimeError(f"node {spec.package}/{spec.executable} exited with code {p.returncode}; "
+                                   f"log {log}:\n{tail}")
+
+    def stop(self, timeout: float = 5.0) -> None:
+        for _, p, _ in self.procs:
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + timeout
+        for _, p, _ in self.procs:
+            try:
+                p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                p.wait()
+        self.procs.clear()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()

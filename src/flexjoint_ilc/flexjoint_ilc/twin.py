@@ -1,0 +1,77 @@
+"""In-process twin of the learning graph (DESIGN principle 4): the same core objects as the nodes,
+wired in one Python loop without DDS. Same seeds, same order of operations, same conversions as
+plant_node -> controller_node (motor angle sent in load-side scale and scaled back), so the graph
+and the twin agree to rounding; a test checks it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from flexjoint_control.baseline import BaselineController, NominalJoints, PIDGains
+from flexjoint_estimation.kkf import KKF, KKFConfig, combine_accelerometers
+from flexjoint_sim import interfaces as ifc
+from flexjoint_sim.params import SingleJointConfig, scaled
+from flexjoint_sim.single_joint import SingleJointPlant
+
+from .bagio import SCHEMA_VERSION, IterationRecord
+
+
+@dataclass
+class TwinSetup:
+    sim: SingleJointConfig
+    nominal_scale: dict
+    gains: PIDGains
+    feedforward: str = "exact"
+    torque_limit: float = 5.0
+    kkf_beta: float = 1.0
+    joint_names: tuple = ("joint1",)
+
+
+class Twin:
+    def __init__(self, setup: TwinSetup):
+        self.s = setup
+        cfg = setup.sim
+        self.plant = SingleJointPlant(cfg, seed=0)
+        nominal = scaled(cfg.plant, **setup.nominal_scale) if setup.nominal_scale else cfg.plant
+        self.ctrl = BaselineController(NominalJoints.from_params(nominal), setup.gains, cfg.Ts,
+                                       setup.torque_limit, setup.feedforward)
+        self.N_ctrl = self.ctrl.nominal.N
+        self.N_plant = cfg.plant.N
+        self.kkf = KKF(KKFConfig(N=cfg.plant.N, beta=setup.kkf_beta, use_gyro=True, Ts=cfg.Ts))
+
+    def run_iteration(self, k: int, seed: int, desired: np.ndarray, plan: np.ndarray,
+                      plan_effort: np.ndarray | None = None, t0_ns: int = 0) -> IterationRecord:
+        cfg = self.s.sim
+        Ns = desired.shape[0]
+        self.plant.reset(seed=seed)
+        self.ctrl.load_plan(plan, plan_effort)
+        self.ctrl.reset()
+        R_a = cfg.sensors.R_a
+        cols = {t: {} for t in (ifc.LOAD_ENCODER, ifc.GROUND_TRUTH, ifc.LOAD_ESTIMATE, ifc.COMMAND, ifc.JOINT_STATES)}
+        enc_l, th_l, dth_l, est, u_log, thm = (np.zeros(Ns) for _ in range(6))
+        Np = self.N_plant
+        for j in range(Ns):
+            s = self.plant.sense()
+            # plant_node publishes motor angles in load-side scale; the controller scales back
+            th = np.array([s.th_m_enc / Np]) * self.N_ctrl
+            dth = np.array([s.dth_m_enc / Np]) * self.N_ctrl
+            out = self.ctrl.step(j, th, dth)
+            th_est = (s.th_m_enc / Np) * Np
+            if j == 0:
+                self.kkf.reset(th_est)
+            e = self.kkf.step(th_est, combine_accelerometers(s.a1, s.a2, R_a), float(s.gyro))
+            self.plant.step(float(out.u[0]))
+            enc_l[j], th_l[j], dth_l[j], est[j], u_log[j], thm[j] = s.th_l_enc, s.th_l, s.dth_l, e.theta_l, out.u[0], s.th_m_enc / Np
+        cols[ifc.LOAD_ENCODER]["position"] = enc_l[:, None]
+        cols[ifc.GROUND_TRUTH]["position"] = th_l[:, None]
+        cols[ifc.GROUND_TRUTH]["velocity"] = dth_l[:, None]
+        cols[ifc.LOAD_ESTIMATE]["position"] = est[:, None]
+        cols[ifc.COMMAND]["effort"] = u_log[:, None]
+        cols[ifc.JOINT_STATES]["position"] = thm[:, None]
+        meta = {"schema_version": SCHEMA_VERSION, "iteration_k": k, "t0_ns": t0_ns, "Ts": cfg.Ts, "N_s": Ns,
+                "joint_names": list(self.s.joint_names), "source": "twin"}
+        eff = np.zeros_like(plan) if plan_effort is None else plan_effort
+        return IterationRecord(Path(f"twin/iter_{k:03d}"), meta, {"complete": True}, desired, plan, eff, cols)

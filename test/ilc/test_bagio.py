@@ -1,0 +1,148 @@
+"""Iteration bags: write with the recorder core, read back with rosbags and with mcap (independent)."""
+import json
+import shutil
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from flexjoint_ilc.bagio import TYPESTORE, BagError, IterationRecorder, read_iteration, serialize
+from flexjoint_ilc.trainer import Plan, TrainerConfig, main as trainer_main, train, train_from_bag
+from flexjoint_sim import interfaces as ifc
+
+T = TYPESTORE.types
+Ts, N_s, T0 = 1e-3, 200, 5_000_000_000
+
+
+def stamp(j):
+    ns = T0 + j * 1_000_000
+    return T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+def header(j):
+    return T["std_msgs/msg/Header"](stamp=stamp(j), frame_id="")
+
+
+def joint_state(j, pos, vel=(), eff=()):
+    return T["sensor_msgs/msg/JointState"](header=header(j), name=["joint1"], position=np.array(pos, float),
+                                          velocity=np.array(vel, float), effort=np.array(eff, float))
+
+
+def imu(j, gz, ax):
+    V, Q = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
+    cov = np.zeros(9)
+    return T["sensor_msgs/msg/Imu"](header=header(j), orientation=Q(x=0, y=0, z=0, w=1), orientation_covariance=cov,
+                                    angular_velocity=V(x=0, y=0, z=gz), angular_velocity_covariance=cov,
+                                    linear_acceleration=V(x=ax, y=0, z=0), linear_acceleration_covariance=cov)
+
+
+def trajectory(pos, eff=None):
+    P, D = T["trajectory_msgs/msg/JointTrajectoryPoint"], T["builtin_interfaces/msg/Duration"]
+    pts = [P(positions=np.array([p]), velocities=np.zeros(0), accelerations=np.zeros(0),
+             effort=np.array([] if eff is None else [eff[j]]), time_from_start=D(sec=0, nanosec=j * 1_000_000))
+           for j, p in enumerate(pos)]
+    return T["trajectory_msgs/msg/JointTrajectory"](header=header(0), joint_names=["joint1"], points=pts)
+
+
+def write_bag(path, n_samples=N_s, k=0, desired=None, plan=None, enc=None):
+    desired = np.linspace(0, 0.1, N_s) if desired is None else desired
+    plan = desired + 1e-4 if plan is None else plan
+    enc = desired - 2e-4 * np.sin(np.linspace(0, 3, N_s)) if enc is None else enc
+    meta = {"schema_version": 1, "iteration_k": k, "t0_ns": T0, "Ts": Ts, "N_s": N_s,
+            "joint_names": ["joint1"], "bag_path": str(path)}
+    rec = IterationRecorder(meta)
+    rec.offer(ifc.PLAN, serialize(trajectory(plan), ifc.TYPES[ifc.PLAN]))
+    rec.offer(ifc.DESIRED, serialize(trajectory(desired), ifc.TYPES[ifc.DESIRED]))
+    for j in range(n_samples):
+        js = serialize(joint_state(j, [plan[j]], [0.0], [0.0]), "sensor_msgs/msg/JointState")
+        for topic in (ifc.JOINT_STATES, ifc.GROUND_TRUTH, ifc.COMMAND, ifc.CONTROLLER_REFERENCE, ifc.LOAD_ESTIMATE):
+            rec.offer(topic, js)
+        rec.offer(ifc.LOAD_ENCODER, serialize(joint_state(j, [enc[j]]), "sensor_msgs/msg/JointState"))
+        for topic in (ifc.LOAD_IMU_1, ifc.LOAD_IMU_2):
+            rec.offer(topic, serialize(imu(j, 0.01, 0.1), "sensor_msgs/msg/Imu"))
+    # a sample outside the window is dropped, not recorded
+    assert not rec.offer(ifc.JOINT_STATES, serialize(joint_state(N_s + 5, [0.0], [0.0], [0.0]), "sensor_msgs/msg/JointState"))
+    return rec.close(), desired, plan, enc
+
+
+def test_round_trip_with_rosbags_and_mcap(tmp_path):
+    bag = tmp_path / "iter_000"
+    summary, desired, plan, enc = write_bag(bag)
+    assert summary["complete"] and summary["counts"][ifc.LOAD_ENCODER] == N_s
+    # rosbags high-level reader: topics, types, counts
+    with AnyReader([bag], default_typestore=TYPESTORE) as r:
+        counts = {c.topic: c.msgcount for c in r.connections}
+        types = {c.topic: c.msgtype for c in r.connections}
+    for topic in ifc.SAMPLE_TOPICS:
+        assert counts[topic] == N_s and types[topic] == ifc.TYPES[topic]
+    assert counts[ifc.PLAN] == 1 and counts[ifc.ITERATION_META] == 1
+    # the mcap library with its own ROS 2 decoder reads the same storage file
+    mcap_file = next(bag.glob("*.mcap"))
+    seen = {}
+    with open(mcap_file, "rb") as f:
+        for _s, ch, _m, ros_msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            seen.setdefault(ch.topic, []).append(ros_msg)
+    assert len(seen[ifc.LOAD_ENCODER]) == N_s
+    assert seen[ifc.LOAD_ENCODER][17].position[0] == pytest.approx(enc[17], abs=0)
+    rec = read_iteration(bag)
+    assert np.array_equal(rec.desired[:, 0], desired) and np.array_equal(rec.plan[:, 0], plan)
+    assert np.array_equal(rec.streams[ifc.LOAD_ENCODER]["position"][:, 0], enc)
+
+
+def test_trainer_is_a_pure_function_of_the_bag(tmp_path):
+    bag = tmp_path / "iter_000"
+    write_bag(bag)
+    copy = tmp_path / "copy_of_iter_000"
+    shutil.copytree(bag, copy)
+    a, b = train_from_bag(bag), train_from_bag(copy)
+    assert a.positions.tobytes() == b.positions.tobytes() and a.digest() == b.digest()
+    assert a.info["bag_hash"] == b.info["bag_hash"]
+
+
+def test_truncated_bag_refused(tmp_path):
+    bag = tmp_path / "iter_000"
+    write_bag(bag, n_samples=N_s - 37)
+    with pytest.raises(BagError, match=r"incomplete: .*163 of 200"):
+        train_from_bag(bag)
+
+
+def test_corrupt_file_refused_and_cli_keeps_previous_plan(tmp_path, capsys):
+    bag = tmp_path / "iter_000"
+    write_bag(bag)
+    f = next(bag.glob("*.mcap"))
+    f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])      # cut the file in half
+    with pytest.raises(BagError):
+        train_from_bag(bag)
+    out = tmp_path / "plan_001.npz"
+    assert trainer_main([str(bag), "--out", str(out)]) == 2
+    assert not out.exists() and "refused" in capsys.readouterr().err
+
+
+def test_foreign_bag_refused(tmp_path):
+    """A valid rosbag2/MCAP bag made with rosbags alone, but not an iteration record."""
+    bag = tmp_path / "foreign"
+    w = Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP)
+    w.open()
+    c = w.add_connection(ifc.JOINT_STATES, "sensor_msgs/msg/JointState", typestore=TYPESTORE)
+    w.write(c, T0, serialize(joint_state(0, [0.0], [0.0], [0.0]), "sensor_msgs/msg/JointState"))
+    w.close()
+    with pytest.raises(BagError, match="not a flexjoint iteration bag"):
+        read_iteration(bag)
+    with pytest.raises(BagError, match="not a rosbag2 folder"):
+        read_iteration(tmp_path / "does_not_exist")
+
+
+def test_recorder_refuses_to_overwrite(tmp_path):
+    bag = tmp_path / "iter_000"
+    write_bag(bag)
+    with pytest.raises(BagError, match="already exists"):
+        IterationRecorder({"schema_version": 1, "iteration_k": 0, "t0_ns": T0, "Ts": Ts, "N_s": N_s, "bag_path": str(bag)})
+
+
+def test_plan_save_load_round_trip(tmp_path):
+    p = Plan(np.random.default_rng(1).normal(size=(50, 1)), np.zeros((50, 1)), ["joint1"], Ts, {"a": 1})
+    q = Plan.load(p.save(tmp_path / "p.npz"))
+    assert q.digest() == p.digest() and q.info == {"a": 1} and q.joint_names == ["joint1"]
