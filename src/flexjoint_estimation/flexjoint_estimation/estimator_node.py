@@ -78,6 +78,7 @@ class EstimatorNode(Node):
                 self.initialised = False
                 self.pending.clear()
                 self.order.clear()
+                self.last_seen.clear()
                 self.last_ns = -1
             else:
                 self.diag.problem("late_sample", f"{kind} for t={t * 1e-9:.6f} s arrived after that sample was processed")
