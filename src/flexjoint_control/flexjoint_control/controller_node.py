@@ -18,11 +18,11 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from flexjoint_sim import interfaces as ifc
-from flexjoint_sim.params import load_single_joint_config, scaled
 from flexjoint_sim.rosutil import (Diagnostics, declare, ns_from_stamp, qos_latched, qos_stream, stamp_from_ns,
                                    run_node, wall_timer)
 
-from .baseline import BaselineController, NominalJoints, PIDGains, PlanError
+from .baseline import BaselineController, PIDGains, PlanError
+from .nominal import nominal_for_robot
 
 
 def parse_scale(text: str) -> dict[str, float]:
@@ -69,25 +69,26 @@ def plan_arrays(msg: JointTrajectory, joint_names: list[str], Ts: float):
 class ControllerNode(Node):
     def __init__(self):
         super().__init__("controller")
-        self.joint_names = list(declare(self, "joint_names", ["joint1"], "controlled joints"))
+        robot = declare(self, "robot", "single_joint", "nominal model: single_joint | fanuc_m16ib")
         config_file = declare(self, "config_file", "", "nominal model YAML (empty: packaged default)")
         scale = parse_scale(declare(self, "nominal_scale", "", "nominal-model factors, e.g. 'Jl=1.15,kj=0.85'"))
         gains = PIDGains(kp=declare(self, "kp", 30.0, "position-loop gain (1/s), Eq. (6.9)"),
                          kv=declare(self, "kv", 0.3, "velocity-loop gain (N·m·s/rad)"),
                          ki=declare(self, "ki", 1.0, "velocity-loop integral gain (N·m/rad)"),
                          integrator_limit=declare(self, "integrator_limit", 1.0, "PI integrator clamp (N·m)"))
-        torque_limit = declare(self, "torque_limit", 5.0, "command saturation (N·m, motor side)")
+        torque_limit = declare(self, "torque_limit", 0.0, "command saturation (N·m, motor side; 0: the model YAML's limits)")
         ff = declare(self, "feedforward", "exact", "exact (Eq. 8.3: F1 = P_mu/P_lu, F2 = 1/P_mu) | ch6 (Eqs. 6.7-6.8, damping neglected)")
         self.state_timeout = declare(self, "state_timeout_s", 0.1, "wall time without valid state -> safe torque")
         self.safe_value = float(declare(self, "safe_torque", 0.0, "torque commanded on bad/stale input"))
 
-        cfg = load_single_joint_config(config_file or None)
-        nominal = scaled(cfg.plant, **scale) if scale else cfg.plant
-        self.Ts = cfg.Ts
+        rn = nominal_for_robot(robot, config_file or None, scale)
+        self.joint_names = list(declare(self, "joint_names", list(rn.joint_names), "controlled joints"))
+        self.Ts = rn.Ts
         self.Ts_ns = int(round(self.Ts * 1e9))
-        nom = NominalJoints.from_params(nominal)
+        nom = rn.nominal
         if nom.n != len(self.joint_names):
             raise ValueError(f"{len(self.joint_names)} joint names for a {nom.n}-joint model")
+        torque_limit = torque_limit if torque_limit > 0 else rn.torque_limit
         self.N = nom.N
         self.ctrl = BaselineController(nom, gains, self.Ts, torque_limit, ff)
         self.plan_t0_ns: int | None = None

@@ -10,10 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from flexjoint_control.baseline import BaselineController, NominalJoints, PIDGains
+from flexjoint_control.baseline import BaselineController, PIDGains
+from flexjoint_control.nominal import nominal_for_robot
 from flexjoint_estimation.kkf import KKF, KKFConfig, combine_accelerometers
 from flexjoint_sim import interfaces as ifc
-from flexjoint_sim.params import SingleJointConfig, scaled
+from flexjoint_sim.params import SingleJointConfig
 from flexjoint_sim.single_joint import SingleJointPlant
 
 from .bagio import SCHEMA_VERSION, IterationRecord
@@ -25,7 +26,6 @@ class TwinSetup:
     nominal_scale: dict
     gains: PIDGains
     feedforward: str = "exact"
-    torque_limit: float = 5.0
     kkf_beta: float = 1.0
     joint_names: tuple = ("joint1",)
 
@@ -35,9 +35,8 @@ class Twin:
         self.s = setup
         cfg = setup.sim
         self.plant = SingleJointPlant(cfg, seed=0)
-        nominal = scaled(cfg.plant, **setup.nominal_scale) if setup.nominal_scale else cfg.plant
-        self.ctrl = BaselineController(NominalJoints.from_params(nominal), setup.gains, cfg.Ts,
-                                       setup.torque_limit, setup.feedforward)
+        rn = nominal_for_robot("single_joint", None, setup.nominal_scale)   # as controller_node does
+        self.ctrl = BaselineController(rn.nominal, setup.gains, cfg.Ts, rn.torque_limit, setup.feedforward)
         self.N_ctrl = self.ctrl.nominal.N
         self.N_plant = cfg.plant.N
         self.kkf = KKF(KKFConfig(N=cfg.plant.N, beta=setup.kkf_beta, use_gyro=True, Ts=cfg.Ts))

@@ -1,0 +1,49 @@
+"""Nominal (controller-side) per-joint two-mass models for each robot, from flexjoint_sim's YAML.
+
+Single joint: Table 2.1. FANUC M-16iB/20: the decoupled model of seed Eqs. (2.26)-(2.27) with
+M_n = diag(M_l(q_h)) (spec 01 §5.3), motor damping = sigma_2 (F7). Optional factors scale the
+nominal parameters to study parametric uncertainty (the true plant stays the YAML's).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .baseline import NominalJoints
+
+ROBOTS = ("single_joint", "fanuc_m16ib")
+FIELDS = ("N", "Jm", "Jl", "kj", "dj", "dm", "dl")
+
+
+@dataclass(frozen=True)
+class RobotNominal:
+    nominal: NominalJoints
+    joint_names: tuple
+    Ts: float
+    torque_limit: np.ndarray
+
+
+def _scaled(nom: NominalJoints, scale: dict) -> NominalJoints:
+    bad = set(scale) - set(FIELDS)
+    if bad:
+        raise ValueError(f"nominal_scale keys {sorted(bad)} unknown; allowed {FIELDS}")
+    return NominalJoints(**{k: np.asarray(getattr(nom, k), float) * scale.get(k, 1.0) for k in FIELDS})
+
+
+def nominal_for_robot(robot: str = "single_joint", config_file: str | None = None,
+                      scale: dict | None = None) -> RobotNominal:
+    scale = scale or {}
+    if robot == "single_joint":
+        from flexjoint_sim.params import load_single_joint_config
+        cfg = load_single_joint_config(config_file or None)
+        nom = NominalJoints.from_params(cfg.plant)
+        return RobotNominal(_scaled(nom, scale), ("joint1",), cfg.Ts, np.array([cfg.plant.torque_limit]))
+    if robot == "fanuc_m16ib":
+        from flexjoint_sim.fanuc import decoupled_model, load_config
+        cfg = load_config(config_file or None)
+        dm = decoupled_model(cfg)
+        nom = NominalJoints(N=dm.N, Jm=dm.Mm, Jl=dm.Mn, kj=dm.KJ, dj=dm.DJ, dm=dm.Dm, dl=dm.Dl)
+        names = tuple(f"joint{i + 1}" for i in range(cfg.n))
+        return RobotNominal(_scaled(nom, scale), names, float(cfg.sim.dt), np.asarray(cfg.limits.tau_max, float))
+    raise ValueError(f"robot must be one of {ROBOTS}, got {robot!r}")
