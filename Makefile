@@ -34,7 +34,7 @@ demo: build
 	. $(WS)/install/setup.sh && $(WS)/install/flexjoint_ilc/lib/flexjoint_ilc/campaign --name demo $(DEMO_ARGS)
 
 bench: build
-	. $(WS)/install/setup.sh && $(VPY) bench/bench.py
+	. $(WS)/install/setup.sh && for b in bench/bench_*.py; do $(VPY) $$b || exit 1; done
 
 clean:
 	rm -rf $(WS)/build $(WS)/install $(WS)/log

@@ -63,10 +63,12 @@ class IterationRecorder:
         self.N_s = int(meta["N_s"])
         self.t_end = self.t0 + (self.N_s - 1) * self.Ts_ns
         self.topics = dict(topics or RECORDED_TYPES)
+        self.topics.update(meta.get("extra_topics", {}))        # e.g. the 6-DOF arm's IMU / vision
+        sample_topics = meta.get("sample_topics", ifc.SAMPLE_TOPICS)
         self.writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
         self.writer.open()
         self.conns = {t: self.writer.add_connection(t, mt, typestore=TYPESTORE) for t, mt in self.topics.items()}
-        self.counts = {t: 0 for t in ifc.SAMPLE_TOPICS if t in self.topics}
+        self.counts = {t: 0 for t in sample_topics if t in self.topics}
         self.dropped = 0
         self.closed = False
         self.write_raw(ifc.ITERATION_META, self.t0, serialize(string_msg(json.dumps(meta)), "std_msgs/msg/String"))
@@ -76,7 +78,7 @@ class IterationRecorder:
 
     def offer(self, topic: str, raw: bytes, t_ns: int | None = None) -> bool:
         """Write a stream sample if it lies in this iteration's window; True if written."""
-        if self.closed:
+        if self.closed or topic not in self.conns:
             return False
         t = stamp_ns_from_cdr(raw) if t_ns is None else t_ns
         if topic in self.counts:

@@ -30,6 +30,13 @@ MSG_CLASSES = {"sensor_msgs/msg/JointState": JointState, "sensor_msgs/msg/Imu": 
                "diagnostic_msgs/msg/DiagnosticArray": DiagnosticArray}
 
 
+def _import_msg(msgtype: str):
+    """'geometry_msgs/msg/PointStamped' -> the rclpy message class."""
+    import importlib
+    pkg, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
 class RecorderNode(Node):
     def __init__(self):
         super().__init__("recorder")
@@ -40,6 +47,7 @@ class RecorderNode(Node):
         self.diag = Diagnostics(self)
         self.diag.set("ok", "idle", state="idle", iteration_k="", bag="", complete="")
         stream_topics = [t for t in ifc.SAMPLE_TOPICS] + [ifc.ESTIMATOR_BIAS]
+        self._subscribed = set(stream_topics)
         for topic in stream_topics:
             cls = MSG_CLASSES[ifc.TYPES[topic]]
             self.create_subscription(cls, topic, lambda raw, t=topic: self.on_stream(t, raw), qos_stream(10000), raw=True)
@@ -70,6 +78,11 @@ class RecorderNode(Node):
             self.diag.set("error", str(e), state="error", iteration_k=meta.get("iteration_k", ""))
             self.diag.publish()
             return
+        for topic, mtype in meta.get("extra_topics", {}).items():
+            if topic not in self._subscribed:
+                cls = MSG_CLASSES.get(mtype) or _import_msg(mtype)
+                self.create_subscription(cls, topic, lambda raw, t=topic: self.on_stream(t, raw), qos_stream(10000), raw=True)
+                self._subscribed.add(topic)
         # the plan and desired trajectory are latched and may have arrived before the metadata
         for topic, (t, raw) in self.latched.items():
             if t == self.rec.t0:

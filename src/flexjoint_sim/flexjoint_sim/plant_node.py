@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 import rclpy
+import yaml
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
@@ -28,8 +29,8 @@ from .single_joint import SingleJointPlant
 class SingleJointAdapter:
     """Uniform array interface over the single-joint plant (the 6-DOF arm plugs in the same way)."""
 
-    def __init__(self, config_file: str | None, seed: int):
-        self.cfg = load_single_joint_config(config_file or None)
+    def __init__(self, config_file: str | None, seed: int, overrides: dict | None = None):
+        self.cfg = load_single_joint_config(config_file or None, overrides or None)
         self.plant = SingleJointPlant(self.cfg, seed=seed)
         self.n = 1
         self.N = np.array([self.cfg.plant.N])
@@ -52,6 +53,10 @@ class PlantNode(Node):
         super().__init__("plant")
         self.robot = declare(self, "robot", "single_joint", "robot model: single_joint")
         config_file = declare(self, "config_file", "", "model YAML (empty: packaged default)")
+        overrides = yaml.safe_load(declare(self, "config_overrides", "", "YAML/JSON mapping merged over the model YAML, "
+                                                                       "e.g. '{disturbances: {spring_enabled: true}}'") or "{}")
+        if not isinstance(overrides, dict):
+            raise ValueError(f"config_overrides must be a mapping, got {overrides!r}")
         self.mode = declare(self, "mode", "lockstep", "lockstep | realtime")
         self.joint_names = list(declare(self, "joint_names", ["joint1"], "joint names"))
         self.noise_seed = int(declare(self, "noise_seed", 0, "base RNG seed; reset r uses noise_seed + r"))
@@ -65,7 +70,7 @@ class PlantNode(Node):
         if self.mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode must be lockstep or realtime, got {self.mode!r}")
 
-        self.sim = SingleJointAdapter(config_file, self.noise_seed)
+        self.sim = SingleJointAdapter(config_file, self.noise_seed, overrides)
         if len(self.joint_names) != self.sim.n:
             raise ValueError(f"joint_names has {len(self.joint_names)} entries, robot has {self.sim.n} joints")
         self.Ts_ns = int(round(self.sim.Ts * 1e9))

@@ -1,0 +1,69 @@
+"""make bench: speed figures measured side by side in one run (the machine is shared and noisy).
+
+  * lockstep ROS graph: simulated time / wall time per iteration (plant, controller, estimator and
+    recorder as processes over DDS), median over iterations;
+  * in-process twin on the same campaign: the same ratio;
+  * trainer: time to compute plan k+1 from bag k (reading the bag + the update), median;
+  * plant core step cost.
+Writes bench/results_graph.json; the README quotes these numbers.
+"""
+from __future__ import annotations
+
+import json
+import statistics
+import tempfile
+import time
+import timeit
+from pathlib import Path
+
+from flexjoint_ilc.campaign import CampaignConfig, run_graph_campaign, run_twin_campaign
+from flexjoint_ilc.trainer import TrainerConfig, train_from_bag
+
+
+def main() -> None:
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = CampaignConfig(name="bench", iterations=3, bags_dir=tmp, timeout_s=180)
+        print("lockstep graph: 3 iterations x 4 s ...", flush=True)
+        g = run_graph_campaign(cfg, verbose=False)
+        twin = run_twin_campaign(CampaignConfig(name="bench_twin", iterations=3, bags_dir=tmp), verbose=False, write=False)
+        sim_s = 4.001
+        g_ratio = [sim_s / m["wall_s"] for m in g["iterations"]]
+        t_ratio = [sim_s / m["wall_s"] for m in twin["iterations"]]
+        bag = Path(tmp) / "bench" / "iter_000"
+        cfg_t = TrainerConfig()
+        times = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            train_from_bag(bag, cfg_t)
+            times.append(time.perf_counter() - t0)
+        update_only = statistics.median(m["train_time_s"] for m in g["iterations"] if "train_time_s" in m)
+    from flexjoint_sim.params import load_single_joint_config
+    from flexjoint_sim.single_joint import SingleJointPlant
+    plant = SingleJointPlant(load_single_joint_config(), seed=0)
+    n = 20000
+    step_us = min(timeit.repeat(lambda: (plant.sense(), plant.step(0.01)), number=n, repeat=3)) / n * 1e6
+    out = {
+        "graph_lockstep_x_realtime": statistics.median(g_ratio),
+        "graph_lockstep_x_realtime_per_iteration": g_ratio,
+        "twin_x_realtime": statistics.median(t_ratio),
+        "twin_over_graph": statistics.median(t_ratio) / statistics.median(g_ratio),
+        "trainer_bag_to_plan_s": statistics.median(times),
+        "trainer_update_only_s": update_only,
+        "plant_sense_step_us": step_us,
+        "rms_graph": [m["rms_truth"] for m in g["iterations"]],
+        "rms_twin": [m["rms_truth"] for m in twin["iterations"]],
+    }
+    print()
+    print(f"{'measure':44s} value")
+    print(f"{'lockstep graph speed (x real time)':44s} {out['graph_lockstep_x_realtime']:.2f}")
+    print(f"{'in-process twin speed (x real time)':44s} {out['twin_x_realtime']:.2f}")
+    print(f"{'twin / graph speed ratio':44s} {out['twin_over_graph']:.1f}")
+    print(f"{'trainer: bag k -> plan k+1 (s, 4001 samples)':44s} {out['trainer_bag_to_plan_s']:.3f}")
+    print(f"{'trainer: update law only (s)':44s} {out['trainer_update_only_s']:.4f}")
+    print(f"{'plant core sense+step (us)':44s} {out['plant_sense_step_us']:.1f}")
+    Path(__file__).with_name("results_graph.json").write_text(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
