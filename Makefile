@@ -1,5 +1,5 @@
 # flexjoint: two commands do everything on a fresh machine (Debian 12, Python 3.11, no ROS).
-#   make demo   set up, build, run the single-joint ILC campaign on the ROS graph, write a report
+#   make demo   set up, build, run the hybrid two-stage ILC campaign (10 iterations) on the ROS graph, write a report
 #   make test   set up, build, run the test suite
 #   make bench  speed figures (graph vs twin vs real time, trainer time)
 PYTHON ?= python3
@@ -9,7 +9,7 @@ STAMP  := $(VENV)/.installed
 WS     := ros2_ws
 BUILT  := $(WS)/install/.built
 SRC    := $(shell find src -name '*.py' -o -name '*.yaml' -o -name 'package.xml' -o -name 'setup.cfg' | sort)
-DEMO_ARGS ?= --iterations 5 --overwrite
+DEMO_ARGS ?= --iterations 10 --disturbances --overwrite
 
 .PHONY: all setup build test demo bench clean
 

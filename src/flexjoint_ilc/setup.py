@@ -24,6 +24,8 @@ setup(
             'recorder_node = flexjoint_ilc.recorder_node:main',
             'trainer = flexjoint_ilc.trainer:main',
             'campaign = flexjoint_ilc.campaign:main',
+            'beta = flexjoint_ilc.convergence:main',
+            'experiments = flexjoint_ilc.experiments:main',
         ],
     },
 )

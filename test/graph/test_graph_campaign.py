@@ -7,13 +7,15 @@ from rosbags.highlevel import AnyReader
 
 from flexjoint_ilc.bagio import TYPESTORE
 from flexjoint_ilc.campaign import CampaignConfig, run_graph_campaign, run_twin_campaign
+from flexjoint_ilc.trainer import HYBRID, TrainerConfig
 from flexjoint_sim import interfaces as ifc
 
 pytestmark = pytest.mark.graph
 
 
 def test_two_second_lockstep_run_records_a_complete_bag(tmp_path):
-    cfg = CampaignConfig(name="short", iterations=1, bags_dir=str(tmp_path), samples=2000, timeout_s=90)
+    cfg = CampaignConfig(name="short", iterations=1, bags_dir=str(tmp_path), samples=2000, timeout_s=90,
+                         trainer=TrainerConfig(setting="RefILC(L)"))
     run_graph_campaign(cfg, verbose=False)
     bag = tmp_path / "short" / "iter_000"
     with AnyReader([bag], default_typestore=TYPESTORE) as r:
@@ -33,7 +35,8 @@ def test_two_second_lockstep_run_records_a_complete_bag(tmp_path):
 
 @pytest.fixture(scope="module")
 def campaign(tmp_path_factory):
-    cfg = CampaignConfig(name="learn", iterations=6, bags_dir=str(tmp_path_factory.mktemp("bags")), timeout_s=120)
+    cfg = CampaignConfig(name="learn", iterations=6, bags_dir=str(tmp_path_factory.mktemp("bags")), timeout_s=120,
+                         trainer=TrainerConfig(setting="RefILC(L)"))
     return cfg, run_graph_campaign(cfg, verbose=False)
 
 
@@ -51,3 +54,17 @@ def test_graph_and_twin_agree(campaign):
     g = np.array([m["rms_truth"] for m in s["iterations"]])
     t = np.array([m["rms_truth"] for m in twin["iterations"]])
     assert np.all(np.abs(g - t) <= 0.01 * t), (g, t)
+
+
+def test_hybrid_two_stage_on_the_graph(tmp_path):
+    """Seed ch. 8 hybrid, accurate model, all disturbances, 10 iterations on the graph: RMS load
+    error within 3x the load-encoder resolution (issue 6); the twin reproduces every iteration."""
+    cfg = CampaignConfig(name="hybrid", iterations=10, bags_dir=str(tmp_path), disturbances=True, timeout_s=120,
+                         trainer=TrainerConfig(setting=HYBRID))
+    s = run_graph_campaign(cfg, verbose=False)
+    rms = np.array([m["rms_truth"] for m in s["iterations"]])
+    assert rms[-1] <= 3 * 2 * np.pi / 144000, rms
+    assert s["beta_peaks"] and max(s["beta_peaks"].values()) < 1.0
+    twin = run_twin_campaign(dataclasses.replace(cfg, name="hybrid_twin"), verbose=False, write=False)
+    t = np.array([m["rms_truth"] for m in twin["iterations"]])
+    assert np.all(np.abs(rms - t) <= 0.01 * t), (rms, t)

@@ -47,3 +47,14 @@ def nominal_for_robot(robot: str = "single_joint", config_file: str | None = Non
         names = tuple(f"joint{i + 1}" for i in range(cfg.n))
         return RobotNominal(_scaled(nom, scale), names, float(cfg.sim.dt), np.asarray(cfg.limits.tau_max, float))
     raise ValueError(f"robot must be one of {ROBOTS}, got {robot!r}")
+
+
+def parse_scale(text: str) -> dict[str, float]:
+    """'Jl=1.15, kj=0.85' -> {'Jl': 1.15, 'kj': 0.85} (nominal-model perturbation factors)."""
+    out = {}
+    for part in filter(None, (p.strip() for p in (text or "").split(","))):
+        key, eq, val = part.partition("=")
+        if not eq:
+            raise ValueError(f"nominal_scale entry '{part}' is not key=value")
+        out[key.strip()] = float(val)
+    return out

@@ -70,6 +70,8 @@ class IterationRecorder:
         self.conns = {t: self.writer.add_connection(t, mt, typestore=TYPESTORE) for t, mt in self.topics.items()}
         self.counts = {t: 0 for t in sample_topics if t in self.topics}
         self.dropped = 0
+        self.duplicates: dict[str, int] = {}
+        self.last_stamp: dict[str, int] = {}
         self.closed = False
         self.write_raw(ifc.ITERATION_META, self.t0, serialize(string_msg(json.dumps(meta)), "std_msgs/msg/String"))
 
@@ -85,6 +87,12 @@ class IterationRecorder:
             if t < self.t0 or t > self.t_end:
                 self.dropped += 1
                 return False
+            if t <= self.last_stamp.get(topic, -1):
+                # a second message for a sample already recorded (e.g. a controller's safe-torque
+                # repeat while the loop stalled): the first one is what the plant applied
+                self.duplicates[topic] = self.duplicates.get(topic, 0) + 1
+                return False
+            self.last_stamp[topic] = t
             self.counts[topic] += 1
         self.write_raw(topic, t, raw)
         return True
@@ -97,7 +105,7 @@ class IterationRecorder:
         if self.closed:
             return self.summary
         self.summary = {"schema_version": SCHEMA_VERSION, "iteration_k": self.meta["iteration_k"],
-                        "N_s": self.N_s, "counts": self.counts, "dropped_outside_window": self.dropped,
+                        "N_s": self.N_s, "counts": self.counts, "dropped_outside_window": self.dropped, "duplicates_dropped": self.duplicates,
                         "complete": self.complete, "abort_reason": reason}
         self.write_raw(SUMMARY_TOPIC, self.t_end,
                        serialize(string_msg(json.dumps(self.summary)), "std_msgs/msg/String"))

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
+import math
 import shutil
 import sys
 import time
@@ -26,7 +26,7 @@ from flexjoint_sim import interfaces as ifc
 from .bagio import BagError, read_iteration
 from .evaluation import EVAL_STREAMS, iteration_metrics
 from .laws import QFilterConfig
-from .trainer import SIGNALS, Plan, TrainerConfig, train
+from .trainer import HYBRID, SETTINGS, SIGNALS, Plan, TrainerConfig, train
 
 
 @dataclass
@@ -43,6 +43,13 @@ class CampaignConfig:
     overwrite: bool = False
     plant_mode: str = "lockstep"
     samples: int | None = None          # truncate the desired trajectory (None: the whole 4 s record)
+    disturbances: bool = False          # spec 06 §8.1: d_fm = 0.2 sin(2π(t-3)), one-sided load spring
+    force: bool = False                 # run even if a beta peak is >= 1 (spec 06 §6)
+
+    def plant_overrides(self) -> dict:
+        if not self.disturbances:
+            return {}
+        return {"disturbances": {"dfm_amplitude": 0.2, "spring_enabled": True}}
 
     @property
     def folder(self) -> Path:
@@ -160,7 +167,8 @@ def graph_nodes(cfg: CampaignConfig, N_s: int):
     from .launch import NodeSpec
     sim_time = {"use_sim_time": True}
     return [
-        NodeSpec("flexjoint_sim", "plant_node", {"mode": cfg.plant_mode, "noise_seed": cfg.base_seed, "run_steps": N_s}),
+        NodeSpec("flexjoint_sim", "plant_node", {"mode": cfg.plant_mode, "noise_seed": cfg.base_seed, "run_steps": N_s,
+                                                 "config_overrides": json.dumps(cfg.plant_overrides())}),
         NodeSpec("flexjoint_control", "controller_node", {**sim_time, "feedforward": cfg.feedforward,
                                                           "nominal_scale": cfg.nominal_scale}),
         NodeSpec("flexjoint_estimation", "estimator_node", dict(sim_time)),
@@ -178,96 +186,160 @@ def _prepare_folder(cfg: CampaignConfig) -> Path:
     return folder
 
 
-def run_graph_campaign(cfg: CampaignConfig, verbose: bool = True) -> dict:
+def check_convergence(cfg: CampaignConfig) -> dict:
+    """beta_r / beta_u peaks (spec 06 §6) of the configured stages for the nominal vs the YAML model."""
+    from .convergence import compute
+    from .trainer import SETTINGS
+    b = compute(cfg.nominal_scale, cfg.trainer.q, cfg.trainer.gains)
+    ref, trq = SETTINGS[cfg.trainer.setting]
+    used = {}
+    if ref:
+        used[f"beta_r_{ref}"] = b["peaks"][f"beta_r_{ref}"]
+    if trq in ("Plu", "Pmu"):
+        side = "L" if trq == "Plu" else "M"
+        used[f"beta_u_{side}"] = b["peaks"][f"beta_u_{side}"]
+    return used
+
+
+class GraphRunner:
+    """Runs iterations on the ROS graph; each iteration is recorded to a bag and read back."""
+
+    name = "graph"
+
+    def __init__(self, cfg: CampaignConfig, folder: Path, N_s: int, Ts: float):
+        from .launch import Graph
+        self.cfg, self.folder, self.N_s, self.Ts = cfg, folder, N_s, Ts
+        self.graph = Graph(graph_nodes(cfg, N_s), folder / "logs", cfg.domain_id).start()
+        try:
+            self.orch = Orchestrator(cfg.timeout_s, cfg.domain_id)
+            st = self.orch.status
+            self.orch.spin_until(lambda: all(f"/{n}" in st for n in ("plant", "controller", "estimator", "recorder")),
+                                 "all nodes to report on diagnostics", graph=self.graph)
+        except BaseException:
+            self.graph.stop()
+            raise
+
+    def run_iteration(self, k: int, desired, plan, meta: dict):
+        orch, g, st, N_s, Ts = self.orch, self.graph, self.orch.status, self.N_s, self.Ts
+        resp = orch.call(orch.cli_reset, orch.Trigger.Request(), "plant/reset", g)
+        t0 = json.loads(resp.message)["t_ns"]
+        orch.call(orch.cli_est_reset, orch.Trigger.Request(), "estimator/reset", g)
+        bag = self.folder / f"iter_{k:03d}"
+        meta = dict(meta, t0_ns=t0, bag_path=str(bag.resolve()))
+        names = meta["joint_names"]
+        orch.pub_desired.publish(joint_trajectory_msg(desired, None, names, Ts, t0))
+        orch.pub_plan.publish(joint_trajectory_msg(plan.positions, plan.effort, names, Ts, t0))
+        orch.pub_meta.publish(orch.String(data=json.dumps(meta)))
+        orch.spin_until(lambda: st.get("/controller", {}).get("plan_t0_ns") == str(t0)
+                        and st["/controller"].get("plan_points") == str(N_s), "controller to arm plan", graph=g)
+        orch.spin_until(lambda: st.get("/recorder", {}).get("state") == "recording"
+                        and st["/recorder"].get("iteration_k") == str(k), "recorder to open the bag", graph=g)
+        orch.call(orch.cli_run, orch.SetBool.Request(data=True), "plant/run", g)
+        orch.spin_until(lambda: st.get("/recorder", {}).get("state") == "closed"
+                        and st["/recorder"].get("iteration_k") == str(k), f"iteration {k} bag to close", graph=g)
+        return bag
+
+    def read(self, bag, streams):
+        return read_iteration(bag, streams=streams)
+
+    def close(self):
+        try:
+            self.orch.close()
+        finally:
+            self.graph.stop()
+
+
+class TwinRunner:
+    """The same iterations in one Python loop (flexjoint_ilc.twin), records kept in memory."""
+
+    name = "twin"
+
+    def __init__(self, cfg: CampaignConfig):
+        from flexjoint_control.baseline import PIDGains
+        from flexjoint_control.nominal import parse_scale
+        from flexjoint_sim.params import load_single_joint_config
+
+        from .twin import Twin, TwinSetup
+        sim = load_single_joint_config(None, cfg.plant_overrides() or None)
+        self.twin = Twin(TwinSetup(sim, parse_scale(cfg.nominal_scale), PIDGains(), cfg.feedforward, cfg.nominal_scale))
+        self.cfg = cfg
+
+    def run_iteration(self, k, desired, plan, meta):
+        return self.twin.run_iteration(k, self.cfg.base_seed + k, desired, plan.positions, plan.effort, 0, meta)
+
+    def read(self, rec, streams):
+        return rec
+
+    def close(self):
+        pass
+
+
+def run_campaign(cfg: CampaignConfig, runner: str = "graph", verbose: bool = True, write: bool = True) -> dict:
+    """N iterations: run k, evaluate it, train plan k+1 from its record alone (spec 06 §12)."""
     from flexjoint_sim.params import load_single_joint_config
 
-    from .launch import Graph
-    sim = load_single_joint_config()
-    Ts = sim.Ts
+    from .trainer import UpdateRejected, trainer_streams
+    betas = check_convergence(cfg)
+    bad = {k: v for k, v in betas.items() if v >= 1.0}
+    if bad and not cfg.force:
+        raise ValueError(f"convergence check failed for {cfg.trainer.setting} with nominal scale "
+                         f"'{cfg.nominal_scale}': {', '.join(f'{k} = {v:.3f}' for k, v in bad.items())} >= 1 "
+                         f"(spec 06 §6); lower the Q cut-off, fix the nominal model or pass --force")
+    Ts = load_single_joint_config().Ts
     desired = desired_trajectory(Ts, cfg.samples)
     N_s = desired.shape[0]
-    names = ["joint1"]
-    folder = _prepare_folder(cfg)
-    plan = Plan(desired.copy(), np.zeros_like(desired), names, Ts, {"source": "desired trajectory"})
+    folder = _prepare_folder(cfg) if (write or runner == "graph") else cfg.folder
+    plan = Plan(desired.copy(), np.zeros_like(desired), ["joint1"], Ts, {"source": "desired trajectory"})
+    best = (math.inf, plan)
     results, t_campaign = [], time.monotonic()
-    with Graph(graph_nodes(cfg, N_s), folder / "logs", cfg.domain_id) as graph:
-        orch = Orchestrator(cfg.timeout_s, cfg.domain_id)
-        try:
-            st = orch.status
-            orch.spin_until(lambda: all(f"/{n}" in st for n in ("plant", "controller", "estimator", "recorder")),
-                            "all nodes to report on diagnostics", graph=graph)
-            for k in range(cfg.iterations):
-                t_it = time.monotonic()
-                resp = orch.call(orch.cli_reset, orch.Trigger.Request(), "plant/reset", graph)
-                t0 = json.loads(resp.message)["t_ns"]
-                orch.call(orch.cli_est_reset, orch.Trigger.Request(), "estimator/reset", graph)
-                bag = folder / f"iter_{k:03d}"
-                meta = {"schema_version": 1, "campaign": cfg.name, "iteration_k": k, "k_convention": "ch9_starts_at_0",
-                        "t0_ns": t0, "Ts": Ts, "N_s": N_s, "joint_names": names, "bag_path": str(bag.resolve()),
-                        "setting_id": "RefILC(L)", "trajectory_id": "spec06_8.2_default",
-                        "nominal_scale": cfg.nominal_scale, "feedforward": cfg.feedforward,
-                        "plant_seed": cfg.base_seed + k, "trainer": cfg.trainer.to_dict(),
-                        "plan_digest": plan.digest(), "plan_parent": plan.info.get("parent_bag", "")}
-                orch.pub_desired.publish(joint_trajectory_msg(desired, None, names, Ts, t0))
-                orch.pub_plan.publish(joint_trajectory_msg(plan.positions, plan.effort, names, Ts, t0))
-                orch.pub_meta.publish(orch.String(data=json.dumps(meta)))
-                orch.spin_until(lambda: st.get("/controller", {}).get("plan_t0_ns") == str(t0)
-                                and st["/controller"].get("plan_points") == str(N_s), "controller to arm plan", graph=graph)
-                orch.spin_until(lambda: st.get("/recorder", {}).get("state") == "recording"
-                                and st["/recorder"].get("iteration_k") == str(k), "recorder to open the bag", graph=graph)
-                orch.call(orch.cli_run, orch.SetBool.Request(data=True), "plant/run", graph)
-                orch.spin_until(lambda: st.get("/recorder", {}).get("state") == "closed"
-                                and st["/recorder"].get("iteration_k") == str(k), f"iteration {k} bag to close", graph=graph)
-                rec = read_iteration(bag, streams=tuple(set(EVAL_STREAMS) | {SIGNALS[cfg.trainer.learning_signal]}))
-                m = iteration_metrics(rec)
-                m["wall_s"] = time.monotonic() - t_it
-                try:
-                    nxt = train(read_iteration(bag, streams=(SIGNALS[cfg.trainer.learning_signal],)), cfg.trainer)
+    run = GraphRunner(cfg, folder, N_s, Ts) if runner == "graph" else TwinRunner(cfg)
+    streams = tuple(set(EVAL_STREAMS) | set(trainer_streams(cfg.trainer)))
+    try:
+        for k in range(cfg.iterations):
+            t_it = time.monotonic()
+            meta = {"schema_version": 1, "campaign": cfg.name, "iteration_k": k, "k_convention": "ch9_starts_at_0",
+                    "Ts": Ts, "N_s": N_s, "joint_names": ["joint1"], "robot": "single_joint",
+                    "setting_id": cfg.trainer.setting, "trajectory_id": "spec06_8.2_default",
+                    "nominal_scale": cfg.nominal_scale, "feedforward": cfg.feedforward,
+                    "disturbances": cfg.plant_overrides(), "plant_seed": cfg.base_seed + k,
+                    "trainer": cfg.trainer.to_dict(), "learner_state": plan.learner_state,
+                    "plan_digest": plan.digest(), "plan_parent": plan.info.get("parent_bag", "")}
+            rec = run.read(run.run_iteration(k, desired, plan, meta), streams)
+            m = iteration_metrics(rec)
+            try:
+                nxt = train(rec, cfg.trainer)
+                for key in ("gamma_r", "gamma_u", "e_p_max", "train_time_s"):
+                    if key in nxt.info:
+                        m[key] = nxt.info[key]
+                if runner == "graph":
                     nxt.save(folder / f"plan_{k + 1:03d}.npz")
-                    m["train_time_s"] = nxt.info["train_time_s"]
-                    plan = nxt
-                except BagError as e:
-                    print(f"trainer refused bag {bag}: {e}; keeping plan {plan.digest()}", flush=True)
-                    m["trainer_refused"] = str(e)
-                results.append(m)
-                if verbose:
-                    _progress(k, cfg.iterations, m, m["wall_s"])
-        finally:
-            orch.close()
-    summary = _summary(cfg, results, time.monotonic() - t_campaign, N_s * Ts, "graph")
-    from .report import write_report
-    write_report(folder, summary)
+                if nxt.info["e_rms"] < best[0]:
+                    best = (nxt.info["e_rms"], plan)
+                plan = nxt
+            except (BagError, UpdateRejected) as e:
+                print(f"iteration {k}: {e}; reusing the best plan ({best[1].digest()})", flush=True)
+                m["trainer_refused"] = str(e)
+                plan = best[1]
+            m["wall_s"] = time.monotonic() - t_it
+            results.append(m)
+            if verbose:
+                _progress(k, cfg.iterations, m, m["wall_s"])
+    finally:
+        run.close()
+    summary = _summary(cfg, results, time.monotonic() - t_campaign, N_s * Ts, run.name)
+    summary["beta_peaks"] = betas
+    if write:
+        from .report import write_report
+        write_report(folder, summary)
     return summary
+
+
+def run_graph_campaign(cfg: CampaignConfig, verbose: bool = True) -> dict:
+    return run_campaign(cfg, "graph", verbose)
 
 
 def run_twin_campaign(cfg: CampaignConfig, verbose: bool = True, write: bool = True) -> dict:
-    from flexjoint_control.baseline import PIDGains
-    from flexjoint_control.controller_node import parse_scale
-    from flexjoint_sim.params import load_single_joint_config
-
-    from .twin import Twin, TwinSetup
-    sim = load_single_joint_config()
-    Ts = sim.Ts
-    desired = desired_trajectory(Ts, cfg.samples)
-    twin = Twin(TwinSetup(sim, parse_scale(cfg.nominal_scale), PIDGains(), cfg.feedforward))
-    plan = Plan(desired.copy(), np.zeros_like(desired), ["joint1"], Ts)
-    results, t0 = [], time.monotonic()
-    for k in range(cfg.iterations):
-        t_it = time.monotonic()
-        rec = twin.run_iteration(k, cfg.base_seed + k, desired, plan.positions, plan.effort)
-        m = iteration_metrics(rec)
-        plan = train(rec, cfg.trainer)
-        m["wall_s"] = time.monotonic() - t_it
-        m["train_time_s"] = plan.info["train_time_s"]
-        results.append(m)
-        if verbose:
-            _progress(k, cfg.iterations, m, m["wall_s"])
-    summary = _summary(cfg, results, time.monotonic() - t0, desired.shape[0] * Ts, "twin")
-    if write:
-        from .report import write_report
-        folder = _prepare_folder(cfg)
-        write_report(folder, summary)
-    return summary
+    return run_campaign(cfg, "twin", verbose, write)
 
 
 def _summary(cfg, results, wall, sim_s, runner) -> dict:
@@ -294,15 +366,20 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=120.0)
     ap.add_argument("--overwrite", action="store_true")
     ap.add_argument("--twin", action="store_true", help="run the in-process twin instead of the ROS graph")
+    ap.add_argument("--setting", default=HYBRID, choices=list(SETTINGS))
+    ap.add_argument("--disturbances", action="store_true", help="spec 06 §8.1: motor sinusoid + one-sided load spring")
+    ap.add_argument("--no-reject", action="store_true", help="never reject an update (pure law, for comparisons)")
+    ap.add_argument("--force", action="store_true", help="run even if the convergence check (beta >= 1) fails")
     a = ap.parse_args(argv)
-    cfg = CampaignConfig(a.name, a.iterations, a.bags_dir, a.seed, a.nominal_scale, a.feedforward,
-                         TrainerConfig(learning_signal=a.signal, q=QFilterConfig(a.q_cutoff_hz)),
-                         a.domain_id, a.timeout, a.overwrite)
-    print(f"campaign '{cfg.name}': {cfg.iterations} iterations of RefILC(L) on the single-joint testbed "
+    tr = TrainerConfig(setting=a.setting, learning_signal=a.signal, q=QFilterConfig(a.q_cutoff_hz),
+                       reject_growth_factor=math.inf if a.no_reject else 2.0)
+    cfg = CampaignConfig(a.name, a.iterations, a.bags_dir, a.seed, a.nominal_scale, a.feedforward, tr,
+                         a.domain_id, a.timeout, a.overwrite, disturbances=a.disturbances, force=a.force)
+    print(f"campaign '{cfg.name}': {cfg.iterations} iterations of {tr.setting} on the single-joint testbed "
           f"({'twin' if a.twin else 'ROS graph, lockstep'}) -> {cfg.folder}", flush=True)
     try:
         s = run_twin_campaign(cfg) if a.twin else run_graph_campaign(cfg)
-    except (FileExistsError, FileNotFoundError, TimeoutError, RuntimeError) as e:
+    except (FileExistsError, FileNotFoundError, TimeoutError, RuntimeError, ValueError) as e:
         print(f"campaign failed: {e}", file=sys.stderr)
         return 1
     print(f"done: RMS load error {s['iterations'][0]['rms_truth']:.3e} -> {s['iterations'][-1]['rms_truth']:.3e} rad "

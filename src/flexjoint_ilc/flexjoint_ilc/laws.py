@@ -1,14 +1,17 @@
-"""ILC update laws (seed ch. 8, spec 06 §2-§3).
+"""ILC update laws of the seed's ch. 8 (spec 06 §2-§6), ROS-free.
 
-Zero-phase Q filter Q(z) = Q1(z^-1) Q1(z) applied offline with filtfilt (spec 06 §2.3), and the
-reference-update law (8.11) r_{q,k+1} = Q (r_{q,k} + L_r e_k).
+* Zero-phase Q filter Q(z) = Q1(z^-1) Q1(z), applied offline with filtfilt (spec 06 §2.3).
+* Stage 1, reference update (8.11): r_{q,k+1} = Q (r_{q,k} + gamma_r L_r e_k).
+* Stage 2, torque update (8.16): tau_{nl,k+1} = Q (tau_{nl,k} + gamma_u L_u e_{p,k}),
+  e_p = P_u_hat mu - q (model following), L_u = P_u_hat^-1 (8.18).
+* Hybrid gain schedule (8.25)-(8.27), ch. 8 example (spec 06 §5.3).
+* Convergence rates beta_r (8.13), beta_u (8.19) over frequency (Figure 8.5, spec 06 §6).
 
 Plan coordinates. The controller applies F1 to the load-side plan q_ld + rho, so a motor-side
-reference update r_q = F1 rho. With the seed's learning filter L_r* = P_lu^-1 P_mu = F1 (Eq. 8.12,
-RefILC(L)) and Q, F1 commuting (LTI), (8.11) becomes rho_{k+1} = Q (rho_k + gamma e_k): the
-trainer learns a load-side plan offset and never needs F1 itself. With the controller's exact
-feedforward this is the seed's law exactly; with the ch6 feedforward it is RefILC(L) with
-L_r = F1_ch6 (damping-free inverse, |L_r/L_r*| within 10 % below the anti-resonance).
+reference update is r_q = F1 rho. With L_r* = P_lu^-1 P_mu = F1 (Eq. 8.12, RefILC(L)) and Q, F1
+commuting (LTI), (8.11) is rho_{k+1} = Q (rho_k + gamma_r e_k): the trainer learns a load-side
+plan offset and the plan on the wire stays a load-side trajectory. RefILC(M) (L_r = 1 on the motor
+error) becomes rho_{k+1} = Q (rho_k + gamma_r F1^-1 e_m).
 """
 from __future__ import annotations
 
@@ -16,6 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal
+
+from flexjoint_control.baseline import NominalJoints, PIDGains, feedforward_filters
+from flexjoint_control.lti import apply_rational
 
 
 @dataclass(frozen=True)
@@ -46,3 +52,124 @@ def q_filter(x: np.ndarray, q: QFilterConfig, Ts: float) -> np.ndarray:
 def reference_update(rho: np.ndarray, e: np.ndarray, q: QFilterConfig, Ts: float, gamma: float = 1.0) -> np.ndarray:
     """Eq. (8.11) in plan coordinates: rho_{k+1} = Q(rho_k + gamma e_k), e_k = q_ld - q_l."""
     return q_filter(np.asarray(rho) + gamma * np.asarray(e), q, Ts)
+
+
+# -- nominal transfer functions (seed Eqs. 2.8-2.10, per joint) --------------------------------
+MODELS = ("Plu", "Pmu", "Plu_s2", "Pmu_s")
+
+
+def _par(nom: NominalJoints, i: int):
+    return tuple(float(np.asarray(getattr(nom, k))[i]) for k in ("N", "Jm", "Jl", "kj", "dj", "dm", "dl"))
+
+
+def delta(nom: NominalJoints, i: int) -> np.ndarray:
+    N, Jm, Jl, kj, dj, dm, dl = _par(nom, i)
+    Jd = Jm * (dj + dl) + Jl * (dj / N**2 + dm)                        # Eq. (2.9a)
+    Jk = Jm * kj + Jl * kj / N**2 + (dj + dl) * dm + dj * dl / N**2      # Eq. (2.9b)
+    return np.array([Jm * Jl, Jd, Jk, kj * (dm + dl / N**2), 0.0])
+
+
+def plant_tf(nom: NominalJoints, i: int, model: str):
+    """(num, den) of P_lu, P_mu (Eq. 2.8) or their acceleration / velocity versions (spec 06 §4)."""
+    N, Jm, Jl, kj, dj, dm, dl = _par(nom, i)
+    d = delta(nom, i)
+    if model == "Plu":
+        return np.array([dj / N, kj / N]), d
+    if model == "Pmu":
+        return np.array([Jl, dj + dl, kj]), d
+    if model == "Plu_s2":                       # s^2 P_lu, one s cancels the rigid-body pole
+        return np.array([dj / N, kj / N, 0.0]), d[:-1]
+    if model == "Pmu_s":                        # s P_mu = G_m, Eq. (2.10a)
+        return np.array([Jl, dj + dl, kj]), d[:-1]
+    raise ValueError(f"model must be one of {MODELS}")
+
+
+def simulate_tf(num, den, u: np.ndarray, Ts: float, y0: float = 0.0) -> np.ndarray:
+    """Causal ZOH simulation of a strictly proper model from rest (spec 06 §2.4, q_p = P_u mu)."""
+    bz, az, _ = signal.cont2discrete((num, den), Ts, method="zoh")
+    return signal.lfilter(np.ravel(bz), az, np.asarray(u, float)) + y0
+
+
+def inverse_tf(num, den):
+    return np.asarray(den, float), np.asarray(num, float)
+
+
+def apply_QL(num, den, x: np.ndarray, q: QFilterConfig, Ts: float) -> np.ndarray:
+    """(Q L) x with L = num/den possibly improper: Q first, then L (spec 06 §2.4 step 2)."""
+    return apply_rational(num, den, q_filter(x, q, Ts), Ts)
+
+
+# -- hybrid gain schedule ----------------------------------------------------------------------
+def ch8_gains(E_p: float, E_p1: float | None) -> tuple[float, float]:
+    """Spec 06 §5.3: gamma_u = min(4 E_p,k / E_p,1, 1), gamma_r = 1 - gamma_u / 2."""
+    if E_p1 is None or E_p1 <= 0.0:
+        g_u = 1.0                                       # the initial run defines E_p,1
+    else:
+        g_u = min(4.0 * E_p / E_p1, 1.0)
+    return g_u, 1.0 - 0.5 * g_u
+
+
+def ch9_gains(ep2: float, ep2_prev: float | None, g_u_prev: float | None, e_inf: float,
+              e0_inf: float | None, eps: float = 1e-12) -> tuple[float, float]:
+    """Eq. (9.12) per joint (spec 06 §5.4): gamma_u from the change of ||e_p||_2, gamma_r throttled
+    by gamma_u and by how far the max error already fell below the initial run's."""
+    if ep2_prev is None or g_u_prev is None:
+        g_u = 1.0                                        # gamma_u,0 = 1
+    else:
+        rho = 1.0 if ep2_prev < eps else ep2 / ep2_prev
+        g_u = max(0.2, min(6.0 * g_u_prev * abs(rho - 1.0), 1.0))      # (9.12a)
+    scale = 1.0 if not e0_inf else min(2.0 * e_inf / e0_inf, 1.0)
+    return g_u, (1.0 - 0.8 * g_u) * scale                               # (9.12b)
+
+
+def ep_norm(e_p: np.ndarray, kind: str = "l1_of_l2") -> float:
+    """E_p,k = sum_j ||e_p,k(j)||_2 (default) or sum_j ||e_p,k(j)||^2 ('energy'), spec 06 §5.3."""
+    e_p = np.atleast_2d(np.asarray(e_p, float).T).T
+    if kind == "l1_of_l2":
+        return float(np.sum(np.linalg.norm(e_p, axis=1)))
+    if kind == "energy":
+        return float(np.sum(e_p ** 2))
+    raise ValueError("ch8_norm must be l1_of_l2 or energy")
+
+
+# -- convergence check (Figure 8.5) ------------------------------------------------------------
+def _fr(num, den, s):
+    return np.polyval(num, s) / np.polyval(den, s)
+
+
+def beta_curves(true: NominalJoints, nominal: NominalJoints, gains: PIDGains, q: QFilterConfig, Ts: float,
+                w: np.ndarray | None = None, i: int = 0) -> dict:
+    """|beta_r(jw)| (8.13) and |beta_u(jw)| (8.19) for load-side (L) and motor-side (M) models.
+
+    Continuous-time plant and controller C(s) = (k_v + k_i/s)(s + k_p) (spec 06 §1.4), zero-phase
+    Q = |Q1|^2 evaluated on the discrete filter; w defaults to 0.1 rad/s .. Nyquist.
+    """
+    if w is None:
+        w = np.logspace(-1, np.log10(np.pi / Ts * 0.999), 800)
+    s = 1j * w
+    C = (gains.kv + gains.ki / s) * (s + gains.kp)
+    P = {m: _fr(*plant_tf(true, i, m), s) for m in ("Plu", "Pmu")}
+    Ph = {m: _fr(*plant_tf(nominal, i, m), s) for m in ("Plu", "Pmu")}
+    Sp, Sph = 1.0 / (1.0 + C * P["Pmu"]), 1.0 / (1.0 + C * Ph["Pmu"])
+    Q = q.magnitude(w, Ts)
+    out = {"w": w}
+    for side, m in (("L", "Plu"), ("M", "Pmu")):
+        out[f"beta_r_{side}"] = np.abs(Q * (1.0 - P[m] / Ph[m] * Sp / Sph))     # (8.13)
+        out[f"beta_u_{side}"] = np.abs(Q * (1.0 - P[m] / Ph[m]) * Sp)           # (8.19)
+    out["peaks"] = {k: float(np.max(v)) for k, v in out.items() if k.startswith("beta")}
+    out["peak_w"] = {k: float(w[np.argmax(v)]) for k, v in out.items() if k.startswith("beta")}
+    return out
+
+
+def motor_reference(nom: NominalJoints, q_ld: np.ndarray, Ts: float, mode: str = "exact") -> np.ndarray:
+    """q_md = F1 q_ld (Eq. 8.3a), as the controller computes it."""
+    out = np.empty_like(np.asarray(q_ld, float))
+    for i in range(out.shape[1]):
+        (b1, a1), _ = feedforward_filters(nom, i, mode)
+        out[:, i] = apply_rational(b1, a1, q_ld[:, i], Ts)
+    return out
+
+
+def f1_inverse(nom: NominalJoints, i: int, mode: str = "exact"):
+    (b1, a1), _ = feedforward_filters(nom, i, mode)
+    return a1, b1

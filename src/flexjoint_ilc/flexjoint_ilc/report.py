@@ -11,17 +11,22 @@ def write_report(folder: Path, summary: dict) -> None:
     its = summary["iterations"]
     _plot(folder / "rms.png", its, summary)
     cfg = summary["config"]
+    tr = cfg["trainer"]
+    betas = ", ".join(f"{k} = {v:.3g}" for k, v in summary.get("beta_peaks", {}).items()) or "n/a"
     lines = [f"# ILC campaign `{cfg['name']}` ({summary['runner']})", "",
-             f"RefILC(L) reference update (seed ch. 8, Eq. 8.11), Q1 = Butterworth order "
-             f"{cfg['trainer']['q']['order']} at {cfg['trainer']['q']['cutoff_hz']} Hz, learning signal "
-             f"`{cfg['trainer']['learning_signal']}`, nominal model scale `{cfg['nominal_scale'] or 'accurate'}`, "
-             f"feedforward `{cfg['feedforward']}`.", "",
-             "| k | RMS load error (truth) [rad] | max [rad] | RMS (load encoder) [rad] | KKF RMS error [rad] | wall [s] |",
-             "|---|---|---|---|---|---|"]
+             f"Setting **{tr['setting']}** (seed ch. 8), gain law `{tr['gain_law']}`, Q1 = Butterworth order "
+             f"{tr['q']['order']} at {tr['q']['cutoff_hz']} Hz, learning signal `{tr['learning_signal']}`, "
+             f"nominal model scale `{cfg['nominal_scale'] or 'accurate'}`, feedforward `{cfg['feedforward']}`, "
+             f"disturbances {'on (spec 06 §8.1)' if cfg.get('disturbances') else 'off'}. "
+             f"Convergence check (spec 06 §6) peaks: {betas}.", "",
+             "| k | RMS load error (truth) [rad] | max [rad] | RMS (load encoder) [rad] | KKF RMS error [rad] "
+             "| γ_r | γ_u | wall [s] |",
+             "|---|---|---|---|---|---|---|---|"]
+    nan = float("nan")
     for m in its:
-        lines.append(f"| {m['k']} | {m.get('rms_truth', float('nan')):.3e} | {m.get('max_truth', float('nan')):.3e} | "
-                     f"{m.get('rms_encoder', float('nan')):.3e} | {m.get('rms_estimator', float('nan')):.3e} | "
-                     f"{m.get('wall_s', float('nan')):.2f} |")
+        lines.append(f"| {m['k']} | {m.get('rms_truth', nan):.3e} | {m.get('max_truth', nan):.3e} | "
+                     f"{m.get('rms_encoder', nan):.3e} | {m.get('rms_estimator', nan):.3e} | "
+                     f"{m.get('gamma_r', nan):.2f} | {m.get('gamma_u', nan):.2f} | {m.get('wall_s', nan):.2f} |")
     lines += ["", f"Final / initial RMS: {summary['rms_ratio_last_first']:.4f}. "
               f"Load-encoder resolution 2π/144000 = {summary['load_encoder_resolution_rad']:.3e} rad.",
               f"Simulated {summary['simulated_s']:.1f} s in {summary['wall_s']:.1f} s wall "
@@ -43,7 +48,7 @@ def _plot(path: Path, its, summary) -> None:
     ax.axhline(summary["load_encoder_resolution_rad"], color="gray", lw=0.8, ls=":", label="load-encoder resolution")
     ax.set_xlabel("iteration k")
     ax.set_ylabel("rad")
-    ax.set_title(f"ILC campaign {summary['config']['name']} ({summary['runner']})")
+    ax.set_title(f"{summary['config']['trainer']['setting']}: campaign {summary['config']['name']} ({summary['runner']})")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     fig.tight_layout()

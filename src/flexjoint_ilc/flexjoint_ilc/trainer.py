@@ -1,45 +1,85 @@
 """ILC trainer: iteration bag k -> plan k+1 (seed ch. 8, spec 06 §5.7 and §12.4 "trainer algorithm").
 
-Learning is a pure function of the bag and the trainer configuration: it reads only what the
-bag holds (desired trajectory, applied plan, the learning signal named by the configuration) and
-never simulator ground truth. A bag that is missing, truncated or foreign raises BagError; the
-caller keeps its previous plan.
+Learning is a pure function of the bag and the trainer configuration: it reads only what the bag
+holds (desired trajectory, applied plan, commands, the learning signal the configuration names,
+the learner state the campaign put into the iteration metadata) and never simulator ground truth.
+A bag that is missing, truncated or foreign raises BagError; an update whose learning error grew
+by more than `reject_growth_factor` over the best iteration raises UpdateRejected. In both cases
+the caller keeps the best plan it has.
+
+Settings (spec 06 §8.3, §5.6): RefILC(L), TrqILC(L), TrqILC(M), RefILC(L)+TrqILC(L) (the seed's
+hybrid), RefILC(L)+TrqILC(M) (Miyazaki-type pairing), RefILC(M)+TrqILC(M), and NormOpt(L): a lifted
+norm-optimal ILC on the torque feedforward (not in the seed), for comparison.
 
 CLI (what `ros2 run flexjoint_ilc trainer` runs):
-    trainer BAG --out PLAN.npz [--q-cutoff-hz 30] [--signal load_encoder|estimate] [--gamma 1]
+    trainer BAG --out PLAN.npz [--setting 'RefILC(L)+TrqILC(L)'] [--q-cutoff-hz 30] [--signal load_encoder]
 """
 from __future__ import annotations
 
 import argparse
 import hashlib
 import json
+import math
 import sys
 import time
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
+from flexjoint_control.baseline import NominalJoints, PIDGains
+from flexjoint_control.nominal import nominal_for_robot, parse_scale
 from flexjoint_sim import interfaces as ifc
 
 from .bagio import BagError, IterationRecord, read_iteration
-from .laws import QFilterConfig, reference_update
+from .laws import (QFilterConfig, apply_QL, ch8_gains, ch9_gains, ep_norm, f1_inverse, inverse_tf, motor_reference,
+                   plant_tf, q_filter, simulate_tf)
 
 SIGNALS = {"load_encoder": ifc.LOAD_ENCODER, "estimate": ifc.LOAD_ESTIMATE}
+# setting -> (reference stage side, torque stage model)
+SETTINGS = {
+    "RefILC(L)": ("L", None),
+    "TrqILC(L)": (None, "Plu"),
+    "TrqILC(M)": (None, "Pmu"),
+    "RefILC(L)+TrqILC(L)": ("L", "Plu"),
+    "RefILC(L)+TrqILC(M)": ("L", "Pmu"),
+    "RefILC(M)+TrqILC(M)": ("M", "Pmu"),
+    "NormOpt(L)": (None, "normopt"),
+}
+HYBRID = "RefILC(L)+TrqILC(L)"
+
+
+class UpdateRejected(RuntimeError):
+    """The measured error grew too much: keep the best plan (DESIGN principle 7)."""
 
 
 @dataclass(frozen=True)
 class TrainerConfig:
-    scheme: str = "reference"          # RefILC(L), spec 06 §3 (the walking skeleton's law)
+    setting: str = HYBRID
     learning_signal: str = "load_encoder"
-    gamma: float = 1.0
+    gain_law: str = "auto"             # auto: fixed gains for one stage, ch9_eq912 for two (see docs/ilc.md)
+    gamma_r: float = 1.0               # fixed-gain values (single-stage settings)
+    gamma_u: float = 1.0
+    ch8_norm: str = "l1_of_l2"         # spec 06 §5.3 switch
     q: QFilterConfig = field(default_factory=QFilterConfig)
+    reject_growth_factor: float = 2.0  # reject if e_rms > factor * best e_rms so far (inf: never)
+    rho_limit: float = 0.05            # rad, bound on the learned load-side reference offset
+    tau_nl_limit: float = 2.0          # N·m, bound on the learned torque feedforward
+    normopt_weight: float = 1e-2       # NormOpt(L): change penalty relative to ||G||^2
+    gains: PIDGains = field(default_factory=PIDGains)   # the controller's C for NormOpt's lifted model
 
     def __post_init__(self):
-        if self.scheme != "reference":
-            raise ValueError(f"unknown ILC scheme {self.scheme!r} (available: reference)")
+        if self.setting not in SETTINGS:
+            raise ValueError(f"unknown ILC setting {self.setting!r}; choose from {list(SETTINGS)}")
         if self.learning_signal not in SIGNALS:
             raise ValueError(f"learning_signal must be one of {sorted(SIGNALS)}")
+        if self.gain_law not in ("auto", "fixed", "ch8_example", "ch9_eq912"):
+            raise ValueError("gain_law must be auto, fixed, ch8_example or ch9_eq912")
+
+    @property
+    def stages(self):
+        return SETTINGS[self.setting]
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -57,6 +97,10 @@ class Plan:
     def digest(self) -> str:
         return hashlib.sha256(self.positions.tobytes() + self.effort.tobytes()).hexdigest()[:16]
 
+    @property
+    def learner_state(self) -> dict:
+        return self.info.get("learner_state", {})
+
     def save(self, path) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -71,6 +115,10 @@ class Plan:
                        json.loads(str(z["info"])))
 
 
+def trainer_streams(cfg: TrainerConfig) -> tuple:
+    return (SIGNALS[cfg.learning_signal], ifc.COMMAND, ifc.JOINT_STATES)
+
+
 def learning_signal(rec: IterationRecord, cfg: TrainerConfig) -> np.ndarray:
     topic = SIGNALS[cfg.learning_signal]
     if topic not in rec.streams:
@@ -78,43 +126,166 @@ def learning_signal(rec: IterationRecord, cfg: TrainerConfig) -> np.ndarray:
     return rec.streams[topic]["position"]
 
 
+def record_nominal(rec: IterationRecord) -> NominalJoints:
+    """The controller's nominal model, as the metadata names it (same function as the node)."""
+    return nominal_for_robot(rec.meta.get("robot", "single_joint"), None,
+                             parse_scale(rec.meta.get("nominal_scale", ""))).nominal
+
+
+def _stream(rec, topic, field_):
+    try:
+        return rec.streams[topic][field_]
+    except KeyError:
+        raise BagError(f"{rec.path}: {topic}.{field_} is needed by the trainer but not in the bag") from None
+
+
+@lru_cache(maxsize=4)
+def _lifted_impulse(nom_key: tuple, gains: PIDGains, Ts: float, n: int) -> np.ndarray:
+    """Impulse response tau_nl -> q_l of the nominal discrete closed loop (ZOH plant + the
+    controller's Euler P-PI), i.e. the first column of the lifted G of NormOpt(L)."""
+    from scipy import signal
+
+    from flexjoint_control.baseline import BaselineController
+    nom = NominalJoints(*[np.array([v]) for v in nom_key])
+    N, Jm, Jl, kj, dj, dm, dl = nom_key
+    A = np.array([[0, 1, 0, 0], [-kj / (N**2 * Jm), -(dm + dj / N**2) / Jm, kj / (N * Jm), dj / (N * Jm)],
+                  [0, 0, 0, 1], [kj / (N * Jl), dj / (N * Jl), -kj / Jl, -(dj + dl) / Jl]])
+    B = np.array([[0.0], [1 / Jm], [0.0], [0.0]])
+    Ad, Bd, *_ = signal.cont2discrete((A, B, np.eye(4), np.zeros((4, 1))), Ts, method="zoh")
+    c = BaselineController(nom, gains, Ts, torque_limit=1e9)
+    c.load_plan(np.zeros((n, 1)))
+    c.reset()
+    x, th_prev, amp = np.zeros(4), 0.0, 1e-3
+    g = np.zeros(n)
+    for j in range(n):
+        g[j] = x[2]
+        dth = (x[0] - th_prev) / Ts if j else 0.0
+        th_prev = x[0]
+        u = c.step(j, np.array([x[0]]), np.array([dth])).u[0] + (amp if j == 0 else 0.0)
+        x = Ad @ x + Bd[:, 0] * u
+    return g / amp
+
+
+def _normopt_step(e: np.ndarray, g: np.ndarray, weight: float) -> np.ndarray:
+    """d = argmin ||e - G d||^2 + w ||d||^2 with G lower-triangular Toeplitz(g): (G'G + wI) d = G'e,
+    solved by conjugate gradients with FFT Toeplitz products (no 4001x4001 matrix is formed)."""
+    from scipy.linalg import matmul_toeplitz
+    from scipy.sparse.linalg import LinearOperator, cg
+    n = g.size
+    z = np.zeros(n)
+    Gx = lambda v: matmul_toeplitz((g, z), v)            # noqa: E731
+    GTx = lambda v: matmul_toeplitz((z, g), v)           # noqa: E731 (transpose: upper triangular)
+    z[0] = g[0]
+    w = weight * float(np.max(np.abs(np.fft.rfft(g, 2 * n)))) ** 2   # ||G||^2 <~ max |symbol|^2
+    op = LinearOperator((n, n), matvec=lambda v: GTx(Gx(v)) + w * v, dtype=float)
+    d, info = cg(op, GTx(e), rtol=1e-8, maxiter=500)
+    return d
+
+
 def train(rec: IterationRecord, cfg: TrainerConfig) -> Plan:
-    """One reference-update step, Eq. (8.11) in plan coordinates (see laws.py)."""
+    """One ILC update (spec 06 §5.7). Returns plan k+1; raises UpdateRejected or BagError."""
     t_start = time.perf_counter()
+    Ts = rec.Ts
+    ref_side, trq_model = cfg.stages
+    ls = dict(rec.meta.get("learner_state") or {})
     y = learning_signal(rec, cfg)
-    e = rec.desired - y                       # e_k = q_ld - q_l (spec 06 §3, RefILC(L))
-    rho = rec.plan - rec.desired              # applied plan offset rho_k
-    rho_next = reference_update(rho, e, cfg.q, rec.Ts, cfg.gamma)
-    positions = rec.desired + rho_next
+    e = rec.desired - y                                        # e_k = q_ld - q_l (RefILC(L))
+    e_rms = float(np.sqrt(np.mean(e ** 2)))
+    best = ls.get("best_e_rms")
+    if best is not None and math.isfinite(cfg.reject_growth_factor) and e_rms > cfg.reject_growth_factor * best:
+        raise UpdateRejected(f"learning error RMS {e_rms:.3e} rad grew more than {cfg.reject_growth_factor}x "
+                             f"over the best iteration ({best:.3e} rad); update rejected")
+    nom = record_nominal(rec)
+    n = nom.n
+    rho = rec.plan - rec.desired
+    tau = rec.plan_effort
     info = {"parent_bag": str(rec.path), "parent_k": rec.k, "bag_hash": rec.content_hash(),
-            "trainer": cfg.to_dict(), "e_rms": float(np.sqrt(np.mean(e ** 2))),
-            "e_max": float(np.max(np.abs(e))), "train_time_s": time.perf_counter() - t_start}
-    return Plan(positions, rec.plan_effort.copy(), list(rec.meta["joint_names"]), rec.Ts, info)
+            "trainer": cfg.to_dict(), "setting": cfg.setting, "e_rms": e_rms, "e_max": float(np.max(np.abs(e)))}
+
+    # model-following error of the torque stage (8.16): e_p = P_u_hat mu - q
+    e_p = None
+    if trq_model in ("Plu", "Pmu"):
+        mu = _stream(rec, ifc.COMMAND, "effort") - tau          # mu = tau_ln + tau_fb (u minus the learned part)
+        q_meas = y if trq_model == "Plu" else _stream(rec, ifc.JOINT_STATES, "position") * nom.N
+        e_p = np.column_stack([simulate_tf(*plant_tf(nom, i, trq_model), mu[:, i], Ts, q_meas[0, i]) - q_meas[:, i]
+                               for i in range(n)])
+        info["e_p_max"] = float(np.max(np.abs(e_p)))
+        info["E_p"] = ep_norm(e_p, cfg.ch8_norm)
+
+    # stage gains
+    law = cfg.gain_law
+    if law == "auto":
+        law = "ch9_eq912" if (ref_side and trq_model in ("Plu", "Pmu")) else "fixed"
+    if law in ("ch8_example", "ch9_eq912") and e_p is None:
+        raise ValueError(f"the {law} gain law needs a torque stage")
+    if law == "ch8_example":
+        g_u, g_r = ch8_gains(info["E_p"], ls.get("E_p1"))
+    elif law == "ch9_eq912":
+        ep2, e_inf = float(np.linalg.norm(e_p)), float(np.max(np.abs(e)))
+        g_u, g_r = ch9_gains(ep2, ls.get("ep2_prev"), ls.get("gamma_u_prev"), e_inf, ls.get("e0_inf"))
+        info.update(ep2=ep2, e_inf=e_inf)
+    else:
+        g_r = cfg.gamma_r if ref_side else 0.0
+        g_u = cfg.gamma_u if trq_model else 0.0
+    info.update(gamma_r=g_r, gamma_u=g_u)
+
+    # stage 1: reference update (8.27) in plan coordinates
+    if ref_side == "L":
+        rho_next = q_filter(rho + g_r * e, cfg.q, Ts)
+    elif ref_side == "M":
+        q_md = motor_reference(nom, rec.desired, Ts)
+        e_m = q_md - _stream(rec, ifc.JOINT_STATES, "position") * nom.N
+        corr = np.column_stack([apply_QL(*f1_inverse(nom, i), e_m[:, i], cfg.q, Ts) for i in range(n)])
+        rho_next = q_filter(rho, cfg.q, Ts) + g_r * corr
+    else:
+        rho_next = q_filter(rho, cfg.q, Ts)      # literal (9.11) with gamma_r = 0: Q applied to the held offset
+
+    # stage 2: torque update (8.26)
+    if trq_model in ("Plu", "Pmu"):
+        corr = np.column_stack([apply_QL(*inverse_tf(*plant_tf(nom, i, trq_model)), e_p[:, i], cfg.q, Ts)
+                                for i in range(n)])
+        tau_next = q_filter(tau, cfg.q, Ts) + g_u * corr
+    elif trq_model == "normopt":
+        key = tuple(float(np.asarray(getattr(nom, k))[0]) for k in ("N", "Jm", "Jl", "kj", "dj", "dm", "dl"))
+        g = _lifted_impulse(key, cfg.gains, Ts, rec.N_s)
+        d = np.column_stack([_normopt_step(e[:, i], g, cfg.normopt_weight) for i in range(n)])
+        tau_next = q_filter(tau + g_u * d, cfg.q, Ts)
+    else:
+        tau_next = q_filter(tau, cfg.q, Ts)
+    clipped = {"rho": int(np.sum(np.abs(rho_next) > cfg.rho_limit)), "tau_nl": int(np.sum(np.abs(tau_next) > cfg.tau_nl_limit))}
+    rho_next = np.clip(rho_next, -cfg.rho_limit, cfg.rho_limit)
+    tau_next = np.clip(tau_next, -cfg.tau_nl_limit, cfg.tau_nl_limit)
+    info["clipped_samples"] = clipped
+    info["learner_state"] = {"E_p1": ls.get("E_p1", info.get("E_p")), "best_e_rms": min(e_rms, best) if best else e_rms,
+                             "gamma_u_prev": g_u, "ep2_prev": info.get("ep2"),
+                             "e0_inf": ls.get("e0_inf", float(np.max(np.abs(e)))), "k": rec.k + 1}
+    info["train_time_s"] = time.perf_counter() - t_start
+    return Plan(rec.desired + rho_next, tau_next, list(rec.meta["joint_names"]), Ts, info)
 
 
 def train_from_bag(path, cfg: TrainerConfig | None = None) -> Plan:
     cfg = cfg or TrainerConfig()
-    rec = read_iteration(path, streams=(SIGNALS[cfg.learning_signal],))
-    return train(rec, cfg)
+    return train(read_iteration(path, streams=trainer_streams(cfg)), cfg)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="trainer", description="Compute ILC plan k+1 from iteration bag k.")
     ap.add_argument("bag", help="iteration bag folder (rosbag2, MCAP)")
     ap.add_argument("--out", required=True, help="output plan (.npz)")
+    ap.add_argument("--setting", default=HYBRID, choices=list(SETTINGS))
     ap.add_argument("--q-cutoff-hz", type=float, default=30.0)
     ap.add_argument("--q-order", type=int, default=2)
     ap.add_argument("--signal", default="load_encoder", choices=sorted(SIGNALS))
-    ap.add_argument("--gamma", type=float, default=1.0)
     a = ap.parse_args(argv)
-    cfg = TrainerConfig(learning_signal=a.signal, gamma=a.gamma, q=QFilterConfig(a.q_cutoff_hz, a.q_order))
+    cfg = TrainerConfig(setting=a.setting, learning_signal=a.signal, q=QFilterConfig(a.q_cutoff_hz, a.q_order))
     try:
         plan = train_from_bag(a.bag, cfg)
-    except BagError as e:
+    except (BagError, UpdateRejected) as e:
         print(f"trainer: refused: {e}", file=sys.stderr)
         return 2
     plan.save(a.out)
-    print(f"trainer: plan {plan.digest()} from {a.bag} (e_rms {plan.info['e_rms']:.3e} rad) -> {a.out}")
+    print(f"trainer: {cfg.setting} plan {plan.digest()} from {a.bag} (e_rms {plan.info['e_rms']:.3e} rad, "
+          f"gamma_r {plan.info['gamma_r']:.2f}, gamma_u {plan.info['gamma_u']:.2f}) -> {a.out}")
     return 0
 
 

@@ -26,6 +26,7 @@ class TwinSetup:
     nominal_scale: dict
     gains: PIDGains
     feedforward: str = "exact"
+    nominal_scale_text: str = ""
     kkf_beta: float = 1.0
     joint_names: tuple = ("joint1",)
 
@@ -42,7 +43,7 @@ class Twin:
         self.kkf = KKF(KKFConfig(N=cfg.plant.N, beta=setup.kkf_beta, use_gyro=True, Ts=cfg.Ts))
 
     def run_iteration(self, k: int, seed: int, desired: np.ndarray, plan: np.ndarray,
-                      plan_effort: np.ndarray | None = None, t0_ns: int = 0) -> IterationRecord:
+                      plan_effort: np.ndarray | None = None, t0_ns: int = 0, meta_extra: dict | None = None) -> IterationRecord:
         cfg = self.s.sim
         Ns = desired.shape[0]
         self.plant.reset(seed=seed)
@@ -71,6 +72,7 @@ class Twin:
         cols[ifc.COMMAND]["effort"] = u_log[:, None]
         cols[ifc.JOINT_STATES]["position"] = thm[:, None]
         meta = {"schema_version": SCHEMA_VERSION, "iteration_k": k, "t0_ns": t0_ns, "Ts": cfg.Ts, "N_s": Ns,
-                "joint_names": list(self.s.joint_names), "source": "twin"}
+                "joint_names": list(self.s.joint_names), "source": "twin", "robot": "single_joint",
+                "nominal_scale": self.s.nominal_scale_text, **(meta_extra or {})}
         eff = np.zeros_like(plan) if plan_effort is None else plan_effort
         return IterationRecord(Path(f"twin/iter_{k:03d}"), meta, {"complete": True}, desired, plan, eff, cols)

@@ -1,0 +1,118 @@
+"""The seed's ch. 8 experiments (spec 06 §8, §10, §12.2 SJ-A / SJ-B2) in one command.
+
+    experiments [--twin] [--iterations 10] [--out bags/experiments]
+
+Cases: accurate nominal model and the 15 % case (J_l x 1.15, k_j x 0.85, Q kept at 30 Hz), all
+disturbances on (Coulomb/LuGre friction, TE, d_fm = 0.2 sin(2π(t-3)), one-sided load spring).
+Settings: RefILC(L), RefILC(L)+TrqILC(M) (Miyazaki-type pairing), RefILC(L)+TrqILC(L) (hybrid),
+TrqILC(L) alone, and NormOpt(L) (lifted norm-optimal ILC, not in the seed). Every setting runs on
+the ROS graph (default) or the twin; writes experiments.md (RMS per iteration, final ordering
+checks of spec 06 §12.2) and experiments.png.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from .campaign import CampaignConfig, run_campaign
+from .laws import QFilterConfig
+from .trainer import HYBRID, TrainerConfig
+
+SETTINGS = ("RefILC(L)", "RefILC(L)+TrqILC(M)", HYBRID, "TrqILC(L)", "NormOpt(L)")
+CASES = {"accurate": "", "15%": "Jl=1.15,kj=0.85"}
+
+
+def run(out: Path, iterations: int = 10, runner: str = "graph", settings=SETTINGS, cases=CASES,
+        verbose: bool = True) -> dict:
+    results = {}
+    for case, scale in cases.items():
+        for setting in settings:
+            name = f"{case.replace('%', 'pct')}_{setting.replace('(', '').replace(')', '').replace('+', '_')}"
+            cfg = CampaignConfig(name=name, iterations=iterations, bags_dir=str(out), nominal_scale=scale,
+                                 disturbances=True, force=True, overwrite=True,
+                                 trainer=TrainerConfig(setting=setting, q=QFilterConfig(30.0),
+                                                       reject_growth_factor=math.inf))
+            if verbose:
+                print(f"== {case} / {setting}", flush=True)
+            s = run_campaign(cfg, runner, verbose=verbose, write=(runner == "graph"))
+            results[(case, setting)] = s
+    return results
+
+
+def ordering_checks(res: dict) -> list[tuple[str, bool, str]]:
+    """Spec 06 §12.2 SJ-A and SJ-B2 orderings, measured."""
+    def rms(case, setting):
+        return [m["rms_truth"] for m in res[(case, setting)]["iterations"]]
+    checks = []
+    if ("15%", HYBRID) in res:
+        h, r, m = rms("15%", HYBRID), rms("15%", "RefILC(L)"), rms("15%", "RefILC(L)+TrqILC(M)")
+        inc = sum(b > a * 1.10 for a, b in zip(h, h[1:]))
+        others = [rms("15%", s)[-1] for s in SETTINGS if s != HYBRID and ("15%", s) in res]
+        checks += [("15%: hybrid lowest at the last iteration", h[-1] < min(others), f"{h[-1]:.3e} vs {min(others):.3e}"),
+                   ("15%: hybrid increases (>10 %) at most once", inc <= 1, f"{inc} increases"),
+                   ("15%: RefILC(L) non-monotonic", any(b > a for a, b in zip(r, r[1:])), ""),
+                   ("15%: order hybrid < RefILC(L) < RefILC(L)+TrqILC(M) at the end", h[-1] < r[-1] < m[-1],
+                    f"{h[-1]:.2e} < {r[-1]:.2e} < {m[-1]:.2e}"),
+                   ("15%: motor-side pairing worse than the initial run", m[-1] > m[0], f"{m[-1]:.2e} vs {m[0]:.2e}")]
+    if ("accurate", HYBRID) in res:
+        h = rms("accurate", HYBRID)
+        res_lim = 3 * 2 * math.pi / 144000
+        checks.append(("accurate: hybrid within 3x the load-encoder resolution", h[-1] <= res_lim,
+                       f"{h[-1]:.3e} <= {res_lim:.3e}"))
+    return checks
+
+
+def write(out: Path, res: dict) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    out.mkdir(parents=True, exist_ok=True)
+    cases = sorted({c for c, _ in res})
+    fig, axes = plt.subplots(1, len(cases), figsize=(6 * len(cases), 4.2), squeeze=False)
+    lines = ["# Seed ch. 8 experiments (spec 06 §8, §12.2)", "",
+             "RMS load-side error (ground truth) per iteration, all disturbances on.", ""]
+    for ax, case in zip(axes[0], cases):
+        lines += [f"## {case}", "", "| setting | " + " | ".join(f"k={k}" for k in range(len(next(iter(res.values()))["iterations"]))) + " |",
+                  "|---|" + "---|" * len(next(iter(res.values()))["iterations"])]
+        for (c, setting), s in res.items():
+            if c != case:
+                continue
+            r = [m["rms_truth"] for m in s["iterations"]]
+            ax.semilogy(range(len(r)), r, "o-", label=setting)
+            lines.append(f"| {setting} | " + " | ".join(f"{v:.2e}" for v in r) + " |")
+        ax.axhline(2 * math.pi / 144000, color="gray", ls=":", lw=0.8, label="load-encoder resolution")
+        ax.set_title(f"{case} nominal model")
+        ax.set_xlabel("iteration k")
+        ax.set_ylabel("RMS load error [rad]")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+        lines.append("")
+    fig.tight_layout()
+    fig.savefig(out / "experiments.png", dpi=110)
+    plt.close(fig)
+    lines += ["## Ordering checks (spec 06 §12.2)", "", "| check | holds | measured |", "|---|---|---|"]
+    lines += [f"| {name} | {'yes' if ok else 'NO'} | {txt} |" for name, ok, txt in ordering_checks(res)]
+    lines += ["", "![experiments](experiments.png)", ""]
+    (out / "experiments.md").write_text("\n".join(lines))
+    (out / "experiments.json").write_text(json.dumps({f"{c}|{s}": v for (c, s), v in res.items()}, indent=1, default=str))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="experiments", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--twin", action="store_true", help="in-process twin instead of the ROS graph")
+    ap.add_argument("--iterations", type=int, default=10)
+    ap.add_argument("--out", default="bags/experiments")
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    res = run(out, a.iterations, "twin" if a.twin else "graph")
+    write(out, res)
+    for name, ok, txt in ordering_checks(res):
+        print(f"{'ok ' if ok else 'NO '} {name}  {txt}")
+    print(f"report: {out / 'experiments.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,95 @@
+"""Seed ch. 8 ILC schemes on the in-process twin (the graph reproduces the twin exactly, see
+test/graph/test_graph_campaign.py): convergence numbers of Figure 8.5 and the §12.2 orderings."""
+import math
+
+import numpy as np
+import pytest
+
+from flexjoint_control.baseline import PIDGains
+from flexjoint_control.nominal import nominal_for_robot
+from flexjoint_ilc.campaign import CampaignConfig, run_campaign
+from flexjoint_ilc.convergence import compute
+from flexjoint_ilc.laws import QFilterConfig, ch8_gains, ch9_gains, plant_tf, simulate_tf
+from flexjoint_ilc.trainer import HYBRID, TrainerConfig
+
+UNIFORM = ("Jm", "Jl", "kj", "dj", "dm")
+
+
+@pytest.mark.parametrize("factor, beta", [(1.15, 0.12), (0.85, 0.12), (1.5, 0.40), (0.5, 0.40)])
+def test_beta_uniform_scaling_matches_spec_cross_check(factor, beta):
+    b = compute(",".join(f"{k}={factor}" for k in UNIFORM))
+    for v in b["peaks"].values():
+        assert v == pytest.approx(beta, abs=0.01)
+
+
+def test_beta_sj_b2_case():
+    """Spec 06 §6 table: J_l x1.15, k_j x0.85 -> beta_r(L) ~1.15 at ~65 rad/s, beta_u(L) ~0.07,
+    motor side ~1.84 at ~58 rad/s, and beta_r == beta_u for the motor-side model."""
+    b = compute("Jl=1.15,kj=0.85")
+    p, w = b["peaks"], b["peak_w"]
+    assert p["beta_r_L"] == pytest.approx(1.15, abs=0.02) and w["beta_r_L"] == pytest.approx(65, rel=0.05)
+    assert p["beta_u_L"] == pytest.approx(0.07, abs=0.01)
+    assert p["beta_r_M"] == pytest.approx(1.84, abs=0.02) and w["beta_r_M"] == pytest.approx(58, rel=0.05)
+    assert np.allclose(b["beta_r_M"], b["beta_u_M"], rtol=1e-9)
+    assert max(compute("")["peaks"].values()) < 1e-9        # accurate model: beta* ~ 0
+
+
+def test_gain_schedules():
+    assert ch8_gains(1.0, None) == (1.0, 0.5)
+    assert ch8_gains(0.1, 1.0) == pytest.approx((0.4, 0.8))
+    assert ch9_gains(1.0, None, None, 1.0, None) == (1.0, pytest.approx(0.2))    # (9.12) at k = 0
+    g_u, g_r = ch9_gains(1.0, 1.0, 1.0, 0.1, 1.0)                                # stagnating, small error
+    assert g_u == 0.2 and g_r == pytest.approx((1 - 0.16) * 0.2)
+
+
+def test_nominal_models_consistent():
+    nom = nominal_for_robot().nominal
+    t = np.arange(0, 0.5, 1e-3)
+    u = np.where(t > 0.01, 0.05, 0.0)
+    q_l = simulate_tf(*plant_tf(nom, 0, "Plu"), u, 1e-3)
+    a_l = simulate_tf(*plant_tf(nom, 0, "Plu_s2"), u, 1e-3)
+    d2 = np.gradient(np.gradient(q_l, 1e-3), 1e-3)
+    assert np.max(np.abs(d2[20:-5] - a_l[20:-5])) < 0.02 * np.max(np.abs(a_l))
+
+
+def test_bad_configuration_refused_unless_forced(tmp_path):
+    cfg = CampaignConfig(name="bad", iterations=1, bags_dir=str(tmp_path), nominal_scale="Jl=1.15,kj=0.85",
+                         trainer=TrainerConfig(setting="RefILC(L)"))
+    with pytest.raises(ValueError, match=r"convergence check failed .*beta_r_L = 1\.15"):
+        run_campaign(cfg, "twin", verbose=False, write=False)
+
+
+@pytest.fixture(scope="module")
+def sj_b2():
+    res = {}
+    for setting in ("RefILC(L)", "RefILC(L)+TrqILC(M)", HYBRID):
+        cfg = CampaignConfig(name="b2", iterations=10, nominal_scale="Jl=1.15,kj=0.85", disturbances=True,
+                             force=True, trainer=TrainerConfig(setting=setting, reject_growth_factor=math.inf))
+        res[setting] = [m["rms_truth"] for m in run_campaign(cfg, "twin", verbose=False, write=False)["iterations"]]
+    return res
+
+
+def test_sj_b2_orderings(sj_b2):
+    """15 % model error (spec 06 §12.2 SJ-B2): hybrid lowest at the end with at most one increase,
+    RefILC(L) non-monotonic, the motor-side pairing ends worse than the hybrid."""
+    h, r, m = sj_b2[HYBRID], sj_b2["RefILC(L)"], sj_b2["RefILC(L)+TrqILC(M)"]
+    assert h[-1] < r[-1] and h[-1] < m[-1], (h[-1], r[-1], m[-1])
+    assert sum(b > a for a, b in zip(h, h[1:])) <= 1, h
+    assert any(b > a for a, b in zip(r, r[1:])), r
+    assert m[-1] > h[-1]
+
+
+def test_update_rejected_and_bounds(tmp_path):
+    from flexjoint_ilc.trainer import UpdateRejected, train
+    from flexjoint_ilc.twin import Twin, TwinSetup
+    from flexjoint_sim.params import load_single_joint_config
+    from flexjoint_ilc.campaign import desired_trajectory
+    sim = load_single_joint_config()
+    twin = Twin(TwinSetup(sim, {}, PIDGains()))
+    d = desired_trajectory(sim.Ts, 1500)
+    rec = twin.run_iteration(3, 3, d, d + 2e-3, None, 0, {"learner_state": {"best_e_rms": 1e-6}})
+    with pytest.raises(UpdateRejected, match="grew"):
+        train(rec, TrainerConfig(setting=HYBRID))
+    p = train(rec, TrainerConfig(setting=HYBRID, reject_growth_factor=math.inf, rho_limit=1e-4, tau_nl_limit=1e-3))
+    assert np.max(np.abs(p.positions - d)) <= 1e-4 + 1e-15 and np.max(np.abs(p.effort)) <= 1e-3 + 1e-15
+    assert p.info["clipped_samples"]["rho"] > 0
