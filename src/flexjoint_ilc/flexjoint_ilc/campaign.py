@@ -233,7 +233,9 @@ class GraphRunner:
         orch.spin_until(lambda: st.get("/controller", {}).get("plan_t0_ns") == str(t0)
                         and st["/controller"].get("plan_points") == str(N_s), "controller to arm plan", graph=g)
         orch.spin_until(lambda: st.get("/recorder", {}).get("state") == "recording"
-                        and st["/recorder"].get("iteration_k") == str(k), "recorder to open the bag", graph=g)
+                        and st["/recorder"].get("iteration_k") == str(k)
+                        and st["/recorder"].get("unmatched") == "", "recorder to open the bag and match every stream",
+                        graph=g)
         orch.call(orch.cli_run, orch.SetBool.Request(data=True), "plant/run", g)
         orch.spin_until(lambda: st.get("/recorder", {}).get("state") == "closed"
                         and st["/recorder"].get("iteration_k") == str(k), f"iteration {k} bag to close", graph=g)

@@ -48,9 +48,11 @@ class RecorderNode(Node):
         self.diag.set("ok", "idle", state="idle", iteration_k="", bag="", complete="")
         stream_topics = [t for t in ifc.SAMPLE_TOPICS] + [ifc.ESTIMATOR_BIAS]
         self._subscribed = set(stream_topics)
+        self.stream_subs = {}
         for topic in stream_topics:
             cls = MSG_CLASSES[ifc.TYPES[topic]]
-            self.create_subscription(cls, topic, lambda raw, t=topic: self.on_stream(t, raw), qos_stream(10000), raw=True)
+            self.stream_subs[topic] = self.create_subscription(cls, topic, lambda raw, t=topic: self.on_stream(t, raw),
+                                                               qos_stream(10000), raw=True)
         for topic in (ifc.PLAN, ifc.DESIRED):
             self.create_subscription(JointTrajectory, topic, lambda raw, t=topic: self.on_latched(t, raw), qos_latched(), raw=True)
         self.create_subscription(DiagnosticArray, ifc.DIAGNOSTICS, self.on_diag, qos_stream(200), raw=True)
@@ -81,15 +83,18 @@ class RecorderNode(Node):
         for topic, mtype in meta.get("extra_topics", {}).items():
             if topic not in self._subscribed:
                 cls = MSG_CLASSES.get(mtype) or _import_msg(mtype)
-                self.create_subscription(cls, topic, lambda raw, t=topic: self.on_stream(t, raw), qos_stream(10000), raw=True)
+                self.stream_subs[topic] = self.create_subscription(
+                    cls, topic, lambda raw, t=topic: self.on_stream(t, raw), qos_stream(10000), raw=True)
                 self._subscribed.add(topic)
         # the plan and desired trajectory are latched and may have arrived before the metadata
         for topic, (t, raw) in self.latched.items():
             if t == self.rec.t0:
                 self.rec.write_raw(topic, t, raw)
         self.last_progress = time.monotonic()
+        unmatched = ",".join(t for t in self.rec.counts
+                             if t not in self.stream_subs or self.stream_subs[t].get_publisher_count() == 0)
         self.diag.set("ok", f"recording iteration {meta['iteration_k']}", state="recording",
-                      iteration_k=meta["iteration_k"], bag=str(self.rec.path), complete="false")
+                      iteration_k=meta["iteration_k"], bag=str(self.rec.path), complete="false", unmatched=unmatched)
         self.diag.publish()
         self.get_logger().info(f"recording iteration {meta['iteration_k']} -> {self.rec.path}")
 
@@ -126,7 +131,16 @@ class RecorderNode(Node):
         self.diag.publish()
 
     def on_timer(self):
-        if self.rec is not None and not self.rec.closed and time.monotonic() - self.last_progress > self.stall_timeout:
+        if self.rec is None or self.rec.closed:
+            return
+        # streams of this iteration without a matched publisher yet: DDS discovery is per pair of
+        # nodes, so the campaign waits for this to be empty before it starts the plant
+        unmatched = ",".join(t for t in self.rec.counts
+                             if t not in self.stream_subs or self.stream_subs[t].get_publisher_count() == 0)
+        if unmatched != self.diag.values.get("unmatched"):
+            self.diag.set(self.diag.level, None, unmatched=unmatched)
+            self.diag.publish()
+        if time.monotonic() - self.last_progress > self.stall_timeout:
             self._close(f"no new samples for {self.stall_timeout:.1f} s")
 
     def on_shutdown(self):
