@@ -23,21 +23,29 @@ from flexjoint_ilc.trainer import TrainerConfig, train_from_bag
 def main() -> None:
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = CampaignConfig(name="bench", iterations=3, bags_dir=tmp, timeout_s=180)
-        print("lockstep graph: 3 iterations x 4 s ...", flush=True)
+        cfg = CampaignConfig(name="bench", iterations=3, bags_dir=tmp, timeout_s=180, disturbances=True)
+        print("lockstep graph: hybrid ILC, 3 iterations x 4 s ...", flush=True)
         g = run_graph_campaign(cfg, verbose=False)
-        twin = run_twin_campaign(CampaignConfig(name="bench_twin", iterations=3, bags_dir=tmp), verbose=False, write=False)
+        twin = run_twin_campaign(CampaignConfig(name="bench_twin", iterations=3, bags_dir=tmp, disturbances=True),
+                                 verbose=False, write=False)
         sim_s = 4.001
         g_ratio = [sim_s / m["wall_s"] for m in g["iterations"]]
         t_ratio = [sim_s / m["wall_s"] for m in twin["iterations"]]
         bag = Path(tmp) / "bench" / "iter_000"
-        cfg_t = TrainerConfig()
         times = []
         for _ in range(5):
             t0 = time.perf_counter()
-            train_from_bag(bag, cfg_t)
+            train_from_bag(bag, TrainerConfig())
             times.append(time.perf_counter() - t0)
         update_only = statistics.median(m["train_time_s"] for m in g["iterations"] if "train_time_s" in m)
+        from flexjoint_ilc.bagio import read_iteration
+        from flexjoint_ilc.trainer import train, trainer_streams
+        per_setting = {}
+        for setting in ("RefILC(L)", "RefILC(L)+TrqILC(L)", "RefILC(L)+TrqILC(M)", "NormOpt(L)"):
+            tc = TrainerConfig(setting=setting)
+            rec = read_iteration(bag, streams=trainer_streams(tc))
+            train(rec, tc)  # warm-up (NormOpt builds its lifted impulse response once per model)
+            per_setting[setting] = min(timeit.repeat(lambda: train(rec, tc), number=1, repeat=5))
     from flexjoint_sim.params import load_single_joint_config
     from flexjoint_sim.single_joint import SingleJointPlant
     plant = SingleJointPlant(load_single_joint_config(), seed=0)
@@ -50,6 +58,7 @@ def main() -> None:
         "twin_over_graph": statistics.median(t_ratio) / statistics.median(g_ratio),
         "trainer_bag_to_plan_s": statistics.median(times),
         "trainer_update_only_s": update_only,
+        "trainer_update_s_per_setting": per_setting,
         "plant_sense_step_us": step_us,
         "rms_graph": [m["rms_truth"] for m in g["iterations"]],
         "rms_twin": [m["rms_truth"] for m in twin["iterations"]],
@@ -60,7 +69,9 @@ def main() -> None:
     print(f"{'in-process twin speed (x real time)':44s} {out['twin_x_realtime']:.2f}")
     print(f"{'twin / graph speed ratio':44s} {out['twin_over_graph']:.1f}")
     print(f"{'trainer: bag k -> plan k+1 (s, 4001 samples)':44s} {out['trainer_bag_to_plan_s']:.3f}")
-    print(f"{'trainer: update law only (s)':44s} {out['trainer_update_only_s']:.4f}")
+    print(f"{'trainer: update law only, hybrid (s)':44s} {out['trainer_update_only_s']:.4f}")
+    for k, v in per_setting.items():
+        print(f"{'  update ' + k + ' (s)':44s} {v:.4f}")
     print(f"{'plant core sense+step (us)':44s} {out['plant_sense_step_us']:.1f}")
     Path(__file__).with_name("results_graph.json").write_text(json.dumps(out, indent=2))
 

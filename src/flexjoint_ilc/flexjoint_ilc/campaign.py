@@ -372,9 +372,10 @@ def main(argv=None) -> int:
     ap.add_argument("--disturbances", action="store_true", help="spec 06 §8.1: motor sinusoid + one-sided load spring")
     ap.add_argument("--no-reject", action="store_true", help="never reject an update (pure law, for comparisons)")
     ap.add_argument("--force", action="store_true", help="run even if the convergence check (beta >= 1) fails")
+    ap.add_argument("--gain-law", default="auto", choices=["auto", "fixed", "ch8_example", "ch9_eq912"])
     a = ap.parse_args(argv)
     tr = TrainerConfig(setting=a.setting, learning_signal=a.signal, q=QFilterConfig(a.q_cutoff_hz),
-                       reject_growth_factor=math.inf if a.no_reject else 2.0)
+                       reject_growth_factor=math.inf if a.no_reject else 2.0, gain_law=a.gain_law)
     cfg = CampaignConfig(a.name, a.iterations, a.bags_dir, a.seed, a.nominal_scale, a.feedforward, tr,
                          a.domain_id, a.timeout, a.overwrite, disturbances=a.disturbances, force=a.force)
     print(f"campaign '{cfg.name}': {cfg.iterations} iterations of {tr.setting} on the single-joint testbed "

@@ -276,8 +276,10 @@ def main(argv=None) -> int:
     ap.add_argument("--q-cutoff-hz", type=float, default=30.0)
     ap.add_argument("--q-order", type=int, default=2)
     ap.add_argument("--signal", default="load_encoder", choices=sorted(SIGNALS))
+    ap.add_argument("--gain-law", default="auto", choices=["auto", "fixed", "ch8_example", "ch9_eq912"])
     a = ap.parse_args(argv)
-    cfg = TrainerConfig(setting=a.setting, learning_signal=a.signal, q=QFilterConfig(a.q_cutoff_hz, a.q_order))
+    cfg = TrainerConfig(setting=a.setting, learning_signal=a.signal, q=QFilterConfig(a.q_cutoff_hz, a.q_order),
+                        gain_law=a.gain_law)
     try:
         plan = train_from_bag(a.bag, cfg)
     except (BagError, UpdateRejected) as e:
