@@ -143,6 +143,11 @@ def test_recorder_refuses_to_overwrite(tmp_path):
 
 
 def test_plan_save_load_round_trip(tmp_path):
-    p = Plan(np.random.default_rng(1).normal(size=(50, 1)), np.zeros((50, 1)), ["joint1"], Ts, {"a": 1})
+    p = Plan(np.random.default_rng(1).normal(size=(50, 1)), np.ones((50, 1)), ["joint1"], Ts, {"a": 1})
     q = Plan.load(p.save(tmp_path / "p.npz"))
     assert q.digest() == p.digest() and q.info == {"a": 1} and q.joint_names == ["joint1"]
+    with AnyReader([p.save_bag(tmp_path / "plan_bag")], default_typestore=TYPESTORE) as r:
+        (c, _, raw), = list(r.messages())
+        msg = r.deserialize(raw, c.msgtype)
+    assert c.topic == ifc.PLAN and len(msg.points) == 50 and msg.points[7].positions[0] == p.positions[7, 0]
+    assert msg.points[7].effort[0] == 1.0 and msg.points[7].time_from_start.nanosec == 7_000_000

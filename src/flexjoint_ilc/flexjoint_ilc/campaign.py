@@ -315,6 +315,7 @@ def run_campaign(cfg: CampaignConfig, runner: str = "graph", verbose: bool = Tru
                         m[key] = nxt.info[key]
                 if runner == "graph":
                     nxt.save(folder / f"plan_{k + 1:03d}.npz")
+                    nxt.save_bag(folder / f"plan_{k + 1:03d}")      # the same plan as a JointTrajectory bag
                 if nxt.info["e_rms"] < best[0]:
                     best = (nxt.info["e_rms"], plan)
                 plan = nxt

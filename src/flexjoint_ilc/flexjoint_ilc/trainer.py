@@ -108,6 +108,29 @@ class Plan:
                  joint_names=np.array(self.joint_names), info=json.dumps(self.info))
         return path
 
+    def save_bag(self, path, t0_ns: int = 0) -> Path:
+        """The plan as a one-message rosbag2/MCAP bag on `plan` (trajectory_msgs/JointTrajectory),
+        readable by `ros2 bag play` to feed a controller node directly."""
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        from .bagio import TYPESTORE, serialize
+        T = TYPESTORE.types
+        P, D = T["trajectory_msgs/msg/JointTrajectoryPoint"], T["builtin_interfaces/msg/Duration"]
+        Ts_ns = int(round(self.Ts * 1e9))
+        pts = [P(positions=self.positions[j].copy(), velocities=np.zeros(0), accelerations=np.zeros(0),
+                 effort=self.effort[j].copy(), time_from_start=D(sec=(j * Ts_ns) // 10**9, nanosec=(j * Ts_ns) % 10**9))
+               for j in range(self.positions.shape[0])]
+        hdr = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=t0_ns // 10**9, nanosec=t0_ns % 10**9),
+                                       frame_id="")
+        msg = T["trajectory_msgs/msg/JointTrajectory"](header=hdr, joint_names=list(self.joint_names), points=pts)
+        path = Path(path)
+        w = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        w.open()
+        c = w.add_connection(ifc.PLAN, ifc.TYPES[ifc.PLAN], typestore=TYPESTORE)
+        w.write(c, t0_ns, serialize(msg, ifc.TYPES[ifc.PLAN]))
+        w.close()
+        return path
+
     @classmethod
     def load(cls, path) -> "Plan":
         with np.load(path, allow_pickle=False) as z:
@@ -277,6 +300,7 @@ def main(argv=None) -> int:
     ap.add_argument("--q-order", type=int, default=2)
     ap.add_argument("--signal", default="load_encoder", choices=sorted(SIGNALS))
     ap.add_argument("--gain-law", default="auto", choices=["auto", "fixed", "ch8_example", "ch9_eq912"])
+    ap.add_argument("--bag-out", default="", help="also write the plan as a JointTrajectory rosbag2/MCAP folder")
     a = ap.parse_args(argv)
     cfg = TrainerConfig(setting=a.setting, learning_signal=a.signal, q=QFilterConfig(a.q_cutoff_hz, a.q_order),
                         gain_law=a.gain_law)
@@ -286,6 +310,8 @@ def main(argv=None) -> int:
         print(f"trainer: refused: {e}", file=sys.stderr)
         return 2
     plan.save(a.out)
+    if a.bag_out:
+        plan.save_bag(a.bag_out)
     print(f"trainer: {cfg.setting} plan {plan.digest()} from {a.bag} (e_rms {plan.info['e_rms']:.3e} rad, "
           f"gamma_r {plan.info['gamma_r']:.2f}, gamma_u {plan.info['gamma_u']:.2f}) -> {a.out}")
     return 0
