@@ -21,7 +21,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from flexjoint_sim import interfaces as ifc
-from flexjoint_sim.rosutil import Diagnostics, declare, qos_latched, qos_stream, run_node, wall_timer
+from flexjoint_sim.rosutil import qos_recorded, Diagnostics, declare, qos_latched, qos_stream, run_node, wall_timer
 
 from .bagio import BagError, IterationRecorder
 
@@ -52,7 +52,7 @@ class RecorderNode(Node):
         for topic in stream_topics:
             cls = MSG_CLASSES[ifc.TYPES[topic]]
             self.stream_subs[topic] = self.create_subscription(cls, topic, lambda raw, t=topic: self.on_stream(t, raw),
-                                                               qos_stream(10000), raw=True)
+                                                               qos_recorded(10000), raw=True)
         for topic in (ifc.PLAN, ifc.DESIRED):
             self.create_subscription(JointTrajectory, topic, lambda raw, t=topic: self.on_latched(t, raw), qos_latched(), raw=True)
         self.create_subscription(DiagnosticArray, ifc.DIAGNOSTICS, self.on_diag, qos_stream(200), raw=True)
@@ -84,7 +84,7 @@ class RecorderNode(Node):
             if topic not in self._subscribed:
                 cls = MSG_CLASSES.get(mtype) or _import_msg(mtype)
                 self.stream_subs[topic] = self.create_subscription(
-                    cls, topic, lambda raw, t=topic: self.on_stream(t, raw), qos_stream(10000), raw=True)
+                    cls, topic, lambda raw, t=topic: self.on_stream(t, raw), qos_recorded(10000), raw=True)
                 self._subscribed.add(topic)
         # the plan and desired trajectory are latched and may have arrived before the metadata
         for topic, (t, raw) in self.latched.items():

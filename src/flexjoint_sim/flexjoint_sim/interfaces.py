@@ -51,3 +51,22 @@ LATCHED_TOPICS = (PLAN, DESIRED, ITERATION_META)
 # what the trainer may read (never ground truth: DESIGN §5, spec 06 §12.1)
 TRAINER_TOPICS = (PLAN, DESIRED, ITERATION_META, LOAD_ENCODER, JOINT_STATES, COMMAND,
                   CONTROLLER_REFERENCE, LOAD_ESTIMATE)
+
+# appended by flexjoint_estimation (spec 02): per-sample estimator internals for studies / replay
+ESTIMATOR_DEBUG = "load_estimate/debug"        # JointState: name = field labels (b_a, b_v, variances, adapted R/Q diagonals), position = values; frame_id = filter running
+TYPES[ESTIMATOR_DEBUG] = "sensor_msgs/msg/JointState"
+
+# --- 6-DOF arm (robot:=fanuc_m16ib; spec 01 §6.4, §7.2). Every stamp is the acquisition time. ---
+EE_IMU = "ee/imu"                              # Imu: end-effector IMU (ADIS16400), gyro + specific force in IMU axes, 1 kHz
+VISION = "vision/tcp"                          # PointStamped: CompuGauge-like TCP position (world), 100 Hz, delivered 10 ms after its stamp
+GROUND_TRUTH_TCP = "ground_truth/tcp_pose"     # PoseStamped: simulator truth TCP pose (world; orientation = payload/TCP axes)
+TYPES[EE_IMU] = "sensor_msgs/msg/Imu"
+TYPES[VISION] = "geometry_msgs/msg/PointStamped"
+TYPES[GROUND_TRUTH_TCP] = "geometry_msgs/msg/PoseStamped"
+# 1 kHz streams of one 6-DOF iteration (iteration_meta "sample_topics"); VISION is recorded as it comes
+ARM_SAMPLE_TOPICS = (JOINT_STATES, EE_IMU, GROUND_TRUTH, GROUND_TRUTH_TCP, COMMAND, CONTROLLER_REFERENCE)
+ARM_EXTRA_TOPICS = {EE_IMU: TYPES[EE_IMU], VISION: TYPES[VISION], GROUND_TRUTH_TCP: TYPES[GROUND_TRUTH_TCP]}
+
+# appended by flexjoint_control (spec 05 Part A, seed ch. 6): friction compensation estimates
+FRICTION_ESTIMATE = "controller/friction_estimate"   # JointState: name = '<joint>/<field>' (F_hat, f_l_hat, k0..k2, z0, z1, r_l, state, w_l, p_m, gate, frozen), position = values; stamp = the sample
+TYPES[FRICTION_ESTIMATE] = "sensor_msgs/msg/JointState"

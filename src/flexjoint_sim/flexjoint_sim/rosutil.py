@@ -25,9 +25,21 @@ def ns_from_stamp(stamp) -> int:
 
 
 def qos_stream(depth: int = 5000) -> QoSProfile:
-    """Reliable, deep history: recording keeps every sample (spec 06 §12.3)."""
+    """Reliable, deep history, volatile: every stream subscriber that is not the recorder."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
+def qos_recorded(depth: int = 5000) -> QoSProfile:
+    """Publishers of recorded streams and the recorder's subscriptions: transient-local.
+
+    DDS discovery is per pair of endpoints and asymmetric, so a recorder that matched a writer a
+    moment late would miss the first samples of a run (measured: 4-120 commands under load); with
+    transient-local history the writer hands them over (spec 06 §12.3: recording keeps every
+    sample). Volatile readers of these writers see no history, so other listeners are unaffected.
+    """
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def qos_latched() -> QoSProfile:
@@ -51,7 +63,7 @@ class Diagnostics:
         self.node = node
         self.name = node.get_fully_qualified_name()
         self.hardware_id = hardware_id
-        self.pub = node.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS, 50)
+        self.pub = node.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS, qos_recorded(50))  # any reader QoS matches
         self.counts: dict[str, int] = {}
         self.values: dict[str, str] = {}
         self.level = "ok"
