@@ -22,6 +22,8 @@ setup(
     entry_points={
         'console_scripts': [
             'estimator_node = flexjoint_estimation.estimator_node:main',
+            'replay = flexjoint_estimation.replay:main',
+            'reproduce = flexjoint_estimation.reproduce:main',
         ],
     },
 )

@@ -207,6 +207,23 @@ class DKF:
         self.kf.reset(x0, self._M0)
         self.initialised = True
 
+    def reset_state(self, x_prior, M) -> None:
+        """Start from a given prior (state hand-over from another filter); Q, R restart."""
+        self.kf.reset(np.asarray(x_prior, float), M)
+        self.initialised = True
+
+    def coast(self, u_s: float) -> np.ndarray:
+        """Prediction-only step (a sample with missing/NaN measurements): x(k) := x^o(k),
+        predicted with the torque u_s(k). Returns x(k)."""
+        if not self.initialised:
+            raise ValueError("cannot coast an uninitialised DKF")
+        return self.kf.predict_only(finite_float("u_s", u_s))
+
+    def update(self, theta_m_s: float, u_s: float, gyro_s: Optional[float] = None,
+               acc_s: Optional[float] = None) -> np.ndarray:
+        """Like ``step`` but returns only x(k) (lean per-sample path for the node)."""
+        return self._update(theta_m_s, u_s, gyro_s, acc_s)
+
     def _update(self, theta_m_s, u_s, gyro_s, acc_s):
         th = finite_float("theta_m_s", theta_m_s)      # validate all before any change
         u = finite_float("u_s", u_s)

@@ -1,143 +1,157 @@
 """Estimator node: load-side angle/velocity from motor encoder + gyro + accelerometers (seed ch. 3).
 
-Thin ROS shell around flexjoint_estimation.kkf (spec 02 §4). Runs beside the control loop, not
-inside it: it listens to joint_states and the two load IMU units, pairs samples by stamp, and
-publishes load_estimate (JointState) and the bias estimates. Bad samples are skipped with a
-diagnostic; time going backwards or ~/reset re-initialises the filter.
+Thin ROS shell around ``flexjoint_estimation.pipeline.EstimatorCore`` (spec 02 §3-§5): it turns
+joint_states, load/imu_1, load/imu_2 (and effort_command for the DKF, optionally a separate gyro
+topic) into plain numbers, pushes them into the core, and publishes what comes out:
+
+  load_estimate        sensor_msgs/JointState  position = theta_l_hat, velocity = dtheta_l_hat
+  load_estimate/bias   sensor_msgs/Imu         angular_velocity.z = b_v_hat, linear_acceleration.x = b_a_hat
+  load_estimate/debug  sensor_msgs/JointState  name = pipeline.DEBUG_FIELDS, position = values
+                                               (biases, variances, adapted R/Q diagonals, coasted),
+                                               header.frame_id = the filter actually running
+  diagnostics          every bad input / fallback / re-initialisation, counted by kind
+
+All processing decisions (pairing, skipping, coasting, fallbacks, re-initialisation) are taken in
+the ROS-free core from header stamps only, so ``replay offline`` over a bag gives the same numbers.
 """
 from __future__ import annotations
 
-import heapq
 import math
+import time
 
-import numpy as np
-import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
 from flexjoint_sim import interfaces as ifc
-from flexjoint_sim.params import load_single_joint_config
-from flexjoint_sim.rosutil import Diagnostics, declare, ns_from_stamp, qos_stream, run_node, wall_timer
+from flexjoint_sim.rosutil import qos_recorded, Diagnostics, qos_stream, run_node, stamp_from_ns, wall_timer
 
-from .kkf import KKF, KKFConfig, combine_accelerometers
+from .pipeline import DEBUG_FIELDS, PARAM_DOC, EstimatorCore, EstimatorSettings
 
-FILTERS = ("kkf_ag", "kkf_a")
+
+def _ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 class EstimatorNode(Node):
     def __init__(self):
         super().__init__("estimator")
-        self.joint_names = list(declare(self, "joint_names", ["joint1"], "estimated joint"))
-        config_file = declare(self, "config_file", "", "model YAML for N and R_a (empty: packaged default)")
-        self.filter_name = declare(self, "filter", "kkf_ag", "kkf_ag (gyro + accelerometers) | kkf_a")
-        beta = declare(self, "beta", 1.0, "KKF pre-filter bandwidth factor, alpha = 2π·beta·f_b (spec 02 §4.2)")
-        self.max_pending = int(declare(self, "max_pending", 2000, "samples kept waiting for a stream that stopped before they are skipped"))
-        self.jump_ns = int(1e9 * declare(self, "time_jump_s", 0.5, "a stamp this far back means a restart: re-initialise"))
-        if self.filter_name not in FILTERS:
-            raise ValueError(f"filter must be one of {FILTERS}, got {self.filter_name!r}")
-        cfg = load_single_joint_config(config_file or None)
-        self.N = cfg.plant.N
-        self.R_a = cfg.sensors.R_a
-        self.use_gyro = self.filter_name == "kkf_ag"
-        self.kkf = KKF(KKFConfig(N=self.N, beta=beta, use_gyro=self.use_gyro, Ts=cfg.Ts))
-        self.initialised = False
-        self.last_ns = -1
-        self.pending: dict[int, dict] = {}
-        self.order: list[int] = []     # heap of pending stamps
-        self.last_seen: dict[str, int] = {}
+        vals = {}
+        for k, default in EstimatorSettings().to_mapping().items():
+            self.declare_parameter(k, default, ParameterDescriptor(description=PARAM_DOC.get(k, ""),
+                                                                   dynamic_typing=True))
+            vals[k] = self.get_parameter(k).value
+        self.settings = s = EstimatorSettings.from_mapping(vals)
+        self.core = EstimatorCore(s)
+        self.joint_names = list(s.joint_names)
+        self.debug_every = int(s.debug_every)
         q = qos_stream()
-        self.pub_est = self.create_publisher(JointState, ifc.LOAD_ESTIMATE, q)
-        self.pub_bias = self.create_publisher(Imu, ifc.ESTIMATOR_BIAS, q)
-        self.create_subscription(JointState, ifc.JOINT_STATES, lambda m: self.on_part("js", m), q)
-        self.create_subscription(Imu, ifc.LOAD_IMU_1, lambda m: self.on_part("imu1", m), q)
-        self.create_subscription(Imu, ifc.LOAD_IMU_2, lambda m: self.on_part("imu2", m), q)
+        qr = qos_recorded()   # recorded streams: a late recorder still gets the first samples
+        self.pub_est = self.create_publisher(JointState, ifc.LOAD_ESTIMATE, qr)
+        self.pub_bias = self.create_publisher(Imu, ifc.ESTIMATOR_BIAS, qr)
+        self.pub_dbg = self.create_publisher(JointState, ifc.ESTIMATOR_DEBUG, qr)
+        push = self._push
+        self.create_subscription(JointState, ifc.JOINT_STATES,
+                                 lambda m: push("js", m, (m.name, m.position, m.velocity)), q)
+        if s.filter != "torsion":
+            self.create_subscription(Imu, ifc.LOAD_IMU_1, lambda m: push(
+                "imu1", m, (m.angular_velocity.z, m.angular_velocity_covariance[0] != -1.0,
+                            m.linear_acceleration.x)), q)
+            self.create_subscription(Imu, ifc.LOAD_IMU_2,
+                                     lambda m: push("imu2", m, m.linear_acceleration.x), q)
+            if s.gyro_topic:
+                self.create_subscription(Imu, s.gyro_topic,
+                                         lambda m: push("gyro", m, m.angular_velocity.z), q)
+        if s.filter.startswith("dkf"):
+            self.create_subscription(JointState, ifc.COMMAND,
+                                     lambda m: push("cmd", m, (m.name, m.effort)), q)
         self.create_service(Trigger, ifc.ESTIMATOR_RESET, self.on_reset)
+        # messages built once, refilled per sample
+        self.m_est = JointState(name=self.joint_names)
+        self.m_bias = Imu()
+        self.m_bias.orientation_covariance[0] = -1.0
+        self.m_dbg = JointState(name=list(DEBUG_FIELDS))
         self.diag = Diagnostics(self)
-        self.diag.set("ok", "waiting for samples", filter=self.filter_name, samples=0)
+        self._last_report: dict[str, float] = {}
+        self._last_problem = -1e9
         self.samples = 0
+        self.diag.set("ok", "waiting for samples", filter=s.filter, mode=s.filter, samples=0,
+                      joint=self.joint_names[0])
         wall_timer(self, 1.0, self.diag.publish)
-        self.get_logger().info(f"estimator ready: {self.filter_name}, N={self.N}, R_a={self.R_a} m")
+        m = self.core.model
+        self.get_logger().info(
+            f"estimator ready: filter={s.filter}, N={m.N:g}, R_a={m.R_a:g} m, Ts={m.Ts:g} s, "
+            f"adapt_R={s.adapt_R}, adapt_Q={s.adapt_Q}, nominal_scale='{s.nominal_scale}', "
+            f"gyro from {s.gyro_topic or ifc.LOAD_IMU_1}")
 
+    # ------------------------------------------------------------------ services
     def on_reset(self, req, resp):
-        self.initialised = False
-        self.pending.clear()
-        self.order.clear()
-        self.last_seen.clear()
-        self.last_ns = -1
+        self.core.reset_all()
         resp.success, resp.message = True, "estimator reset; re-initialises on the next sample"
-        self.diag.set("ok", "reset")
+        self.diag.set("ok", "reset", mode=self.settings.filter)
+        self.diag.publish()
         return resp
 
-    def on_part(self, kind: str, msg):
-        t = ns_from_stamp(msg.header.stamp)
-        if t <= self.last_ns:
-            if t < self.last_ns - self.jump_ns:
-                self.diag.problem("time_backwards", f"{kind} stamp {t * 1e-9:.6f} s is before the last processed "
-                                                    f"{self.last_ns * 1e-9:.6f} s: re-initialising the filter")
-                self.initialised = False
-                self.pending.clear()
-                self.order.clear()
-                self.last_seen.clear()
-                self.last_ns = -1
-            else:
-                self.diag.problem("late_sample", f"{kind} for t={t * 1e-9:.6f} s arrived after that sample was processed")
-                return
-        if t not in self.pending:
-            self.pending[t] = {}
-            heapq.heappush(self.order, t)
-        self.pending[t][kind] = msg
-        self.last_seen[kind] = max(self.last_seen.get(kind, -1), t)
-        # process strictly in stamp order. Each topic arrives in order (reliable DDS), so a part is
-        # lost once its stream has delivered a later stamp; a stream that stopped altogether is
-        # given up after max_pending samples.
-        while self.order:
-            oldest = self.order[0]
-            parts = self.pending[oldest]
-            lost = all(self.last_seen.get(k, -1) > oldest for k in ("js", "imu1", "imu2") if k not in parts)
-            if len(parts) == 3:
-                heapq.heappop(self.order)
-                self.process(oldest, self.pending.pop(oldest))
-            elif lost or len(self.order) > self.max_pending:
-                heapq.heappop(self.order)
-                missing = {"js", "imu1", "imu2"} - set(self.pending.pop(oldest))
-                self.diag.problem("missing_sample", f"no {sorted(missing)} for t={oldest * 1e-9:.6f} s; sample skipped")
-                self.last_ns = max(self.last_ns, oldest)
-            else:
-                break
+    # ------------------------------------------------------------------ data path
+    def _push(self, key: str, msg, data) -> None:
+        core = self.core
+        out = core.push(key, _ns(msg.header.stamp), data)
+        if core.events:
+            self._report_events()
+        for e in out:
+            self._publish(e)
 
-    def process(self, t: int, parts: dict):
-        js, imu1, imu2 = parts["js"], parts["imu1"], parts["imu2"]
-        if list(js.name) != self.joint_names or len(js.position) != 1:
-            self.diag.problem("bad_state", f"joint_states {list(js.name)} do not match {self.joint_names}")
-            return
-        th_m = float(js.position[0]) * self.N
-        acc = combine_accelerometers(imu1.linear_acceleration.x, imu2.linear_acceleration.x, self.R_a)  # Eq. (2.37)
-        gyro = float(imu1.angular_velocity.z) if self.use_gyro else None
-        if not all(math.isfinite(v) for v in (th_m, acc) + ((gyro,) if gyro is not None else ())):
-            self.diag.problem("nonfinite_sample", f"non-finite sensor value at t={t * 1e-9:.6f} s; sample skipped")
-            return
-        if not self.initialised:
-            self.kkf.reset(th_m)
-            self.initialised = True
-        try:
-            est = self.kkf.step(th_m, acc, gyro)
-        except ValueError as e:
-            self.diag.problem("filter_rejected", f"filter rejected sample at t={t * 1e-9:.6f} s: {e}")
-            return
-        self.last_ns = t
-        self.samples += 1
-        out = JointState(name=self.joint_names, position=[float(est.theta_l)], velocity=[float(est.dtheta_l)])
-        out.header = js.header
-        self.pub_est.publish(out)
-        b = Imu()
-        b.header = js.header
-        b.orientation_covariance[0] = -1.0
-        b.angular_velocity.z = float(est.b_v) if est.b_v is not None and np.isfinite(est.b_v) else 0.0
-        b.linear_acceleration.x = float(est.b_a)
+    def _publish(self, e) -> None:
+        st = stamp_from_ns(e.t_ns)
+        m = self.m_est
+        m.header.stamp = st
+        m.position = [e.theta_l]
+        m.velocity = [e.dtheta_l]
+        self.pub_est.publish(m)
+        b = self.m_bias
+        b.header.stamp = st
+        b.angular_velocity.z = e.b_v if math.isfinite(e.b_v) else 0.0
+        b.linear_acceleration.x = e.b_a if math.isfinite(e.b_a) else 0.0
         self.pub_bias.publish(b)
-        if self.samples % 1000 == 0:
-            self.diag.set("ok", "estimating", samples=self.samples, b_a=f"{est.b_a:.4g}", b_v=f"{b.angular_velocity.z:.4g}")
+        self.samples += 1
+        n = self.samples
+        if self.debug_every and n % self.debug_every == 0:
+            d = self.m_dbg
+            d.header.stamp = st
+            d.header.frame_id = e.mode
+            d.position = e.debug_values()
+            self.pub_dbg.publish(d)
+        if n % 1000 == 0:
+            vals = dict(samples=n, mode=e.mode, b_a=f"{e.b_a:.5g}", b_v=f"{e.b_v:.5g}",
+                        R_diag=" ".join(f"{r:.4g}" for r in e.R_diag),
+                        Q_diag=" ".join(f"{q:.4g}" for q in e.Q_diag),
+                        var_theta_l=f"{e.var_theta_l:.3g}")
+            if e.mode != self.settings.filter:
+                self.diag.set("error", f"running fallback {e.mode} instead of {self.settings.filter} "
+                                       "(a sensor stream is missing)", **vals)
+            elif time.monotonic() - self._last_problem > 2.0:
+                self.diag.set("ok", "estimating", **vals)
+            else:
+                self.diag.set(self.diag.level, None, **vals)
+
+    def _report_events(self) -> None:
+        """Each kind is published at once the first time, then at most every 0.5 s (counts
+        always exact), so a flood of bad samples does not flood DDS or the log."""
+        d = self.diag
+        now = time.monotonic()
+        for kind, level, text in self.core.events:
+            self._last_problem = now
+            if now - self._last_report.get(kind, -1e9) >= 0.5:
+                self._last_report[kind] = now
+                if level == "ok":
+                    d.set("ok", text)
+                else:
+                    d.problem(kind, text, level)
+                    continue
+            d.counts[kind] = d.counts.get(kind, 0) + 1
+            d.level, d.message = ("warn" if level == "ok" else level), text
+        self.core.events.clear()
 
 
 def main(args=None):

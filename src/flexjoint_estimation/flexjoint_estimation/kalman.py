@@ -263,6 +263,30 @@ class DiscreteKalmanFilter:
         self._R = as_covariance(R, self.m, "R")
         self.frozen = False
 
+    def predict_only(self, u) -> np.ndarray:
+        """Coast over a sample without a usable measurement: x(k) := x^o(k), Z(k) := M(k),
+        then the prediction of Eqs. (3.10b)/(3.11b) with u(k). Returns x(k) (= the prior).
+
+        Used by the estimator pipeline when a sensor part of one sample is missing or NaN, so
+        that the filter's time base stays aligned with the stamps (no correction, no adaptation).
+        """
+        uf = float(u) if self.nu == 1 else None
+        if uf is not None and not math.isfinite(uf):
+            raise ValueError(f"non-finite input u={u!r} for a prediction-only step")
+        x = self._xo
+        bu_u = self._bu * uf if uf is not None else np.dot(self.Bdu, np.asarray(u, float).reshape(self.nu))
+        M = self._M
+        M_next = np.dot(np.dot(self.Ad, M), self._AdT)
+        M_next += self._BQBt
+        self._Z_prev = self._Z if self.k > 0 else None
+        self._x, self._Z = x, M
+        self._xo = np.dot(self.Ad, x) + bu_u
+        self._M = M_next
+        self._innov = np.zeros(self.m)
+        self.frozen = False
+        self.k += 1
+        return x
+
     # ------------------------------------------------------------------- step
     def step(self, y, u) -> np.ndarray:
         """Process sample k: correction with y(k), prediction with u(k). Returns x(k).

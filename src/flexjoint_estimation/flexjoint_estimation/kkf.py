@@ -224,6 +224,32 @@ class KKF:
         self.kf.reset(x0, self._M0)
         self.initialised = True
 
+    def reset_state(self, x_prior, M, theta_mf: float, theta_m_prev: float) -> None:
+        """Start from a given prior (state hand-over from another filter, e.g. KKF-AG -> KKF-A
+        when the gyro stream is lost): x^o, M(1) and the pre-filter state theta_mf_s(k-1),
+        theta_m_s(k-1) (motor-side rad). Q and R restart from their initial values."""
+        self.kf.reset(np.asarray(x_prior, float), M)
+        self._mf_prev = finite_float("theta_mf", theta_mf)
+        self._m_prev = finite_float("theta_m_prev", theta_m_prev)
+        self.initialised = True
+
+    def coast(self, theta_m_s: Optional[float], acc_s: float) -> np.ndarray:
+        """Prediction-only step for a sample whose gyro (or other correction data) is missing:
+        the pre-filter advances with theta_m_s (held at the previous reading when None/NaN),
+        the filter predicts with acc_s held over the sample. Returns x(k) (= the prior)."""
+        if not self.initialised:
+            raise ValueError("cannot coast an uninitialised KKF")
+        th = self._m_prev if theta_m_s is None or not math.isfinite(theta_m_s) else float(theta_m_s)
+        x = self.kf.predict_only(acc_s)
+        self._mf_prev = self.pf_a * self._mf_prev + self.pf_b0 * th + self.pf_b1 * self._m_prev
+        self._m_prev = th
+        return x
+
+    def update(self, theta_m_s: float, acc_s: float, gyro_s: Optional[float] = None) -> np.ndarray:
+        """Like ``step`` but returns only the a-posteriori state vector x(k) (lean per-sample
+        path for the estimator node; read R, Q, Z from ``kf``)."""
+        return self._update(theta_m_s, acc_s, gyro_s)
+
     # ------------------------------------------------------------------ step
     def _update(self, theta_m_s, acc_s, gyro_s):
         th = finite_float("theta_m_s", theta_m_s)      # validate all before any change

@@ -1,0 +1,190 @@
+"""make bench: estimator speed figures (spec 02 / issue 4), measured side by side in one run.
+
+  * per-step cost (us) of each core filter (KKF-AG/A, DKF-AG/A; fixed covariances, with R
+    adaptation, and with the steady-state gain freeze) and of the node's whole per-sample path
+    (pipeline.EstimatorCore: assembly + checks + filter);
+  * offline replay speed as a ratio to real time on a 20 s bag (read + estimate, and including
+    writing the output bag + CSV);
+  * speed ratio against filterpy.kalman.KalmanFilter on the same discrete model and data.
+Writes bench/results_estimation.json; docs/estimation.md quotes these numbers.
+"""
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from flexjoint_estimation.bagreplay import replay_offline
+from flexjoint_estimation.pipeline import EstimatorCore, EstimatorSettings, build_filter, model_from_settings
+from flexjoint_estimation.reproduce import scenario_settings, simulate_chirp
+
+SECONDS = 20.0
+
+
+def best(fn, repeat=3):
+    out = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return min(out)
+
+
+def write_bag(path, d):
+    """Estimator inputs of a simulated record as a rosbag2/MCAP bag (what the recorder writes)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    T = ts.types
+    JS, Imu, H, Tm = (T["sensor_msgs/msg/JointState"], T["sensor_msgs/msg/Imu"], T["std_msgs/msg/Header"],
+                      T["builtin_interfaces/msg/Time"])
+    Q, V = T["geometry_msgs/msg/Quaternion"], T["geometry_msgs/msg/Vector3"]
+    z9 = np.zeros(9)
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        c = {n: w.add_connection(n, t, typestore=ts) for n, t in
+             [("joint_states", "sensor_msgs/msg/JointState"), ("load/imu_1", "sensor_msgs/msg/Imu"),
+              ("load/imu_2", "sensor_msgs/msg/Imu"), ("effort_command", "sensor_msgs/msg/JointState"),
+              ("load/joint_states", "sensor_msgs/msg/JointState")]}
+        for k in range(len(d["t"])):
+            t = k * 1_000_000
+            h = H(stamp=Tm(sec=t // 10**9, nanosec=t % 10**9), frame_id="")
+            imu = lambda g, a: Imu(header=h, orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0),  # noqa: E731
+                                   orientation_covariance=z9, angular_velocity=V(x=0.0, y=0.0, z=g),
+                                   angular_velocity_covariance=z9, linear_acceleration=V(x=a, y=0.0, z=0.0),
+                                   linear_acceleration_covariance=z9)
+            for n, m in (("joint_states", JS(header=h, name=["joint1"], position=np.array([d["th_m_enc"][k] / 80]),
+                                             velocity=np.array([0.0]), effort=np.array([0.0]))),
+                         ("load/imu_1", imu(d["gyro"][k], d["a1"][k])), ("load/imu_2", imu(0.0, d["a2"][k])),
+                         ("effort_command", JS(header=h, name=["joint1"], position=np.zeros(0), velocity=np.zeros(0),
+                                               effort=np.array([d["u"][k]]))),
+                         ("load/joint_states", JS(header=h, name=["joint1"], position=np.array([d["th_l_enc"][k]]),
+                                                  velocity=np.zeros(0), effort=np.zeros(0)))):
+                w.write(c[n], t, ts.serialize_cdr(m, m.__msgtype__))
+
+
+def filterpy_run(f, Y, U):
+    from filterpy.kalman import KalmanFilter
+    kf = KalmanFilter(dim_x=f.Ad.shape[0], dim_z=f.Cd.shape[0], dim_u=1)
+    kf.F, kf.B, kf.H = f.Ad, f.Bdu, f.Cd
+    kf.Q = f.Bdw @ f.kf.Q @ f.Bdw.T
+    kf.R = f.kf.R.copy()
+    kf.x = f.kf.x_prior.copy()
+    kf.P = f.kf.M.copy()
+    for k in range(len(U)):
+        kf.update(Y[k])
+        kf.predict(u=np.array([U[k]]))
+    return kf
+
+
+def main() -> None:
+    n = int(SECONDS * 1000)
+    d = simulate_chirp("NL", seed=0, duration_s=SECONDS)
+    acc = (d["a1"] + d["a2"]) / (2 * d["R_a"])
+    th, gy, u = d["th_m_enc"], d["gyro"], d["u"]
+    out = {"record_s": SECONDS, "filters_us_per_step": {}}
+    rows = []
+    for label, kind, extra in [("KKF-AG", "kkf_ag", {}), ("KKF-A", "kkf_a", {}), ("DKF-AG", "dkf_ag", {}),
+                               ("DKF-A", "dkf_a", {}),
+                               ("KKF-AG + R adaptation", "kkf_ag", dict(adapt_R=True)),
+                               ("DKF-AG + R adaptation", "dkf_ag", dict(adapt_R=True)),
+                               ("KKF-AG steady-state gain", "kkf_ag", dict(steady_state_tol=1e-8)),
+                               ("DKF-AG steady-state gain", "dkf_ag", dict(steady_state_tol=1e-8))]:
+        s = EstimatorSettings(filter=kind, **extra)
+        model = model_from_settings(s)
+
+        def run():
+            f = build_filter(kind, s, model)
+            if kind.startswith("kkf"):
+                f.run(th, acc, gy if f.use_gyro else None)
+            else:
+                f.run(th, u, gy if f.use_gyro else None, acc)
+        us = best(run) / n * 1e6
+        out["filters_us_per_step"][label] = us
+        rows.append((label, us))
+    # the node's whole per-sample path (assembly + validation + filter), no ROS
+    items = []
+    for k in range(n):
+        t = k * 1_000_000
+        items += [("js", t, (("joint1",), [th[k] / 80], [0.0])), ("imu1", t, (gy[k], True, d["a1"][k])),
+                  ("imu2", t, d["a2"][k]), ("cmd", t, (("joint1",), [u[k]]))]
+    for kind in ("kkf_ag", "dkf_ag"):
+        s = EstimatorSettings(filter=kind, config_overrides='{sensors: {R_a: 0.25}}')
+        model = model_from_settings(s)
+
+        def run_core():
+            c = EstimatorCore(s, model)
+            for key, t, v in items:
+                c.push(key, t, v)
+        us = best(run_core) / n * 1e6
+        out["filters_us_per_step"][f"node path {kind} (EstimatorCore)"] = us
+        rows.append((f"node per-sample path {kind}", us))
+    # offline replay of a bag
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        write_bag(bag, d)
+        rep = {}
+        for kind in ("kkf_ag", "dkf_ag"):
+            s = EstimatorSettings(filter=kind, config_overrides='{sensors: {R_a: 0.25}}')
+            r = replay_offline(bag, s)
+            r2 = replay_offline(bag, s, out_bag=Path(tmp) / f"out_{kind}", out_csv=Path(tmp) / f"out_{kind}.csv")
+            rep[kind] = {"read_s": r.read_s, "estimate_s": r.filter_s,
+                         "x_realtime_read_and_estimate": SECONDS / (r.read_s + r.filter_s),
+                         "x_realtime_estimate_only": SECONDS / r.filter_s,
+                         "x_realtime_with_bag_and_csv_output": SECONDS / r2.wall_s}
+        out["offline_replay"] = rep
+    # filterpy on the same discrete model and data (fixed covariances)
+    fp = {}
+    for label, kind in (("KKF-AG", "kkf_ag"), ("DKF-AG", "dkf_ag")):
+        s = EstimatorSettings(filter=kind)
+        model = model_from_settings(s)
+        f = build_filter(kind, s, model)
+        if kind == "kkf_ag":
+            f.reset(th[0])
+            a, b0, b1 = f.pf_a, f.pf_b0, f.pf_b1
+            mf = np.empty(n)
+            prev_mf, prev_m = th[0], th[0]
+            for k in range(n):
+                prev_mf = a * prev_mf + b0 * th[k] + b1 * prev_m
+                prev_m = th[k]
+                mf[k] = prev_mf
+            Y = np.column_stack([mf / 80.0, gy])
+            U = acc
+        else:
+            f.reset(th[0])
+            Y = np.column_stack([th, gy, acc])
+            U = u
+        t_fp = best(lambda: filterpy_run(f, Y, U), repeat=1)
+        g = build_filter(kind, s, model)
+        t_us = best(lambda: (g.reset(th[0]), g.run(th, acc, gy) if kind == "kkf_ag" else g.run(th, u, gy, acc)),
+                    repeat=2)
+        ref = filterpy_run(f, Y, U)
+        g2 = build_filter(kind, s, model)
+        g2.reset(th[0])
+        r = g2.run(th, acc, gy) if kind == "kkf_ag" else g2.run(th, u, gy, acc)
+        same = bool(np.max(np.abs(ref.x - g2.kf.x_prior)) < 1e-9)
+        fp[label] = {"filterpy_us_per_step": t_fp / n * 1e6, "flexjoint_us_per_step": t_us / n * 1e6,
+                     "speedup_vs_filterpy": t_fp / t_us, "final_state_equal_1e-9": same}
+        _ = r
+    out["filterpy"] = fp
+    print()
+    print(f"{'per step (us), ' + str(int(SECONDS)) + ' s NL chirp record':48s} value")
+    for label, us in rows:
+        print(f"  {label:46s} {us:8.2f}")
+    for kind, v in rep.items():
+        print(f"  offline replay {kind}: read+estimate {v['x_realtime_read_and_estimate']:.1f}x real time, "
+              f"estimate only {v['x_realtime_estimate_only']:.1f}x, with bag+CSV output "
+              f"{v['x_realtime_with_bag_and_csv_output']:.1f}x (goal >= 200x)")
+    for label, v in fp.items():
+        print(f"  vs filterpy {label}: filterpy {v['filterpy_us_per_step']:.1f} us, ours "
+              f"{v['flexjoint_us_per_step']:.1f} us -> {v['speedup_vs_filterpy']:.2f}x faster "
+              f"(same final state: {v['final_state_equal_1e-9']})")
+    Path(__file__).with_name("results_estimation.json").write_text(json.dumps(out, indent=1))
+    print("wrote bench/results_estimation.json")
+
+
+if __name__ == "__main__":
+    main()

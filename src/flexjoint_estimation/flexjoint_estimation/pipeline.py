@@ -1,0 +1,695 @@
+"""Estimator pipeline: the ROS-free per-sample path shared by the node, the offline replay and tests.
+
+Spec ../shared/spec/02-single-joint-estimation.md (§3-§5 filters, §6.2 configurations). The node
+(``estimator_node``) only converts messages into the plain values pushed here and publishes what
+comes out; ``replay offline`` pushes the very same values read from a bag, in stamp order. With
+complete input both paths therefore compute bit-identical estimates.
+
+What happens here, per pushed stream part (stamp t in ns):
+
+* **Assembly by stamp.** Parts of one sample (joint_states, load/imu_1, load/imu_2, optionally a
+  separate gyro topic and, for the DKF, effort_command = u_s(k) answering that stamp) are paired
+  by their header stamp and processed strictly in stamp order. A part is given up as soon as its
+  stream delivered a later stamp (lost), or when joint_states is ``max_wait_s`` ahead. A stream
+  that missed ``missing_after_s`` worth of samples in a row is not waited for any more (no
+  latency once it is known to be missing). joint_states itself is always waited for (bounded by
+  ``max_pending``): without the motor encoder there is no sample to estimate.
+* **Bad input.** NaN / non-finite values, wrong joint names, late samples: the affected sample is
+  coasted (prediction only, so the filter's time base stays on the stamps) or skipped, with an
+  event (kind, level, text) for the diagnostics. A stamp more than ``time_jump_s`` *before* the
+  last processed one (restarted plant / bag) re-initialises everything; a motor-encoder reading
+  more than ``reinit_jump_rad`` (load side) away from the predicted load angle (the plant was
+  reset while time ran on) re-initialises the filter.
+* **Missing streams → fallback.** If a channel needed by the configured filter has had no valid
+  value for ``missing_after_s``: no gyro → the -A variant of the same family (DKF-AG → DKF-A,
+  KKF-AG → KKF-A); no torque for the DKF → the KKF with the same sensors; no accelerometer pair →
+  the Torsion baseline theta_m_s / N (spec §6.2). The state is handed over (shared states keep
+  their estimate and variance). When the channel returns, the configured filter takes over again.
+"""
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass, field, fields
+from typing import Optional
+
+import numpy as np
+
+from .adaptation import AdaptationConfig
+from .dkf import DKF, DKFConfig, DKF_M0
+from .kkf import KKF, KKFConfig, KKF_M0, TABLE_3_1
+
+__all__ = ["FILTERS", "EstimatorSettings", "ModelInfo", "Estimate", "EstimatorCore",
+           "build_filter", "model_from_settings", "parse_floats", "parse_scale",
+           "PARAM_DOC", "DEBUG_FIELDS"]
+
+FILTERS = ("kkf_ag", "kkf_a", "dkf_ag", "dkf_a", "torsion")
+TOPIC_KEYS = ("js", "imu1", "imu2", "gyro", "cmd")
+# layout of the debug output (JointState names / CSV columns); absent entries are NaN
+DEBUG_FIELDS = ("b_a", "b_v", "var_theta_l", "var_dtheta_l", "R_1", "R_2", "R_3",
+                "Q_1", "Q_2", "Q_3", "coasted")
+
+PARAM_DOC = {
+    "filter": "kkf_ag | kkf_a | dkf_ag | dkf_a | torsion (spec 02 §6.2; -ag uses the gyro)",
+    "joint_names": "the estimated joint (picked by name from joint_states / effort_command)",
+    "config_file": "model YAML for N, R_a, Ts and the DKF nominal model (empty: packaged default)",
+    "config_overrides": "YAML mapping merged over the model YAML, e.g. '{sensors: {R_a: 0.25}}'",
+    "beta": "KKF pre-filter factor, alpha = 2 pi beta f_b (spec §4.2); 1 in Exp. A, 0.5 in B/C",
+    "fb_hz": "bandwidth f_b of G_m2l (Hz), spec §1.5",
+    "alpha_convention": "two_pi_beta_fb (primary) | beta_fb_rad_s (spec §4.2 alternative)",
+    "prefilter": "KKF pre-filter discretisation: foh (spec §4.5) | tustin | zoh",
+    "Q": "process-noise diagonal, comma separated; empty: Table 3.1 for the variant "
+         "(DKF: n_u, n_ba[, n_bv]; KKF: n_al, n_ba[, n_bv])",
+    "R": "measurement-noise diagonal, comma separated; empty: Table 3.1 "
+         "(DKF: n_sm[, n_vl], n_al; KKF: n_lf[, n_vl])",
+    "M0": "initial covariance diagonal, comma separated; empty: spec §3.6 / §4.8",
+    "nominal_scale": "DKF nominal-model factors for parametric-error studies, e.g. 'Jl=1.2,kj=1.2'",
+    "adapt_R": "adapt R by Eq. (3.14) (the seed's Exp. B/C)",
+    "adapt_Q": "adapt Q by Eq. (3.12) (not in the seed's experiments)",
+    "N_R": "R moving-average window (samples), spec §5.6: 1000 chirp, 5000 tracking",
+    "N_Q": "Q moving-average window (samples)",
+    "N_start": "Remark 3.4 schedule: window before t_switch_s (0: off)",
+    "t_switch_s": "end of the N_start phase (s after (re)initialisation)",
+    "adapt_mode": "full (Eq. 3.14) | diag (drop off-diagonals), spec §5.7",
+    "adapt_bounded": "apply the spec §5.7 positive-definiteness / bounds projection",
+    "R_cap_profile": "R cap: envelope (Fig. 3.7 axes) | safe (1e3 x R(1)) | none",
+    "floor_factor": "covariance floor = factor x initial diagonal (spec §5.7)",
+    "joseph": "Joseph-form covariance update",
+    "steady_state_tol": "freeze the gain once the covariance settles to this relative tolerance "
+                        "(0: off, the seed's exact time-varying form; ignored with adaptation)",
+    "gyro_topic": "separate gyro topic (sensor_msgs/Imu, angular_velocity.z); empty: load/imu_1",
+    "missing_after_s": "a stream silent (in stamp time) this long is missing: fallback filter",
+    "time_jump_s": "a stamp this far before the last processed one means a restart: re-initialise",
+    "reinit_jump_rad": "motor encoder / N this far (rad) from the predicted load angle means the "
+                       "plant was reset: re-initialise (0: off)",
+    "max_wait_s": "a missing part of a sample is waited for until joint_states is this far ahead "
+                  "(stamp time); a stream that missed missing_after_s of samples in a row is not "
+                  "waited for any more",
+    "max_pending": "samples kept waiting for incomplete parts before they are processed anyway",
+    "debug_every": "publish load_estimate/debug every n-th sample (0: never)",
+}
+
+
+def parse_floats(text) -> Optional[tuple]:
+    """'1e-4, 1e-2' -> (1e-4, 1e-2); '' / None / [] -> None (use the defaults)."""
+    if text is None:
+        return None
+    if isinstance(text, (list, tuple)):
+        vals = tuple(float(v) for v in text)
+        return vals or None
+    text = str(text).strip().strip("[]")
+    if not text:
+        return None
+    try:
+        return tuple(float(v) for v in text.replace(";", ",").split(",") if v.strip())
+    except ValueError:
+        raise ValueError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+_SCALE_KEYS = {"Jm": "J_m", "Jl": "J_l", "kj": "k_j", "dj": "d_j", "dm": "d_m", "dl": "d_l"}
+
+
+def parse_scale(text: str) -> dict:
+    """'Jl=1.2,kj=1.2' -> {'J_l': 1.2, 'k_j': 1.2} (DKF nominal-model factors)."""
+    out = {}
+    for item in filter(None, (p.strip() for p in str(text or "").split(","))):
+        if "=" not in item:
+            raise ValueError(f"nominal_scale item {item!r} is not name=factor")
+        k, v = (s.strip() for s in item.split("=", 1))
+        key = _SCALE_KEYS.get(k, k if k in _SCALE_KEYS.values() else None)
+        if key is None:
+            raise ValueError(f"nominal_scale: unknown parameter {k!r} (use {', '.join(_SCALE_KEYS)})")
+        f = float(v)
+        if not (math.isfinite(f) and f > 0):
+            raise ValueError(f"nominal_scale factor for {k} must be > 0, got {v!r}")
+        out[key] = f
+    return out
+
+
+@dataclass
+class EstimatorSettings:
+    """Every tunable of the estimator; the node declares one ROS parameter per field."""
+
+    filter: str = "kkf_ag"
+    joint_names: list = field(default_factory=lambda: ["joint1"])
+    config_file: str = ""
+    config_overrides: str = ""
+    beta: float = 1.0
+    fb_hz: float = 16.5
+    alpha_convention: str = "two_pi_beta_fb"
+    prefilter: str = "foh"
+    Q: str = ""
+    R: str = ""
+    M0: str = ""
+    nominal_scale: str = ""
+    adapt_R: bool = False
+    adapt_Q: bool = False
+    N_R: float = 1000.0
+    N_Q: float = 1000.0
+    N_start: float = 0.0
+    t_switch_s: float = 1.0
+    adapt_mode: str = "full"
+    adapt_bounded: bool = True
+    R_cap_profile: str = "envelope"
+    floor_factor: float = 1e-2
+    joseph: bool = False
+    steady_state_tol: float = 0.0
+    gyro_topic: str = ""
+    missing_after_s: float = 0.1
+    time_jump_s: float = 0.5
+    reinit_jump_rad: float = 0.05
+    max_wait_s: float = 5.0
+    max_pending: int = 10000
+    debug_every: int = 10
+
+    @classmethod
+    def from_mapping(cls, d: dict) -> "EstimatorSettings":
+        """Build from a plain mapping (YAML / CLI -p name=value), coercing types; unknown keys
+        raise ValueError naming the key."""
+        kw = {}
+        types = {f.name: f.type for f in fields(cls)}
+        for k, v in (d or {}).items():
+            if k not in types:
+                raise ValueError(f"unknown estimator parameter {k!r} (known: {', '.join(types)})")
+            kw[k] = _coerce(k, types[k], v)
+        s = cls(**kw)
+        s.validate()
+        return s
+
+    def to_mapping(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def validate(self) -> None:
+        if self.filter not in FILTERS:
+            raise ValueError(f"filter must be one of {FILTERS}, got {self.filter!r}")
+        if not self.joint_names or len(self.joint_names) != 1:
+            raise ValueError(f"joint_names must name exactly one joint, got {self.joint_names!r}")
+        for nm in ("missing_after_s", "time_jump_s", "max_wait_s"):
+            if not getattr(self, nm) > 0:
+                raise ValueError(f"{nm} must be > 0")
+        if self.reinit_jump_rad < 0 or self.max_pending < 1 or self.debug_every < 0:
+            raise ValueError("reinit_jump_rad >= 0, max_pending >= 1 and debug_every >= 0 required")
+        parse_floats(self.Q), parse_floats(self.R), parse_floats(self.M0)
+        parse_scale(self.nominal_scale)
+        self.adaptation()          # validates the adaptation switches
+
+    def adaptation(self) -> Optional[AdaptationConfig]:
+        if not (self.adapt_R or self.adapt_Q):
+            return None
+        return AdaptationConfig(adapt_R=bool(self.adapt_R), adapt_Q=bool(self.adapt_Q),
+                                N_R=float(self.N_R), N_Q=float(self.N_Q),
+                                N_start=float(self.N_start) if self.N_start > 0 else None,
+                                t_switch_s=float(self.t_switch_s), mode=self.adapt_mode,
+                                bounded=bool(self.adapt_bounded),
+                                floor_factor=float(self.floor_factor),
+                                R_cap_profile=self.R_cap_profile)
+
+
+def _coerce(name, typ, v):
+    typ = typ if isinstance(typ, str) else getattr(typ, "__name__", str(typ))
+    if typ == "bool":
+        if isinstance(v, str):
+            if v.lower() in ("true", "1", "yes", "on"):
+                return True
+            if v.lower() in ("false", "0", "no", "off", ""):
+                return False
+            raise ValueError(f"parameter {name} must be true/false, got {v!r}")
+        return bool(v)
+    if typ == "float":
+        return float(v)
+    if typ == "int":
+        f = float(v)
+        if not f.is_integer():
+            raise ValueError(f"parameter {name} must be an integer, got {v!r}")
+        return int(f)
+    if typ == "list":
+        if isinstance(v, str):
+            return [p.strip() for p in v.strip("[]").split(",") if p.strip()]
+        return [str(x) for x in v]
+    if isinstance(v, (list, tuple)):                  # Q/R/M0 given as a YAML list
+        return ",".join(repr(float(x)) for x in v)
+    return "" if v is None else str(v)
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    """What the estimator takes from the plant parameter file (one source, DESIGN §2)."""
+
+    N: float
+    R_a: float
+    Ts: float
+    nominal: dict                       # J_m, J_l, k_j, d_j, d_m, d_l, N (DKF model, scaled)
+
+
+def model_from_settings(s: EstimatorSettings) -> ModelInfo:
+    import yaml
+
+    from flexjoint_sim.params import load_single_joint_config
+    ov = yaml.safe_load(s.config_overrides) if s.config_overrides else None
+    if ov is not None and not isinstance(ov, dict):
+        raise ValueError(f"config_overrides must be a mapping, got {s.config_overrides!r}")
+    cfg = load_single_joint_config(s.config_file or None, ov)
+    p = cfg.plant
+    nominal = dict(J_m=p.Jm, J_l=p.Jl, k_j=p.kj, d_j=p.dj, d_m=p.dm, d_l=p.dl, N=p.N)
+    for k, f in parse_scale(s.nominal_scale).items():
+        nominal[k] *= f
+    return ModelInfo(N=float(p.N), R_a=float(cfg.sensors.R_a), Ts=float(cfg.Ts), nominal=nominal)
+
+
+def _variant(vals: Optional[tuple], primary: str, kind: str, which: str):
+    """Covariance override of the primary filter, reduced to a fallback variant of the same
+    family (drop the gyro entries); other families use their defaults."""
+    if vals is None or kind == primary:
+        return vals
+    if primary[:3] != kind[:3] or not (primary.endswith("_ag") and kind.endswith("_a")):
+        return None
+    v = list(vals)
+    if kind.startswith("kkf"):           # Q (n_al, n_ba, n_bv), R (n_lf, n_vl), M0 5 states
+        return tuple(v[:-1])
+    if which == "R":                     # DKF R (n_sm, n_vl, n_al) -> (n_sm, n_al)
+        return (v[0], v[2])
+    return tuple(v[:-1])                 # DKF Q (n_u, n_ba, n_bv), M0 6 states
+
+
+def build_filter(kind: str, s: EstimatorSettings, model: ModelInfo):
+    """The core filter object of a configuration (None for the Torsion baseline)."""
+    if kind == "torsion":
+        return None
+    Q = _variant(parse_floats(s.Q), s.filter, kind, "Q")
+    R = _variant(parse_floats(s.R), s.filter, kind, "R")
+    M0 = _variant(parse_floats(s.M0), s.filter, kind, "M0")
+    sst = float(s.steady_state_tol) if s.steady_state_tol > 0 else None
+    ad = s.adaptation()
+    if kind.startswith("kkf"):
+        return KKF(KKFConfig(N=model.N, beta=s.beta, fb_hz=s.fb_hz,
+                             alpha_convention=s.alpha_convention, use_gyro=kind == "kkf_ag",
+                             Ts=model.Ts, Q=Q, R=R, prefilter=s.prefilter, M0=M0, adaptation=ad,
+                             joseph=s.joseph, steady_state_tol=sst))
+    if kind.startswith("dkf"):
+        return DKF(DKFConfig.from_plant(model.nominal, use_gyro=kind == "dkf_ag", Ts=model.Ts,
+                                        Q=Q, R=R, M0=M0, adaptation=ad, joseph=s.joseph,
+                                        steady_state_tol=sst))
+    raise ValueError(f"unknown filter {kind!r}")
+
+
+@dataclass(slots=True)
+class Estimate:
+    """One published estimate (a-posteriori x(k), or the prior when the sample was coasted)."""
+
+    t_ns: int
+    theta_l: float
+    dtheta_l: float
+    b_a: float
+    b_v: float
+    var_theta_l: float
+    var_dtheta_l: float
+    R_diag: tuple
+    Q_diag: tuple
+    mode: str
+    coasted: bool
+
+    def debug_values(self) -> list:
+        r = list(self.R_diag[:3]) + [math.nan] * (3 - min(3, len(self.R_diag)))
+        q = list(self.Q_diag[:3]) + [math.nan] * (3 - min(3, len(self.Q_diag)))
+        return [self.b_a, self.b_v, self.var_theta_l, self.var_dtheta_l] + r + q + \
+            [1.0 if self.coasted else 0.0]
+
+
+_NAN = math.nan
+
+
+def _finite(v) -> bool:
+    return v is not None and math.isfinite(v)
+
+
+class EstimatorCore:
+    """Stamp-ordered sample assembly + filter + fallbacks (see the module docstring).
+
+    ``push(key, t_ns, data)`` with key and data:
+      'js'   : (names, positions, velocities)      joint_states (load-side scale)
+      'imu1' : (gyro_z, gyro_valid, acc_x)          load/imu_1 (gyro_valid: covariance[0] != -1)
+      'imu2' : acc_x                                load/imu_2
+      'gyro' : gyro_z                               separate gyro topic (gyro_topic set)
+      'cmd'  : (names, efforts)                     effort_command, stamp = sample it answers
+    returns the list of Estimates completed by that part (in stamp order). Events for the
+    diagnostics accumulate in ``events`` as (kind, level, text); the caller drains them.
+    """
+
+    def __init__(self, settings: EstimatorSettings, model: Optional[ModelInfo] = None):
+        settings.validate()
+        self.s = settings
+        self.model = model if model is not None else model_from_settings(settings)
+        self.N = self.model.N
+        self.R_a = self.model.R_a
+        self.joint = settings.joint_names[0]
+        self.primary = settings.filter
+        self.needs_cmd = self.primary.startswith("dkf")
+        self.topics = ["js"] if self.primary == "torsion" else \
+            ["js", "imu1", "imu2"] + (["gyro"] if settings.gyro_topic else []) + \
+            (["cmd"] if self.needs_cmd else [])
+        self._topic_set = frozenset(self.topics)
+        self.missing_ns = int(round(settings.missing_after_s * 1e9))
+        self.stall_samples = max(1, int(round(settings.missing_after_s / self.model.Ts)))
+        self.wait_ns = int(round(settings.max_wait_s * 1e9))
+        self.jump_ns = int(round(settings.time_jump_s * 1e9))
+        p = self.primary
+        self._needed = [] if p == "torsion" else \
+            ["acc"] + (["gyro"] if p.endswith("_ag") else []) + (["u"] if p.startswith("dkf") else [])
+        self._inv2Ra = 1.0 / (2.0 * self.R_a)
+        self._diag_cache = {}
+        self.filters: dict = {}
+        self.events: list = []
+        self.counts: dict = {}
+        self._names_cache: dict = {}
+        self.reset_all()
+
+    # ------------------------------------------------------------------ state
+    def reset_all(self) -> None:
+        """Forget everything (service reset / restart): next sample initialises the filter."""
+        self.pending: dict = {}
+        self.order: list = []
+        self.streak: dict = {k: 0 for k in self.topics}
+        self.last_seen: dict = {}
+        self.newest_js = -1
+        self.last_t = -1
+        self.t_start = None
+        self.last_valid: dict = {}
+        self.mode = self.primary
+        self.active = None
+        self.missing_state: dict = dict(gyro=False, acc=False, u=False)
+        self._last_th = None
+        self._last_acc = 0.0
+        self._last_u = 0.0
+        self._prev_t = None
+
+    def _event(self, kind: str, text: str, level: str = "warn") -> None:
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        self.events.append((kind, level, text))
+
+    def _filter(self, kind: str):
+        f = self.filters.get(kind)
+        if f is None and kind != "torsion":
+            f = self.filters[kind] = build_filter(kind, self.s, self.model)
+        return f
+
+    # ------------------------------------------------------------------ assembly
+    def push(self, key: str, t: int, data) -> list:
+        if key not in self._topic_set:
+            return []
+        if t <= self.last_t:
+            if t < self.last_t - self.jump_ns:
+                self._event("time_backwards",
+                            f"{key} stamp {t * 1e-9:.6f} s is {(self.last_t - t) * 1e-9:.3f} s before the "
+                            f"last processed {self.last_t * 1e-9:.6f} s (restart?): re-initialising the filter")
+                self.reset_all()
+            else:
+                self._event("late_sample", f"{key} for t={t * 1e-9:.6f} s arrived after that sample "
+                                           "was processed; ignored")
+                self.streak[key] = 0                  # the stream is alive: wait for it again
+                return []
+        parts = self.pending.get(t)
+        if parts is None:
+            parts = self.pending[t] = {}
+            heapq.heappush(self.order, t)
+        parts[key] = data
+        self.streak[key] = 0
+        if t > self.last_seen.get(key, -1):
+            self.last_seen[key] = t
+        if key == "js" and t > self.newest_js:
+            self.newest_js = t
+        return self._drain()
+
+    def _drain(self) -> list:
+        """Process pending samples in stamp order. A missing part is waited for unless its
+        stream delivered a later stamp (lost), has missed the last ``stall_samples`` samples
+        in a row (stalled/absent: no waiting, no latency), or the newest stamp seen is
+        ``missing_after_s`` ahead (waited long enough)."""
+        out = []
+        order, pending, streak, last_seen = self.order, self.pending, self.streak, self.last_seen
+        wait_ns, stall = self.wait_ns, self.stall_samples
+        topics = self.topics
+        while order:
+            t = order[0]
+            parts = pending[t]
+            if len(parts) < len(topics) and not (self.newest_js - t > wait_ns
+                                                 or len(order) > self.s.max_pending):
+                wait = False
+                for k in topics:
+                    if k not in parts and (streak[k] < stall or k == "js"):
+                        if last_seen.get(k, -1) <= t:         # not lost (no later stamp yet)
+                            wait = True
+                            break
+                if wait:
+                    break
+            heapq.heappop(order)
+            parts = pending.pop(t)
+            for k in topics:
+                if k not in parts:
+                    streak[k] += 1
+            e = self._process(t, parts)
+            if e is not None:
+                out.append(e)
+        return out
+
+    def flush(self) -> list:
+        """Process whatever is still pending (end of a bag)."""
+        out = []
+        while self.order:
+            t = heapq.heappop(self.order)
+            e = self._process(t, self.pending.pop(t))
+            if e is not None:
+                out.append(e)
+        return out
+
+    # ------------------------------------------------------------------ one sample
+    def _index(self, names) -> Optional[int]:
+        key = tuple(names)
+        i = self._names_cache.get(key, -2)
+        if i == -2:
+            i = key.index(self.joint) if self.joint in key else (0 if not key else None)
+            if len(self._names_cache) < 64:
+                self._names_cache[key] = i
+        return i
+
+    def _process(self, t: int, parts: dict) -> Optional[Estimate]:
+        self.last_t = t
+        js = parts.get("js")
+        if js is None:
+            self._event("missing_sample", f"no joint_states for t={t * 1e-9:.6f} s "
+                                          f"(got {sorted(parts)}); sample skipped")
+            return None
+        names, pos, vel = js
+        i = self._index(names)
+        if i is None or i >= len(pos):
+            self._event("bad_joint_names",
+                        f"joint_states names {list(names)} do not contain {self.joint!r} "
+                        f"({len(pos)} positions); sample t={t * 1e-9:.6f} s skipped", "error")
+            return None
+        if self.t_start is None:
+            self.t_start = t
+        th = float(pos[i]) * self.N
+        dth_l = float(vel[i]) if i < len(vel) else _NAN
+        th_ok = math.isfinite(th)
+        # --- channels of this sample
+        gyro = acc = u = None
+        imu1 = parts.get("imu1")
+        if self.s.gyro_topic:
+            g = parts.get("gyro")
+            gyro = g if _finite(g) else None
+        elif imu1 is not None and imu1[1] and _finite(imu1[0]):
+            gyro = float(imu1[0])
+        imu2 = parts.get("imu2")
+        if imu1 is not None and imu2 is not None and _finite(imu1[2]) and _finite(imu2):
+            acc = (imu1[2] + imu2) * self._inv2Ra                  # Eq. (2.37)
+        if self.needs_cmd:
+            c = parts.get("cmd")
+            if c is not None:
+                ci = self._index(c[0])
+                if ci is None or ci >= len(c[1]):
+                    self._event("bad_command", f"effort_command names {list(c[0])} / "
+                                               f"{len(c[1])} efforts do not give {self.joint!r}")
+                elif _finite(c[1][ci]):
+                    u = float(c[1][ci])
+        lv = self.last_valid
+        if th_ok:
+            lv["enc"] = t
+        if gyro is not None:
+            lv["gyro"] = t
+        if acc is not None:
+            lv["acc"] = t
+        if u is not None:
+            lv["u"] = t
+        # --- which filter can run (fallbacks for missing streams)
+        mode = self._choose_mode(t)
+        if mode != self.mode or self.active is None:
+            self._switch(mode, t, th if th_ok else self._last_th)
+        f = self.active
+        kind = self.mode
+        if acc is not None:
+            self._last_acc = acc
+        if u is not None:
+            self._last_u = u
+        if not th_ok:
+            self._event("nonfinite_sample", f"non-finite motor encoder at t={t * 1e-9:.6f} s; "
+                                            "sample coasted (prediction only)")
+        if kind == "torsion":
+            if th_ok:
+                self._last_th = th
+                return Estimate(t, th / self.N, dth_l, _NAN, _NAN, _NAN, _NAN, (), (), kind, False)
+            if self._last_th is None:
+                return None
+            return Estimate(t, self._last_th / self.N, 0.0, _NAN, _NAN, _NAN, _NAN, (), (), kind, True)
+        if not f.initialised:
+            if not th_ok:
+                return None
+            f.reset(th)
+        elif th_ok and self.s.reinit_jump_rad > 0:
+            kf = f.kf
+            prior = kf._xo[1] if kind.startswith("kkf") else kf._xo[2]
+            if abs(th / self.N - prior) > self.s.reinit_jump_rad:
+                self._event("state_jump",
+                            f"motor encoder {th / self.N:.4f} rad (load side) is "
+                            f"{abs(th / self.N - prior):.3g} rad from the predicted load angle at "
+                            f"t={t * 1e-9:.6f} s (plant reset?): re-initialising the filter")
+                self._reset_filters(t)
+                f = self.active = self._filter(kind)
+                f.reset(th)
+        need_gyro = kind.endswith("_ag")
+        coasted = False
+        try:
+            if kind.startswith("kkf"):
+                if th_ok and acc is not None and (gyro is not None or not need_gyro):
+                    x = f.update(th, acc, gyro)
+                else:
+                    x = f.coast(th if th_ok else None, self._last_acc)
+                    coasted = True
+                th_l, dth, b_a, b_v = x[1], x[2], -x[3], (x[4] if need_gyro else _NAN)
+                vi = (1, 2)
+            else:
+                if th_ok and acc is not None and u is not None and (gyro is not None or not need_gyro):
+                    x = f.update(th, u, gyro, acc)
+                else:
+                    x = f.coast(self._last_u)
+                    coasted = True
+                th_l, dth, b_a, b_v = x[2], x[3], x[4], (x[5] if need_gyro else _NAN)
+                vi = (2, 3)
+        except ValueError as e:                           # incl. LinAlgError
+            self._event("filter_rejected", f"filter rejected sample t={t * 1e-9:.6f} s: {e}", "error")
+            return None
+        if coasted and th_ok:
+            missing = [c for c, v in (("gyro", gyro if need_gyro else 0.0), ("acc", acc),
+                                      ("u", u if kind.startswith("dkf") else 0.0)) if v is None]
+            src = dict(acc=("imu1", "imu2"), gyro=("gyro",) if self.s.gyro_topic else ("imu1",),
+                       u=("cmd",))
+            absent = any(k not in parts for ch in missing for k in src[ch])
+            self._event("missing_sample" if absent else "nonfinite_sample",
+                        f"no valid {'/'.join(missing)} at t={t * 1e-9:.6f} s (parts {sorted(parts)}); "
+                        "sample coasted (prediction only)")
+        if th_ok:
+            self._last_th = th
+        kf = f.kf
+        Z = kf._Z
+        R, Q = kf._R, kf._Q
+        c = self._diag_cache
+        if c.get("R") is not R:
+            c["R"], c["Rd"] = R, tuple(R.diagonal().tolist())
+        if c.get("Q") is not Q:
+            c["Q"], c["Qd"] = Q, tuple(Q.diagonal().tolist())
+        return Estimate(t, float(th_l), float(dth), float(b_a), float(b_v),
+                        float(Z[vi[0], vi[0]]), float(Z[vi[1], vi[1]]), c["Rd"], c["Qd"],
+                        kind, coasted)
+
+    # ------------------------------------------------------------------ modes
+    def _is_missing(self, ch: str, t: int) -> bool:
+        last = self.last_valid.get(ch, self.t_start)
+        return t - last > self.missing_ns
+
+    def _choose_mode(self, t: int) -> str:
+        p = self.primary
+        if p == "torsion":
+            return p
+        lv, start, miss_ns, state = self.last_valid, self.t_start, self.missing_ns, self.missing_state
+        changed = False
+        for ch in self._needed:
+            m = t - lv.get(ch, start) > miss_ns
+            if m != state[ch]:
+                state[ch] = m
+                changed = True
+                what = dict(gyro="gyro", acc="accelerometer pair (load/imu_1 + load/imu_2)",
+                            u="torque effort_command")[ch]
+                if m:
+                    self._event("stream_missing", f"no valid {what} for {self.s.missing_after_s:g} s "
+                                                  f"(t={t * 1e-9:.3f} s)", "error")
+                else:
+                    self._event("stream_recovered", f"{what} is back at t={t * 1e-9:.3f} s")
+        if not changed:
+            return self.mode if self.active is not None or self.mode == "torsion" else p
+        if state["acc"]:
+            return "torsion"
+        fam, ag = p[:3], p.endswith("_ag")
+        if fam == "dkf" and state["u"]:
+            fam = "kkf"
+        if ag and state["gyro"]:
+            ag = False
+        return fam + ("_ag" if ag else "_a")
+
+    def _reset_filters(self, t):
+        for f in self.filters.values():
+            f.initialised = False
+
+    def _switch(self, new: str, t: int, th: Optional[float]) -> None:
+        old, f_old = self.mode, self.active
+        f_new = self._filter(new)
+        if f_old is not None and old != new:
+            lvl = "warn" if new == self.primary else "error"
+            self._event("filter_fallback" if new != self.primary else "filter_restored",
+                        f"estimator switches {old} -> {new} at t={t * 1e-9:.3f} s"
+                        + ("" if new == self.primary else " (missing stream, see stream_missing)"), lvl)
+        self.mode, self.active = new, f_new
+        if f_new is None:
+            return
+        f_new.initialised = False
+        if f_old is not None and f_old.initialised and th is not None:
+            self._handover(f_old, f_new, th)
+
+    def _handover(self, src, dst, th: float) -> None:
+        """Shared states keep their prior estimate and variance; the rest start from §3.6/§4.8."""
+        N = self.N
+        xs, Ms = src.kf._xo, src.kf._M.diagonal()
+        if isinstance(src, KKF):
+            v = dict(theta_l=(xs[1], Ms[1]), dtheta_l=(xs[2], Ms[2]), b_a=(-xs[3], Ms[3]))
+            if src.use_gyro:
+                v["b_v"] = (xs[4], Ms[4])
+        else:
+            v = dict(theta_l=(xs[2], Ms[2]), dtheta_l=(xs[3], Ms[3]))
+            if src.use_acc:
+                v["b_a"] = (xs[src._ia], Ms[src._ia])
+            if src.use_gyro:
+                v["b_v"] = (xs[src._ig], Ms[src._ig])
+        if isinstance(dst, KKF):
+            names = dst.state_names
+            m0 = dict(KKF_M0)
+            x = np.zeros(len(names))
+            M = np.array([m0[n] for n in names])
+            for j, n in enumerate(names):
+                key = {"theta_lf": "theta_l", "neg_b_a": "b_a"}.get(n, n)
+                if key in v:
+                    val, var = v[key]
+                    x[j] = -val if n == "neg_b_a" else val
+                    M[j] = max(var, 1e-12)
+            mf = N * x[0]
+            dst.reset_state(x, M, mf, th)
+        else:
+            names = dst.state_names
+            x = np.zeros(len(names))
+            M = np.array([DKF_M0[n] for n in names])
+            for j, n in enumerate(names):
+                if n in v:
+                    x[j], M[j] = v[n][0], max(v[n][1], 1e-12)
+            x[0] = th
+            x[1] = N * x[3]
+            dst.reset_state(x, M)
+
+
+def table_3_1() -> dict:
+    return dict(TABLE_3_1)

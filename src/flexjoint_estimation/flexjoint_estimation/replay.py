@@ -1,0 +1,281 @@
+"""replay: feed a recorded bag to the load-side estimator, over the ROS graph or offline.
+
+    replay offline BAG [--out OUT_BAG] [--csv OUT.csv] [-p filter:=dkf_ag ...] [--params-file F]
+        run the estimator core straight over the bag (no ROS), write the estimates to a new
+        rosbag2/MCAP bag (load_estimate, load_estimate/bias, load_estimate/debug) and a CSV.
+    replay graph BAG [--rate 1.0] [--record OUT_BAG] [--csv OUT.csv] [--ns NS]
+        publish the bag's estimator inputs (joint_states, load/imu_1, load/imu_2, effort_command,
+        the gyro topic if configured) with their recorded raw CDR bytes against /clock, paced at
+        --rate x real time (0: as fast as the estimator answers), into a running estimator node
+        (`estimator_node`, use_sim_time:=true); --record captures what it publishes.
+
+Both paths run the same ``pipeline.EstimatorCore`` and give the same estimates (1e-9; in fact
+bit-identical) when no message is lost. The bag's own load_estimate is never re-published (it
+would collide with the live estimator's output); it is kept in the CSV as `recorded_estimate`.
+Parameters (-p name:=value or name=value, --params-file with a ROS 2 parameter file or a flat
+mapping) are the estimator node's parameters.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from .bagreplay import read_bag, replay_offline, write_csv, write_estimates_bag
+from .pipeline import DEBUG_FIELDS, Estimate, EstimatorSettings
+
+
+def settings_from_args(params, params_file) -> EstimatorSettings:
+    d = {}
+    if params_file:
+        y = yaml.safe_load(Path(params_file).read_text()) or {}
+        if isinstance(y, dict) and len(y) == 1 and isinstance(next(iter(y.values())), dict) \
+                and "ros__parameters" in next(iter(y.values())):
+            y = next(iter(y.values()))["ros__parameters"]
+        elif isinstance(y, dict) and "ros__parameters" in y:
+            y = y["ros__parameters"]
+        if not isinstance(y, dict):
+            raise ValueError(f"{params_file}: expected a mapping of estimator parameters")
+        d.update(y)
+    for p in params or []:
+        sep = ":=" if ":=" in p else "="
+        if sep not in p:
+            raise ValueError(f"parameter {p!r} is not name:=value")
+        k, v = p.split(sep, 1)
+        d[k.strip()] = yaml.safe_load(v) if v.strip() else ""
+    return EstimatorSettings.from_mapping(d)
+
+
+def _summary(est, data, wall_s, label) -> str:
+    import numpy as np
+    n = len(est)
+    dur = (est[-1].t_ns - est[0].t_ns) * 1e-9 + 1e-3 if n > 1 else 0.0
+    lines = [f"{label}: {n} estimates over {dur:.3f} s of bag time in {wall_s:.3f} s wall "
+             f"({dur / wall_s if wall_s > 0 else math.inf:.1f}x real time)"]
+    enc = data.evaluation.get("load_encoder")
+    if enc is not None and n:
+        t = np.array([e.t_ns for e in est])
+        idx = np.searchsorted(enc[0], t).clip(0, len(enc[0]) - 1)
+        hit = enc[0][idx] == t
+        th = np.array([e.theta_l for e in est])
+        err = th[hit] - enc[1][idx[hit]]
+        if err.size:
+            lines.append(f"  RMS(theta_l_hat - load encoder) = {np.sqrt(np.mean(err ** 2)):.4e} rad "
+                         f"over {err.size} samples (max {np.max(np.abs(err)):.3e})")
+    return "\n".join(lines)
+
+
+def cmd_offline(a) -> int:
+    s = settings_from_args(a.param, a.params_file)
+    bag = Path(a.bag)
+    out = Path(a.out) if a.out else bag.with_name(bag.name + "_estimates")
+    csv_path = Path(a.csv) if a.csv else out.with_suffix(".csv")
+    res = replay_offline(bag, s, out_bag=out, out_csv=csv_path, ns=a.ns, debug=not a.no_debug)
+    print(_summary(res.estimates, res.bag_input, res.read_s + res.filter_s, "offline replay"))
+    print(f"  read {res.read_s:.3f} s, estimator {res.filter_s:.3f} s "
+          f"({res.filter_s / max(len(res.estimates), 1) * 1e6:.1f} us/sample), write {res.write_s:.3f} s")
+    if res.counts:
+        print("  events: " + ", ".join(f"{k}={v}" for k, v in sorted(res.counts.items())))
+    print(f"  wrote {out} and {csv_path}")
+    return 0
+
+
+class GraphReplayer:
+    """rclpy side of `replay graph` (own context, so tests can run it in-process)."""
+
+    def __init__(self, data, settings: EstimatorSettings, record: bool, domain_id=None):
+        import rclpy
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import Imu, JointState
+
+        from flexjoint_sim import interfaces as ifc
+        from flexjoint_sim.rosutil import qos_stream
+        self.rclpy = rclpy
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.node = rclpy.create_node("bag_replay", context=self.ctx)
+        self.ex = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.Clock = Clock
+        q = qos_stream()
+        targets = {"js": (ifc.JOINT_STATES, JointState), "imu1": (ifc.LOAD_IMU_1, Imu),
+                   "imu2": (ifc.LOAD_IMU_2, Imu), "cmd": (ifc.COMMAND, JointState)}
+        if settings.gyro_topic:
+            targets["gyro"] = (settings.gyro_topic, Imu)
+        self.pubs = {k: self.node.create_publisher(cls, topic, q)
+                     for k, (topic, cls) in targets.items() if k in data.topics}
+        self.pub_clock = self.node.create_publisher(Clock, ifc.CLOCK, 10)
+        self.est: dict = {}
+        self.dbg: dict = {}
+        self.recording = record
+        self._est_topic = ifc.LOAD_ESTIMATE
+        if record:
+            self.node.create_subscription(JointState, ifc.LOAD_ESTIMATE, self._on_est, q)
+            self.node.create_subscription(JointState, ifc.ESTIMATOR_DEBUG, self._on_dbg, q)
+
+    @staticmethod
+    def _t(m) -> int:
+        return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+
+    def _on_est(self, m):
+        self.est[self._t(m)] = (float(m.position[0]), float(m.velocity[0]) if len(m.velocity) else math.nan)
+
+    def _on_dbg(self, m):
+        self.dbg[self._t(m)] = (m.header.frame_id, list(m.position))
+
+    def wait_for_subscribers(self, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if all(p.get_subscription_count() > 0 for k, p in self.pubs.items() if k != "cmd") and \
+                    (not self.recording or self.node.count_publishers(self._est_topic) > 0):
+                self.spin_for(0.3)                     # let the reverse direction settle too
+                return True
+            self.ex.spin_once(timeout_sec=0.05)
+        return False
+
+    def play(self, items, rate: float, window: int = 200, record: bool = False) -> float:
+        from flexjoint_sim.rosutil import stamp_from_ns
+        if not items:
+            return 0.0
+        t_first = items[0][0]
+        wall0 = time.monotonic()
+        clock = self.Clock()
+        pubs = self.pubs
+        last_clock = None
+        n_js = 0
+        for it in items:
+            t, _, key, _, raw, _ = it
+            if rate > 0:
+                target = wall0 + (t - t_first) * 1e-9 / rate
+                while True:
+                    d = target - time.monotonic()
+                    if d <= 0:
+                        break
+                    self.ex.spin_once(timeout_sec=min(d, 0.002))
+            elif record:
+                while n_js - len(self.est) > window:
+                    self.ex.spin_once(timeout_sec=0.001)
+            if t != last_clock:
+                clock.clock = stamp_from_ns(t)
+                self.pub_clock.publish(clock)
+                last_clock = t
+            p = pubs.get(key)
+            if p is not None:
+                p.publish(raw)
+                if key == "js":
+                    n_js += 1
+            if rate <= 0 and not record:
+                self.ex.spin_once(timeout_sec=0)
+        return time.monotonic() - wall0
+
+    def collect(self, n_expected: int, timeout: float, quiet_s: float = 3.0) -> None:
+        end = time.monotonic() + timeout
+        last_n, last_change = -1, time.monotonic()
+        while time.monotonic() < end and len(self.est) < n_expected:
+            self.ex.spin_once(timeout_sec=0.05)
+            if len(self.est) != last_n:
+                last_n, last_change = len(self.est), time.monotonic()
+            elif time.monotonic() - last_change > quiet_s and last_n > 0:
+                break
+        self.spin_for(0.2)
+
+    def spin_for(self, s: float) -> None:
+        end = time.monotonic() + s
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.02)
+
+    def estimates(self) -> list:
+        out = []
+        nan = math.nan
+        for t in sorted(self.est):
+            th, dth = self.est[t]
+            mode, v = self.dbg.get(t, ("", [nan] * len(DEBUG_FIELDS)))
+            v = list(v) + [nan] * (len(DEBUG_FIELDS) - len(v))
+            out.append(Estimate(t, th, dth, v[0], v[1], v[2], v[3], tuple(v[4:7]), tuple(v[7:10]),
+                                mode, bool(v[10] == 1.0)))
+        return out
+
+    def close(self):
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.ctx)
+
+
+def replay_graph(bag, settings: EstimatorSettings | None = None, rate: float = 1.0,
+                 record_bag=None, record_csv=None, ns: str = "", wait_s: float = 15.0,
+                 timeout_s: float = 60.0, domain_id=None, verbose: bool = True) -> dict:
+    """Publish a bag's estimator inputs into a running estimator; returns what came back."""
+    settings = settings or EstimatorSettings()
+    data = read_bag(bag, settings, ns, keep_raw=True)
+    record = record_bag is not None or record_csv is not None
+    r = GraphReplayer(data, settings, record=True, domain_id=domain_id)
+    try:
+        if not r.wait_for_subscribers(wait_s):
+            raise TimeoutError(f"no estimator subscribed to the replayed topics within {wait_s:g} s "
+                               "(start it first: ros2 run flexjoint_estimation estimator_node "
+                               "--ros-args -p use_sim_time:=true)")
+        if verbose:
+            print(f"replaying {data.n_samples} samples of {bag} at "
+                  f"{'max speed' if rate <= 0 else f'{rate:g}x'} real time", flush=True)
+        wall = r.play(data.items, rate, record=record)
+        r.collect(data.n_samples, timeout_s)
+        est = r.estimates()
+    finally:
+        r.close()
+    if record_bag is not None:
+        write_estimates_bag(record_bag, est, settings.joint_names)
+    if record_csv is not None:
+        write_csv(record_csv, est, data.evaluation, 80.0, data)
+    if verbose:
+        print(_summary(est, data, wall, "graph replay"))
+        if len(est) != data.n_samples:
+            print(f"  WARNING: {data.n_samples} samples published, {len(est)} estimates received")
+    return {"estimates": est, "published": data.n_samples, "wall_s": wall, "data": data}
+
+
+def cmd_graph(a) -> int:
+    s = settings_from_args(a.param, a.params_file)
+    out = replay_graph(a.bag, s, a.rate, a.record, a.csv or (Path(a.record).with_suffix(".csv")
+                                                               if a.record else None),
+                       a.ns, a.wait, a.timeout, a.domain_id)
+    if a.record:
+        print(f"  wrote {a.record}")
+    return 0 if out["estimates"] or not (a.record or a.csv) else 1
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="replay", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog=__doc__.split("\n\n", 1)[1])
+    sub = ap.add_subparsers(dest="mode", required=True)
+    for name in ("offline", "graph"):
+        p = sub.add_parser(name)
+        p.add_argument("bag", help="rosbag2 folder (MCAP or sqlite3)")
+        p.add_argument("-p", "--param", action="append", default=[],
+                       help="estimator parameter name:=value (repeatable)")
+        p.add_argument("--params-file", default=None)
+        p.add_argument("--ns", default="", help="namespace prefix of the bag's topics")
+        p.add_argument("--csv", default=None, help="CSV of the estimates")
+        if name == "offline":
+            p.add_argument("--out", default=None, help="output bag (default: BAG_estimates)")
+            p.add_argument("--no-debug", action="store_true", help="do not write load_estimate/debug")
+        else:
+            p.add_argument("--rate", type=float, default=1.0, help="x real time; 0: as fast as possible")
+            p.add_argument("--record", default=None, help="record the estimator's outputs to this bag")
+            p.add_argument("--wait", type=float, default=15.0, help="s to wait for the estimator")
+            p.add_argument("--timeout", type=float, default=60.0)
+            p.add_argument("--domain-id", type=int, default=None)
+    a = ap.parse_args(argv)
+    try:
+        return cmd_offline(a) if a.mode == "offline" else cmd_graph(a)
+    except (ValueError, FileExistsError, TimeoutError, OSError) as e:
+        print(f"replay: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
