@@ -22,6 +22,7 @@ setup(
     entry_points={
         'console_scripts': [
             'controller_node = flexjoint_control.controller_node:main',
+            'repro_ch6 = flexjoint_control.repro_ch6:main',
         ],
     },
 )

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .friction import FrictionConfig, JointFriction
 from .lti import apply_rational
 
 
@@ -132,16 +133,25 @@ class ControlOutput:
     tau_fb: np.ndarray
     tau_nl: np.ndarray
     saturated: np.ndarray  # bool per joint
+    F_hat: np.ndarray | None = None    # friction estimate in u_ff (Eq. 6.7); None without compensation
+    f_l_hat: np.ndarray | None = None  # load-friction estimate injected into q_md (Eq. 6.8, hybrid)
 
 
 @dataclass
 class BaselineController:
-    """F1/F2 + P-PI controller over a precomputed plan (spec 05 A.11 order of operations)."""
+    """F1/F2 + P-PI controller over a precomputed plan (spec 05 A.11 order of operations).
+
+    ``friction`` (a FrictionConfig, seed ch. 6) adds a friction compensator per joint: its torque
+    F_hat (+ J_m ddx1 of the injection) and reference injection x1, x2 are added per sample to
+    the plan's offline tables (see flexjoint_control.friction). None or 'none' = No-Comp, the
+    unchanged baseline.
+    """
     nominal: NominalJoints
     gains: PIDGains = field(default_factory=PIDGains)
     Ts: float = 1e-3
     torque_limit: np.ndarray | float = 5.0
     feedforward: str = "exact"
+    friction: FrictionConfig | None = None
 
     def __post_init__(self):
         if self.feedforward not in FEEDFORWARD_MODES:
@@ -149,24 +159,47 @@ class BaselineController:
         n = self.nominal.n
         self.torque_limit = np.broadcast_to(np.asarray(self.torque_limit, dtype=float), (n,)).copy()
         self.tables: PlanTables | None = None
+        self.q_ld: np.ndarray | None = None
         self.x_I = np.zeros(n)
         self._hold_q: np.ndarray | None = None
+        self.fr: list[JointFriction] | None = None
+        if self.friction is not None and self.friction.compensation != "none":
+            nm = self.nominal
+            self.fr = [JointFriction(self.friction, nm.N[i], nm.kj[i], nm.Jm[i], self.Ts) for i in range(n)]
 
     # -- plan handling -------------------------------------------------------------------
     def load_plan(self, q_ld: np.ndarray, tau_nl: np.ndarray | None = None) -> PlanTables:
         self.tables = plan_tables(self.nominal, q_ld, self.Ts, self.feedforward, tau_nl)
+        q = np.asarray(q_ld, dtype=float)
+        self.q_ld = q[:, None].copy() if q.ndim == 1 else q.copy()
+        if self.fr is not None:
+            for c in self.fr:
+                c.allocate(self.tables.n_samples)
         return self.tables
 
     def reset(self) -> None:
-        """New execution: clear the PI integrator (seed: every iteration starts identically)."""
+        """New execution: clear the PI integrator (seed: every iteration starts identically).
+        Friction compensators: observer states and injection restart, adapted parameters stay."""
         self.x_I[:] = 0.0
         self._hold_q = None
+        if self.fr is not None:
+            for c in self.fr:
+                c.reset()
+
+    def reset_adaptation(self) -> None:
+        """Friction compensators back to their initial estimates (K_hat(0), r_l(0), state q0)."""
+        self.reset()
+        if self.fr is not None:
+            for c in self.fr:
+                c.reset_adaptation()
 
     # -- real-time step ------------------------------------------------------------------
     def step(self, j: int | None, th_m: np.ndarray, dth_m: np.ndarray) -> ControlOutput:
         """Torque for plan sample j (clamped to the plan's end); j=None holds the current position."""
         n = self.nominal.n
-        if j is None or self.tables is None:
+        fr = self.fr
+        in_plan = not (j is None or self.tables is None)
+        if not in_plan:
             if self._hold_q is None:
                 self._hold_q = np.array(th_m, dtype=float)
             q_md, dq_md, tau_ln, tau_nl = self._hold_q, np.zeros(n), np.zeros(n), np.zeros(n)
@@ -176,9 +209,23 @@ class BaselineController:
             q_md, dq_md, tau_ln, tau_nl = tb.q_md[jj], tb.dq_md[jj], tb.tau_ln[jj], tb.tau_nl[jj]
             if jj == tb.n_samples - 1:
                 dq_md = np.zeros(n)  # hold the final point at rest
+        F_hat = f_l = None
+        if fr is not None:
+            F_hat, f_l = np.zeros(n), np.zeros(n)
+            if in_plan:
+                # per-sample friction terms on top of the offline tables (Eqs. 6.7, 6.8)
+                x1, x2, tau_c = np.zeros(n), np.zeros(n), np.zeros(n)
+                for i, c in enumerate(fr):
+                    x1[i], x2[i] = c.reference()
+                    F, ddx1, f_l[i] = c.estimate(float(dth_m[i]), float(dq_md[i] + x2[i]))
+                    F_hat[i] = F
+                    tau_c[i] = F + c.Jm * ddx1
+                q_md, dq_md = q_md + x1, dq_md + x2
+                tau_ln = tau_ln + tau_c
         g = self.gains
         e_m = th_m - q_md                      # measured minus desired (spec 05 §0.2)
-        s_m = (dth_m - dq_md) + g.kp * e_m
+        de_m = dth_m - dq_md
+        s_m = de_m + g.kp * e_m
         x_I_new = np.clip(self.x_I + self.Ts * g.ki * s_m, -g.integrator_limit, g.integrator_limit)
         tau_fb = -(g.kv * s_m + x_I_new)
         u_raw = tau_ln + tau_nl + tau_fb
@@ -187,8 +234,27 @@ class BaselineController:
         pushing = sat & (np.sign(-s_m) == np.sign(u_raw))
         self.x_I = np.where(pushing, self.x_I, x_I_new)
         u = np.clip(u_raw, -self.torque_limit, self.torque_limit)
+        if fr is not None and in_plan:
+            for i, c in enumerate(fr):
+                block = float(np.sign(u_raw[i])) if sat[i] else 0.0
+                c.update(int(j), float(dth_m[i]), float(dq_md[i]), float(e_m[i]), float(de_m[i]), block, bool(sat[i]))
         return ControlOutput(u, np.asarray(q_md), np.asarray(dq_md), np.asarray(tau_ln), tau_fb,
-                             np.asarray(tau_nl), sat)
+                             np.asarray(tau_nl), sat, F_hat, f_l)
+
+    def load_update(self, j: int, theta_l_hat) -> bool:
+        """Hybrid r_l law (Eq. 6.24) for plan sample j once the load-angle estimate of that sample
+        is known (in-controller KKF: right after step j; an estimator topic: whenever it arrives)."""
+        if self.fr is None or self.q_ld is None or not 0 <= int(j) < self.q_ld.shape[0]:
+            return False
+        th = np.atleast_1d(np.asarray(theta_l_hat, dtype=float))
+        done = False
+        for i, c in enumerate(self.fr):
+            done |= c.load_update(int(j), float(th[i]), float(self.q_ld[int(j), i]))
+        return done
+
+    def friction_snapshot(self) -> list[dict]:
+        """Per joint: F_hat, f_l_hat, K_hat, z_hat, r_l_hat, supervisor state ... (for publishing)."""
+        return [] if self.fr is None else [c.snapshot() for c in self.fr]
 
     def safe_torque(self) -> np.ndarray:
         """Torque commanded when inputs are bad or stale (DESIGN principle 7)."""
