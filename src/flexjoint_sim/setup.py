@@ -23,6 +23,7 @@ setup(
     entry_points={
         'console_scripts': [
             'plant_node = flexjoint_sim.plant_node:main',
+            'arm_trajectory = flexjoint_sim.arm_trajectory_node:main',
         ],
     },
 )

@@ -9,7 +9,7 @@ from flexjoint_sim import fanuc
 
 
 def test_defaults_loaded(cfg):
-    assert cfg.n == 6 and cfg.joint_names[0] == "joint_1"
+    assert cfg.n == 6 and cfg.joint_names[0] == "joint1"
     np.testing.assert_allclose(cfg.q_home, [0, math.pi / 2, 0, 0, -math.pi / 2, math.pi])
     np.testing.assert_allclose(cfg.drive.N, [150, 150, 140, 70, 70, 50])                 # F1
     np.testing.assert_allclose(cfg.drive.r_l, 0.3 * cfg.drive.N)                         # F9

@@ -767,6 +767,8 @@ class FlexibleArm:
         self._g = np.array(cfg.gravity)
         self._trip_speed = cfg.limits.motor_speed_max * cfg.limits.overspeed_factor
         self._tau_max = np.array(cfg.limits.tau_max)
+        self._tau_min = -self._tau_max
+        self._lag = d.current_loop == "lag"
         self._cl_alpha = 1.0 - math.exp(-2 * math.pi * d.current_loop_bandwidth_hz * self.dt)
         si = cfg.sensors
         self._enc_res = si.encoder.resolution
@@ -1031,12 +1033,11 @@ class FlexibleArm:
     def _apply_inputs(self, tau_m, f_ext, d_m, d_l):
         n = self.n
         tau = np.asarray(tau_m, dtype=float).reshape(-1)
-        if tau.shape != (n,) or not np.all(np.isfinite(tau)):
+        if tau.shape != (n,) or not np.isfinite(tau).all():
             raise ValueError(f"FlexibleArm: tau_m must be {n} finite values, got {tau_m!r}")
-        lim = self._tau_max
-        tc = np.minimum(np.maximum(tau, -lim), lim)                         # F15 saturation
+        tc = np.minimum(np.maximum(tau, self._tau_min), self._tau_max)      # F15 saturation
         self._sat = tc != tau
-        if self.cfg.drive.current_loop == "lag":
+        if self._lag:
             self._tau = self._tau + self._cl_alpha * (tc - self._tau)       # F16 first-order lag
         else:
             self._tau = tc

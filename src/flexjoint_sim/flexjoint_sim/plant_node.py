@@ -1,6 +1,11 @@
 """Plant node: owns /clock, simulates the robot, publishes sensors and ground truth.
 
-Thin ROS shell around flexjoint_sim.single_joint (spec 01 §3.4 recipe). Two modes:
+Thin ROS shell around flexjoint_sim.single_joint (spec 01 §3.4 recipe) or, with
+`robot:=fanuc_m16ib`, flexjoint_sim.fanuc.FlexibleArm (spec 01 §5-7: six flexible joints, motor
+encoders, end-effector IMU, CompuGauge-like vision at 100 Hz with 10 ms latency). Both robots
+publish joint_states (motor encoders in load-side scale, effort = applied motor torque) first
+and ground_truth/joint_states (load angle, velocity, effort = joint spring torque); every sample
+is stamped with its acquisition time in sim time. Two modes:
   lockstep : advance one period only when the command answering the current sample arrived
              (timeout -> ERROR diagnostic, safe torque, continue: never a silent hang);
   realtime : wall-clock paced; the latest fresh command is applied, a stale one gives zero torque.
@@ -15,6 +20,8 @@ import time
 import numpy as np
 import rclpy
 import yaml
+from geometry_msgs.msg import PointStamped, PoseStamped
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
@@ -22,12 +29,17 @@ from std_srvs.srv import SetBool, Trigger
 
 from . import interfaces as ifc
 from .params import load_single_joint_config
-from .rosutil import Diagnostics, declare, ns_from_stamp, qos_stream, run_node, stamp_from_ns, wall_timer
+from .rosutil import qos_recorded, Diagnostics, declare, ns_from_stamp, qos_stream, run_node, stamp_from_ns, wall_timer
 from .single_joint import SingleJointPlant
+
+
+ROBOTS = ("single_joint", "fanuc_m16ib")
 
 
 class SingleJointAdapter:
     """Uniform array interface over the single-joint plant (the 6-DOF arm plugs in the same way)."""
+
+    joint_names = ("joint1",)
 
     def __init__(self, config_file: str | None, seed: int, overrides: dict | None = None):
         self.cfg = load_single_joint_config(config_file or None, overrides or None)
@@ -47,30 +59,97 @@ class SingleJointAdapter:
     def step(self, u: np.ndarray) -> float:
         return self.plant.step(float(u[0]))
 
+    def zero_effort(self):
+        return 0.0
+
+    @property
+    def tripped(self) -> bool:
+        return False
+
+
+class FanucAdapter:
+    """The same interface over the FANUC M-16iB/20 truth plant (flexjoint_sim.fanuc.FlexibleArm).
+
+    reset() puts the load at `initial_positions` (default q_h) at rest with the joint springs
+    pre-deflected by gravity, so G(q)/N holds it (FlexibleArm.reset(static=True))."""
+
+    def __init__(self, config_file: str | None, seed: int, overrides: dict | None = None,
+                 initial_positions=None):
+        from .fanuc import FlexibleArm, load_config
+        self.cfg = load_config(config_file or None, overrides or None)
+        self.arm = FlexibleArm(self.cfg, seed=seed)
+        self.n = self.cfg.n
+        self.joint_names = tuple(self.cfg.joint_names)
+        self.N = np.array(self.cfg.drive.N, dtype=float)
+        self.KJ = np.array(self.cfg.drive.KJ, dtype=float)
+        self.DJ = np.array(self.cfg.drive.DJ, dtype=float)
+        self.Ts = float(self.cfg.sim.dt)
+        self.q0 = np.array(self.cfg.q_home, dtype=float)
+        self.set_initial_positions(self.q0 if initial_positions is None else initial_positions, seed)
+        imu = self.cfg.sensors.imu
+        self.gyro_cov = np.asarray(imu.gyro_cov, float).reshape(-1).tolist()
+        self.accel_cov = np.asarray(imu.accel_cov, float).reshape(-1).tolist()
+
+    def check_initial_positions(self, q0) -> np.ndarray:
+        q0 = np.array(q0, dtype=float).reshape(-1)
+        if q0.shape != (self.n,) or not np.all(np.isfinite(q0)):
+            raise ValueError(f"initial_positions must be {self.n} finite joint angles, got {q0.tolist()}")
+        lo, hi = self.cfg.limits.q_min, self.cfg.limits.q_max
+        if np.any(q0 < lo) or np.any(q0 > hi):
+            raise ValueError(f"initial_positions {q0.round(4).tolist()} outside the joint limits (F14)")
+        return q0
+
+    def set_initial_positions(self, q0, seed: int) -> None:
+        self.q0 = self.check_initial_positions(q0)
+        self.reset(seed)
+
+    def reset(self, seed: int) -> None:
+        self.arm.reset(q_l=self.q0, seed=seed)
+
+    def sense(self):
+        return self.arm.sense()
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        return self.arm.step(u).tau_m.copy()
+
+    def zero_effort(self):
+        return np.zeros(self.n)
+
+    @property
+    def tripped(self) -> bool:
+        return self.arm.tripped
+
 
 class PlantNode(Node):
     def __init__(self):
         super().__init__("plant")
-        self.robot = declare(self, "robot", "single_joint", "robot model: single_joint")
+        self.robot = declare(self, "robot", "single_joint", "robot model: single_joint | fanuc_m16ib")
         config_file = declare(self, "config_file", "", "model YAML (empty: packaged default)")
         overrides = yaml.safe_load(declare(self, "config_overrides", "", "YAML/JSON mapping merged over the model YAML, "
                                                                        "e.g. '{disturbances: {spring_enabled: true}}'") or "{}")
         if not isinstance(overrides, dict):
             raise ValueError(f"config_overrides must be a mapping, got {overrides!r}")
         self.mode = declare(self, "mode", "lockstep", "lockstep | realtime")
-        self.joint_names = list(declare(self, "joint_names", ["joint1"], "joint names"))
         self.noise_seed = int(declare(self, "noise_seed", 0, "base RNG seed; reset r uses noise_seed + r"))
         self.run_steps = int(declare(self, "run_steps", 0, "pause after this many steps per run (0: never)"))
         autostart = bool(declare(self, "autostart", False, "start stepping at launch"))
         self.lockstep_timeout = float(declare(self, "lockstep_timeout_s", 2.0, "wall time to wait for a command"))
         self.command_timeout = float(declare(self, "command_timeout_s", 0.01, "realtime: command older than this -> 0 torque"))
         self.publish_truth = bool(declare(self, "publish_ground_truth", True, "publish simulator truth"))
-        if self.robot != "single_joint":
-            raise ValueError(f"robot '{self.robot}' is not available yet (single_joint)")
+        if self.robot not in ROBOTS:
+            raise ValueError(f"robot must be one of {ROBOTS}, got {self.robot!r}")
         if self.mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode must be lockstep or realtime, got {self.mode!r}")
 
-        self.sim = SingleJointAdapter(config_file, self.noise_seed, overrides)
+        self.arm = self.robot == "fanuc_m16ib"
+        if self.arm:
+            self.sim = FanucAdapter(config_file, self.noise_seed, overrides)
+            q0 = declare(self, "initial_positions", self.sim.q0.tolist(),
+                         "load-side joint angles at reset (rad, seed DH convention; default q_h)")
+            self.sim.set_initial_positions(q0, self.noise_seed)
+        else:
+            self.sim = SingleJointAdapter(config_file, self.noise_seed, overrides)
+        self.joint_names = list(declare(self, "joint_names", list(self.sim.joint_names), "joint names"))
         if len(self.joint_names) != self.sim.n:
             raise ValueError(f"joint_names has {len(self.joint_names)} entries, robot has {self.sim.n} joints")
         self.Ts_ns = int(round(self.sim.Ts * 1e9))
@@ -82,12 +161,17 @@ class PlantNode(Node):
         self.lock = threading.RLock()
         self.last_cmd = None         # (stamp_ns, u, wall) of the latest valid command
 
-        q = qos_stream()
+        q = qos_recorded()   # recorded streams: a late recorder still gets the first samples
         self.pub_clock = self.create_publisher(Clock, ifc.CLOCK, 10)
         self.pub_js = self.create_publisher(JointState, ifc.JOINT_STATES, q)
-        self.pub_imu1 = self.create_publisher(Imu, ifc.LOAD_IMU_1, q)
-        self.pub_imu2 = self.create_publisher(Imu, ifc.LOAD_IMU_2, q)
-        self.pub_lenc = self.create_publisher(JointState, ifc.LOAD_ENCODER, q)
+        if self.arm:
+            self.pub_ee_imu = self.create_publisher(Imu, ifc.EE_IMU, q)
+            self.pub_vision = self.create_publisher(PointStamped, ifc.VISION, q)
+            self.pub_gt_tcp = self.create_publisher(PoseStamped, ifc.GROUND_TRUTH_TCP, q)
+        else:
+            self.pub_imu1 = self.create_publisher(Imu, ifc.LOAD_IMU_1, q)
+            self.pub_imu2 = self.create_publisher(Imu, ifc.LOAD_IMU_2, q)
+            self.pub_lenc = self.create_publisher(JointState, ifc.LOAD_ENCODER, q)
         self.pub_gt = self.create_publisher(JointState, ifc.GROUND_TRUTH, q)
         self.create_subscription(JointState, ifc.COMMAND, self.on_command, qos_stream(100))
         self.create_service(Trigger, ifc.PLANT_RESET, self.on_reset)
@@ -96,13 +180,43 @@ class PlantNode(Node):
         wall_timer(self, 0.05, self.on_watchdog)
         wall_timer(self, 1.0, self._publish_diag)
         self._rt_thread = None
-        self._u_applied = 0.0
-        self._init_messages()
+        self._u_applied = self.sim.zero_effort()
+        self._trip_reported = False
+        if self.arm:
+            self._publish_sample = self._publish_arm
+            self._init_arm_messages()
+        else:
+            self._init_messages()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self._set_status("paused")
         self.get_logger().info(
             f"plant '{self.robot}' ready: mode={self.mode}, Ts={self.sim.Ts * 1e3:.3f} ms, joints={self.joint_names}")
         if autostart:
             self._start()
+
+    def _on_set_parameters(self, params):
+        """run_steps and (6-DOF arm) initial_positions may change at run time; the new initial
+        posture takes effect at the next plant/reset. Everything else is fixed at start-up."""
+        for p in params:
+            if p.name == "run_steps":
+                if not isinstance(p.value, int) or p.value < 0:
+                    return SetParametersResult(successful=False, reason="run_steps must be an integer >= 0")
+            elif p.name == "initial_positions" and self.arm:
+                try:
+                    with self.lock:
+                        self.sim.check_initial_positions(p.value)
+                except (ValueError, TypeError) as e:
+                    return SetParametersResult(successful=False, reason=str(e))
+            else:
+                return SetParametersResult(successful=False, reason=f"parameter '{p.name}' is read-only at run time")
+        with self.lock:
+            for p in params:
+                if p.name == "run_steps":
+                    self.run_steps = int(p.value)
+                else:
+                    self.sim.q0 = self.sim.check_initial_positions(p.value)
+        self.get_logger().info("parameters set: " + ", ".join(f"{p.name}={p.value}" for p in params))
+        return SetParametersResult(successful=True)
 
     # -- helpers ------------------------------------------------------------------------
     @property
@@ -112,7 +226,7 @@ class PlantNode(Node):
     def _set_status(self, state: str, level: str = "ok", message: str | None = None):
         self.diag.set(level, message or f"{state} at step {self.step_count}", state=state,
                       step=self.step_count, t_ns=self.t_ns, steps_in_run=self.steps_in_run,
-                      resets=self.reset_count, mode=self.mode)
+                      resets=self.reset_count, mode=self.mode, robot=self.robot)
         self.diag.publish(stamp_from_ns(self.t_ns))
 
     def _publish_diag(self):
@@ -159,8 +273,68 @@ class PlantNode(Node):
             gt.position, gt.velocity, gt.effort = [float(s.th_l)], [float(s.dth_l)], [float(s.tau_s)]
             self.pub_gt.publish(gt)
 
+    def _init_arm_messages(self):
+        """FANUC: joint_states, end-effector IMU, vision, ground truth; built once, refilled."""
+        self.m_js = JointState(name=self.joint_names)
+        self.m_gt = JointState(name=self.joint_names)
+        self.m_imu = Imu()
+        self.m_imu.header.frame_id = "ee_imu"
+        self.m_imu.orientation_covariance[0] = -1.0          # no orientation output
+        self.m_imu.angular_velocity_covariance[:] = self.sim.gyro_cov    # Table A.2
+        self.m_imu.linear_acceleration_covariance[:] = self.sim.accel_cov
+        self.m_vis = PointStamped()
+        self.m_vis.header.frame_id = "world"
+        self.m_tcp = PoseStamped()
+        self.m_tcp.header.frame_id = "world"
+        self.m_clock = Clock()
+
+    def _publish_arm(self):
+        s = self.sim.sense()
+        st = stamp_from_ns(self.t_ns)
+        js = self.m_js
+        js.header.stamp = st
+        js.position, js.velocity, js.effort = s.q_m_load.tolist(), s.dq_m_load.tolist(), self._u_applied.tolist()
+        self.pub_js.publish(js)
+        self.m_clock.clock = st
+        self.pub_clock.publish(self.m_clock)
+        imu = self.m_imu
+        imu.header.stamp = st
+        av, la = imu.angular_velocity, imu.linear_acceleration
+        av.x, av.y, av.z = s.imu_gyro.tolist()
+        la.x, la.y, la.z = s.imu_accel.tolist()
+        self.pub_ee_imu.publish(imu)
+        if s.cg_new:   # delivered now, stamped with its acquisition time (10 ms earlier by default)
+            vis = self.m_vis
+            lag = s.step - int(round(s.cg_stamp / self.sim.Ts))
+            vis.header.stamp = stamp_from_ns(self.t_ns - lag * self.Ts_ns)
+            pt = vis.point
+            pt.x, pt.y, pt.z = s.cg_position.tolist()
+            self.pub_vision.publish(vis)
+        if self.publish_truth:
+            tr = s.truth
+            sim = self.sim
+            tau_s = sim.KJ * (tr.q_m / sim.N - tr.q_l) + sim.DJ * (tr.dq_m / sim.N - tr.dq_l)
+            gt = self.m_gt
+            gt.header.stamp = st
+            gt.position, gt.velocity, gt.effort = tr.q_l.tolist(), tr.dq_l.tolist(), tau_s.tolist()
+            self.pub_gt.publish(gt)
+            tcp = self.m_tcp
+            tcp.header.stamp = st
+            p, o = tcp.pose.position, tcp.pose.orientation
+            p.x, p.y, p.z = tr.tcp_position.tolist()
+            qt = _quat(tr.tcp_rotation)
+            o.x, o.y, o.z, o.w = qt
+            self.pub_gt_tcp.publish(tcp)
+
     def _advance(self, u: np.ndarray):
-        self._u_applied = float(self.sim.step(u))
+        if self.arm:
+            self._u_applied = self.sim.step(u)
+            if self.sim.tripped and not self._trip_reported:
+                self._trip_reported = True
+                self.diag.problem("overspeed_trip", f"motor over-speed at t={self.t_ns * 1e-9:.3f} s: "
+                                  "brakes engaged (reset the plant to release)", level="error")
+        else:
+            self._u_applied = float(self.sim.step(u))
         self.step_count += 1
         self.steps_in_run += 1
         if self.run_steps > 0 and self.steps_in_run >= self.run_steps:
@@ -260,7 +434,8 @@ class PlantNode(Node):
         with self.lock:
             seed = self.noise_seed + self.reset_count
             self.sim.reset(seed)
-            self._u_applied = 0.0
+            self._u_applied = self.sim.zero_effort()
+            self._trip_reported = False
             self.reset_count += 1
             self.last_cmd = None
             was_running = self.running
@@ -284,6 +459,27 @@ class PlantNode(Node):
         resp.success = True
         resp.message = json.dumps({"t_ns": self.t_ns, "step": self.step_count, "running": self.running})
         return resp
+
+
+def _quat(R: np.ndarray) -> tuple:
+    """Rotation matrix -> unit quaternion (x, y, z, w), w >= 0 (Shepperd's method)."""
+    m00, m11, m22 = R[0, 0], R[1, 1], R[2, 2]
+    tr = m00 + m11 + m22
+    if tr > 0:
+        S = 2.0 * (tr + 1.0) ** 0.5
+        q = ((R[2, 1] - R[1, 2]) / S, (R[0, 2] - R[2, 0]) / S, (R[1, 0] - R[0, 1]) / S, 0.25 * S)
+    elif m00 > m11 and m00 > m22:
+        S = 2.0 * (1.0 + m00 - m11 - m22) ** 0.5
+        q = (0.25 * S, (R[0, 1] + R[1, 0]) / S, (R[0, 2] + R[2, 0]) / S, (R[2, 1] - R[1, 2]) / S)
+    elif m11 > m22:
+        S = 2.0 * (1.0 + m11 - m00 - m22) ** 0.5
+        q = ((R[0, 1] + R[1, 0]) / S, 0.25 * S, (R[1, 2] + R[2, 1]) / S, (R[0, 2] - R[2, 0]) / S)
+    else:
+        S = 2.0 * (1.0 + m22 - m00 - m11) ** 0.5
+        q = ((R[0, 2] + R[2, 0]) / S, (R[1, 2] + R[2, 1]) / S, 0.25 * S, (R[1, 0] - R[0, 1]) / S)
+    if q[3] < 0:
+        q = tuple(-c for c in q)
+    return tuple(float(c) for c in q)
 
 
 def main(args=None):

@@ -3,7 +3,7 @@
 # App. B (Table B.1). Spec: 01-plant-models.md §3.4-3.6, §5, §6, §9. SI units, angles in rad
 # unless a key ends in _deg. Items marked "Proposed Fxx" are not in the seed (spec §6.6.2).
 robot: fanuc_m16ib20
-joint_names: [joint_1, joint_2, joint_3, joint_4, joint_5, joint_6]
+joint_names: [joint1, joint2, joint3, joint4, joint5, joint6]   # as the controller node and JointState messages name them
 
 # Proposed F12 value is the seed's own (Section 5.2.5): 9.8 m/s^2 along -z0.
 gravity: [0.0, 0.0, -9.8]

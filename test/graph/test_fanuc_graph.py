@@ -1,0 +1,224 @@
+"""The six-joint FANUC arm in closed loop on the ROS graph (issue 3 acceptance).
+
+Plant (robot:=fanuc_m16ib, lockstep), controller (robot:=fanuc_m16ib, baseline F1/F2 + P-PI,
+gravity feedforward in the plan's effort) and recorder run as processes; the ch. 5 square (spec 04
+§11.4, compressed into 2 s) is planned by IK (flexjoint_sim.cartesian). The recorder's bag must hold
+joint states, the end-effector IMU, vision at 100 Hz and ground truth (read back with rosbags'
+AnyReader), the TCP must follow the square, and the graph must equal the in-process loop (same
+plant seed, same controller core) sample by sample.
+"""
+import json
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+
+from flexjoint_control.baseline import BaselineController, PIDGains
+from flexjoint_control.nominal import nominal_for_robot
+from flexjoint_ilc.bagio import TYPESTORE
+from flexjoint_ilc.campaign import Orchestrator
+from flexjoint_ilc.launch import Graph, NodeSpec
+from flexjoint_sim import cartesian, fanuc
+from flexjoint_sim import interfaces as ifc
+
+pytestmark = pytest.mark.graph
+
+N_S = 2000                       # 2 s at 1 kHz
+SEED = 7
+GAINS = dict(kp=25.0, kv=0.15, ki=0.5)   # one scalar set stable on all six joints (see docs/fanuc.md)
+NAMES = [f"joint{i + 1}" for i in range(6)]
+
+
+def _ns(stamp):
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+@pytest.fixture(scope="module")
+def plan():
+    cfg = fanuc.load_config()
+    path = cartesian.ch5_square(starts=(0.2, 0.65, 1.1, 1.55), t_end=(N_S - 1) * 1e-3)
+    assert len(path) == N_S
+    return cfg, path, cartesian.arm_plan(path, cfg, feedforward="gravity", joint_names=NAMES)
+
+
+@pytest.fixture(scope="module")
+def graph_run(plan, tmp_path_factory, ros_isolation):
+    cfg, path, pl = plan
+    folder = tmp_path_factory.mktemp("fanuc")
+    bag = folder / "square"
+    nodes = [
+        NodeSpec("flexjoint_sim", "plant_node", {"robot": "fanuc_m16ib", "mode": "lockstep", "noise_seed": SEED,
+                                                 "run_steps": N_S, "initial_positions": pl.q[0].tolist()}),
+        NodeSpec("flexjoint_control", "controller_node", {"robot": "fanuc_m16ib", "use_sim_time": True, **GAINS}),
+        NodeSpec("flexjoint_ilc", "recorder_node", {"use_sim_time": True}),
+    ]
+    with Graph(nodes, folder / "logs", ros_isolation) as graph:
+        orch = Orchestrator(60.0, ros_isolation)
+        from geometry_msgs.msg import PoseStamped
+
+        from flexjoint_sim.rosutil import qos_stream
+        tcp = []      # for the arm_trajectory run; subscribed early so discovery is long settled
+        orch.node.create_subscription(PoseStamped, ifc.GROUND_TRUTH_TCP, tcp.append, qos_stream(20000))
+        try:
+            st = orch.status
+            orch.spin_until(lambda: all(f"/{n}" in st for n in ("plant", "controller", "recorder")),
+                            "nodes on diagnostics", graph=graph)
+            assert st["/plant"].get("robot") == "fanuc_m16ib"
+            _settle_discovery(orch, graph)
+            before = {t: orch.node.count_subscribers(t) for t in ifc.ARM_EXTRA_TOPICS}
+            t0 = json.loads(orch.call(orch.cli_reset, orch.Trigger.Request(), "plant/reset", graph).message)["t_ns"]
+            meta = {"schema_version": 1, "iteration_k": 0, "t0_ns": t0, "Ts": 1e-3, "N_s": N_S,
+                    "joint_names": NAMES, "bag_path": str(bag), "trajectory_id": "ch5_square_2s",
+                    "sample_topics": list(ifc.ARM_SAMPLE_TOPICS), "extra_topics": dict(ifc.ARM_EXTRA_TOPICS)}
+            orch.pub_desired.publish(cartesian.joint_trajectory_msg(pl.q, NAMES, 1e-3, t0))
+            orch.pub_plan.publish(cartesian.joint_trajectory_msg(pl.positions, NAMES, 1e-3, t0, pl.dq, pl.ddq,
+                                                                 pl.effort))
+            orch.pub_meta.publish(orch.String(data=json.dumps(meta)))
+            orch.spin_until(lambda: st.get("/controller", {}).get("plan_t0_ns") == str(t0)
+                            and st["/controller"].get("plan_points") == str(N_S), "controller to arm the plan",
+                            graph=graph)
+            orch.spin_until(lambda: st.get("/recorder", {}).get("state") == "recording", "recorder to open", graph=graph)
+            _settle_discovery(orch, graph, before, margin_s=0.5)   # the recorder subscribes to the extras only now
+            wall = time.monotonic()
+            orch.call(orch.cli_run, orch.SetBool.Request(data=True), "plant/run", graph)
+            orch.spin_until(lambda: st.get("/recorder", {}).get("state") == "closed", "bag to close", graph=graph)
+            wall = time.monotonic() - wall
+            rec = dict(st["/recorder"])
+            plant_diag = dict(st["/plant"])
+            tool = _run_arm_trajectory(graph, orch, tcp)
+        finally:
+            orch.close()
+    return bag, rec, plant_diag, wall, tool
+
+
+def _settle_discovery(orch, graph, more_than=None, margin_s=1.0):
+    """Diagnostics prove that each node reached the orchestrator, not that the recorder matched the
+    controller's publishers; volatile samples sent before that match are lost (seen under load as
+    'effort_command: 1880 of 2000'). Wait until this node sees every endpoint, then a margin."""
+    n = orch.node
+    orch.spin_until(lambda: n.count_subscribers(ifc.COMMAND) >= 2 and n.count_subscribers(ifc.CONTROLLER_REFERENCE) >= 1
+                    and n.count_subscribers(ifc.JOINT_STATES) >= 2 and n.count_publishers(ifc.COMMAND) >= 1
+                    and all(n.count_subscribers(t) > c for t, c in (more_than or {}).items()), "graph discovery",
+                    graph=graph)
+    end = time.monotonic() + margin_s
+    while time.monotonic() < end:
+        orch.executor.spin_once(timeout_sec=0.05)
+
+
+def _run_arm_trajectory(graph, orch, tcp):
+    """The by-hand path: `ros2 run flexjoint_sim arm_trajectory -p path:=ch5_square` against the
+    same running plant + controller (it sets the plant's initial posture and run length at run time)."""
+    exe = graph.install / "flexjoint_sim" / "lib" / "flexjoint_sim" / "arm_trajectory"
+    proc = subprocess.Popen([str(exe), "--ros-args", "-p", "path:=ch5_square", "-p", "timeout_s:=30.0"],
+                            env=graph.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    end = time.monotonic() + 60
+    while proc.poll() is None and time.monotonic() < end:
+        orch.executor.spin_once(timeout_sec=0.05)
+    if proc.poll() is None:
+        proc.kill()
+    out = proc.communicate()[0]
+    end = time.monotonic() + 0.5
+    while time.monotonic() < end:
+        orch.executor.spin_once(timeout_sec=0.05)
+    return {"code": proc.returncode, "output": out, "tcp": tcp}
+
+
+def _read(bag):
+    out = {}
+    with AnyReader([bag], default_typestore=TYPESTORE) as r:
+        conns = {c.topic: c for c in r.connections}
+        for c, _, raw in r.messages(connections=list(conns.values())):
+            out.setdefault(c.topic, []).append(r.deserialize(raw, c.msgtype))
+        types = {t: c.msgtype for t, c in conns.items()}
+    return out, types
+
+
+def test_bag_holds_every_stream(graph_run, plan):
+    bag, rec, plant_diag, wall, _ = graph_run
+    print(f"\nlockstep 6-DOF graph: {N_S} samples in {wall:.2f} s wall = {N_S * 1e-3 / wall:.2f}x real time")
+    assert rec["complete"] == "true", rec
+    msgs, types = _read(bag)
+    t0 = json.loads(msgs[ifc.ITERATION_META][0].data)["t0_ns"]
+    grid = t0 + 1_000_000 * np.arange(N_S)
+    for topic in (ifc.JOINT_STATES, ifc.EE_IMU, ifc.GROUND_TRUTH, ifc.GROUND_TRUTH_TCP, ifc.COMMAND):
+        assert types[topic] == ifc.TYPES[topic]
+        st = np.array([_ns(m.header.stamp) for m in msgs[topic]])
+        assert np.array_equal(st, grid), (topic, len(st))
+    assert list(msgs[ifc.JOINT_STATES][0].name) == NAMES and len(msgs[ifc.JOINT_STATES][0].position) == 6
+    # vision at 100 Hz, stamped at acquisition (t0, t0 + 10 ms, ...), values = TCP within bias + noise
+    vis = msgs[ifc.VISION]
+    assert types[ifc.VISION] == "geometry_msgs/msg/PointStamped"
+    vst = np.array([_ns(m.header.stamp) for m in vis])
+    assert len(vis) >= 195 and np.all(np.diff(vst) == 10_000_000) and vst[0] == t0, (len(vis), vst[:3])
+    tcp = {_ns(m.header.stamp): np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z])
+           for m in msgs[ifc.GROUND_TRUTH_TCP]}
+    dv = np.array([[m.point.x, m.point.y, m.point.z] for m in vis]) - np.array([tcp[t] for t in vst])
+    assert np.abs(dv).max() < 0.15e-3 + 5 * 2e-5 + 1e-5, np.abs(dv).max()
+    # the IMU reads gravity (~9.8 m/s^2 specific force) plus the motion
+    acc = np.array([[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z]
+                    for m in msgs[ifc.EE_IMU]])
+    assert abs(np.linalg.norm(acc[:150], axis=1).mean() - 9.8) < 0.05
+    assert msgs[ifc.EE_IMU][0].header.frame_id == "ee_imu"
+
+
+def test_tcp_follows_the_ch5_square(graph_run, plan):
+    cfg, path, pl = plan
+    bag, *_ = graph_run
+    msgs, _ = _read(bag)
+    p = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for m in msgs[ifc.GROUND_TRUTH_TCP]])
+    e = np.linalg.norm(p - path.p, axis=1)
+    moving = path.speed > 0.1
+    print(f"\nch5 square (1 m/s, 12.5 m/s^2), PID + gravity feedforward: TCP error max {e.max() * 1e3:.2f} mm, "
+          f"RMS {np.sqrt(np.mean(e ** 2)) * 1e3:.2f} mm")
+    assert np.sqrt(np.mean(e ** 2)) < 5e-3 and e.max() < 12e-3
+    # it really went round the square: 10 cm in Y and Z, X held
+    assert np.ptp(p[:, 1]) > 0.095 and np.ptp(p[:, 2]) > 0.095 and np.ptp(p[:, 0]) < 0.01
+    assert moving.sum() > 400
+    q = np.array([m.position for m in msgs[ifc.GROUND_TRUTH]])
+    assert np.abs(q - pl.q).max() < 0.03
+
+
+def test_graph_equals_in_process_loop(graph_run, plan):
+    """Same seed, same cores: the ROS graph reproduces the in-process loop sample by sample."""
+    cfg, path, pl = plan
+    bag, *_ = graph_run
+    msgs, _ = _read(bag)
+    q_graph = np.array([m.position for m in msgs[ifc.GROUND_TRUTH]])
+    u_graph = np.array([m.effort for m in msgs[ifc.COMMAND]])
+    rn = nominal_for_robot("fanuc_m16ib")
+    ctrl = BaselineController(rn.nominal, PIDGains(**GAINS), rn.Ts, rn.torque_limit, "exact")
+    ctrl.load_plan(pl.positions, pl.effort)
+    ctrl.reset()
+    arm = fanuc.FlexibleArm(cfg, seed=SEED)
+    m = arm.reset(q_l=pl.q[0], seed=SEED)
+    q_twin, u_twin = np.zeros((N_S, 6)), np.zeros((N_S, 6))
+    for k in range(N_S):
+        q_twin[k] = m.truth.q_l
+        u = ctrl.step(k, m.q_m_load * rn.nominal.N, m.dq_m_load * rn.nominal.N).u
+        u_twin[k] = u
+        m = arm.step(u)
+    print(f"\ngraph vs in-process: max |dq_l| {np.abs(q_graph - q_twin).max():.2e} rad, "
+          f"max |du| {np.abs(u_graph - u_twin).max():.2e} N m")
+    np.testing.assert_allclose(q_graph, q_twin, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(u_graph, u_twin, rtol=0, atol=1e-7)
+
+
+def test_arm_trajectory_tool_runs_the_full_ch5_square(graph_run):
+    """arm_trajectory re-targets the running plant (initial posture, run length) and drives the
+    5 s ch. 5 square of spec 04 §11.4; the plant publishes exactly its 5001 samples."""
+    *_, tool = graph_run
+    assert tool["code"] == 0, tool["output"][-3000:]
+    summary = json.loads([ln for ln in tool["output"].splitlines() if ln.startswith("{")][-1])
+    assert summary["path"] == "ch5_square" and summary["N_s"] == 5001
+    t0 = summary["t0_ns"]
+    got = {_ns(m.header.stamp): np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z])
+           for m in tool["tcp"] if _ns(m.header.stamp) >= t0}
+    assert sorted(got) == [t0 + 1_000_000 * j for j in range(5001)]
+    path = cartesian.ch5_square()
+    e = np.linalg.norm(np.array([got[t0 + 1_000_000 * j] for j in range(5001)]) - path.p, axis=1)
+    print(f"\narm_trajectory ch5_square (5 s): {summary.get('x_realtime', 0):.2f}x real time, TCP error "
+          f"RMS {np.sqrt(np.mean(e ** 2)) * 1e3:.2f} mm, max {e.max() * 1e3:.2f} mm")
+    assert e[:1400].max() < 1e-4                  # static start at the path's first posture
+    assert np.sqrt(np.mean(e ** 2)) < 3e-3 and e.max() < 12e-3
