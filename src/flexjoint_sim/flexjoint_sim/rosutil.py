@@ -150,8 +150,8 @@ def run_node(factory, label: str, args=None) -> None:
             print(f"[{label}] configuration error: {e}", file=sys.stderr, flush=True)
             raise SystemExit(2)
         spin(node)
-    except KeyboardInterrupt:
-        pass
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass  # SIGINT / SIGTERM: a normal stop, no traceback
     finally:
         if node is not None:
             close = getattr(node, "on_shutdown", None)
