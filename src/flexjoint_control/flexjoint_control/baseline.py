@@ -19,6 +19,7 @@ import numpy as np
 
 from .friction import FrictionConfig, JointFriction
 from .lti import apply_rational
+from .twomass import delta, params
 
 
 @dataclass(frozen=True)
@@ -62,19 +63,16 @@ def feedforward_filters(nom: NominalJoints, i: int, mode: str):
            tau_ln = J_m q_md'' + J_l/N q_ld''  (joint damping neglected, spec 05 A.4).
     exact: Eq. (8.3): F1 = P_mu P_lu^-1, F2 F1 = P_lu^-1 (spec 06 §1.4; improper by 3).
     """
-    N, Jm, Jl, kj, dj, dm, dl = (float(getattr(nom, k)[i]) for k in ("N", "Jm", "Jl", "kj", "dj", "dm", "dl"))
+    N, Jm, Jl, kj, dj, dm, dl = params(nom, i)
     if mode == "ch6":
         f1 = (np.array([N * Jl / kj, 0.0, N]), np.array([1.0]))
         # J_m s^2 F1 + J_l/N s^2
         f2f1 = (np.polyadd(Jm * np.polymul([1.0, 0.0, 0.0], f1[0]), [Jl / N, 0.0, 0.0]), np.array([1.0]))
         return f1, f2f1
     if mode == "exact":
-        Jd = Jm * (dj + dl) + Jl * (dj / N**2 + dm)           # Eq. (2.9a)
-        Jk = Jm * kj + Jl * kj / N**2 + (dj + dl) * dm + dj * dl / N**2  # Eq. (2.9b)
-        delta = np.array([Jm * Jl, Jd, Jk, kj * (dm + dl / N**2), 0.0])
         den = np.array([dj, kj]) / N                          # numerator of P_lu, Eq. (2.8b)
         f1 = (np.array([Jl, dj + dl, kj]), den)
-        f2f1 = (delta, den)
+        f2f1 = (delta(nom, i), den)
         return f1, f2f1
     raise ValueError(f"feedforward mode must be one of {FEEDFORWARD_MODES}, got {mode!r}")
 

@@ -22,6 +22,7 @@ from scipy import signal
 
 from flexjoint_control.baseline import NominalJoints, PIDGains, feedforward_filters
 from flexjoint_control.lti import apply_rational
+from flexjoint_control.twomass import MODELS, delta, plant_tf  # noqa: F401 (re-exported)
 
 
 @dataclass(frozen=True)
@@ -54,34 +55,7 @@ def reference_update(rho: np.ndarray, e: np.ndarray, q: QFilterConfig, Ts: float
     return q_filter(np.asarray(rho) + gamma * np.asarray(e), q, Ts)
 
 
-# -- nominal transfer functions (seed Eqs. 2.8-2.10, per joint) --------------------------------
-MODELS = ("Plu", "Pmu", "Plu_s2", "Pmu_s")
-
-
-def _par(nom: NominalJoints, i: int):
-    return tuple(float(np.asarray(getattr(nom, k))[i]) for k in ("N", "Jm", "Jl", "kj", "dj", "dm", "dl"))
-
-
-def delta(nom: NominalJoints, i: int) -> np.ndarray:
-    N, Jm, Jl, kj, dj, dm, dl = _par(nom, i)
-    Jd = Jm * (dj + dl) + Jl * (dj / N**2 + dm)                        # Eq. (2.9a)
-    Jk = Jm * kj + Jl * kj / N**2 + (dj + dl) * dm + dj * dl / N**2      # Eq. (2.9b)
-    return np.array([Jm * Jl, Jd, Jk, kj * (dm + dl / N**2), 0.0])
-
-
-def plant_tf(nom: NominalJoints, i: int, model: str):
-    """(num, den) of P_lu, P_mu (Eq. 2.8) or their acceleration / velocity versions (spec 06 §4)."""
-    N, Jm, Jl, kj, dj, dm, dl = _par(nom, i)
-    d = delta(nom, i)
-    if model == "Plu":
-        return np.array([dj / N, kj / N]), d
-    if model == "Pmu":
-        return np.array([Jl, dj + dl, kj]), d
-    if model == "Plu_s2":                       # s^2 P_lu, one s cancels the rigid-body pole
-        return np.array([dj / N, kj / N, 0.0]), d[:-1]
-    if model == "Pmu_s":                        # s P_mu = G_m, Eq. (2.10a)
-        return np.array([Jl, dj + dl, kj]), d[:-1]
-    raise ValueError(f"model must be one of {MODELS}")
+# nominal transfer functions (seed Eqs. 2.8-2.10, per joint) live in flexjoint_control.twomass
 
 
 def simulate_tf(num, den, u: np.ndarray, Ts: float, y0: float = 0.0) -> np.ndarray:

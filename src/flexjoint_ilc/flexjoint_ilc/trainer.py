@@ -169,11 +169,9 @@ def _lifted_impulse(nom_key: tuple, gains: PIDGains, Ts: float, n: int) -> np.nd
     from scipy import signal
 
     from flexjoint_control.baseline import BaselineController
+    from flexjoint_control.twomass import state_space
     nom = NominalJoints(*[np.array([v]) for v in nom_key])
-    N, Jm, Jl, kj, dj, dm, dl = nom_key
-    A = np.array([[0, 1, 0, 0], [-kj / (N**2 * Jm), -(dm + dj / N**2) / Jm, kj / (N * Jm), dj / (N * Jm)],
-                  [0, 0, 0, 1], [kj / (N * Jl), dj / (N * Jl), -kj / Jl, -(dj + dl) / Jl]])
-    B = np.array([[0.0], [1 / Jm], [0.0], [0.0]])
+    A, B = state_space(nom, 0)
     Ad, Bd, *_ = signal.cont2discrete((A, B, np.eye(4), np.zeros((4, 1))), Ts, method="zoh")
     c = BaselineController(nom, gains, Ts, torque_limit=1e9)
     c.load_plan(np.zeros((n, 1)))

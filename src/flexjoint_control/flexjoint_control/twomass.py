@@ -1,0 +1,49 @@
+"""Per-joint two-mass model of a nominal joint: Delta(s), transfer functions, state space.
+
+Seed Eqs. (2.8)-(2.12) (single joint) and (2.31)-(2.33) (per joint of the decoupled robot), in
+the NominalJoints arrays the controllers and learners use. The one place these formulas live
+below flexjoint_sim (whose linear_model.py works on the plant's YAML dataclass).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+MODELS = ("Plu", "Pmu", "Plu_s2", "Pmu_s")
+
+
+def params(nom, i: int):
+    """(N, Jm, Jl, kj, dj, dm, dl) of joint i as floats."""
+    return tuple(float(np.asarray(getattr(nom, k))[i]) for k in ("N", "Jm", "Jl", "kj", "dj", "dm", "dl"))
+
+
+def delta(nom, i: int) -> np.ndarray:
+    """Common denominator Delta(s) of Eq. (2.8), highest power first."""
+    N, Jm, Jl, kj, dj, dm, dl = params(nom, i)
+    Jd = Jm * (dj + dl) + Jl * (dj / N**2 + dm)                        # Eq. (2.9a)
+    Jk = Jm * kj + Jl * kj / N**2 + (dj + dl) * dm + dj * dl / N**2      # Eq. (2.9b)
+    return np.array([Jm * Jl, Jd, Jk, kj * (dm + dl / N**2), 0.0])
+
+
+def plant_tf(nom, i: int, model: str):
+    """(num, den) of P_lu, P_mu (Eq. 2.8) or their acceleration / velocity versions (spec 06 §4)."""
+    N, Jm, Jl, kj, dj, dm, dl = params(nom, i)
+    d = delta(nom, i)
+    if model == "Plu":
+        return np.array([dj / N, kj / N]), d
+    if model == "Pmu":
+        return np.array([Jl, dj + dl, kj]), d
+    if model == "Plu_s2":                       # s^2 P_lu, one s cancels the rigid-body pole
+        return np.array([dj / N, kj / N, 0.0]), d[:-1]
+    if model == "Pmu_s":                        # s P_mu = G_m, Eq. (2.10a)
+        return np.array([Jl, dj + dl, kj]), d[:-1]
+    raise ValueError(f"model must be one of {MODELS}")
+
+
+def state_space(nom, i: int):
+    """(A_c, B_uc) of Eq. (2.12), state [th_m, dth_m, th_l, dth_l]."""
+    N, Jm, Jl, kj, dj, dm, dl = params(nom, i)
+    A = np.array([[0, 1, 0, 0],
+                  [-kj / (N**2 * Jm), -(dm + dj / N**2) / Jm, kj / (N * Jm), dj / (N * Jm)],
+                  [0, 0, 0, 1],
+                  [kj / (N * Jl), dj / (N * Jl), -kj / Jl, -(dj + dl) / Jl]])
+    return A, np.array([[0.0], [1.0 / Jm], [0.0], [0.0]])
