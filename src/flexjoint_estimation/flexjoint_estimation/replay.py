@@ -93,7 +93,7 @@ class GraphReplayer:
         from sensor_msgs.msg import Imu, JointState
 
         from flexjoint_sim import interfaces as ifc
-        from flexjoint_sim.rosutil import qos_stream
+        from flexjoint_sim.rosutil import qos_recorded, qos_stream
         self.rclpy = rclpy
         self.ctx = rclpy.context.Context()
         rclpy.init(context=self.ctx, domain_id=domain_id)
@@ -111,28 +111,37 @@ class GraphReplayer:
         self.pub_clock = self.node.create_publisher(Clock, ifc.CLOCK, 10)
         self.est: dict = {}
         self.dbg: dict = {}
+        self.expected: set = set()       # stamps of the samples this replay publishes
         self.recording = record
         self._est_topic = ifc.LOAD_ESTIMATE
         if record:
-            self.node.create_subscription(JointState, ifc.LOAD_ESTIMATE, self._on_est, q)
-            self.node.create_subscription(JointState, ifc.ESTIMATOR_DEBUG, self._on_dbg, q)
+            # transient-local like the recorder: estimates sent before the estimator's writer
+            # matched this reader are handed over (history of an earlier replay of the same stamps
+            # arrives first and is overwritten, the dicts are keyed by stamp)
+            qr = qos_recorded()
+            self.node.create_subscription(JointState, ifc.LOAD_ESTIMATE, self._on_est, qr)
+            self.node.create_subscription(JointState, ifc.ESTIMATOR_DEBUG, self._on_dbg, qr)
 
     @staticmethod
     def _t(m) -> int:
         return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
 
     def _on_est(self, m):
-        self.est[self._t(m)] = (float(m.position[0]), float(m.velocity[0]) if len(m.velocity) else math.nan)
+        t = self._t(m)
+        if t in self.expected:            # history of earlier runs (other stamps, or before play) is not ours
+            self.est[t] = (float(m.position[0]), float(m.velocity[0]) if len(m.velocity) else math.nan)
 
     def _on_dbg(self, m):
-        self.dbg[self._t(m)] = (m.header.frame_id, list(m.position))
+        t = self._t(m)
+        if t in self.expected:
+            self.dbg[t] = (m.header.frame_id, list(m.position))
 
     def wait_for_subscribers(self, timeout: float) -> bool:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if all(p.get_subscription_count() > 0 for k, p in self.pubs.items() if k != "cmd") and \
                     (not self.recording or self.node.count_publishers(self._est_topic) > 0):
-                self.spin_for(0.3)                     # let the reverse direction settle too
+                self.spin_for(1.0)                     # let the reverse direction settle too
                 return True
             self.ex.spin_once(timeout_sec=0.05)
         return False
@@ -141,6 +150,7 @@ class GraphReplayer:
         from flexjoint_sim.rosutil import stamp_from_ns
         if not items:
             return 0.0
+        self.expected = {it[0] for it in items if it[2] == "js"}
         t_first = items[0][0]
         wall0 = time.monotonic()
         clock = self.Clock()
