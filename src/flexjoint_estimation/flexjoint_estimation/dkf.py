@@ -16,7 +16,7 @@ from typing import Optional
 import numpy as np
 
 from .adaptation import AdaptationConfig, CovarianceAdapter
-from .kalman import (DiscreteKalmanFilter, LoadEstimate, as_covariance, finite_float,
+from .kalman import (DiscreteKalmanFilter, LoadEstimate, as_covariance, finite_float, run_batch,
                      zoh_discretize)
 from .kkf import TABLE_3_1
 
@@ -274,30 +274,7 @@ class DKF:
 
         gy = _col(gyro_s, "gyro_s", self.use_gyro)
         ac = _col(acc_s, "acc_s", self.use_acc)
-        kf = self.kf
-        n, m = self.Ad.shape[0], self.Cd.shape[0]
-        X, P = np.empty((T, n)), np.empty((T, n))
-        I = np.empty((T, m))
-        Rh = np.empty((T, m)) if record_R else None
-        if on_invalid not in ("raise", "skip"):
-            raise ValueError("on_invalid must be 'raise' or 'skip'")
-        skipped = 0
-        upd = self._update
-        for k in range(T):
-            try:
-                X[k] = upd(th[k], u[k], gy[k], ac[k])
-            except ValueError as e:
-                if on_invalid == "raise":
-                    raise ValueError(f"sample {k}: {e}") from None
-                X[k] = P[k] = I[k] = np.nan
-                if record_R:
-                    Rh[k] = np.nan
-                skipped += 1
-                continue
-            P[k] = kf.Z.diagonal()
-            I[k] = kf.innovation
-            if record_R:
-                Rh[k] = kf.R.diagonal()
+        X, P, I, Rh, skipped = run_batch(self._update, (th, u, gy, ac), self.kf, record_R, on_invalid)
         nan = np.full(T, np.nan)
         out = dict(theta_l=X[:, 2].copy(), dtheta_l=X[:, 3].copy(),
                    b_a=X[:, self._ia].copy() if self.use_acc else nan,

@@ -357,3 +357,32 @@ class DiscreteKalmanFilter:
             self._BQBt = self.Bdw @ Q_next @ self.Bdw.T
         self.k += 1
         return x
+
+
+def run_batch(update, inputs, kf, record_R: bool = False, on_invalid: str = "raise"):
+    """The batch loop shared by KKF.run and DKF.run: one `update(*sample)` per row of `inputs`
+    (a tuple of equal-length sequences). An invalid sample raises (with its index) or, with
+    on_invalid='skip', leaves a NaN row and is counted. Returns X, P_diag, innovation, R_diag, skipped."""
+    if on_invalid not in ("raise", "skip"):
+        raise ValueError("on_invalid must be 'raise' or 'skip'")
+    T = len(inputs[0])
+    n, m = kf.Ad.shape[0], kf.Cd.shape[0]
+    X, P, I = np.empty((T, n)), np.empty((T, n)), np.empty((T, m))
+    Rh = np.empty((T, m)) if record_R else None
+    skipped = 0
+    for k, row in enumerate(zip(*inputs)):
+        try:
+            X[k] = update(*row)
+        except ValueError as e:
+            if on_invalid == "raise":
+                raise ValueError(f"sample {k}: {e}") from None
+            X[k] = P[k] = I[k] = np.nan
+            if record_R:
+                Rh[k] = np.nan
+            skipped += 1
+            continue
+        P[k] = kf.Z.diagonal()
+        I[k] = kf.innovation
+        if record_R:
+            Rh[k] = kf.R.diagonal()
+    return X, P, I, Rh, skipped

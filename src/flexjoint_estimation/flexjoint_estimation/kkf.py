@@ -20,7 +20,7 @@ import numpy as np
 
 from .adaptation import AdaptationConfig, CovarianceAdapter
 from .baselines import torsion_baseline
-from .kalman import (DiscreteKalmanFilter, LoadEstimate, as_covariance, finite_float,
+from .kalman import (DiscreteKalmanFilter, LoadEstimate, as_covariance, finite_float, run_batch,
                      zoh_discretize)
 
 __all__ = [
@@ -298,30 +298,7 @@ class KKF:
                 raise ValueError("gyro_s must have the same length")
         else:
             gy = [None] * T
-        kf = self.kf
-        X = np.empty((T, self.Ad.shape[0]))
-        P = np.empty_like(X)
-        I = np.empty((T, self.Cd.shape[0]))
-        Rh = np.empty((T, self.Cd.shape[0])) if record_R else None
-        if on_invalid not in ("raise", "skip"):
-            raise ValueError("on_invalid must be 'raise' or 'skip'")
-        skipped = 0
-        upd = self._update
-        for k in range(T):
-            try:
-                X[k] = upd(th[k], acc[k], gy[k])
-            except ValueError as e:
-                if on_invalid == "raise":
-                    raise ValueError(f"sample {k}: {e}") from None
-                X[k] = P[k] = I[k] = np.nan
-                if record_R:
-                    Rh[k] = np.nan
-                skipped += 1
-                continue
-            P[k] = kf.Z.diagonal()
-            I[k] = kf.innovation
-            if record_R:
-                Rh[k] = kf.R.diagonal()
+        X, P, I, Rh, skipped = run_batch(self._update, (th, acc, gy), self.kf, record_R, on_invalid)
         out = dict(theta_l=X[:, 1].copy(), dtheta_l=X[:, 2].copy(), b_a=-X[:, 3],
                    b_v=X[:, 4].copy() if self.use_gyro else np.full(T, np.nan),
                    x=X, P_diag=P, innovation=I, n_skipped=skipped)
