@@ -144,3 +144,38 @@ def test_centred_derivative_exact_on_polynomials():
     for order, x, ref in cases:
         d = centred_derivative(x, order, Ts)
         assert np.allclose(d[4:-4], ref[4:-4], rtol=1e-6, atol=1e-6 * abs(ref).max())
+
+
+def test_fanuc_default_gains_follow_spec05_b5_rule():
+    """Spec 05 B.5 printed values for the proposed M-16iB parameters."""
+    from flexjoint_control.nominal import nominal_for_robot
+    g = nominal_for_robot("fanuc_m16ib").gains
+    assert np.allclose(g.kp, [18.8, 20.9, 25.2, 31.4, 31.4, 41.9], atol=0.05)
+    assert np.allclose(g.kv, [0.287, 0.524, 0.249, 0.0623, 0.0687, 0.0490], rtol=3e-3)
+    assert np.allclose(g.ki, [0.648, 1.318, 0.751, 0.235, 0.259, 0.247], rtol=5e-3)
+    assert nominal_for_robot("single_joint").gains == PIDGains()       # seed ch. 6 testbed gains
+
+
+def test_b5_gains_are_stable_on_each_joints_two_mass_model():
+    """Closed loop of the continuous two-mass model (7.1) with C(s) = (K_v + K_i/s)(s + K_p):
+    every pole in the open left half-plane, per joint, at the home-posture nominal."""
+    from flexjoint_control.nominal import nominal_for_robot
+    from flexjoint_control.twomass import plant_tf
+    rn = nominal_for_robot("fanuc_m16ib")
+    g = rn.gains
+    for i in range(6):
+        num, den = plant_tf(rn.nominal, i, "Pmu")
+        # C = (kv s + ki)(s + kp) / s ;  1 + C P = 0  ->  s*den + (kv s + ki)(s + kp) num = 0
+        c_num = np.polymul([g.kv[i], g.ki[i]], [1.0, g.kp[i]])
+        char = np.polyadd(np.polymul([1.0, 0.0], den), np.polymul(c_num, num))
+        assert np.all(np.roots(char).real < 0), i
+
+
+def test_controller_gain_parameters():
+    from flexjoint_control.controller_node import _gain
+    nan = float("nan")
+    assert _gain("kp", nan, [nan], 30.0, 1) == 30.0                        # robot default
+    assert _gain("kp", 25.0, [nan], np.ones(6), 6) == 25.0                 # scalar for all joints
+    assert np.array_equal(_gain("kp", 25.0, [1, 2, 3, 4, 5, 6], 0.0, 6), np.arange(1.0, 7.0))
+    with pytest.raises(ValueError, match="kp_joints must hold 6"):
+        _gain("kp", nan, [1.0, 2.0], 0.0, 6)

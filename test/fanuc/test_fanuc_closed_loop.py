@@ -10,15 +10,12 @@ from flexjoint_control.nominal import nominal_for_robot
 from flexjoint_sim import cartesian as C
 from flexjoint_sim import fanuc
 
-SCALAR = PIDGains(kp=25.0, kv=0.15, ki=0.5)     # the graph's common gain set (controller takes scalars)
+SCALAR = PIDGains(kp=25.0, kv=0.15, ki=0.5)     # one scalar set stable on all six joints (-p kp:=25 ...)
 
 
 def rule_gains(cfg):
-    """Spec 05 B.5 per-joint rule: w_v = 2 w_ar, Kv = Jn w_v, Kp = w_v / 6, Ki = Kv w_v / 50."""
-    dm = fanuc.decoupled_model(cfg)
-    Jn = dm.Mn / dm.N ** 2 + dm.Mm
-    wv = 2 * np.sqrt(dm.KJ / dm.Mn)
-    return PIDGains(kp=wv / 6, kv=Jn * wv, ki=Jn * wv * wv / 50)
+    """Spec 05 B.5 per-joint rule (the controller node's default for the arm, nominal.b5_gains)."""
+    return nominal_for_robot("fanuc_m16ib").gains
 
 
 def closed_loop(cfg, plan: C.ArmPlan, gains, seed=3):

@@ -131,16 +131,30 @@ def friction_config_from_params(node, compensation: str, N: float) -> FrictionCo
     return FrictionConfig(**kw)
 
 
+def _gain(name, scalar, per_joint, default, n):
+    """Per-joint array > scalar > the robot's default gains (nominal_for_robot)."""
+    if len(per_joint) and not all(np.isnan(per_joint)):
+        if len(per_joint) != n or not all(np.isfinite(per_joint)):
+            raise ValueError(f"{name}_joints must hold {n} finite values, got {per_joint}")
+        return np.asarray(per_joint, float)
+    if np.isfinite(scalar):
+        return float(scalar)
+    return default
+
+
 class ControllerNode(Node):
     def __init__(self):
         super().__init__("controller")
         robot = declare(self, "robot", "single_joint", "nominal model: single_joint | fanuc_m16ib")
         config_file = declare(self, "config_file", "", "nominal model YAML (empty: packaged default)")
         scale = parse_scale(declare(self, "nominal_scale", "", "nominal-model factors, e.g. 'Jl=1.15,kj=0.85'"))
-        gains = PIDGains(kp=declare(self, "kp", 30.0, "position-loop gain (1/s), Eq. (6.9)"),
-                         kv=declare(self, "kv", 0.3, "velocity-loop gain (N·m·s/rad)"),
-                         ki=declare(self, "ki", 1.0, "velocity-loop integral gain (N·m/rad)"),
-                         integrator_limit=declare(self, "integrator_limit", 1.0, "PI integrator clamp (N·m)"))
+        nan = float("nan")
+        gain_params = {k: (declare(self, k, nan, f"{what}; all joints (NaN: the robot's default)"),
+                           list(declare(self, f"{k}_joints", [nan], f"{what} per joint (overrides {k})")))
+                       for k, what in (("kp", "position-loop gain (1/s), Eq. (6.9)/(7.14)"),
+                                       ("kv", "velocity-loop gain (N·m·s/rad)"),
+                                       ("ki", "velocity-loop integral gain (N·m/rad)"))}
+        integrator_limit = declare(self, "integrator_limit", 1.0, "PI integrator clamp (N·m)")
         torque_limit = declare(self, "torque_limit", 0.0, "command saturation (N·m, motor side; 0: the model YAML's limits)")
         ff = declare(self, "feedforward", "exact", "exact (Eq. 8.3: F1 = P_mu/P_lu, F2 = 1/P_mu) | ch6 (Eqs. 6.7-6.8, damping neglected)")
         self.state_timeout = declare(self, "state_timeout_s", 0.1, "wall time without valid state -> safe torque")
@@ -157,6 +171,8 @@ class ControllerNode(Node):
         if nom.n != len(self.joint_names):
             raise ValueError(f"{len(self.joint_names)} joint names for a {nom.n}-joint model")
         torque_limit = torque_limit if torque_limit > 0 else rn.torque_limit
+        gains = PIDGains(**{k: _gain(k, scalar, per_joint, getattr(rn.gains, k), nom.n)
+                            for k, (scalar, per_joint) in gain_params.items()}, integrator_limit=integrator_limit)
         self.N = nom.N
         fcfg = friction_config_from_params(self, comp, float(nom.N[0])) if comp != "none" else None
         self.ctrl = BaselineController(nom, gains, self.Ts, torque_limit, ff, fcfg)

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .baseline import NominalJoints
+from .baseline import NominalJoints, PIDGains
 
 ROBOTS = ("single_joint", "fanuc_m16ib")
 FIELDS = ("N", "Jm", "Jl", "kj", "dj", "dm", "dl")
@@ -22,6 +22,16 @@ class RobotNominal:
     joint_names: tuple
     Ts: float
     torque_limit: np.ndarray
+    gains: PIDGains = PIDGains()
+
+
+def b5_gains(nom: NominalJoints) -> PIDGains:
+    """Spec 05 B.5 default rule per joint (project choice; the seed gives no M-16iB gains):
+    w_v = 2 w_ar, K_v = J_n w_v, K_p = w_v / 6, K_i = K_v w_v / 50, J_n = M_m + M_n / N^2."""
+    w_v = 2.0 * np.sqrt(nom.kj / nom.Jl)
+    Jn = nom.Jm + nom.Jl / nom.N ** 2
+    kv = Jn * w_v
+    return PIDGains(kp=w_v / 6.0, kv=kv, ki=kv * w_v / 50.0)
 
 
 def _scaled(nom: NominalJoints, scale: dict) -> NominalJoints:
@@ -45,7 +55,8 @@ def nominal_for_robot(robot: str = "single_joint", config_file: str | None = Non
         dm = decoupled_model(cfg)
         nom = NominalJoints(N=dm.N, Jm=dm.Mm, Jl=dm.Mn, kj=dm.KJ, dj=dm.DJ, dm=dm.Dm, dl=dm.Dl)
         names = tuple(f"joint{i + 1}" for i in range(cfg.n))
-        return RobotNominal(_scaled(nom, scale), names, float(cfg.sim.dt), np.asarray(cfg.limits.tau_max, float))
+        nom_s = _scaled(nom, scale)
+        return RobotNominal(nom_s, names, float(cfg.sim.dt), np.asarray(cfg.limits.tau_max, float), b5_gains(nom_s))
     raise ValueError(f"robot must be one of {ROBOTS}, got {robot!r}")
 
 
