@@ -15,8 +15,8 @@ from typing import Optional
 
 import numpy as np
 
-from .adaptation import AdaptationConfig, CovarianceAdapter
-from .kalman import (DiscreteKalmanFilter, LoadEstimate, as_covariance, finite_float, run_batch,
+from .adaptation import AdaptationConfig
+from .kalman import (LoadEstimate, as_covariance, build_filter, finite_float, run_batch,
                      zoh_discretize)
 from .kkf import TABLE_3_1
 
@@ -176,17 +176,8 @@ class DKF:
                           "DKF Q")
         R = as_covariance(cfg.default_R() if cfg.R is None else cfg.R, m, "DKF R")
         self._M0 = as_covariance(cfg.default_M0() if cfg.M0 is None else cfg.M0, n, "DKF M0")
-        self.adapter = None
-        if cfg.adaptation is not None:
-            env = tuple(DKF_R_ENVELOPE[c] for c in cfg.channels())
-            self.adapter = CovarianceAdapter(cfg.adaptation, Ad=self.Ad, Bdw=self.Bdw,
-                                             Cd=self.Cd, R0=R, Q0=Q, Ts=cfg.Ts,
-                                             R_envelope=env)
-        self.kf = DiscreteKalmanFilter(self.Ad, self.Bdu, self.Bdw, self.Cd, Q, R,
-                                       np.zeros(n), self._M0, joseph=cfg.joseph,
-                                       adapter=self.adapter,
-                                       steady_state_tol=cfg.steady_state_tol,
-                                       check_inputs=False)
+        env = tuple(DKF_R_ENVELOPE[c] for c in cfg.channels())
+        self.adapter, self.kf = build_filter(self.Ad, self.Bdu, self.Bdw, self.Cd, Q, R, self._M0, cfg, env)
         self._y = np.zeros(m)
         self.initialised = False
 

@@ -386,3 +386,16 @@ def run_batch(update, inputs, kf, record_R: bool = False, on_invalid: str = "rai
         if record_R:
             Rh[k] = kf.R.diagonal()
     return X, P, I, Rh, skipped
+
+
+def build_filter(Ad, Bdu, Bdw, Cd, Q, R, M0, cfg, R_envelope):
+    """The covariance adapter (if cfg.adaptation) and the DiscreteKalmanFilter of a KKF or DKF,
+    built the same way for both (inputs are validated by the caller)."""
+    from .adaptation import CovarianceAdapter
+    adapter = None
+    if cfg.adaptation is not None:
+        adapter = CovarianceAdapter(cfg.adaptation, Ad=Ad, Bdw=Bdw, Cd=Cd, R0=R, Q0=Q, Ts=cfg.Ts,
+                                    R_envelope=R_envelope)
+    kf = DiscreteKalmanFilter(Ad, Bdu, Bdw, Cd, Q, R, np.zeros(Ad.shape[0]), M0, joseph=cfg.joseph,
+                              adapter=adapter, steady_state_tol=cfg.steady_state_tol, check_inputs=False)
+    return adapter, kf

@@ -18,9 +18,9 @@ from typing import Optional
 
 import numpy as np
 
-from .adaptation import AdaptationConfig, CovarianceAdapter
+from .adaptation import AdaptationConfig
 from .baselines import torsion_baseline
-from .kalman import (DiscreteKalmanFilter, LoadEstimate, as_covariance, finite_float, run_batch,
+from .kalman import (LoadEstimate, as_covariance, build_filter, finite_float, run_batch,
                      zoh_discretize)
 
 __all__ = [
@@ -184,17 +184,8 @@ class KKF:
         R = as_covariance(cfg.default_R() if cfg.R is None else cfg.R, self.Cd.shape[0],
                           "KKF R")
         self._M0 = as_covariance(cfg.default_M0() if cfg.M0 is None else cfg.M0, n, "KKF M0")
-        self.adapter = None
-        if cfg.adaptation is not None:
-            env = (KKF_R_ENVELOPE["lf"], KKF_R_ENVELOPE["vl"])[:self.Cd.shape[0]]
-            self.adapter = CovarianceAdapter(cfg.adaptation, Ad=self.Ad, Bdw=self.Bdw,
-                                             Cd=self.Cd, R0=R, Q0=Q, Ts=cfg.Ts,
-                                             R_envelope=env)
-        self.kf = DiscreteKalmanFilter(self.Ad, self.Bdu, self.Bdw, self.Cd, Q, R,
-                                       np.zeros(n), self._M0, joseph=cfg.joseph,
-                                       adapter=self.adapter,
-                                       steady_state_tol=cfg.steady_state_tol,
-                                       check_inputs=False)   # inputs validated here
+        env = (KKF_R_ENVELOPE["lf"], KKF_R_ENVELOPE["vl"])[:self.Cd.shape[0]]
+        self.adapter, self.kf = build_filter(self.Ad, self.Bdu, self.Bdw, self.Cd, Q, R, self._M0, cfg, env)
         self._y = np.zeros(self.Cd.shape[0])
         self.initialised = False
         self._mf_prev = 0.0

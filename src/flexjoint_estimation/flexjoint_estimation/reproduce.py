@@ -44,6 +44,15 @@ SCENARIO_FILTERS = {"S1": ("DKF-AG", "DKF-A", "KKF-AG", "KKF-A"), "S2": ("DKF-AG
                     "S3": ("DKF-AG", "KKF-AG"), "S3-cal": ("KKF-AG",)}
 
 
+
+def _save(fig, path):
+    """Lay out, write (90 dpi) and close a figure; returns its path."""
+    import matplotlib.pyplot as plt
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
 def plant_overrides(plant: str, substeps: int = 10) -> dict:
     """Overrides of the packaged single_joint.yaml that give the spec 02 §8.1/§8.2 plants."""
     if plant not in ("L", "NL"):
@@ -418,11 +427,7 @@ def plots(res, out: Path) -> list:
             ax.set_title(f"{n}: RMS {rms(s[n]) * 1e3:.3f}e-3 rad", fontsize=8)
         axs[-1].set_xlabel("t (s)")
         fig.suptitle(f"{sc}-{pl}: load-position estimation error (estimate - load encoder), seed 0")
-        fig.tight_layout()
-        p = out / f"{sc}_{pl}_errors.png"
-        fig.savefig(p, dpi=90)
-        plt.close(fig)
-        files.append(p)
+        files.append(_save(fig, out / f"{sc}_{pl}_errors.png"))
         rk = [n for n in SCENARIO_FILTERS[sc] if n + ":R" in s]
         if rk:
             nr = sum(s[n + ":R"].shape[1] for n in rk)
@@ -436,11 +441,7 @@ def plots(res, out: Path) -> list:
                     i += 1
             axs[-1].set_xlabel("t (s)")
             fig.suptitle(f"{sc}-{pl}: adapted measurement-noise covariance (cf. seed Fig. 3.7)")
-            fig.tight_layout()
-            p = out / f"{sc}_{pl}_R.png"
-            fig.savefig(p, dpi=90)
-            plt.close(fig)
-            files.append(p)
+            files.append(_save(fig, out / f"{sc}_{pl}_R.png"))
             fig, axs = plt.subplots(2, 1, figsize=(8, 4), sharex=True)
             ba, bv = s["b_true"]
             for n in SCENARIO_FILTERS[sc]:
@@ -455,11 +456,7 @@ def plots(res, out: Path) -> list:
             axs[0].legend(fontsize=7)
             axs[1].set_xlabel("t (s)")
             fig.suptitle(f"{sc}-{pl}: bias estimates (cf. seed Fig. 3.8)")
-            fig.tight_layout()
-            p = out / f"{sc}_{pl}_bias.png"
-            fig.savefig(p, dpi=90)
-            plt.close(fig)
-            files.append(p)
+            files.append(_save(fig, out / f"{sc}_{pl}_bias.png"))
         if "track_actual" in s and sc == "S3-cal":
             fig, ax = plt.subplots(figsize=(8, 3))
             ax.plot(s["t"], s["track_motor"] * 1e3, lw=0.6, label="using theta_m,s / N")
@@ -471,11 +468,7 @@ def plots(res, out: Path) -> list:
             ax.legend(fontsize=7)
             ax.grid(alpha=0.3)
             fig.suptitle(f"{sc}-{pl}: load tracking error, actual vs estimated (cf. seed Fig. 3.11)")
-            fig.tight_layout()
-            p = out / f"{sc}_{pl}_tracking.png"
-            fig.savefig(p, dpi=90)
-            plt.close(fig)
-            files.append(p)
+            files.append(_save(fig, out / f"{sc}_{pl}_tracking.png"))
     return files
 
 
