@@ -6,13 +6,20 @@ optional namespace prefix. Messages are put in header-stamp order (never receive
 pushed, part by part, into the same ``pipeline.EstimatorCore`` the node runs, so an offline replay
 and a replay over the ROS graph give identical estimates.
 
+Two engines give the same estimates (to rounding, ~1e-15 rad):
+
+* ``fast`` (tried first by ``engine='auto'``): ``columnar`` reads whole topics as numpy arrays and
+  ``batch`` runs one compiled Kalman pass over the record. It applies to clean records (every
+  sample complete and valid, fixed covariances) and declines otherwise, with a reason;
+* ``exact``: message by message through the node's ``pipeline.EstimatorCore``, which handles
+  every anomaly (lost parts, NaN, stream fallbacks, restarts, adaptation).
+
 Outputs: a rosbag2/MCAP bag with load_estimate, load_estimate/bias and load_estimate/debug (the
 node's topics and types) and a CSV with one row per estimate (plus the load encoder, ground truth
 and the Torsion baseline when the bag has them, for evaluation).
 """
 from __future__ import annotations
 
-import csv
 import math
 import struct
 import time
@@ -23,10 +30,13 @@ import numpy as np
 
 from flexjoint_sim import interfaces as ifc
 
-from .pipeline import DEBUG_FIELDS, EstimatorCore, EstimatorSettings
+from . import columnar
+from .pipeline import DEBUG_FIELDS, Estimate, EstimatorCore, EstimatorSettings, model_from_settings
 
-__all__ = ["BagInput", "read_bag", "replay_offline", "write_estimates_bag", "write_csv",
-           "ReplayResult", "typestore", "ROLE_ORDER"]
+__all__ = ["BagInput", "read_bag", "read_columns", "replay_offline", "write_estimates_bag", "write_csv",
+           "ReplayResult", "typestore", "ROLE_ORDER", "estimates_table", "ENGINES"]
+
+ENGINES = ("auto", "fast", "exact")
 
 ROLE_ORDER = {"js": 0, "imu1": 1, "imu2": 2, "gyro": 3, "cmd": 4}
 _TYPESTORE = None
@@ -62,9 +72,12 @@ class BagInput:
     topics: dict                    # key -> bag topic name
     evaluation: dict = field(default_factory=dict)   # name -> (t_ns array, value array)
     msgtypes: dict = field(default_factory=dict)     # bag topic -> msgtype
+    columns: dict = None            # fast reader: key -> decoded columns (columnar.decode)
 
     @property
     def n_samples(self) -> int:
+        if self.columns is not None:
+            return len(self.columns["js"]["stamp_ns"])
         return sum(1 for it in self.items if it[2] == "js")
 
 
@@ -83,6 +96,17 @@ def _extract(key: str, m):
     raise KeyError(key)
 
 
+def _roles(settings: EstimatorSettings):
+    """bag topic (normalised) -> input key, and -> evaluation stream name."""
+    want = {ifc.JOINT_STATES: "js", ifc.LOAD_IMU_1: "imu1", ifc.LOAD_IMU_2: "imu2",
+            ifc.COMMAND: "cmd"}
+    if settings.gyro_topic:
+        want[_norm(settings.gyro_topic, "")] = "gyro"
+    evals = {ifc.LOAD_ENCODER: "load_encoder", ifc.GROUND_TRUTH: "ground_truth",
+             ifc.LOAD_ESTIMATE: "recorded_estimate"}
+    return want, evals
+
+
 _EXPECTED = {"js": "sensor_msgs/msg/JointState", "imu1": "sensor_msgs/msg/Imu",
              "imu2": "sensor_msgs/msg/Imu", "gyro": "sensor_msgs/msg/Imu",
              "cmd": "sensor_msgs/msg/JointState"}
@@ -99,12 +123,7 @@ def read_bag(path, settings: EstimatorSettings | None = None, ns: str = "",
     path = Path(path)
     if not path.exists():
         raise ValueError(f"bag {path} does not exist")
-    want = {ifc.JOINT_STATES: "js", ifc.LOAD_IMU_1: "imu1", ifc.LOAD_IMU_2: "imu2",
-            ifc.COMMAND: "cmd"}
-    if settings.gyro_topic:
-        want[_norm(settings.gyro_topic, "")] = "gyro"
-    evals = {ifc.LOAD_ENCODER: "load_encoder", ifc.GROUND_TRUTH: "ground_truth",
-             ifc.LOAD_ESTIMATE: "recorded_estimate"}
+    want, evals = _roles(settings)
     items, topics, ev, types = [], {}, {}, {}
     ts = typestore()
     try:
@@ -151,31 +170,161 @@ def read_bag(path, settings: EstimatorSettings | None = None, ns: str = "",
     return BagInput(path, items, topics, ev, types)
 
 
-@dataclass
+def read_columns(path, settings: EstimatorSettings | None = None, ns: str = "") -> BagInput:
+    """Fast reader: the estimator's streams as numpy columns (``columnar``). Raises
+    columnar.NotColumnar when the bag is outside the fast path (use ``read_bag`` then)."""
+    settings = settings or EstimatorSettings()
+    path = Path(path)
+    want, evals = _roles(settings)
+    try:
+        raw = columnar.read_raw_topics(path, lambda topic: _norm(topic, ns) in want or _norm(topic, ns) in evals)
+    except ValueError as e:
+        raise ValueError(f"cannot read bag {path}: {e}") from None
+    roles, topics, types, ev = {}, {}, {}, {}
+    for topic, r in raw.items():
+        t = _norm(topic, ns)
+        types[topic] = r.msgtype
+        if t in want:
+            key = want[t]
+            if r.msgtype != _EXPECTED[key] or key in roles:
+                raise columnar.NotColumnar(f"{topic}: type {r.msgtype} or a second topic for {key}")
+            roles[key], topics[key] = r, topic
+        elif r.msgtype == "sensor_msgs/msg/JointState" and len(r.log_ns):
+            c = columnar.decode(r)
+            pos = c["position"][:, 0] if c["position"].shape[1] else np.full(len(c["stamp_ns"]), np.nan)
+            o = np.lexsort((pos, c["stamp_ns"]))
+            ev[evals[t]] = (c["stamp_ns"][o], pos[o])
+    if "js" not in roles:
+        raise columnar.NotColumnar("no joint_states topic")
+    cols = {}
+    for key, r in roles.items():                 # header-stamp order (never receive order)
+        c = columnar.decode(r)
+        o = np.argsort(c["stamp_ns"], kind="stable")
+        if not (o == np.arange(len(o))).all():
+            c = {f: (v[o] if isinstance(v, np.ndarray) else v) for f, v in c.items()}
+        cols[key] = c
+    return BagInput(path, None, topics, ev, types, columns=cols)
+
+
+def _joint_index(names, joint) -> int | None:
+    """EstimatorCore._index: the joint by name; an unnamed single-joint message is joint 0."""
+    return names.index(joint) if joint in names else (0 if not names else None)
+
+
+def _fast_inputs(data: BagInput, settings: EstimatorSettings, model):
+    """Per-sample arrays for batch.run_clean, or (None, reason)."""
+    from .batch import grid_reason
+    c = data.columns
+    js = c["js"]
+    joint = settings.joint_names[0]
+    i = _joint_index(js["names"], joint)
+    if i is None or i >= js["position"].shape[1]:
+        return None, f"joint_states names {list(js['names'])} do not give {joint!r}"
+    kind = settings.filter
+    th = js["position"][:, i] * model.N
+    dth_l = js["velocity"][:, i] if i < js["velocity"].shape[1] else np.full(len(th), np.nan)
+    kw, stamps = {}, {}
+    if kind != "torsion":
+        for key in ("imu1", "imu2") + (("gyro",) if settings.gyro_topic else ()) + \
+                (("cmd",) if kind.startswith("dkf") else ()):
+            if key not in c:
+                return None, f"no {key} stream in the bag"
+            stamps[key] = c[key]["stamp_ns"]
+        why = grid_reason(js["stamp_ns"], stamps)
+        if why:
+            return None, why
+        imu1, imu2 = c["imu1"], c["imu2"]
+        kw["acc"] = (imu1["linear_acceleration"][:, 0] + imu2["linear_acceleration"][:, 0]) * \
+            (1.0 / (2.0 * model.R_a))                                          # Eq. (2.37)
+        if settings.gyro_topic:
+            kw["gyro"] = c["gyro"]["angular_velocity"][:, 2]
+        else:
+            g = imu1["angular_velocity"][:, 2].copy()
+            g[imu1["angular_velocity_covariance"][:, 0] == -1.0] = np.nan     # flagged invalid
+            kw["gyro"] = g
+        if kind.startswith("dkf"):
+            cmd = c["cmd"]
+            ci = _joint_index(cmd["names"], joint)
+            if ci is None or ci >= cmd["effort"].shape[1]:
+                return None, f"effort_command names {list(cmd['names'])} do not give {joint!r}"
+            kw["u"] = cmd["effort"][:, ci]
+    return (js["stamp_ns"], th, dth_l, kw, stamps), None
+
+
 class ReplayResult:
-    estimates: list
-    counts: dict
-    events: list
-    n_inputs: int
-    wall_s: float
-    filter_s: float
-    read_s: float
-    write_s: float = 0.0
+    """Estimates of one offline replay (``table``: arrays; ``estimates``: pipeline.Estimate list),
+    the diagnostics counts and events, timings, and which engine ran (``fast_reason``: why the
+    fast path declined, '' if it ran)."""
+
+    def __init__(self, table, counts, events, n_inputs, filter_s, read_s, engine, fast_reason="",
+                 estimates=None):
+        self.table, self.counts, self.events, self.n_inputs = table, counts, events, n_inputs
+        self.filter_s, self.read_s, self.write_s, self.wall_s = filter_s, read_s, 0.0, 0.0
+        self.engine, self.fast_reason = engine, fast_reason
+        self._estimates = estimates
+        self.bag_input = None
+
+    @property
+    def estimates(self) -> list:
+        if self._estimates is None:
+            self._estimates = table_estimates(self.table)
+        return self._estimates
 
     @property
     def duration_s(self) -> float:
-        if len(self.estimates) < 2:
-            return 0.0
-        return (self.estimates[-1].t_ns - self.estimates[0].t_ns) * 1e-9
+        t = self.table["t_ns"]
+        return (int(t[-1]) - int(t[0])) * 1e-9 if len(t) > 1 else 0.0
 
     def arrays(self) -> dict:
-        E = self.estimates
-        out = {"t_ns": np.array([e.t_ns for e in E], dtype=np.int64)}
-        for nm in ("theta_l", "dtheta_l", "b_a", "b_v", "var_theta_l", "var_dtheta_l"):
-            out[nm] = np.array([getattr(e, nm) for e in E], dtype=float)
-        out["debug"] = np.array([e.debug_values() for e in E], dtype=float).reshape(len(E), len(DEBUG_FIELDS))
-        out["mode"] = [e.mode for e in E]
-        return out
+        return self.table
+
+
+_SCALARS = ("theta_l", "dtheta_l", "b_a", "b_v", "var_theta_l", "var_dtheta_l")
+
+
+def estimates_table(estimates) -> dict:
+    """List of pipeline.Estimate -> {t_ns, theta_l, ..., debug (T, len(DEBUG_FIELDS)), mode}."""
+    if isinstance(estimates, dict):
+        return estimates
+    E = estimates
+    out = {"t_ns": np.array([e.t_ns for e in E], dtype=np.int64)}
+    for nm in _SCALARS:
+        out[nm] = np.array([getattr(e, nm) for e in E], dtype=float)
+    out["debug"] = np.array([e.debug_values() for e in E], dtype=float).reshape(len(E), len(DEBUG_FIELDS))
+    out["mode"] = [e.mode for e in E]
+    return out
+
+
+def _pad3(v) -> list:
+    v = list(v)[:3]
+    return v + [math.nan] * (3 - len(v))
+
+
+def _fast_table(r: dict) -> dict:
+    T = len(r["t_ns"])
+    dbg = np.empty((T, len(DEBUG_FIELDS)))
+    dbg[:, 0], dbg[:, 1], dbg[:, 2], dbg[:, 3] = r["b_a"], r["b_v"], r["var_theta_l"], r["var_dtheta_l"]
+    dbg[:, 4:10] = _pad3(r["R_diag"]) + _pad3(r["Q_diag"])
+    dbg[:, 10] = r["coasted"]
+    out = {k: r[k] for k in ("t_ns",) + _SCALARS}
+    out["debug"], out["mode"] = dbg, [r["mode"]] * T
+    out["R_diag"], out["Q_diag"] = r["R_diag"], r["Q_diag"]
+    return out
+
+
+def table_estimates(tb: dict) -> list:
+    """Table -> list of pipeline.Estimate (the node's per-sample objects)."""
+    cols = [tb["t_ns"].tolist()] + [tb[k].tolist() for k in _SCALARS]
+    dbg = tb["debug"]
+    if "R_diag" in tb:
+        Rs = [tb["R_diag"]] * len(cols[0])
+        Qs = [tb["Q_diag"]] * len(cols[0])
+    else:                                    # from the debug columns (NaN = absent entry)
+        Rs = [tuple(v for v in row if math.isfinite(v)) for row in dbg[:, 4:7].tolist()]
+        Qs = [tuple(v for v in row if math.isfinite(v)) for row in dbg[:, 7:10].tolist()]
+    co = (dbg[:, 10] != 0).tolist()
+    return [Estimate(t, a, b, c, d, e, f, R, Q, m, k)
+            for t, a, b, c, d, e, f, R, Q, m, k in zip(*cols, Rs, Qs, tb["mode"], co)]
 
 
 def run_core(items, settings: EstimatorSettings, model=None) -> tuple:
@@ -199,67 +348,137 @@ def run_core(items, settings: EstimatorSettings, model=None) -> tuple:
     return out, core
 
 
+def _replay_fast(bag, settings, ns, model):
+    """(ReplayResult, '') from the fast engine, or (None, reason)."""
+    from . import batch
+    t0 = time.perf_counter()
+    try:
+        data = read_columns(bag, settings, ns)
+    except columnar.NotColumnar as e:
+        return None, f"bag not columnar-readable: {e}"
+    model = model if model is not None else model_from_settings(settings)
+    inp, why = _fast_inputs(data, settings, model)
+    t1 = time.perf_counter()
+    if inp is None:
+        return None, why
+    t_ns, th, dth_l, kw, stamps = inp
+    r, why = batch.run_clean(settings.filter, settings, model, t_ns, th, dth_l, stamps=stamps, **kw)
+    if r is None:
+        return None, why
+    res = ReplayResult(_fast_table(r), {}, [], sum(len(v) for v in stamps.values()) + len(t_ns),
+                       time.perf_counter() - t1, t1 - t0, "fast")
+    res.bag_input = data
+    return res, ""
+
+
 def replay_offline(bag, settings: EstimatorSettings | None = None, out_bag=None, out_csv=None,
-                   ns: str = "", model=None, debug: bool = True) -> ReplayResult:
-    """Run the estimator core straight over a bag; optionally write the estimates."""
+                   ns: str = "", model=None, debug: bool = True, engine: str = "auto") -> ReplayResult:
+    """Run the estimator straight over a bag; optionally write the estimates.
+
+    engine: 'auto' (fast path when the record is clean, else exact), 'fast' (ValueError if it
+    does not apply, with the reason), 'exact' (always the per-sample EstimatorCore)."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
     settings = settings or EstimatorSettings()
     t0 = time.perf_counter()
-    data = read_bag(bag, settings, ns)
-    t1 = time.perf_counter()
-    est, core = run_core(data.items, settings, model)
+    res, reason = (None, "engine=exact") if engine == "exact" else _replay_fast(bag, settings, ns, model)
+    if res is None:
+        if engine == "fast":
+            raise ValueError(f"the fast replay engine does not apply to {bag}: {reason}")
+        t1 = time.perf_counter()
+        data = read_bag(bag, settings, ns)
+        t2 = time.perf_counter()
+        est, core = run_core(data.items, settings, model)
+        res = ReplayResult(estimates_table(est), dict(core.counts), core.all_events, len(data.items),
+                           time.perf_counter() - t2, t2 - t1, "exact", reason, estimates=est)
+        res.bag_input = data
     t2 = time.perf_counter()
-    res = ReplayResult(est, dict(core.counts), core.all_events, len(data.items), 0.0, t2 - t1, t1 - t0)
+    N = model.N if model is not None else model_from_settings(settings).N
     if out_bag is not None:
-        write_estimates_bag(out_bag, est, settings.joint_names, debug=debug)
+        write_estimates_bag(out_bag, res.table, settings.joint_names, debug=debug)
     if out_csv is not None:
-        write_csv(out_csv, est, data.evaluation, core.N, data)
+        write_csv(out_csv, res.table, res.bag_input.evaluation, N, res.bag_input,
+                  joint=settings.joint_names[0])
     res.write_s = time.perf_counter() - t2
     res.wall_s = time.perf_counter() - t0
-    res.bag_input = data
     return res
 
 
+def _template(ts, msg, msgtype):
+    """Serialized template of a fixed-layout message and its layout (offsets of the numbers)."""
+    raw = bytes(ts.serialize_cdr(msg, msgtype))
+    return np.frombuffer(raw, dtype=np.uint8), columnar.layout_of(msgtype, raw)
+
+
+def _encode(template, layout, t_ns, fields: dict) -> np.ndarray:
+    """(T, L) uint8: the template with the header stamp and the given float64 fields set per row
+    (vectorised CDR encoding; the layout comes from rosbags' own serialisation of the template)."""
+    T = len(t_ns)
+    out = np.repeat(template[None, :], T, axis=0)
+    sec = (t_ns // 1_000_000_000).astype("<i4")
+    nsec = (t_ns % 1_000_000_000).astype("<u4")
+    out[:, 4:8] = sec.view(np.uint8).reshape(T, 4)
+    out[:, 8:12] = nsec.view(np.uint8).reshape(T, 4)
+    for name, vals in fields.items():
+        o, c = layout.arrays[name]
+        v = np.ascontiguousarray(np.asarray(vals, dtype="<f8").reshape(T, c))
+        out[:, o:o + 8 * c] = v.view(np.uint8).reshape(T, 8 * c)
+    return out
+
+
 def write_estimates_bag(path, estimates, joint_names, debug: bool = True) -> Path:
-    """rosbag2 folder (MCAP) with the node's output topics, one message per estimate."""
+    """rosbag2 folder (MCAP) with the node's output topics, one message per estimate.
+    ``estimates``: a list of pipeline.Estimate or a table (estimates_table)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
+    tb = estimates_table(estimates)
     ts = typestore()
-    T = ts.types
-    JS, Imu, Header, Time = (T["sensor_msgs/msg/JointState"], T["sensor_msgs/msg/Imu"],
-                             T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"])
-    Quat, Vec = T["geometry_msgs/msg/Quaternion"], T["geometry_msgs/msg/Vector3"]
+    T_ = ts.types
+    JS, Imu, Header, Time = (T_["sensor_msgs/msg/JointState"], T_["sensor_msgs/msg/Imu"],
+                             T_["std_msgs/msg/Header"], T_["builtin_interfaces/msg/Time"])
+    Quat, Vec = T_["geometry_msgs/msg/Quaternion"], T_["geometry_msgs/msg/Vector3"]
     path = Path(path)
     if path.exists():
         raise FileExistsError(f"output bag {path} exists; choose another path")
     path.parent.mkdir(parents=True, exist_ok=True)
-    ser = ts.serialize_cdr
-    names = list(joint_names)
-    dbg_names = list(DEBUG_FIELDS)
-    empty = np.zeros(0)
+    t = tb["t_ns"]
+    T = len(t)
+    h = Header(stamp=Time(sec=0, nanosec=0), frame_id="")
     ocov = np.zeros(9)
     ocov[0] = -1.0
-    zero9 = np.zeros(9)
+    tpl, lay = _template(ts, JS(header=h, name=list(joint_names), position=np.zeros(1), velocity=np.zeros(1),
+                                effort=np.zeros(0)), "sensor_msgs/msg/JointState")
+    E = _encode(tpl, lay, t, {"position": tb["theta_l"], "velocity": tb["dtheta_l"]})
+    tpl, lay = _template(ts, Imu(header=h, orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0), orientation_covariance=ocov,
+                                 angular_velocity=Vec(x=0.0, y=0.0, z=0.0), angular_velocity_covariance=np.zeros(9),
+                                 linear_acceleration=Vec(x=0.0, y=0.0, z=0.0),
+                                 linear_acceleration_covariance=np.zeros(9)), "sensor_msgs/msg/Imu")
+    z = np.zeros(T)
+    b_v = np.where(np.isfinite(tb["b_v"]), tb["b_v"], 0.0)
+    b_a = np.where(np.isfinite(tb["b_a"]), tb["b_a"], 0.0)
+    B = _encode(tpl, lay, t, {"angular_velocity": np.column_stack([z, z, b_v]),
+                              "linear_acceleration": np.column_stack([b_a, z, z])})
+    D = [None] * T
+    if debug:                       # frame_id = mode: one template per mode (string length varies)
+        modes = np.asarray(tb["mode"], dtype=object)
+        for mode in dict.fromkeys(tb["mode"]):
+            sel = np.flatnonzero(modes == mode)
+            tpl, lay = _template(ts, JS(header=Header(stamp=Time(sec=0, nanosec=0), frame_id=mode),
+                                        name=list(DEBUG_FIELDS), position=np.zeros(len(DEBUG_FIELDS)),
+                                        velocity=np.zeros(0), effort=np.zeros(0)), "sensor_msgs/msg/JointState")
+            rows = _encode(tpl, lay, t[sel], {"position": tb["debug"][sel]})
+            for j, r in zip(sel.tolist(), rows):
+                D[j] = r.tobytes()
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         c_est = w.add_connection(ifc.LOAD_ESTIMATE, "sensor_msgs/msg/JointState", typestore=ts)
         c_bias = w.add_connection(ifc.ESTIMATOR_BIAS, "sensor_msgs/msg/Imu", typestore=ts)
         c_dbg = w.add_connection(ifc.ESTIMATOR_DEBUG, "sensor_msgs/msg/JointState", typestore=ts) \
             if debug else None
-        for e in estimates:
-            st = Time(sec=e.t_ns // 1_000_000_000, nanosec=e.t_ns % 1_000_000_000)
-            h = Header(stamp=st, frame_id="")
-            w.write(c_est, e.t_ns, ser(JS(header=h, name=names, position=np.array([e.theta_l]),
-                                          velocity=np.array([e.dtheta_l]), effort=empty),
-                                       "sensor_msgs/msg/JointState"))
-            b = Imu(header=h, orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0), orientation_covariance=ocov,
-                    angular_velocity=Vec(x=0.0, y=0.0, z=e.b_v if math.isfinite(e.b_v) else 0.0),
-                    angular_velocity_covariance=zero9,
-                    linear_acceleration=Vec(x=e.b_a if math.isfinite(e.b_a) else 0.0, y=0.0, z=0.0),
-                    linear_acceleration_covariance=zero9)
-            w.write(c_bias, e.t_ns, ser(b, "sensor_msgs/msg/Imu"))
+        write = w.write
+        for k, tk in enumerate(t.tolist()):
+            write(c_est, tk, E[k].tobytes())
+            write(c_bias, tk, B[k].tobytes())
             if c_dbg is not None:
-                w.write(c_dbg, e.t_ns, ser(JS(header=Header(stamp=st, frame_id=e.mode), name=dbg_names,
-                                              position=np.array(e.debug_values(), dtype=float),
-                                              velocity=empty, effort=empty),
-                                           "sensor_msgs/msg/JointState"))
+                write(c_dbg, tk, D[k])
     return path
 
 
@@ -281,30 +500,51 @@ CSV_COLUMNS = ("t_s", "stamp_ns", "theta_l", "dtheta_l", *DEBUG_FIELDS, "mode", 
                "load_encoder", "truth_theta_l", "recorded_estimate")
 
 
+def _torsion(data: BagInput | None, t, joint: str | None) -> np.ndarray:
+    """The Torsion baseline theta_m/N at stamps t: the joint_states position (load-side scale)."""
+    if data is None:
+        return np.full(len(t), np.nan)
+    if data.columns is not None:
+        js = data.columns["js"]
+        i = _joint_index(js["names"], joint) if joint else 0
+        if i is None or i >= js["position"].shape[1]:
+            return np.full(len(t), np.nan)
+        return _lookup((js["stamp_ns"], js["position"][:, i]), t)
+    rows = {}
+    for it in data.items:
+        if it[2] == "js":
+            names, pos = it[3][0], it[3][1]
+            i = _joint_index(tuple(names), joint) if joint else 0
+            if i is not None and i < len(pos):
+                rows[it[0]] = pos[i]
+    ts = np.array(sorted(rows), dtype=np.int64)
+    return _lookup((ts, np.array([rows[k] for k in ts.tolist()], dtype=float)), t)
+
+
+def _fmt(a) -> list:
+    """Shortest round-trip text of each float (numpy's, as repr would print it)."""
+    return np.asarray(a, dtype=float).astype(str).tolist()
+
+
 def write_csv(path, estimates, evaluation: dict | None = None, N: float = 80.0,
-              data: BagInput | None = None) -> Path:
+              data: BagInput | None = None, joint: str | None = None) -> Path:
+    """One row per estimate (CSV_COLUMNS). ``estimates``: Estimate list or table."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    tb = estimates_table(estimates)
     evaluation = evaluation or {}
-    t = np.array([e.t_ns for e in estimates], dtype=np.int64)
-    enc = _lookup(evaluation.get("load_encoder"), t)
-    gt = _lookup(evaluation.get("ground_truth"), t)
-    rec = _lookup(evaluation.get("recorded_estimate"), t)
-    tors = np.full(len(t), np.nan)
-    if data is not None:
-        js = {it[0]: it[3] for it in data.items if it[2] == "js"}
-        for j, tt in enumerate(t):
-            d = js.get(int(tt))
-            if d is not None and len(d[1]):
-                tors[j] = d[1][0]           # joint_states position is motor / N already
-    t0 = t[0] if len(t) else 0
+    t = tb["t_ns"]
+    t0 = int(t[0]) if len(t) else 0
+    cols = [[f"{v:.9f}" for v in ((t - t0) * 1e-9).tolist()], t.astype(str).tolist(),
+            _fmt(tb["theta_l"]), _fmt(tb["dtheta_l"])]
+    cols += [_fmt(tb["debug"][:, j]) for j in range(len(DEBUG_FIELDS))]
+    cols.append(list(tb["mode"]))
+    cols += [_fmt(_torsion(data, t, joint)), _fmt(_lookup(evaluation.get("load_encoder"), t)),
+             _fmt(_lookup(evaluation.get("ground_truth"), t)),
+             _fmt(_lookup(evaluation.get("recorded_estimate"), t))]
     with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(CSV_COLUMNS)
-        for j, e in enumerate(estimates):
-            w.writerow([f"{(e.t_ns - t0) * 1e-9:.9f}", e.t_ns, repr(e.theta_l), repr(e.dtheta_l),
-                        *[repr(float(v)) for v in e.debug_values()], e.mode, repr(float(tors[j])), repr(float(enc[j])),
-                        repr(float(gt[j])), repr(float(rec[j]))])
+        fh.write(",".join(CSV_COLUMNS) + "\n")
+        fh.writelines(",".join(row) + "\n" for row in zip(*cols))
     return path
 
 

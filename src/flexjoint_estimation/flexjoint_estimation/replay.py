@@ -1,16 +1,20 @@
 """replay: feed a recorded bag to the load-side estimator, over the ROS graph or offline.
 
     replay offline BAG [--out OUT_BAG] [--csv OUT.csv] [-p filter:=dkf_ag ...] [--params-file F]
-        run the estimator core straight over the bag (no ROS), write the estimates to a new
+                       [--engine auto|fast|exact]
+        run the estimator straight over the bag (no ROS), write the estimates to a new
         rosbag2/MCAP bag (load_estimate, load_estimate/bias, load_estimate/debug) and a CSV.
+        auto: a clean record (every sample complete and valid, fixed covariances) goes through
+        the compiled whole-record pass (bagreplay / batch, >= 200x real time), anything else
+        through the per-sample core; the summary says which ran and why.
     replay graph BAG [--rate 1.0] [--record OUT_BAG] [--csv OUT.csv] [--ns NS]
         publish the bag's estimator inputs (joint_states, load/imu_1, load/imu_2, effort_command,
         the gyro topic if configured) with their recorded raw CDR bytes against /clock, paced at
         --rate x real time (0: as fast as the estimator answers), into a running estimator node
         (`estimator_node`, use_sim_time:=true); --record captures what it publishes.
 
-Both paths run the same ``pipeline.EstimatorCore`` and give the same estimates (1e-9; in fact
-bit-identical) when no message is lost. The bag's own load_estimate is never re-published (it
+The graph path and `--engine exact` run the same ``pipeline.EstimatorCore`` and give bit-identical
+estimates when no message is lost; the fast engine agrees with them to rounding (~1e-15 rad). The bag's own load_estimate is never re-published (it
 would collide with the live estimator's output); it is kept in the CSV as `recorded_estimate`.
 Parameters (-p name:=value or name=value, --params-file with a ROS 2 parameter file or a flat
 mapping) are the estimator node's parameters.
@@ -52,16 +56,19 @@ def settings_from_args(params, params_file) -> EstimatorSettings:
 
 def _summary(est, data, wall_s, label) -> str:
     import numpy as np
-    n = len(est)
-    dur = (est[-1].t_ns - est[0].t_ns) * 1e-9 + 1e-3 if n > 1 else 0.0
+
+    from .bagreplay import estimates_table
+    tb = estimates_table(est)
+    t = tb["t_ns"]
+    n = len(t)
+    dur = (int(t[-1]) - int(t[0])) * 1e-9 + 1e-3 if n > 1 else 0.0
     lines = [f"{label}: {n} estimates over {dur:.3f} s of bag time in {wall_s:.3f} s wall "
              f"({dur / wall_s if wall_s > 0 else math.inf:.1f}x real time)"]
     enc = data.evaluation.get("load_encoder")
     if enc is not None and n:
-        t = np.array([e.t_ns for e in est])
         idx = np.searchsorted(enc[0], t).clip(0, len(enc[0]) - 1)
         hit = enc[0][idx] == t
-        th = np.array([e.theta_l for e in est])
+        th = tb["theta_l"]
         err = th[hit] - enc[1][idx[hit]]
         if err.size:
             lines.append(f"  RMS(theta_l_hat - load encoder) = {np.sqrt(np.mean(err ** 2)):.4e} rad "
@@ -74,10 +81,13 @@ def cmd_offline(a) -> int:
     bag = Path(a.bag)
     out = Path(a.out) if a.out else bag.with_name(bag.name + "_estimates")
     csv_path = Path(a.csv) if a.csv else out.with_suffix(".csv")
-    res = replay_offline(bag, s, out_bag=out, out_csv=csv_path, ns=a.ns, debug=not a.no_debug)
-    print(_summary(res.estimates, res.bag_input, res.read_s + res.filter_s, "offline replay"))
-    print(f"  read {res.read_s:.3f} s, estimator {res.filter_s:.3f} s "
-          f"({res.filter_s / max(len(res.estimates), 1) * 1e6:.1f} us/sample), write {res.write_s:.3f} s")
+    res = replay_offline(bag, s, out_bag=out, out_csv=csv_path, ns=a.ns, debug=not a.no_debug,
+                         engine=a.engine)
+    print(_summary(res.table, res.bag_input, res.read_s + res.filter_s, "offline replay"))
+    n = len(res.table["t_ns"])
+    print(f"  engine {res.engine}" + (f" (fast path declined: {res.fast_reason})" if res.fast_reason else "")
+          + f"; read {res.read_s:.3f} s, estimator {res.filter_s:.3f} s "
+          f"({res.filter_s / max(n, 1) * 1e6:.2f} us/sample), write {res.write_s:.3f} s")
     if res.counts:
         print("  events: " + ", ".join(f"{k}={v}" for k, v in sorted(res.counts.items())))
     print(f"  wrote {out} and {csv_path}")
@@ -239,7 +249,7 @@ def replay_graph(bag, settings: EstimatorSettings | None = None, rate: float = 1
     if record_bag is not None:
         write_estimates_bag(record_bag, est, settings.joint_names)
     if record_csv is not None:
-        write_csv(record_csv, est, data.evaluation, 80.0, data)
+        write_csv(record_csv, est, data.evaluation, 80.0, data, joint=settings.joint_names[0])
     if verbose:
         print(_summary(est, data, wall, "graph replay"))
         if len(est) != data.n_samples:
@@ -273,6 +283,8 @@ def main(argv=None) -> int:
         if name == "offline":
             p.add_argument("--out", default=None, help="output bag (default: BAG_estimates)")
             p.add_argument("--no-debug", action="store_true", help="do not write load_estimate/debug")
+            p.add_argument("--engine", choices=("auto", "fast", "exact"), default="auto",
+                           help="auto: compiled whole-record pass for clean records, else per-sample")
         else:
             p.add_argument("--rate", type=float, default=1.0, help="x real time; 0: as fast as possible")
             p.add_argument("--record", default=None, help="record the estimator's outputs to this bag")

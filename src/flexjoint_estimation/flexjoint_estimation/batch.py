@@ -1,0 +1,277 @@
+"""Fast path of the offline replay: one compiled Kalman pass over a whole, clean record.
+
+Same filter as ``kalman.DiscreteKalmanFilter.step`` (seed Eqs. 3.10-3.11, spec 02 §3.5), same
+KKF pre-filter (§4.5), same steady-state freeze rule -- written as explicit loops and compiled
+with numba, because the per-sample Python path costs ~12 us/sample and an offline replay is
+asked to run >= 200x real time (5 us per 1 kHz sample for read + estimate).
+
+It only covers what can be run in one pass *without* the pipeline's per-sample decisions, i.e.
+a record whose every sample is complete and valid:
+
+* fixed covariances (no R/Q adaptation: the adapted covariances depend on each innovation, the
+  per-sample path handles those);
+* every stream the filter needs carries exactly the joint_states stamps, strictly increasing;
+* all values finite, the joint found by name, the gyro flagged valid;
+* no re-initialisation would fire (|theta_m/N - predicted theta_l| <= reinit_jump_rad).
+
+``run_clean`` returns None and a reason otherwise, and the caller runs the exact per-sample core
+(``pipeline.EstimatorCore``). With the same input both paths agree to rounding (~1e-15 rad;
+tested against the core to 1e-12 for every filter).
+"""
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import numpy as np
+
+from .pipeline import EstimatorSettings, ModelInfo, build_filter
+
+try:                                      # numba compiles the loops; without it: per-sample path
+    import numba
+    _njit = numba.njit(cache=True, nogil=True)
+    HAVE_NUMBA = True
+except ImportError:                       # pragma: no cover - numba is a pinned dependency
+    HAVE_NUMBA = False
+
+    def _njit(f):
+        return f
+
+__all__ = ["run_clean", "grid_reason", "HAVE_NUMBA", "kf_pass", "prefilter_pass"]
+
+
+@_njit
+def prefilter_pass(th, a, b0, b1, lam):
+    """KKF pseudo-measurement (spec §4.5): theta_mf(k) = a theta_mf(k-1) + b0 theta_m(k) +
+    b1 theta_m(k-1), from rest at theta_m(0); returns lambda0 * theta_mf (theta_lf_s)."""
+    T = th.shape[0]
+    y = np.empty(T)
+    mf_prev = th[0]
+    m_prev = th[0]
+    for k in range(T):
+        mf = a * mf_prev + b0 * th[k] + b1 * m_prev
+        y[k] = mf * lam
+        mf_prev = mf
+        m_prev = th[k]
+    return y
+
+
+@_njit
+def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_tol, X, Zd):
+    """Eqs. (3.10)-(3.11) over all T samples (correct with Y[k], predict with U[k]).
+
+    Fills X (T, n) with x(k) and Zd (T, n) with diag Z(k). Returns (status, k): status 0 ok;
+    1 = the re-initialisation test |chk_v[k] - x^o(k)[chk_i]| > chk_tol fires at sample k;
+    2 = S not positive definite at sample k. sst > 0 freezes the gain like the Python filter."""
+    T = Y.shape[0]
+    n = Ad.shape[0]
+    m = Cd.shape[0]
+    xo = xo0.copy()
+    M = M0.copy()
+    x = np.empty(n)
+    innov = np.empty(m)
+    CM = np.empty((m, n))
+    S = np.empty((m, m))
+    L = np.zeros((m, m))
+    Kt = np.empty((m, n))
+    Z = M0.copy()
+    Mn = np.empty((n, n))
+    AZ = np.empty((n, n))
+    IKC = np.empty((n, n))
+    tmp = np.empty((n, n))
+    frozen = False
+    for k in range(T):
+        if chk_tol > 0.0 and k > 0 and abs(chk_v[k] - xo[chk_i]) > chk_tol:
+            return 1, k
+        for i in range(m):                                   # innovation, Eq. (3.10c)
+            s = Y[k, i]
+            for j in range(n):
+                s -= Cd[i, j] * xo[j]
+            innov[i] = s
+        if not frozen:
+            for i in range(m):                               # CM = C M, S = C M C^T + R
+                for j in range(n):
+                    s = 0.0
+                    for l in range(n):
+                        s += Cd[i, l] * M[l, j]
+                    CM[i, j] = s
+            for i in range(m):
+                for j in range(m):
+                    s = R[i, j]
+                    for l in range(n):
+                        s += CM[i, l] * Cd[j, l]
+                    S[i, j] = s
+            for j in range(m):                               # Cholesky S = L L^T
+                s = S[j, j]
+                for l in range(j):
+                    s -= L[j, l] * L[j, l]
+                if not s > 0.0:
+                    return 2, k
+                L[j, j] = math.sqrt(s)
+                for i in range(j + 1, m):
+                    s = S[i, j]
+                    for l in range(j):
+                        s -= L[i, l] * L[j, l]
+                    L[i, j] = s / L[j, j]
+            for c in range(n):                               # Kt = S^-1 C M  (L^T of Eq. 3.11a)
+                for i in range(m):
+                    s = CM[i, c]
+                    for l in range(i):
+                        s -= L[i, l] * Kt[l, c]
+                    Kt[i, c] = s / L[i, i]
+                for i in range(m - 1, -1, -1):
+                    s = Kt[i, c]
+                    for l in range(i + 1, m):
+                        s -= L[l, i] * Kt[l, c]
+                    Kt[i, c] = s / L[i, i]
+            if joseph:                                       # Z = (I-KC) M (I-KC)^T + K R K^T
+                for i in range(n):
+                    for j in range(n):
+                        s = 1.0 if i == j else 0.0
+                        for l in range(m):
+                            s -= Kt[l, i] * Cd[l, j]
+                        IKC[i, j] = s
+                for i in range(n):
+                    for j in range(n):
+                        s = 0.0
+                        for l in range(n):
+                            s += IKC[i, l] * M[l, j]
+                        tmp[i, j] = s
+                for i in range(n):
+                    for j in range(n):
+                        s = 0.0
+                        for l in range(n):
+                            s += tmp[i, l] * IKC[j, l]
+                        for a in range(m):
+                            for b in range(m):
+                                s += Kt[a, i] * R[a, b] * Kt[b, j]
+                        Z[i, j] = s
+            else:                                            # Z = M - (C M)^T Kt, Eq. (3.11c)
+                for i in range(n):
+                    for j in range(n):
+                        s = M[i, j]
+                        for l in range(m):
+                            s -= CM[l, i] * Kt[l, j]
+                        Z[i, j] = s
+            for i in range(n):                               # symmetrise
+                for j in range(i + 1, n):
+                    v = 0.5 * (Z[i, j] + Z[j, i])
+                    Z[i, j] = v
+                    Z[j, i] = v
+            for i in range(n):                               # M(k+1) = A Z A^T + B_w Q B_w^T
+                for j in range(n):
+                    s = 0.0
+                    for l in range(n):
+                        s += Ad[i, l] * Z[l, j]
+                    AZ[i, j] = s
+            for i in range(n):
+                for j in range(n):
+                    s = BQBt[i, j]
+                    for l in range(n):
+                        s += AZ[i, l] * Ad[j, l]
+                    Mn[i, j] = s
+        for j in range(n):                                   # x = x^o + L innov, Eq. (3.10a)
+            s = xo[j]
+            for i in range(m):
+                s += innov[i] * Kt[i, j]
+            x[j] = s
+        for i in range(n):                                   # x^o(k+1) = A x + B_u u, (3.10b)
+            s = bu[i] * U[k]
+            for j in range(n):
+                s += Ad[i, j] * x[j]
+            xo[i] = s
+        for j in range(n):
+            X[k, j] = x[j]
+            Zd[k, j] = Z[j, j]
+        if not frozen:
+            if sst > 0.0 and k % 8 == 0:
+                ok = True
+                for i in range(n):
+                    for j in range(n):
+                        if abs(Mn[i, j] - M[i, j]) > sst * (math.sqrt(M[i, i]) * math.sqrt(M[j, j])):
+                            ok = False
+                if ok:
+                    frozen = True
+            for i in range(n):
+                for j in range(n):
+                    M[i, j] = Mn[i, j]
+    return 0, T
+
+
+def grid_reason(t_js, streams: dict) -> Optional[str]:
+    """Why a record is not on one clean stamp grid (None if it is)."""
+    if len(t_js) == 0:
+        return "no joint_states samples"
+    if len(t_js) > 1 and not (np.diff(t_js) > 0).all():
+        return "joint_states stamps are not strictly increasing (duplicates, reordering or a restart)"
+    for name, t in streams.items():
+        if len(t) != len(t_js) or not np.array_equal(t, t_js):
+            return f"{name} does not carry exactly the joint_states stamps (lost, extra or shifted samples)"
+    return None
+
+
+def run_clean(kind: str, settings: EstimatorSettings, model: ModelInfo, t_ns, th, dth_l,
+              acc=None, gyro=None, u=None, stamps: Optional[dict] = None):
+    """Estimates of a clean record in one compiled pass, or (None, reason).
+
+    Inputs per joint_states stamp: t_ns, th = theta_m_s (motor-side rad, position * N), dth_l
+    (joint_states velocity, load side; NaN if absent), acc (Eq. 2.37), gyro, u (torque).
+    ``stamps`` maps each needed stream to its own stamp array for the grid check.
+    Returns (dict of arrays in pipeline.Estimate's fields, None)."""
+    if not HAVE_NUMBA:
+        return None, "numba is not installed"
+    if settings.adaptation() is not None:
+        return None, "covariance adaptation is on (gains depend on each innovation)"
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    why = grid_reason(t_ns, stamps or {})
+    if why:
+        return None, why
+    T = len(t_ns)
+    N = model.N
+    nan = np.full(T, np.nan)
+    if not np.isfinite(th).all():
+        return None, "non-finite motor encoder samples"
+    if kind == "torsion":
+        return dict(t_ns=t_ns, theta_l=th / N, dtheta_l=np.asarray(dth_l, float), b_a=nan, b_v=nan,
+                    var_theta_l=nan, var_dtheta_l=nan, R_diag=(), Q_diag=(), mode=kind,
+                    coasted=np.zeros(T, bool)), None
+    ag = kind.endswith("_ag")
+    need = {"acc": acc} | ({"gyro": gyro} if ag else {}) | ({"u": u} if kind.startswith("dkf") else {})
+    for name, v in need.items():
+        if v is None:
+            return None, f"no {name} stream"
+        if not np.isfinite(v).all():
+            return None, f"invalid (non-finite / flagged) {name} samples"
+    f = build_filter(kind, settings, model)
+    f.reset(float(th[0]))
+    kf = f.kf
+    if kind.startswith("kkf"):
+        y0 = prefilter_pass(np.ascontiguousarray(th, dtype=float), f.pf_a, f.pf_b0, f.pf_b1, f.lambda0)
+        Y = np.column_stack([y0, gyro]) if ag else y0[:, None]
+        U = np.ascontiguousarray(acc, dtype=float)
+        ith, idth, iprior = 1, 2, 1
+    else:
+        cols = {"theta_m_s": th, "gyro": gyro, "acc": acc}
+        Y = np.column_stack([cols[o] for o in f.output_names])
+        U = np.ascontiguousarray(u, dtype=float)
+        ith, idth, iprior = 2, 3, 2
+    Y = np.ascontiguousarray(Y, dtype=float)
+    X = np.empty((T, kf.n))
+    Zd = np.empty((T, kf.n))
+    sst = float(settings.steady_state_tol) if settings.steady_state_tol > 0 else 0.0
+    chk_v = th / N
+    status, k = kf_pass(kf.Ad, np.ascontiguousarray(kf.Bdu[:, 0]), kf.Cd, kf._BQBt, kf._R,
+                        kf._xo, kf._M, Y, U, bool(kf.joseph), sst, iprior, chk_v,
+                        float(settings.reinit_jump_rad), X, Zd)
+    if status == 1:
+        return None, f"a re-initialisation (plant reset) fires at sample {k}"
+    if status == 2:
+        return None, f"innovation covariance not positive definite at sample {k}"
+    if kind.startswith("kkf"):
+        b_a, b_v = -X[:, 3], (X[:, 4] if ag else nan)
+    else:
+        b_a, b_v = X[:, 4], (X[:, 5] if ag else nan)
+    return dict(t_ns=t_ns, theta_l=X[:, ith], dtheta_l=X[:, idth], b_a=b_a, b_v=b_v,
+                var_theta_l=Zd[:, ith], var_dtheta_l=Zd[:, idth],
+                R_diag=tuple(kf._R.diagonal().tolist()), Q_diag=tuple(kf._Q.diagonal().tolist()),
+                mode=kind, coasted=np.zeros(T, bool)), None
