@@ -3,8 +3,9 @@
   * per-step cost (us) of each core filter (KKF-AG/A, DKF-AG/A; fixed covariances, with R
     adaptation, and with the steady-state gain freeze) and of the node's whole per-sample path
     (pipeline.EstimatorCore: assembly + checks + filter);
-  * offline replay speed as a ratio to real time on a 20 s bag (read + estimate, and including
-    writing the output bag + CSV);
+  * offline replay speed as a ratio to real time on a 20 s bag, fast engine (columnar reader +
+    compiled pass) beside the exact per-sample engine: read + estimate, estimate only, with the
+    output bag, with bag + CSV, and a cold CLI process;
   * speed ratio against filterpy.kalman.KalmanFilter on the same discrete model and data.
 Writes bench/results_estimation.json; docs/estimation.md quotes these numbers.
 """
@@ -122,19 +123,38 @@ def main() -> None:
         us = best(run_core) / n * 1e6
         out["filters_us_per_step"][f"node path {kind} (EstimatorCore)"] = us
         rows.append((f"node per-sample path {kind}", us))
-    # offline replay of a bag
+    # offline replay of a bag: fast engine (columnar read + compiled pass) and exact engine
+    # (rosbags + per-sample EstimatorCore) side by side, then with outputs, then a cold CLI run
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "bag"
         write_bag(bag, d)
         rep = {}
         for kind in ("kkf_ag", "dkf_ag"):
             s = EstimatorSettings(filter=kind, config_overrides='{sensors: {R_a: 0.25}}')
-            r = replay_offline(bag, s)
-            r2 = replay_offline(bag, s, out_bag=Path(tmp) / f"out_{kind}", out_csv=Path(tmp) / f"out_{kind}.csv")
-            rep[kind] = {"read_s": r.read_s, "estimate_s": r.filter_s,
-                         "x_realtime_read_and_estimate": SECONDS / (r.read_s + r.filter_s),
-                         "x_realtime_estimate_only": SECONDS / r.filter_s,
-                         "x_realtime_with_bag_and_csv_output": SECONDS / r2.wall_s}
+            replay_offline(bag, s)                                   # warm: imports, numba cache
+            v = {}
+            for eng in ("fast", "exact"):
+                r = min((replay_offline(bag, s, engine=eng) for _ in range(3 if eng == "fast" else 1)),
+                        key=lambda r: r.read_s + r.filter_s)
+                v[eng] = {"read_s": r.read_s, "estimate_s": r.filter_s,
+                          "x_realtime_read_and_estimate": SECONDS / (r.read_s + r.filter_s),
+                          "x_realtime_estimate_only": SECONDS / r.filter_s}
+                r2 = replay_offline(bag, s, engine=eng, out_bag=Path(tmp) / f"o_{kind}_{eng}")
+                r3 = replay_offline(bag, s, engine=eng, out_bag=Path(tmp) / f"oc_{kind}_{eng}",
+                                    out_csv=Path(tmp) / f"oc_{kind}_{eng}.csv")
+                v[eng]["x_realtime_with_bag_output"] = SECONDS / r2.wall_s
+                v[eng]["x_realtime_with_bag_and_csv_output"] = SECONDS / r3.wall_s
+            v["fast_over_exact"] = v["exact"]["read_s"] + v["exact"]["estimate_s"]
+            v["fast_over_exact"] /= v["fast"]["read_s"] + v["fast"]["estimate_s"]
+            rep[kind] = v
+        import os
+        import subprocess
+        import sys
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "flexjoint_estimation.replay", "offline", str(bag), "--out",
+                        str(Path(tmp) / "cli"), "--no-csv", "-p", "config_overrides:={sensors: {R_a: 0.25}}"],
+                       check=True, capture_output=True, env=dict(os.environ))
+        rep["cli_cold_process_s"] = time.perf_counter() - t0
         out["offline_replay"] = rep
     # filterpy on the same discrete model and data (fixed covariances)
     fp = {}
@@ -170,14 +190,26 @@ def main() -> None:
                      "speedup_vs_filterpy": t_fp / t_us, "final_state_equal_1e-9": same}
         _ = r
     out["filterpy"] = fp
+    for kind, label in (("kkf_ag", "KKF-AG"), ("dkf_ag", "DKF-AG")):
+        us = rep[kind]["fast"]["estimate_s"] / n * 1e6
+        out["filters_us_per_step"][f"{label} compiled whole-record pass (batch)"] = us
+        rows.append((f"{label} compiled pass (incl. input prep)", us))
     print()
     print(f"{'per step (us), ' + str(int(SECONDS)) + ' s NL chirp record':48s} value")
     for label, us in rows:
         print(f"  {label:46s} {us:8.2f}")
-    for kind, v in rep.items():
-        print(f"  offline replay {kind}: read+estimate {v['x_realtime_read_and_estimate']:.1f}x real time, "
-              f"estimate only {v['x_realtime_estimate_only']:.1f}x, with bag+CSV output "
-              f"{v['x_realtime_with_bag_and_csv_output']:.1f}x (goal >= 200x)")
+    print(f"\noffline replay of a {SECONDS:g} s 1 kHz bag, x real time (goal >= 200x)")
+    print(f"  {'filter / engine':18s} {'read+estimate':>14s} {'estimate only':>14s} {'+ out bag':>10s} "
+          f"{'+ bag + CSV':>12s}")
+    for kind in ("kkf_ag", "dkf_ag"):
+        for eng in ("fast", "exact"):
+            v = rep[kind][eng]
+            print(f"  {kind + ' ' + eng:18s} {v['x_realtime_read_and_estimate']:14.1f} "
+                  f"{v['x_realtime_estimate_only']:14.1f} {v['x_realtime_with_bag_output']:10.1f} "
+                  f"{v['x_realtime_with_bag_and_csv_output']:12.1f}")
+        print(f"  {kind}: fast engine {rep[kind]['fast_over_exact']:.1f}x faster than exact (read+estimate)")
+    print(f"  CLI 'replay offline' in a fresh process (imports, numba cache load, bag output, no CSV): "
+          f"{rep['cli_cold_process_s']:.2f} s = {SECONDS / rep['cli_cold_process_s']:.1f}x real time")
     for label, v in fp.items():
         print(f"  vs filterpy {label}: filterpy {v['filterpy_us_per_step']:.1f} us, ours "
               f"{v['flexjoint_us_per_step']:.1f} us -> {v['speedup_vs_filterpy']:.2f}x faster "

@@ -207,6 +207,12 @@ def test_outputs_of_both_engines_read_back_equal(tmp_path, lin):
         assert a[:2] == b[:2] and a[i_enc] == b[i_enc] and a[i_tor] == b[i_tor]
         assert abs(float(a[2]) - float(b[2])) < 1e-12
     assert float(out["fast"][-1][i_enc]) == pytest.approx(lin["theta_l_s"][-1])
+    # load_estimate/debug is written as the node publishes it: every debug_every-th sample
+    from rosbags.highlevel import AnyReader
+    with AnyReader([tmp_path / "fast"], default_typestore=typestore()) as r:
+        n = {c.topic: c.msgcount for c in r.connections}
+    assert n == {"load_estimate": len(lin["u"]), "load_estimate/bias": len(lin["u"]),
+                 "load_estimate/debug": len(lin["u"]) // s.debug_every}
 
 
 # ------------------------------------------------------------------ anomalies -> exact engine

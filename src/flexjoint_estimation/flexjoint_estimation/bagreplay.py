@@ -395,7 +395,8 @@ def replay_offline(bag, settings: EstimatorSettings | None = None, out_bag=None,
     t2 = time.perf_counter()
     N = model.N if model is not None else model_from_settings(settings).N
     if out_bag is not None:
-        write_estimates_bag(out_bag, res.table, settings.joint_names, debug=debug)
+        write_estimates_bag(out_bag, res.table, settings.joint_names, debug=debug,
+                            debug_every=settings.debug_every)
     if out_csv is not None:
         write_csv(out_csv, res.table, res.bag_input.evaluation, N, res.bag_input,
                   joint=settings.joint_names[0])
@@ -426,8 +427,9 @@ def _encode(template, layout, t_ns, fields: dict) -> np.ndarray:
     return out
 
 
-def write_estimates_bag(path, estimates, joint_names, debug: bool = True) -> Path:
-    """rosbag2 folder (MCAP) with the node's output topics, one message per estimate.
+def write_estimates_bag(path, estimates, joint_names, debug: bool = True, debug_every: int = 1) -> Path:
+    """rosbag2 folder (MCAP) with the node's output topics: load_estimate and load_estimate/bias
+    per estimate, load_estimate/debug every ``debug_every``-th (as the node publishes it).
     ``estimates``: a list of pipeline.Estimate or a table (estimates_table)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     tb = estimates_table(estimates)
@@ -458,10 +460,15 @@ def write_estimates_bag(path, estimates, joint_names, debug: bool = True) -> Pat
     B = _encode(tpl, lay, t, {"angular_velocity": np.column_stack([z, z, b_v]),
                               "linear_acceleration": np.column_stack([b_a, z, z])})
     D = [None] * T
+    debug = debug and debug_every > 0
     if debug:                       # frame_id = mode: one template per mode (string length varies)
         modes = np.asarray(tb["mode"], dtype=object)
+        every = np.zeros(T, bool)
+        every[debug_every - 1::debug_every] = True        # the node's n % debug_every == 0, n from 1
         for mode in dict.fromkeys(tb["mode"]):
-            sel = np.flatnonzero(modes == mode)
+            sel = np.flatnonzero((modes == mode) & every)
+            if not len(sel):
+                continue
             tpl, lay = _template(ts, JS(header=Header(stamp=Time(sec=0, nanosec=0), frame_id=mode),
                                         name=list(DEBUG_FIELDS), position=np.zeros(len(DEBUG_FIELDS)),
                                         velocity=np.zeros(0), effort=np.zeros(0)), "sensor_msgs/msg/JointState")
@@ -477,7 +484,7 @@ def write_estimates_bag(path, estimates, joint_names, debug: bool = True) -> Pat
         for k, tk in enumerate(t.tolist()):
             write(c_est, tk, E[k].tobytes())
             write(c_bias, tk, B[k].tobytes())
-            if c_dbg is not None:
+            if c_dbg is not None and D[k] is not None:
                 write(c_dbg, tk, D[k])
     return path
 
@@ -522,8 +529,11 @@ def _torsion(data: BagInput | None, t, joint: str | None) -> np.ndarray:
 
 
 def _fmt(a) -> list:
-    """Shortest round-trip text of each float (numpy's, as repr would print it)."""
-    return np.asarray(a, dtype=float).astype(str).tolist()
+    """Shortest round-trip text of each float (repr); a constant column is formatted once."""
+    a = np.asarray(a, dtype=float)
+    if len(a) and (np.all(a == a[0]) or np.isnan(a).all()):
+        return [repr(float(a[0]))] * len(a)
+    return list(map(float.__repr__, a.tolist()))
 
 
 def write_csv(path, estimates, evaluation: dict | None = None, N: float = 80.0,

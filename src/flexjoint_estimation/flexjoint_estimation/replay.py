@@ -1,7 +1,7 @@
 """replay: feed a recorded bag to the load-side estimator, over the ROS graph or offline.
 
-    replay offline BAG [--out OUT_BAG] [--csv OUT.csv] [-p filter:=dkf_ag ...] [--params-file F]
-                       [--engine auto|fast|exact]
+    replay offline BAG [--out OUT_BAG] [--csv OUT.csv | --no-csv] [-p filter:=dkf_ag ...]
+                       [--params-file F] [--engine auto|fast|exact]
         run the estimator straight over the bag (no ROS), write the estimates to a new
         rosbag2/MCAP bag (load_estimate, load_estimate/bias, load_estimate/debug) and a CSV.
         auto: a clean record (every sample complete and valid, fixed covariances) goes through
@@ -80,7 +80,7 @@ def cmd_offline(a) -> int:
     s = settings_from_args(a.param, a.params_file)
     bag = Path(a.bag)
     out = Path(a.out) if a.out else bag.with_name(bag.name + "_estimates")
-    csv_path = Path(a.csv) if a.csv else out.with_suffix(".csv")
+    csv_path = None if a.no_csv else (Path(a.csv) if a.csv else out.with_suffix(".csv"))
     res = replay_offline(bag, s, out_bag=out, out_csv=csv_path, ns=a.ns, debug=not a.no_debug,
                          engine=a.engine)
     print(_summary(res.table, res.bag_input, res.read_s + res.filter_s, "offline replay"))
@@ -90,7 +90,7 @@ def cmd_offline(a) -> int:
           f"({res.filter_s / max(n, 1) * 1e6:.2f} us/sample), write {res.write_s:.3f} s")
     if res.counts:
         print("  events: " + ", ".join(f"{k}={v}" for k, v in sorted(res.counts.items())))
-    print(f"  wrote {out} and {csv_path}")
+    print(f"  wrote {out}" + (f" and {csv_path}" if csv_path else ""))
     return 0
 
 
@@ -282,7 +282,9 @@ def main(argv=None) -> int:
         p.add_argument("--csv", default=None, help="CSV of the estimates")
         if name == "offline":
             p.add_argument("--out", default=None, help="output bag (default: BAG_estimates)")
-            p.add_argument("--no-debug", action="store_true", help="do not write load_estimate/debug")
+            p.add_argument("--no-debug", action="store_true", help="do not write load_estimate/debug "
+                           "(else every debug_every-th sample, as the node publishes it)")
+            p.add_argument("--no-csv", action="store_true", help="do not write the CSV")
             p.add_argument("--engine", choices=("auto", "fast", "exact"), default="auto",
                            help="auto: compiled whole-record pass for clean records, else per-sample")
         else:
