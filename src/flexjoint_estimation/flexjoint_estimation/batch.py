@@ -57,6 +57,28 @@ def prefilter_pass(th, a, b0, b1, lam):
 
 
 @_njit
+def _mm(A, B, C0, out):
+    """out = C0 + A B (small dense matrices, explicit loops: no BLAS call overhead)."""
+    for i in range(A.shape[0]):
+        for j in range(B.shape[1]):
+            s = C0[i, j]
+            for l in range(A.shape[1]):
+                s += A[i, l] * B[l, j]
+            out[i, j] = s
+
+
+@_njit
+def _mmt(A, B, C0, out):
+    """out = C0 + A B^T."""
+    for i in range(A.shape[0]):
+        for j in range(B.shape[0]):
+            s = C0[i, j]
+            for l in range(A.shape[1]):
+                s += A[i, l] * B[j, l]
+            out[i, j] = s
+
+
+@_njit
 def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_tol, X, Zd):
     """Eqs. (3.10)-(3.11) over all T samples (correct with Y[k], predict with U[k]).
 
@@ -79,6 +101,9 @@ def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_t
     AZ = np.empty((n, n))
     IKC = np.empty((n, n))
     tmp = np.empty((n, n))
+    zn = np.zeros((n, n))
+    zmn = np.zeros((m, n))
+    KRK = np.empty((n, n))
     frozen = False
     for k in range(T):
         if chk_tol > 0.0 and k > 0 and abs(chk_v[k] - xo[chk_i]) > chk_tol:
@@ -89,18 +114,8 @@ def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_t
                 s -= Cd[i, j] * xo[j]
             innov[i] = s
         if not frozen:
-            for i in range(m):                               # CM = C M, S = C M C^T + R
-                for j in range(n):
-                    s = 0.0
-                    for l in range(n):
-                        s += Cd[i, l] * M[l, j]
-                    CM[i, j] = s
-            for i in range(m):
-                for j in range(m):
-                    s = R[i, j]
-                    for l in range(n):
-                        s += CM[i, l] * Cd[j, l]
-                    S[i, j] = s
+            _mm(Cd, M, zmn, CM)                              # C M
+            _mmt(CM, Cd, R, S)                               # S = C M C^T + R
             for j in range(m):                               # Cholesky S = L L^T
                 s = S[j, j]
                 for l in range(j):
@@ -134,18 +149,12 @@ def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_t
                 for i in range(n):
                     for j in range(n):
                         s = 0.0
-                        for l in range(n):
-                            s += IKC[i, l] * M[l, j]
-                        tmp[i, j] = s
-                for i in range(n):
-                    for j in range(n):
-                        s = 0.0
-                        for l in range(n):
-                            s += tmp[i, l] * IKC[j, l]
                         for a in range(m):
                             for b in range(m):
                                 s += Kt[a, i] * R[a, b] * Kt[b, j]
-                        Z[i, j] = s
+                        KRK[i, j] = s
+                _mm(IKC, M, zn, tmp)
+                _mmt(tmp, IKC, KRK, Z)
             else:                                            # Z = M - (C M)^T Kt, Eq. (3.11c)
                 for i in range(n):
                     for j in range(n):
@@ -158,18 +167,8 @@ def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_t
                     v = 0.5 * (Z[i, j] + Z[j, i])
                     Z[i, j] = v
                     Z[j, i] = v
-            for i in range(n):                               # M(k+1) = A Z A^T + B_w Q B_w^T
-                for j in range(n):
-                    s = 0.0
-                    for l in range(n):
-                        s += Ad[i, l] * Z[l, j]
-                    AZ[i, j] = s
-            for i in range(n):
-                for j in range(n):
-                    s = BQBt[i, j]
-                    for l in range(n):
-                        s += AZ[i, l] * Ad[j, l]
-                    Mn[i, j] = s
+            _mm(Ad, Z, zn, AZ)                               # M(k+1) = A Z A^T + B_w Q B_w^T
+            _mmt(AZ, Ad, BQBt, Mn)
         for j in range(n):                                   # x = x^o + L innov, Eq. (3.10a)
             s = xo[j]
             for i in range(m):
