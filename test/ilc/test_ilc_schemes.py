@@ -93,3 +93,39 @@ def test_update_rejected_and_bounds(tmp_path):
     p = train(rec, TrainerConfig(setting=HYBRID, reject_growth_factor=math.inf, rho_limit=1e-4, tau_nl_limit=1e-3))
     assert np.max(np.abs(p.positions - d)) <= 1e-4 + 1e-15 and np.max(np.abs(p.effort)) <= 1e-3 + 1e-15
     assert p.info["clipped_samples"]["rho"] > 0
+
+
+@pytest.fixture(scope="module")
+def by_signal():
+    """Hybrid, accurate model, 8 iterations, learning from each of the three signals."""
+    out = {}
+    for sig in ("load_encoder", "smoother", "estimate"):
+        cfg = CampaignConfig(name=sig, iterations=8, trainer=TrainerConfig(learning_signal=sig))
+        out[sig] = [m["rms_truth"] for m in run_campaign(cfg, "twin", verbose=False, write=False)["iterations"]]
+    return out
+
+
+def test_smoother_learning_signal_learns_without_a_load_encoder(by_signal):
+    """The offline KKF + RTS smoother over the motor encoder and load IMUs (no load encoder) is a
+    usable learning signal; the causal KKF estimate (its lag and bias learned in) is not."""
+    s, e, enc = by_signal["smoother"], by_signal["estimate"], by_signal["load_encoder"]
+    print({k: [f"{x:.3e}" for x in v] for k, v in by_signal.items()})
+    assert s[-1] < 0.6 * s[0]
+    assert e[-1] > s[-1] and enc[-1] < s[-1]
+
+
+def test_smoother_signal_needs_the_imus():
+    from flexjoint_ilc.bagio import BagError
+    from flexjoint_ilc.campaign import desired_trajectory
+    from flexjoint_ilc.trainer import train
+    from flexjoint_ilc.twin import Twin, TwinSetup
+    from flexjoint_sim import interfaces as ifc
+    from flexjoint_sim.params import load_single_joint_config
+    sim = load_single_joint_config()
+    d = desired_trajectory(sim.Ts, 800)
+    rec = Twin(TwinSetup(sim, {}, PIDGains())).run_iteration(0, 0, d, d, None, 0, {})
+    del rec.streams[ifc.LOAD_IMU_2]
+    with pytest.raises(BagError, match="load/imu_2"):
+        train(rec, TrainerConfig(learning_signal="smoother"))
+    with pytest.raises(ValueError, match="smoother_R11"):
+        TrainerConfig(learning_signal="smoother", smoother_R11=0.0)

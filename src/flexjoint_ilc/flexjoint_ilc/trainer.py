@@ -12,7 +12,8 @@ hybrid), RefILC(L)+TrqILC(M) (Miyazaki-type pairing), RefILC(M)+TrqILC(M), and N
 norm-optimal ILC on the torque feedforward (not in the seed), for comparison.
 
 CLI (what `ros2 run flexjoint_ilc trainer` runs):
-    trainer BAG --out PLAN.npz [--setting 'RefILC(L)+TrqILC(L)'] [--q-cutoff-hz 30] [--signal load_encoder]
+    trainer BAG --out PLAN.npz [--setting 'RefILC(L)+TrqILC(L)'] [--q-cutoff-hz 30]
+            [--signal load_encoder|estimate|smoother]
 """
 from __future__ import annotations
 
@@ -36,7 +37,9 @@ from .bagio import BagError, IterationRecord, read_iteration
 from .laws import (QFilterConfig, apply_QL, ch8_gains, ch9_gains, ep_norm, f1_inverse, inverse_tf, motor_reference,
                    plant_tf, q_filter, simulate_tf)
 
-SIGNALS = {"load_encoder": ifc.LOAD_ENCODER, "estimate": ifc.LOAD_ESTIMATE}
+# learning signal -> the topic it is read from (None: computed from the bag's sensors)
+SIGNALS = {"load_encoder": ifc.LOAD_ENCODER, "estimate": ifc.LOAD_ESTIMATE, "smoother": None}
+SMOOTHER_STREAMS = (ifc.JOINT_STATES, ifc.LOAD_IMU_1, ifc.LOAD_IMU_2)
 # setting -> (reference stage side, torque stage model)
 SETTINGS = {
     "RefILC(L)": ("L", None),
@@ -68,12 +71,18 @@ class TrainerConfig:
     tau_nl_limit: float = 2.0          # N·m, bound on the learned torque feedforward
     normopt_weight: float = 1e-2       # NormOpt(L): change penalty relative to ||G||^2
     gains: PIDGains = field(default_factory=PIDGains)   # the controller's C for NormOpt's lifted model
+    # learning_signal 'smoother': variance (rad^2) of the KKF pseudo-measurement theta_m/N. Its error
+    # is the joint deflection (sigma ~ 4e-4 rad, correlated over ~0.1 s = 100 samples), taken as
+    # white noise of the same low-frequency power, sigma^2 tau_c / Ts ~ 1e-5 (docs/ilc.md)
+    smoother_R11: float = 1e-5
 
     def __post_init__(self):
         if self.setting not in SETTINGS:
             raise ValueError(f"unknown ILC setting {self.setting!r}; choose from {list(SETTINGS)}")
         if self.learning_signal not in SIGNALS:
             raise ValueError(f"learning_signal must be one of {sorted(SIGNALS)}")
+        if not (self.smoother_R11 > 0 and math.isfinite(self.smoother_R11)):
+            raise ValueError(f"smoother_R11 must be > 0, got {self.smoother_R11!r}")
         if self.gain_law not in ("auto", "fixed", "ch8_example", "ch9_eq912"):
             raise ValueError("gain_law must be auto, fixed, ch8_example or ch9_eq912")
 
@@ -139,10 +148,35 @@ class Plan:
 
 
 def trainer_streams(cfg: TrainerConfig) -> tuple:
+    if cfg.learning_signal == "smoother":
+        return SMOOTHER_STREAMS + (ifc.COMMAND,)
     return (SIGNALS[cfg.learning_signal], ifc.COMMAND, ifc.JOINT_STATES)
 
 
+def smoothed_load_angle(rec: IterationRecord, R11: float = 1e-5) -> np.ndarray:
+    """The acausal learning signal: KKF-AG + RTS smoother over iteration k's motor encoder, gyro
+    and accelerometer pair (flexjoint_estimation.smoother; spec 06 §7, spec 04 §7.3). The model
+    constants (N, R_a) come from the single-joint parameter file, as for the estimator node."""
+    from flexjoint_estimation.pipeline import EstimatorSettings, model_from_settings
+    from flexjoint_estimation.smoother import kkf_smooth
+    if len(rec.meta.get("joint_names", [])) != 1:
+        raise BagError(f"{rec.path}: the smoother learning signal is single-joint only "
+                       f"(joints {rec.meta.get('joint_names')})")
+    for topic in SMOOTHER_STREAMS:
+        if topic not in rec.streams:
+            raise BagError(f"{rec.path}: the smoother learning signal needs {topic}, which is not in the bag")
+    from flexjoint_estimation.kkf import TABLE_3_1
+    s = EstimatorSettings(filter="kkf_ag", R=f"{R11!r},{TABLE_3_1['n_vl']!r}")
+    model = model_from_settings(s)
+    js, i1, i2 = (rec.streams[t] for t in SMOOTHER_STREAMS)
+    acc = (i1["acc_x"][:, 0] + i2["acc_x"][:, 0]) * (1.0 / (2.0 * model.R_a))      # Eq. (2.37)
+    out = kkf_smooth(js["position"][:, 0] * model.N, acc, i1["gyro_z"][:, 0], s, model)
+    return out["theta_l"][:, None]
+
+
 def learning_signal(rec: IterationRecord, cfg: TrainerConfig) -> np.ndarray:
+    if cfg.learning_signal == "smoother":
+        return smoothed_load_angle(rec, cfg.smoother_R11)
     topic = SIGNALS[cfg.learning_signal]
     if topic not in rec.streams:
         raise BagError(f"{rec.path}: learning signal {cfg.learning_signal} ({topic}) is not in the bag")

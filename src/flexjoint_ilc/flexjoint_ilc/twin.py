@@ -51,7 +51,7 @@ class Twin:
         self.ctrl.reset()
         R_a = cfg.sensors.R_a
         cols = {t: {} for t in (ifc.LOAD_ENCODER, ifc.GROUND_TRUTH, ifc.LOAD_ESTIMATE, ifc.COMMAND, ifc.JOINT_STATES)}
-        enc_l, th_l, dth_l, est, u_log, thm = (np.zeros(Ns) for _ in range(6))
+        enc_l, th_l, dth_l, est, u_log, thm, gy, a1, a2 = (np.zeros(Ns) for _ in range(9))
         Np = self.N_plant
         for j in range(Ns):
             s = self.plant.sense()
@@ -65,12 +65,16 @@ class Twin:
             e = self.kkf.step(th_est, combine_accelerometers(s.a1, s.a2, R_a), float(s.gyro))
             self.plant.step(float(out.u[0]))
             enc_l[j], th_l[j], dth_l[j], est[j], u_log[j], thm[j] = s.th_l_enc, s.th_l, s.dth_l, e.theta_l, out.u[0], s.th_m_enc / Np
+            gy[j], a1[j], a2[j] = s.gyro, s.a1, s.a2
         cols[ifc.LOAD_ENCODER]["position"] = enc_l[:, None]
         cols[ifc.GROUND_TRUTH]["position"] = th_l[:, None]
         cols[ifc.GROUND_TRUTH]["velocity"] = dth_l[:, None]
         cols[ifc.LOAD_ESTIMATE]["position"] = est[:, None]
         cols[ifc.COMMAND]["effort"] = u_log[:, None]
         cols[ifc.JOINT_STATES]["position"] = thm[:, None]
+        # the load IMUs as the recorder stores them (plant_node: imu_2 has no gyro, z = 0)
+        cols[ifc.LOAD_IMU_1] = {"gyro_z": gy[:, None], "acc_x": a1[:, None]}
+        cols[ifc.LOAD_IMU_2] = {"gyro_z": np.zeros((Ns, 1)), "acc_x": a2[:, None]}
         meta = {"schema_version": SCHEMA_VERSION, "iteration_k": k, "t0_ns": t0_ns, "Ts": cfg.Ts, "N_s": Ns,
                 "joint_names": list(self.s.joint_names), "source": "twin", "robot": "single_joint",
                 "nominal_scale": self.s.nominal_scale_text, **(meta_extra or {})}

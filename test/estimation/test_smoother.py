@@ -1,0 +1,89 @@
+"""Offline KKF + RTS smoother (flexjoint_estimation.smoother): the backward pass against filterpy's
+rts_smoother, the forward pass against the plain KKF, and what smoothing buys on a simulated record."""
+import math
+
+import numpy as np
+import pytest
+
+from _est_synth import chirp, rms, simulate_linear_joint
+from flexjoint_estimation.kkf import KKF, KKFConfig
+from flexjoint_estimation.pipeline import EstimatorSettings, ModelInfo
+from flexjoint_estimation.smoother import kkf_smooth, rts_backward
+
+MODEL = ModelInfo(N=80.0, R_a=0.2, Ts=1e-3,
+                  nominal=dict(J_m=5.313e-4, J_l=6.8, k_j=31000.0, d_j=47.0, d_m=1.114e-3, d_l=0.0, N=80.0))
+
+
+@pytest.fixture(scope="module")
+def lin():
+    _, u = chirp(T_s=3.0)
+    return simulate_linear_joint(u, seed=4)
+
+
+def test_rts_backward_equals_filterpy(lin):
+    """filterpy's rts_smoother has no input term, so compare on the input-free shifted problem:
+    x~ = x - d with d(k+1) = A d(k) + B u(k) (a deterministic shift commutes with KF and RTS)."""
+    from filterpy.kalman import KalmanFilter
+    f = KKF(KKFConfig())
+    f.reset(lin["theta_m_s"][0])
+    kf = f.kf
+    T, n = 600, kf.n
+    u = lin["acc_s"][:T]
+    X, Z, XO, M = np.empty((T, n)), np.empty((T, n, n)), np.empty((T, n)), np.empty((T, n, n))
+    Y = np.empty((T, kf.m))
+    x0, P0 = kf.x_prior.copy(), kf.M.copy()
+    for k in range(T):
+        f.update(lin["theta_m_s"][k], u[k], lin["gyro_s"][k])
+        Y[k] = f._y
+        X[k], Z[k], XO[k], M[k] = kf.x, kf.Z, kf.x_prior, kf.M
+    Xs, Ps = rts_backward(kf.Ad, X, Z, XO, M)
+    d = np.zeros((T, n))
+    for k in range(T - 1):
+        d[k + 1] = kf.Ad @ d[k] + kf.Bdu[:, 0] * u[k]
+    ref = KalmanFilter(dim_x=n, dim_z=kf.m)
+    ref.F, ref.H, ref.R = kf.Ad, kf.Cd, kf.R.copy()
+    ref.Q = kf.Bdw @ kf.Q @ kf.Bdw.T
+    ref.x, ref.P = x0.copy(), P0.copy()
+    mu, cov, _, _ = ref.batch_filter(Y - d @ kf.Cd.T, update_first=True)
+    xs, ps, _, _ = ref.rts_smoother(mu, cov)
+    assert np.max(np.abs(mu + d - X)) < 1e-9                       # same forward pass
+    assert np.max(np.abs(xs + d - Xs)) < 1e-9
+    assert np.max(np.abs(ps - Ps)) < 1e-12 * np.max(np.abs(Ps)) + 1e-15
+
+
+def test_forward_pass_is_the_causal_kkf_and_smoothing_helps(lin):
+    ref = KKF(KKFConfig()).run(lin["theta_m_s"], lin["acc_s"], lin["gyro_s"])
+    out = kkf_smooth(lin["theta_m_s"], lin["acc_s"], lin["gyro_s"], EstimatorSettings(filter="kkf_ag"), MODEL)
+    assert np.max(np.abs(out["theta_l_filtered"] - ref["theta_l"])) < 1e-12
+    e_f = rms(out["theta_l_filtered"] - lin["theta_l"])
+    e_s = rms(out["theta_l"] - lin["theta_l"])
+    print(f"RMS load-angle error: filtered {e_f:.3e}, smoothed {e_s:.3e} rad")
+    assert e_s < 0.8 * e_f
+    assert np.all(out["var_theta_l"] <= ref["P_diag"][:, 1] * (1 + 1e-9))   # smoothing never adds variance
+
+
+def test_missing_samples_are_coasted_and_bad_input_refused(lin):
+    th, acc, gy = (lin[k][:1500].copy() for k in ("theta_m_s", "acc_s", "gyro_s"))
+    acc[700:710] = np.nan
+    gy[900] = np.inf
+    out = kkf_smooth(th, acc, gy, EstimatorSettings(filter="kkf_ag"), MODEL)
+    assert out["n_coasted"] == 11 and np.all(np.isfinite(out["theta_l"]))
+    assert rms(out["theta_l"] - lin["theta_l"][:1500]) < 2e-4
+    with pytest.raises(ValueError, match="equal length"):
+        kkf_smooth(th, acc[:-1], gy, model=MODEL)
+    with pytest.raises(ValueError, match="gyro"):
+        kkf_smooth(th, acc, None, EstimatorSettings(filter="kkf_ag"), MODEL)
+    with pytest.raises(ValueError, match="no finite"):
+        kkf_smooth(np.full(10, np.nan), acc[:10], gy[:10], model=MODEL)
+
+
+def test_em_on_R_stops_at_its_fixed_point(lin):
+    s = EstimatorSettings(filter="kkf_ag")
+    out = kkf_smooth(lin["theta_m_s"], lin["acc_s"], lin["gyro_s"], s, MODEL, em_R=40, em_tol=1e-4)
+    h = out["R_history"]
+    assert len(h) < 42 and np.all(h > 0)
+    assert np.all(np.abs(h[-1] - h[-2]) <= 1e-4 * h[-2])           # converged, not cut off
+    assert np.array_equal(out["R_diag"], h[-1])
+    # the gyro channel's R is the white gyro noise of the data: EM finds it within 20 %
+    assert out["R_diag"][1] == pytest.approx(2.5251e-5, rel=0.2)
+    assert math.isfinite(rms(out["theta_l"] - lin["theta_l"]))
