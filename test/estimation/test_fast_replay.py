@@ -122,18 +122,15 @@ def test_columnar_decoding_equals_rosbags(tmp_path, lin, storage):
                                       [m.angular_velocity_covariance for _, m in ref])
 
 
-def test_zstd_chunks_are_read_and_corrupt_chunks_refused(tmp_path, lin):
-    """Rewrite a rosbags MCAP with zstd-compressed chunks (the mcap library's writer, as
-    `ros2 bag record` with a compression preset); then flip one byte inside a chunk."""
+def rewrite_mcap(f, **writer_kw):
+    """Rewrite an MCAP file's messages with the mcap library's writer (other chunking,
+    compression or indexes, as `ros2 bag record` presets produce)."""
     from mcap.reader import make_reader
-    from mcap.writer import CompressionType, Writer
-    bag = write_foreign_bag(tmp_path / "b", cut(lin, 400), storage="mcap", shuffle=False)
-    f = next(bag.glob("*.mcap"))
-    plain = columnar.decode(columnar.read_raw_topics(bag, {"/load/imu_1"})["/load/imu_1"])
+    from mcap.writer import Writer
     with open(f, "rb") as fh:
         msgs = [(s, c, m) for s, c, m in make_reader(fh).iter_messages(log_time_order=False)]
     with open(f, "wb") as fh:
-        w = Writer(fh, compression=CompressionType.ZSTD, chunk_size=64 * 1024)
+        w = Writer(fh, **writer_kw)
         w.start("ros2", "rosbags")
         sids, cids = {}, {}
         for s, c, m in msgs:
@@ -143,6 +140,16 @@ def test_zstd_chunks_are_read_and_corrupt_chunks_refused(tmp_path, lin):
                 cids[c.id] = w.register_channel(c.topic, c.message_encoding, sids[s.id])
             w.add_message(cids[c.id], m.log_time, m.data, m.publish_time, m.sequence)
         w.finish()
+
+
+def test_zstd_chunks_are_read_and_corrupt_chunks_refused(tmp_path, lin):
+    """Rewrite a rosbags MCAP with zstd-compressed chunks; then flip one byte inside a chunk."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType
+    bag = write_foreign_bag(tmp_path / "b", cut(lin, 400), storage="mcap", shuffle=False)
+    f = next(bag.glob("*.mcap"))
+    plain = columnar.decode(columnar.read_raw_topics(bag, {"/load/imu_1"})["/load/imu_1"])
+    rewrite_mcap(f, compression=CompressionType.ZSTD, chunk_size=64 * 1024)
     z = columnar.decode(columnar.read_raw_topics(bag, {"/load/imu_1"})["/load/imu_1"])
     for k in ("stamp_ns", "angular_velocity", "linear_acceleration"):
         assert np.array_equal(z[k], plain[k])
@@ -156,6 +163,33 @@ def test_zstd_chunks_are_read_and_corrupt_chunks_refused(tmp_path, lin):
     f.write_bytes(bytes(b))
     with pytest.raises(ValueError, match="cannot read bag"):
         replay_offline(bag, EstimatorSettings(filter="kkf_ag"), model=MODEL)
+
+
+def test_mcap_chunks_without_message_indexes(tmp_path, lin):
+    """rosbags returns no messages from such a file; the columnar reader walks the chunks, and
+    the exact engine refuses the bag instead of replaying nothing."""
+    from mcap.writer import IndexType
+    bag = write_foreign_bag(tmp_path / "b", cut(lin, 300), storage="mcap")
+    ref = replay_offline(bag, EstimatorSettings(filter="dkf_ag"), model=MODEL, engine="exact")
+    rewrite_mcap(next(bag.glob("*.mcap")), index_types=IndexType.CHUNK)
+    res = replay_offline(bag, EstimatorSettings(filter="dkf_ag"), model=MODEL)
+    assert res.engine == "fast" and len(res.table["t_ns"]) == 300
+    assert_same(res, ref)
+    with pytest.raises(ValueError, match="300 messages metadata.yaml lists"):
+        replay_offline(bag, EstimatorSettings(filter="dkf_ag"), model=MODEL, engine="exact")
+
+
+@pytest.mark.parametrize("kw,why", [(dict(use_chunking=False), "chunk indexes"),
+                                    (dict(use_statistics=False), "statistics")])
+def test_mcap_without_indexes_falls_back_to_rosbags(tmp_path, lin, kw, why):
+    bag = write_foreign_bag(tmp_path / "b", cut(lin, 300), storage="mcap")
+    rewrite_mcap(next(bag.glob("*.mcap")), **kw)
+    with pytest.raises(columnar.NotColumnar, match=why):
+        read_columns(bag, EstimatorSettings())
+    fast, exact = both(bag, filter="kkf_ag")
+    assert fast.engine == "exact" and why in fast.fast_reason
+    assert len(fast.table["t_ns"]) == 300
+    assert_same(fast, exact, 0.0)
 
 
 def test_variable_layout_is_declined_not_guessed(tmp_path, lin):

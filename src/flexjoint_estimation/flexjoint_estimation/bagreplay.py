@@ -147,7 +147,9 @@ def read_bag(path, settings: EstimatorSettings | None = None, ns: str = "",
                                  f"topic; topics: {sorted(types)}")
             des = ts.deserialize_cdr
             evbuf: dict = {}
+            got = {c.id: 0 for c in conns}
             for c, _t, raw in reader.messages(connections=conns):
+                got[c.id] += 1
                 role = roles[c.id]
                 m = des(raw, c.msgtype)
                 st = m.header.stamp
@@ -158,6 +160,11 @@ def read_bag(path, settings: EstimatorSettings | None = None, ns: str = "",
                 else:
                     p = m.position
                     evbuf.setdefault(role, []).append((t_ns, float(p[0]) if len(p) else math.nan))
+            for c in conns:           # rosbags reads nothing from MCAP chunks without message indexes
+                if c.msgcount and got[c.id] < c.msgcount:
+                    raise ValueError(f"cannot read bag {path}: rosbags returned {got[c.id]} of the "
+                                     f"{c.msgcount} messages metadata.yaml lists for {c.topic} "
+                                     "(an MCAP file without message indexes?)")
     except ValueError:
         raise
     except Exception as e:      # rosbags raises several types for truncated / corrupt files

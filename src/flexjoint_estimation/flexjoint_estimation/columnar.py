@@ -8,8 +8,10 @@ same length whose numbers sit at the same offsets. This module exploits that:
 
 * **MCAP** (what flexjoint's recorder and `ros2 bag record` write): the summary's chunk indexes
   and the per-chunk MessageIndex records (arrays of (log_time, offset)) locate every message of a
-  channel, so a topic is gathered with one numpy fancy-index per chunk. Chunks are CRC-checked and
-  decompressed (zstd / lz4) with the `mcap` package's own codecs.
+  channel, so a topic is gathered with one numpy fancy-index per chunk (a chunk written without
+  message indexes is walked record by record instead). Chunks are CRC-checked and decompressed
+  (zstd / lz4) with the codec packages the `mcap` library uses; the summary's statistics must
+  count exactly the messages found.
 * **sqlite3** (rosbag2's older default): one SQL query per topic.
 
 Then :func:`decode` reads sensor_msgs/JointState and sensor_msgs/Imu fields by offset. The layout
@@ -70,6 +72,23 @@ def _decompress(comp: str, data, size: int) -> bytes:
     raise NotColumnar(f"unknown MCAP chunk compression {comp!r}")
 
 
+def _scan_chunk(recs: bytes, chans: dict) -> dict:
+    """Offsets of the Message records of the given channels in an uncompressed chunk."""
+    out = {cid: [] for cid in chans}
+    o, n = 0, len(recs)
+    unpack = struct.unpack_from
+    while o + 9 <= n:
+        op, ln = unpack("<BQ", recs, o)
+        if op == 0x05 and o + 11 <= n:
+            lst = out.get(unpack("<H", recs, o + 9)[0])
+            if lst is not None:
+                lst.append(o)
+        o += 9 + ln
+    if o != n:
+        raise NotColumnar("chunk records do not end at the chunk's end")
+    return {cid: np.array(v, dtype=np.int64) for cid, v in out.items()}
+
+
 def _read_mcap(files, wanted) -> dict:
     from mcap.reader import make_reader
     parts: dict = {}
@@ -117,17 +136,23 @@ def _read_mcap(files, wanted) -> dict:
             if crc and zlib.crc32(recs) != crc:
                 raise ValueError(f"{fpath.name}: chunk at byte {o} fails its CRC (corrupt bag)")
             arr = np.frombuffer(recs, dtype=np.uint8)
+            # message offsets per channel: from the MessageIndex records, or (a writer that
+            # skipped them) by walking the chunk's records once
+            offsets = _scan_chunk(recs, chans) if not ci.message_index_offsets else {}
             for cid, topic in chans.items():
-                mo = ci.message_index_offsets.get(cid)
-                if mo is None:
+                if ci.message_index_offsets:
+                    mo = ci.message_index_offsets.get(cid)
+                    if mo is None:
+                        continue
+                    if buf[mo] != 0x07 or struct.unpack_from("<H", buf, mo + 9)[0] != cid:
+                        raise NotColumnar(f"{fpath.name}: bad message index for channel {cid}")
+                    nbytes = struct.unpack_from("<I", buf, mo + 11)[0]
+                    idx = np.frombuffer(buf, dtype="<u8", count=nbytes // 8, offset=mo + 15).reshape(-1, 2)
+                    off = idx[:, 1].astype(np.int64)
+                else:
+                    off = offsets[cid]
+                if not len(off):
                     continue
-                if buf[mo] != 0x07 or struct.unpack_from("<H", buf, mo + 9)[0] != cid:
-                    raise NotColumnar(f"{fpath.name}: bad message index for channel {cid}")
-                nbytes = struct.unpack_from("<I", buf, mo + 11)[0]
-                idx = np.frombuffer(buf, dtype="<u8", count=nbytes // 8, offset=mo + 15).reshape(-1, 2)
-                if not len(idx):
-                    continue
-                off = idx[:, 1].astype(np.int64)
                 if off.max() + 31 > arr.size:
                     raise NotColumnar(f"{fpath.name}: message index outside its chunk")
                 head = np.lib.stride_tricks.sliding_window_view(arr, 31)[off]   # record header
@@ -139,6 +164,8 @@ def _read_mcap(files, wanted) -> dict:
                 if not (lens == lens[0]).all():
                     raise NotColumnar(f"{topic}: messages of different lengths (variable layout)")
                 L = int(lens[0]) - 22
+                if L < 12:
+                    raise NotColumnar(f"{topic}: {L}-byte messages cannot hold a header")
                 if off.max() + 31 + L > arr.size:
                     raise NotColumnar(f"{fpath.name}: message runs past its chunk")
                 data = np.lib.stride_tricks.sliding_window_view(arr, L)[off + 31]   # row copies
@@ -146,11 +173,12 @@ def _read_mcap(files, wanted) -> dict:
                 parts.setdefault(topic, []).append((log, data))
                 counts[cid] += len(off)
         stats = summary.statistics
-        if stats is not None:
-            for cid, n in counts.items():
-                if stats.channel_message_counts.get(cid, n) != n:
-                    raise NotColumnar(f"{chans[cid]}: indexes list {n} messages, statistics "
-                                      f"{stats.channel_message_counts.get(cid)} (unindexed messages)")
+        if stats is None:              # nothing to prove that the indexes list every message
+            raise NotColumnar(f"{fpath.name}: MCAP summary without statistics")
+        for cid, n in counts.items():
+            if stats.channel_message_counts.get(cid, 0) != n:
+                raise NotColumnar(f"{chans[cid]}: indexes list {n} messages, statistics "
+                                  f"{stats.channel_message_counts.get(cid)} (unindexed messages)")
     return _assemble(parts, types)
 
 
