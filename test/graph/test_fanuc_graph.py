@@ -29,6 +29,8 @@ N_S = 2000                       # 2 s at 1 kHz
 SEED = 7
 GAINS = dict(kp=25.0, kv=0.15, ki=0.5)   # one scalar set stable on all six joints (see docs/fanuc.md)
 NAMES = [f"joint{i + 1}" for i in range(6)]
+PSD_ON = {"sensors": {"psd": {"enabled": True}}}          # the PSD camera option, recorded as an extra stream
+EXTRA = {**ifc.ARM_EXTRA_TOPICS, ifc.PSD_MARKERS: ifc.TYPES[ifc.PSD_MARKERS]}
 
 
 def _ns(stamp):
@@ -50,7 +52,8 @@ def graph_run(plan, tmp_path_factory, ros_isolation):
     bag = folder / "square"
     nodes = [
         NodeSpec("flexjoint_sim", "plant_node", {"robot": "fanuc_m16ib", "mode": "lockstep", "noise_seed": SEED,
-                                                 "run_steps": N_S, "initial_positions": pl.q[0].tolist()}),
+                                                 "run_steps": N_S, "initial_positions": pl.q[0].tolist(),
+                                                 "config_overrides": json.dumps(PSD_ON)}),
         NodeSpec("flexjoint_control", "controller_node", {"robot": "fanuc_m16ib", "use_sim_time": True, **GAINS}),
         NodeSpec("flexjoint_ilc", "recorder_node", {"use_sim_time": True}),
     ]
@@ -67,11 +70,11 @@ def graph_run(plan, tmp_path_factory, ros_isolation):
                             "nodes on diagnostics", graph=graph)
             assert st["/plant"].get("robot") == "fanuc_m16ib"
             _settle_discovery(orch, graph)
-            before = {t: orch.node.count_subscribers(t) for t in ifc.ARM_EXTRA_TOPICS}
+            before = {t: orch.node.count_subscribers(t) for t in EXTRA}
             t0 = json.loads(orch.call(orch.cli_reset, orch.Trigger.Request(), "plant/reset", graph).message)["t_ns"]
             meta = {"schema_version": 1, "iteration_k": 0, "t0_ns": t0, "Ts": 1e-3, "N_s": N_S,
                     "joint_names": NAMES, "bag_path": str(bag), "trajectory_id": "ch5_square_2s",
-                    "sample_topics": list(ifc.ARM_SAMPLE_TOPICS), "extra_topics": dict(ifc.ARM_EXTRA_TOPICS)}
+                    "sample_topics": list(ifc.ARM_SAMPLE_TOPICS) + [ifc.PSD_MARKERS], "extra_topics": EXTRA}
             orch.pub_desired.publish(cartesian.joint_trajectory_msg(pl.q, NAMES, 1e-3, t0))
             orch.pub_plan.publish(cartesian.joint_trajectory_msg(pl.positions, NAMES, 1e-3, t0, pl.dq, pl.ddq,
                                                                  pl.effort))
@@ -142,7 +145,8 @@ def test_bag_holds_every_stream(graph_run, plan):
     msgs, types = _read(bag)
     t0 = json.loads(msgs[ifc.ITERATION_META][0].data)["t0_ns"]
     grid = t0 + 1_000_000 * np.arange(N_S)
-    for topic in (ifc.JOINT_STATES, ifc.EE_IMU, ifc.GROUND_TRUTH, ifc.GROUND_TRUTH_TCP, ifc.COMMAND):
+    for topic in (ifc.JOINT_STATES, ifc.EE_IMU, ifc.GROUND_TRUTH, ifc.GROUND_TRUTH_TCP, ifc.GROUND_TRUTH_TCP_TWIST,
+                  ifc.PSD_MARKERS, ifc.COMMAND):
         assert types[topic] == ifc.TYPES[topic]
         st = np.array([_ns(m.header.stamp) for m in msgs[topic]])
         assert np.array_equal(st, grid), (topic, len(st))
@@ -161,6 +165,17 @@ def test_bag_holds_every_stream(graph_run, plan):
                     for m in msgs[ifc.EE_IMU]])
     assert abs(np.linalg.norm(acc[:150], axis=1).mean() - 9.8) < 0.05
     assert msgs[ifc.EE_IMU][0].header.frame_id == "ee_imu"
+    # TCP twist truth = d/dt of the TCP pose truth (central differences, 1 kHz)
+    p = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for m in msgs[ifc.GROUND_TRUTH_TCP]])
+    v = np.array([[m.twist.linear.x, m.twist.linear.y, m.twist.linear.z] for m in msgs[ifc.GROUND_TRUTH_TCP_TWIST]])
+    dv = (p[2:] - p[:-2]) / 2e-3 - v[1:-1]
+    print(f"TCP twist vs differentiated pose: max {np.abs(dv).max():.2e} m/s (peak speed {np.abs(v).max():.3f})")
+    assert np.abs(v).max() > 0.05 and np.abs(dv).max() < 1e-3
+    # PSD: two markers, world x and z measured, y (the viewing axis) not
+    psd = np.array([[[q.position.x, q.position.y, q.position.z] for q in m.poses] for m in msgs[ifc.PSD_MARKERS]])
+    assert psd.shape == (N_S, 2, 3) and np.isnan(psd[:, :, 1]).all() and np.isfinite(psd[:, :, [0, 2]]).all()
+    sep = np.linalg.norm(psd[:, 0, [0, 2]] - psd[:, 1, [0, 2]], axis=1)
+    assert np.all(sep <= 0.12 + 5e-4)                     # 120 mm apart, seen in projection
 
 
 def test_tcp_follows_the_ch5_square(graph_run, plan):
@@ -191,11 +206,13 @@ def test_graph_equals_in_process_loop(graph_run, plan):
     ctrl = BaselineController(rn.nominal, PIDGains(**GAINS), rn.Ts, rn.torque_limit, "exact")
     ctrl.load_plan(pl.positions, pl.effort)
     ctrl.reset()
-    arm = fanuc.FlexibleArm(cfg, seed=SEED)
+    arm = fanuc.FlexibleArm(fanuc.load_config(None, PSD_ON), seed=SEED)
     m = arm.reset(q_l=pl.q[0], seed=SEED)
     q_twin, u_twin = np.zeros((N_S, 6)), np.zeros((N_S, 6))
+    psd_twin, w_twin = np.zeros((N_S, 2, 2)), np.zeros((N_S, 3))
     for k in range(N_S):
         q_twin[k] = m.truth.q_l
+        psd_twin[k], w_twin[k] = m.psd_xz, m.truth.tcp_angular_velocity
         u = ctrl.step(k, m.q_m_load * rn.nominal.N, m.dq_m_load * rn.nominal.N).u
         u_twin[k] = u
         m = arm.step(u)
@@ -203,6 +220,11 @@ def test_graph_equals_in_process_loop(graph_run, plan):
           f"max |du| {np.abs(u_graph - u_twin).max():.2e} N m")
     np.testing.assert_allclose(q_graph, q_twin, rtol=0, atol=1e-9)
     np.testing.assert_allclose(u_graph, u_twin, rtol=0, atol=1e-7)
+    psd = np.array([[[q.position.x, q.position.z] for q in m.poses] for m in msgs[ifc.PSD_MARKERS]])
+    np.testing.assert_allclose(psd, psd_twin, rtol=0, atol=1e-9)
+    w = np.array([[m.twist.angular.x, m.twist.angular.y, m.twist.angular.z] for m in msgs[ifc.GROUND_TRUTH_TCP_TWIST]])
+    np.testing.assert_allclose(w, w_twin, rtol=0, atol=1e-9)
+    assert np.abs(w).max() > 1e-3                          # the tool does rotate on the square
 
 
 def test_arm_trajectory_tool_runs_the_full_ch5_square(graph_run):

@@ -686,6 +686,7 @@ class GroundTruth:
     tcp_velocity: np.ndarray      # world
     imu_position: np.ndarray
     imu_rotation: np.ndarray      # world <- IMU
+    tcp_angular_velocity: np.ndarray = None   # world
 
 
 @dataclass(eq=False, slots=True)
@@ -1177,7 +1178,8 @@ class FlexibleArm:
             imu6 += self._L6 @ self._rng_imu.standard_normal(6)             # Table A.2, L xi
         if self._walk_on:
             self._bias6 = self._bias6 + self._walk6 * self._rng_imu.standard_normal(6)  # Eq. (4.3a,c)
-        v_tcp = pin.getFrameVelocity(m, d, ft, _LWA).linear
+        vel_tcp = pin.getFrameVelocity(m, d, ft, _LWA)
+        v_tcp = vel_tcp.linear
         p_tcp = Tt.translation
         # CompuGauge (F22): sample every period, deliver after latency, quantised
         cg_new = False
@@ -1198,7 +1200,7 @@ class FlexibleArm:
             mk = p_tcp + si.psd.markers_tcp_offset @ Ri.T
             psd_xz = mk[:, ax] + math.sqrt(si.psd.variance) * self._rng_psd.standard_normal((mk.shape[0], 2))
         truth = GroundTruth(self.t, ql, dql, ddql, qm, dqm, self._w / self._s0, p_tcp, Tt.rotation, v_tcp,
-                            Ti.translation, Ri)
+                            Ti.translation, Ri, vel_tcp.angular.copy())
         self._meas = Measurement(self.t, self.k, q_enc, dq_enc, q_enc / self.N, dq_enc / self.N,
                                  imu6[:3], imu6[3:], self._cg_last, self._cg_stamp, cg_new, psd_xz,
                                  self._tau, self._sat, self._brakes.copy(), self.tripped, truth)

@@ -70,3 +70,12 @@ ARM_EXTRA_TOPICS = {EE_IMU: TYPES[EE_IMU], VISION: TYPES[VISION], GROUND_TRUTH_T
 # appended by flexjoint_control (spec 05 Part A, seed ch. 6): friction compensation estimates
 FRICTION_ESTIMATE = "controller/friction_estimate"   # JointState: name = '<joint>/<field>' (F_hat, f_l_hat, k0..k2, z0, z1, r_l, state, w_l, p_m, gate, frozen), position = values; stamp = the sample
 TYPES[FRICTION_ESTIMATE] = "sensor_msgs/msg/JointState"
+
+# appended for the FANUC sensors of spec 03 §3.7 / issue 3: PSD camera (off by default) and TCP twist truth
+PSD_MARKERS = "psd/markers"                     # PoseArray: PSD camera marker positions (world), 1 kHz, no delay; the axis the camera looks along is NaN
+GROUND_TRUTH_TCP_TWIST = "ground_truth/tcp_twist"   # TwistStamped: simulator truth TCP linear and angular velocity (world)
+TYPES[PSD_MARKERS] = "geometry_msgs/msg/PoseArray"
+TYPES[GROUND_TRUTH_TCP_TWIST] = "geometry_msgs/msg/TwistStamped"
+# the TCP twist truth is recorded with the arm's other 1 kHz streams
+ARM_SAMPLE_TOPICS = ARM_SAMPLE_TOPICS + (GROUND_TRUTH_TCP_TWIST,)
+ARM_EXTRA_TOPICS = {**ARM_EXTRA_TOPICS, GROUND_TRUTH_TCP_TWIST: TYPES[GROUND_TRUTH_TCP_TWIST]}

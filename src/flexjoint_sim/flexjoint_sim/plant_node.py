@@ -14,13 +14,14 @@ The simulated clock never goes backwards; ~/reset only restores the physical sta
 from __future__ import annotations
 
 import json
+import math
 import threading
 import time
 
 import numpy as np
 import rclpy
 import yaml
-from geometry_msgs.msg import PointStamped, PoseStamped
+from geometry_msgs.msg import Pose, PoseArray, PointStamped, PoseStamped, TwistStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -168,6 +169,9 @@ class PlantNode(Node):
             self.pub_ee_imu = self.create_publisher(Imu, ifc.EE_IMU, q)
             self.pub_vision = self.create_publisher(PointStamped, ifc.VISION, q)
             self.pub_gt_tcp = self.create_publisher(PoseStamped, ifc.GROUND_TRUTH_TCP, q)
+            self.pub_gt_twist = self.create_publisher(TwistStamped, ifc.GROUND_TRUTH_TCP_TWIST, q)
+            psd = self.sim.cfg.sensors.psd
+            self.pub_psd = self.create_publisher(PoseArray, ifc.PSD_MARKERS, q) if psd.enabled else None
         else:
             self.pub_imu1 = self.create_publisher(Imu, ifc.LOAD_IMU_1, q)
             self.pub_imu2 = self.create_publisher(Imu, ifc.LOAD_IMU_2, q)
@@ -286,6 +290,14 @@ class PlantNode(Node):
         self.m_vis.header.frame_id = "world"
         self.m_tcp = PoseStamped()
         self.m_tcp.header.frame_id = "world"
+        self.m_twist = TwistStamped()
+        self.m_twist.header.frame_id = "world"
+        self.m_psd = PoseArray()
+        self.m_psd.header.frame_id = "world"
+        psd = self.sim.cfg.sensors.psd
+        # the two measured world axes of each marker; the camera's viewing axis is not measured (NaN)
+        self._psd_axes = {"x": (1, 2), "y": (0, 2), "z": (0, 1)}[psd.view_axis]
+        self.m_psd.poses = [Pose() for _ in range(len(psd.markers_tcp_offset))]
         self.m_clock = Clock()
 
     def _publish_arm(self):
@@ -310,6 +322,15 @@ class PlantNode(Node):
             pt = vis.point
             pt.x, pt.y, pt.z = s.cg_position.tolist()
             self.pub_vision.publish(vis)
+        if self.pub_psd is not None and s.psd_xz is not None:     # 1 kHz, no delay (spec 03 §3.7.2)
+            m = self.m_psd
+            m.header.stamp = st
+            a, b = self._psd_axes
+            for pose, xz in zip(m.poses, s.psd_xz.tolist()):
+                xyz = [math.nan] * 3
+                xyz[a], xyz[b] = xz
+                pose.position.x, pose.position.y, pose.position.z = xyz
+            self.pub_psd.publish(m)
         if self.publish_truth:
             tr = s.truth
             sim = self.sim
@@ -325,6 +346,12 @@ class PlantNode(Node):
             qt = _quat(tr.tcp_rotation)
             o.x, o.y, o.z, o.w = qt
             self.pub_gt_tcp.publish(tcp)
+            tw = self.m_twist
+            tw.header.stamp = st
+            lv, av = tw.twist.linear, tw.twist.angular
+            lv.x, lv.y, lv.z = tr.tcp_velocity.tolist()
+            av.x, av.y, av.z = tr.tcp_angular_velocity.tolist()
+            self.pub_gt_twist.publish(tw)
 
     def _advance(self, u: np.ndarray):
         if self.arm:
