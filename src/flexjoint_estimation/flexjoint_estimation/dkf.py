@@ -15,6 +15,8 @@ from typing import Optional
 
 import numpy as np
 
+from flexjoint_sim.linear_model import two_mass_matrices
+
 from .adaptation import AdaptationConfig
 from .kalman import (LoadEstimate, as_covariance, build_filter, finite_float, run_batch,
                      zoh_discretize)
@@ -30,15 +32,9 @@ DKF_M0 = dict(theta_m=1e-8, dtheta_m=1e-4, theta_l=1e-8, dtheta_l=1e-4, b_a=1e-2
 
 
 def joint_model(J_m, J_l, k_j, d_j, d_m, d_l, N):
-    """(A_c, B_uc) of the linear joint, Eq. (3.2), x = [theta_m, dtheta_m, theta_l, dtheta_l]."""
-    A = np.array([
-        [0.0, 1.0, 0.0, 0.0],
-        [-k_j / (N * N * J_m), -(d_m + d_j / (N * N)) / J_m, k_j / (N * J_m), d_j / (N * J_m)],
-        [0.0, 0.0, 0.0, 1.0],
-        [k_j / (N * J_l), d_j / (N * J_l), -k_j / J_l, -(d_j + d_l) / J_l],
-    ])
-    B = np.array([[0.0], [1.0 / J_m], [0.0], [0.0]])
-    return A, B
+    """(A_c, B_uc) of the linear joint, Eq. (3.2), x = [theta_m, dtheta_m, theta_l, dtheta_l]:
+    the plant's own Eq. (2.12) matrices (flexjoint_sim.linear_model), one formula for both."""
+    return two_mass_matrices(N, J_m, J_l, k_j, d_j, d_m, d_l)
 
 
 @dataclass

@@ -26,17 +26,22 @@ __all__ = [
 ]
 
 
-def state_space(p: SingleJointParams):
-    """(Ac, Buc, Bdc, Cm, Cl) of Eq. (2.12); Cm, Cl are 1x4 rows (spec01 §2.5)."""
-    N, Jm, Jl, kj, dj, dm, dl = p.N, p.Jm, p.Jl, p.kj, p.dj, p.dm, p.dl
+def two_mass_matrices(N, Jm, Jl, kj, dj, dm, dl):
+    """(Ac, Buc) of the linear two-mass joint, Eq. (2.12) (= the DKF's Eq. 3.2),
+    x = [theta_m, dtheta_m, theta_l, dtheta_l], input the motor torque."""
     Ac = np.array([
         [0.0, 1.0, 0.0, 0.0],
         [-kj / (N * N * Jm), -(dm + dj / (N * N)) / Jm, kj / (N * Jm), dj / (N * Jm)],
         [0.0, 0.0, 0.0, 1.0],
         [kj / (N * Jl), dj / (N * Jl), -kj / Jl, -(dj + dl) / Jl],
     ])
-    Buc = np.array([[0.0], [1.0 / Jm], [0.0], [0.0]])
-    Bdc = np.array([[0.0, 0.0], [1.0 / Jm, 0.0], [0.0, 0.0], [0.0, 1.0 / Jl]])
+    return Ac, np.array([[0.0], [1.0 / Jm], [0.0], [0.0]])
+
+
+def state_space(p: SingleJointParams):
+    """(Ac, Buc, Bdc, Cm, Cl) of Eq. (2.12); Cm, Cl are 1x4 rows (spec01 §2.5)."""
+    Ac, Buc = two_mass_matrices(p.N, p.Jm, p.Jl, p.kj, p.dj, p.dm, p.dl)
+    Bdc = np.array([[0.0, 0.0], [1.0 / p.Jm, 0.0], [0.0, 0.0], [0.0, 1.0 / p.Jl]])
     Cm = np.array([[1.0, 0.0, 0.0, 0.0]])
     Cl = np.array([[0.0, 0.0, 1.0, 0.0]])
     return Ac, Buc, Bdc, Cm, Cl
