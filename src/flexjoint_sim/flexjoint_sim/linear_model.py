@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import signal
 
 from .params import SingleJointParams
 
@@ -111,5 +110,6 @@ def discretize(p: SingleJointParams, Ts: float, method: str = "zoh"):
     Ac, Buc, Bdc, Cm, Cl = state_space(p)
     B = np.hstack([Buc, Bdc])
     C = np.vstack([Cm, Cl])
+    from scipy import signal          # lazy: scipy.signal costs ~0.5 s to import, most users never need it
     Ad, Bd, *_ = signal.cont2discrete((Ac, B, C, np.zeros((2, 3))), Ts, method=method)
     return Ad, Bd
