@@ -133,19 +133,19 @@ def main() -> None:
             s = EstimatorSettings(filter=kind, config_overrides='{sensors: {R_a: 0.25}}')
             replay_offline(bag, s)                                   # warm: imports, numba cache
             v = {}
-            for eng in ("fast", "exact"):
-                r = min((replay_offline(bag, s, engine=eng) for _ in range(3 if eng == "fast" else 1)),
-                        key=lambda r: r.read_s + r.filter_s)
-                v[eng] = {"read_s": r.read_s, "estimate_s": r.filter_s,
-                          "x_realtime_read_and_estimate": SECONDS / (r.read_s + r.filter_s),
-                          "x_realtime_estimate_only": SECONDS / r.filter_s}
-                r2 = replay_offline(bag, s, engine=eng, out_bag=Path(tmp) / f"o_{kind}_{eng}")
-                r3 = replay_offline(bag, s, engine=eng, out_bag=Path(tmp) / f"oc_{kind}_{eng}",
-                                    out_csv=Path(tmp) / f"oc_{kind}_{eng}.csv")
-                v[eng]["x_realtime_with_bag_output"] = SECONDS / r2.wall_s
-                v[eng]["x_realtime_with_bag_and_csv_output"] = SECONDS / r3.wall_s
-            v["fast_over_exact"] = v["exact"]["read_s"] + v["exact"]["estimate_s"]
-            v["fast_over_exact"] /= v["fast"]["read_s"] + v["fast"]["estimate_s"]
+            for label, eng, rd in (("fast", "fast", "auto"), ("exact", "exact", "auto"),
+                                   ("exact_rosbags", "exact", "rosbags")):
+                run = lambda **kw: replay_offline(bag, s, engine=eng, reader=rd, **kw)   # noqa: E731
+                r = min((run() for _ in range(3 if eng == "fast" else 1)), key=lambda r: r.read_s + r.filter_s)
+                v[label] = {"read_s": r.read_s, "estimate_s": r.filter_s, "reader": r.reader,
+                            "x_realtime_read_and_estimate": SECONDS / (r.read_s + r.filter_s),
+                            "x_realtime_estimate_only": SECONDS / r.filter_s}
+                r2 = run(out_bag=Path(tmp) / f"o_{kind}_{label}")
+                r3 = run(out_bag=Path(tmp) / f"oc_{kind}_{label}", out_csv=Path(tmp) / f"oc_{kind}_{label}.csv")
+                v[label]["x_realtime_with_bag_output"] = SECONDS / r2.wall_s
+                v[label]["x_realtime_with_bag_and_csv_output"] = SECONDS / r3.wall_s
+            v["fast_over_exact_rosbags"] = v["exact_rosbags"]["read_s"] + v["exact_rosbags"]["estimate_s"]
+            v["fast_over_exact_rosbags"] /= v["fast"]["read_s"] + v["fast"]["estimate_s"]
             rep[kind] = v
         import os
         import subprocess
@@ -199,15 +199,16 @@ def main() -> None:
     for label, us in rows:
         print(f"  {label:46s} {us:8.2f}")
     print(f"\noffline replay of a {SECONDS:g} s 1 kHz bag, x real time (goal >= 200x)")
-    print(f"  {'filter / engine':18s} {'read+estimate':>14s} {'estimate only':>14s} {'+ out bag':>10s} "
+    print(f"  {'filter / engine (reader)':26s} {'read+estimate':>14s} {'estimate only':>14s} {'+ out bag':>10s} "
           f"{'+ bag + CSV':>12s}")
     for kind in ("kkf_ag", "dkf_ag"):
-        for eng in ("fast", "exact"):
+        for eng in ("fast", "exact", "exact_rosbags"):
             v = rep[kind][eng]
-            print(f"  {kind + ' ' + eng:18s} {v['x_realtime_read_and_estimate']:14.1f} "
+            print(f"  {kind + ' ' + eng:26s} {v['x_realtime_read_and_estimate']:14.1f} "
                   f"{v['x_realtime_estimate_only']:14.1f} {v['x_realtime_with_bag_output']:10.1f} "
                   f"{v['x_realtime_with_bag_and_csv_output']:12.1f}")
-        print(f"  {kind}: fast engine {rep[kind]['fast_over_exact']:.1f}x faster than exact (read+estimate)")
+        print(f"  {kind}: fast engine {rep[kind]['fast_over_exact_rosbags']:.1f}x faster than the per-sample "
+              "core over rosbags (read+estimate)")
     print(f"  CLI 'replay offline' in a fresh process (imports, numba cache load, bag output, no CSV): "
           f"{rep['cli_cold_process_s']:.2f} s = {SECONDS / rep['cli_cold_process_s']:.1f}x real time")
     for label, v in fp.items():

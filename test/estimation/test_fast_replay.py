@@ -81,8 +81,9 @@ def write(path, msgs, storage="mcap"):
 
 
 def both(bag, **kw):
+    """The default replay and the reference: per-sample core over rosbags' reader."""
     s = EstimatorSettings(**kw)
-    return replay_offline(bag, s, model=MODEL), replay_offline(bag, s, model=MODEL, engine="exact")
+    return replay_offline(bag, s, model=MODEL), replay_offline(bag, s, model=MODEL, engine="exact", reader="rosbags")
 
 
 def assert_same(fast, exact, tol=1e-12):
@@ -176,7 +177,9 @@ def test_mcap_chunks_without_message_indexes(tmp_path, lin):
     assert res.engine == "fast" and len(res.table["t_ns"]) == 300
     assert_same(res, ref)
     with pytest.raises(ValueError, match="300 messages metadata.yaml lists"):
-        replay_offline(bag, EstimatorSettings(filter="dkf_ag"), model=MODEL, engine="exact")
+        replay_offline(bag, EstimatorSettings(filter="dkf_ag"), model=MODEL, engine="exact", reader="rosbags")
+    ex = replay_offline(bag, EstimatorSettings(filter="dkf_ag"), model=MODEL, engine="exact")
+    assert ex.reader == "columnar" and np.array_equal(ex.table["theta_l"], ref.table["theta_l"])
 
 
 @pytest.mark.parametrize("kw,why", [(dict(use_chunking=False), "chunk indexes"),
@@ -297,6 +300,20 @@ def test_anomalies_send_the_replay_to_the_exact_engine(tmp_path, lin, edit, kw, 
         assert event in fast.counts
     with pytest.raises(ValueError, match="fast replay engine does not apply"):
         replay_offline(bag, EstimatorSettings(filter="dkf_ag", **kw), model=MODEL, engine="fast")
+
+
+@pytest.mark.parametrize("edit", [None, _drop_imu2, _nan_acc, _gyro_flagged, _wrong_joint, _restart])
+def test_exact_engine_items_from_columns_equal_rosbags_items(tmp_path, lin, edit):
+    """When the fast engine declines, the exact engine still reads columnar: its input items must
+    be exactly those rosbags' per-message reader gives (the reference), anomalies included."""
+    from flexjoint_estimation.bagreplay import items_from_columns, read_bag
+    bag = write(tmp_path / "b", messages(cut(lin, 600), edit))
+    s = EstimatorSettings(filter="dkf_ag")
+    a = items_from_columns(read_columns(bag, s))
+    b = read_bag(bag, s).items
+    assert len(a) == len(b) and repr(a) == repr(b)
+    ex = replay_offline(bag, s, model=MODEL, engine="exact")
+    assert ex.reader == "columnar"
 
 
 def test_plant_reset_inside_a_clean_record_is_left_to_the_core(tmp_path, lin):

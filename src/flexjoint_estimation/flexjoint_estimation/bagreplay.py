@@ -33,7 +33,7 @@ from flexjoint_sim import interfaces as ifc
 from . import columnar
 from .pipeline import DEBUG_FIELDS, Estimate, EstimatorCore, EstimatorSettings, model_from_settings
 
-__all__ = ["BagInput", "read_bag", "read_columns", "replay_offline", "write_estimates_bag", "write_csv",
+__all__ = ["BagInput", "read_bag", "read_columns", "items_from_columns", "replay_offline", "write_estimates_bag", "write_csv",
            "ReplayResult", "typestore", "ROLE_ORDER", "estimates_table", "ENGINES"]
 
 ENGINES = ("auto", "fast", "exact")
@@ -73,6 +73,7 @@ class BagInput:
     evaluation: dict = field(default_factory=dict)   # name -> (t_ns array, value array)
     msgtypes: dict = field(default_factory=dict)     # bag topic -> msgtype
     columns: dict = None            # fast reader: key -> decoded columns (columnar.decode)
+    read_s: float = 0.0
 
     @property
     def n_samples(self) -> int:
@@ -268,6 +269,7 @@ class ReplayResult:
         self.table, self.counts, self.events, self.n_inputs = table, counts, events, n_inputs
         self.filter_s, self.read_s, self.write_s, self.wall_s = filter_s, read_s, 0.0, 0.0
         self.engine, self.fast_reason = engine, fast_reason
+        self.reader = "columnar" if engine == "fast" else "rosbags"
         self._estimates = estimates
         self.bag_input = None
 
@@ -355,49 +357,93 @@ def run_core(items, settings: EstimatorSettings, model=None) -> tuple:
     return out, core
 
 
+def items_from_columns(data: BagInput) -> list:
+    """The exact engine's input items (as read_bag builds them) from columnar topics, so a
+    replay that cannot take the fast engine still skips rosbags' per-message decoding."""
+    items = []
+    for key, c in data.columns.items():
+        t = c["stamp_ns"].tolist()
+        o, topic = ROLE_ORDER[key], data.topics[key]
+        if key in ("js", "cmd"):
+            names = tuple(c["names"])
+            rows = zip(c["position"].tolist(), c["velocity"].tolist()) if key == "js" else \
+                ((e,) for e in c["effort"].tolist())
+            vals = [(names, *r) for r in rows]
+        elif key == "imu1":
+            vals = list(zip(c["angular_velocity"][:, 2].tolist(),
+                            (c["angular_velocity_covariance"][:, 0] != -1.0).tolist(),
+                            c["linear_acceleration"][:, 0].tolist()))
+        elif key == "imu2":
+            vals = c["linear_acceleration"][:, 0].tolist()
+        else:                                               # separate gyro topic
+            vals = c["angular_velocity"][:, 2].tolist()
+        items.extend((tk, o, key, v, None, topic) for tk, v in zip(t, vals))
+    items.sort(key=lambda it: (it[0], it[1]))
+    return items
+
+
 def _replay_fast(bag, settings, ns, model):
-    """(ReplayResult, '') from the fast engine, or (None, reason)."""
+    """(ReplayResult, '', data) from the fast engine, or (None, reason, data or None): data is
+    the columnar BagInput when the bag could be read that way (the exact engine reuses it)."""
     from . import batch
     t0 = time.perf_counter()
     try:
         data = read_columns(bag, settings, ns)
     except columnar.NotColumnar as e:
-        return None, f"bag not columnar-readable: {e}"
+        return None, f"bag not columnar-readable: {e}", None
     model = model if model is not None else model_from_settings(settings)
     inp, why = _fast_inputs(data, settings, model)
+    data.read_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     if inp is None:
-        return None, why
+        return None, why, data
     t_ns, th, dth_l, kw, stamps = inp
     r, why = batch.run_clean(settings.filter, settings, model, t_ns, th, dth_l, stamps=stamps, **kw)
     if r is None:
-        return None, why
+        return None, why, data
     res = ReplayResult(_fast_table(r), {}, [], sum(len(v) for v in stamps.values()) + len(t_ns),
                        time.perf_counter() - t1, t1 - t0, "fast")
     res.bag_input = data
-    return res, ""
+    return res, "", data
 
 
 def replay_offline(bag, settings: EstimatorSettings | None = None, out_bag=None, out_csv=None,
-                   ns: str = "", model=None, debug: bool = True, engine: str = "auto") -> ReplayResult:
+                   ns: str = "", model=None, debug: bool = True, engine: str = "auto",
+                   reader: str = "auto") -> ReplayResult:
     """Run the estimator straight over a bag; optionally write the estimates.
 
     engine: 'auto' (fast path when the record is clean, else exact), 'fast' (ValueError if it
-    does not apply, with the reason), 'exact' (always the per-sample EstimatorCore)."""
+    does not apply, with the reason), 'exact' (always the per-sample EstimatorCore).
+    reader (exact engine): 'auto' (the columnar reader when the bag allows, else rosbags) or
+    'rosbags' (always rosbags' per-message reader, the reference)."""
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+    if reader not in ("auto", "rosbags"):
+        raise ValueError(f"reader must be auto or rosbags, got {reader!r}")
     settings = settings or EstimatorSettings()
     t0 = time.perf_counter()
-    res, reason = (None, "engine=exact") if engine == "exact" else _replay_fast(bag, settings, ns, model)
+    res, reason, data = (None, "engine=exact", None) if engine == "exact" else _replay_fast(bag, settings, ns, model)
     if res is None:
         if engine == "fast":
             raise ValueError(f"the fast replay engine does not apply to {bag}: {reason}")
         t1 = time.perf_counter()
-        data = read_bag(bag, settings, ns)
+        if reader == "rosbags":
+            data = None
+        elif data is None and engine == "exact":
+            try:
+                data = read_columns(bag, settings, ns)
+            except columnar.NotColumnar:
+                data = None
+        if data is not None:
+            data.items = items_from_columns(data)
+        else:
+            data = read_bag(bag, settings, ns)
         t2 = time.perf_counter()
         est, core = run_core(data.items, settings, model)
         res = ReplayResult(estimates_table(est), dict(core.counts), core.all_events, len(data.items),
-                           time.perf_counter() - t2, t2 - t1, "exact", reason, estimates=est)
+                           time.perf_counter() - t2, t2 - t1 + getattr(data, "read_s", 0.0), "exact",
+                           reason, estimates=est)
+        res.reader = "columnar" if data.columns is not None else "rosbags"
         res.bag_input = data
     t2 = time.perf_counter()
     N = model.N if model is not None else model_from_settings(settings).N

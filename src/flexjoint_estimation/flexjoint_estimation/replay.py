@@ -1,7 +1,7 @@
 """replay: feed a recorded bag to the load-side estimator, over the ROS graph or offline.
 
     replay offline BAG [--out OUT_BAG] [--csv OUT.csv | --no-csv] [-p filter:=dkf_ag ...]
-                       [--params-file F] [--engine auto|fast|exact]
+                       [--params-file F] [--engine auto|fast|exact] [--reader auto|rosbags]
         run the estimator straight over the bag (no ROS), write the estimates to a new
         rosbag2/MCAP bag (load_estimate, load_estimate/bias, load_estimate/debug) and a CSV.
         auto: a clean record (every sample complete and valid, fixed covariances) goes through
@@ -82,10 +82,11 @@ def cmd_offline(a) -> int:
     out = Path(a.out) if a.out else bag.with_name(bag.name + "_estimates")
     csv_path = None if a.no_csv else (Path(a.csv) if a.csv else out.with_suffix(".csv"))
     res = replay_offline(bag, s, out_bag=out, out_csv=csv_path, ns=a.ns, debug=not a.no_debug,
-                         engine=a.engine)
+                         engine=a.engine, reader=a.reader)
     print(_summary(res.table, res.bag_input, res.read_s + res.filter_s, "offline replay"))
     n = len(res.table["t_ns"])
-    print(f"  engine {res.engine}" + (f" (fast path declined: {res.fast_reason})" if res.fast_reason else "")
+    print(f"  engine {res.engine}, {res.reader} reader"
+          + (f" (fast path declined: {res.fast_reason})" if res.fast_reason else "")
           + f"; read {res.read_s:.3f} s, estimator {res.filter_s:.3f} s "
           f"({res.filter_s / max(n, 1) * 1e6:.2f} us/sample), write {res.write_s:.3f} s")
     if res.counts:
@@ -287,6 +288,8 @@ def main(argv=None) -> int:
             p.add_argument("--no-csv", action="store_true", help="do not write the CSV")
             p.add_argument("--engine", choices=("auto", "fast", "exact"), default="auto",
                            help="auto: compiled whole-record pass for clean records, else per-sample")
+            p.add_argument("--reader", choices=("auto", "rosbags"), default="auto",
+                           help="exact engine's bag reader: auto (columnar when the bag allows) or rosbags")
         else:
             p.add_argument("--rate", type=float, default=1.0, help="x real time; 0: as fast as possible")
             p.add_argument("--record", default=None, help="record the estimator's outputs to this bag")
