@@ -31,7 +31,7 @@ def cut(d, n):
     return {k: (v[:n].copy() if isinstance(v, np.ndarray) else v) for k, v in d.items()}
 
 
-def messages(d, edit=None):
+def messages(d, edit=None, t0=T0):
     """(topic, stamp_ns, msg) of a single-joint record; edit(topic, k, fields) may change the
     fields of one message or return None to drop it."""
     T = typestore().types
@@ -50,7 +50,7 @@ def messages(d, edit=None):
             "/load/joint_states": dict(name=["joint1"], position=[d["theta_l_s"][k]], velocity=[], effort=[]),
         }
         for topic, f in base.items():
-            f["t"], f["frame"] = T0 + k * 1_000_000, ""
+            f["t"], f["frame"] = t0 + k * 1_000_000, ""
             if edit is not None:
                 f = edit(topic, k, f)
                 if f is None:
@@ -333,3 +333,40 @@ def test_unknown_engine_and_missing_bag(tmp_path):
         replay_offline(tmp_path, engine="turbo")
     with pytest.raises(ValueError, match="does not exist"):
         replay_offline(tmp_path / "nope")
+
+
+@pytest.mark.parametrize("reader", ["auto", "rosbags"])
+def test_epoch_stamps_survive_both_readers(tmp_path, lin, reader):
+    """ros2 bag record stamps are epoch ns (~1.7e18), beyond float64's exact integers."""
+    t0 = 1_700_000_000_123_456_789
+    bag = write(tmp_path / "b", messages(cut(lin, 300), t0=t0))
+    r = replay_offline(bag, EstimatorSettings(filter="kkf_ag"), model=MODEL, engine="exact", reader=reader,
+                       out_bag=tmp_path / "o", out_csv=tmp_path / "o.csv")
+    want = t0 + 1_000_000 * np.arange(300)
+    assert np.array_equal(r.table["t_ns"], want)
+    assert np.array_equal(read_estimates_bag(tmp_path / "o")["t_ns"], want)
+    rows = [ln.split(",") for ln in (tmp_path / "o.csv").read_text().splitlines()]
+    i = rows[0].index("load_encoder")
+    enc = np.array([float(x[i]) for x in rows[1:]])
+    assert np.isfinite(enc).all() and enc[-1] == pytest.approx(lin["theta_l_s"][299])
+
+
+def test_both_readers_write_the_same_csv_for_repeated_stamps(tmp_path, lin):
+    bag = write(tmp_path / "b", messages(cut(lin, 1200), _restart))
+    s = EstimatorSettings(filter="dkf_ag")
+    for rd in ("auto", "rosbags"):
+        replay_offline(bag, s, model=MODEL, engine="exact", reader=rd, out_csv=tmp_path / f"{rd}.csv")
+    assert (tmp_path / "auto.csv").read_text() == (tmp_path / "rosbags.csv").read_text()
+
+
+def test_an_unused_odd_topic_does_not_decline_the_fast_engine(tmp_path, lin):
+    def odd_cmd(topic, k, f):
+        if topic == "/effort_command" and k % 7 == 0:
+            f["frame"] = "x" * (k % 5)                  # variable layout on a topic the KKF ignores
+        return f
+    bag = write(tmp_path / "b", messages(cut(lin, 400), odd_cmd))
+    fast, exact = both(bag, filter="kkf_ag")
+    assert fast.engine == "fast", fast.fast_reason
+    assert_same(fast, exact)
+    dk, _ = both(bag, filter="dkf_ag")                 # the DKF needs it: declined, with the reason
+    assert dk.engine == "exact" and ("layout" in dk.fast_reason or "length" in dk.fast_reason), dk.fast_reason

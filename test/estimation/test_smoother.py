@@ -87,3 +87,31 @@ def test_em_on_R_stops_at_its_fixed_point(lin):
     # the gyro channel's R is the white gyro noise of the data: EM finds it within 20 %
     assert out["R_diag"][1] == pytest.approx(2.5251e-5, rel=0.2)
     assert math.isfinite(rms(out["theta_l"] - lin["theta_l"]))
+
+
+def test_forward_pass_coasts_exactly_like_the_live_core(lin):
+    """Leading encoder NaNs, a gyro outage and an accelerometer outage: the smoother's forward pass
+    is the live estimator's output sample for sample (it holds the same acceleration)."""
+    from flexjoint_estimation.pipeline import EstimatorCore
+    T, R_A, G = 1200, MODEL.R_a, 9.81
+    th = lin["theta_m_s"][:T].copy()
+    a = lin["acc_s"][:T].copy()
+    gy = lin["gyro_s"][:T].copy()
+    th[:5] = np.nan
+    gy[300:305] = np.nan
+    a[305:310] = np.nan
+    core = EstimatorCore(EstimatorSettings(filter="kkf_ag"), MODEL)
+    est = []
+    for k in range(T):
+        t = 10**9 + k * 1_000_000
+        est += core.push("js", t, (("joint1",), [th[k] / 80.0], [0.0]))
+        est += core.push("imu1", t, (gy[k], True, a[k] * R_A + G))
+        est += core.push("imu2", t, a[k] * R_A - G)
+    est += core.flush()
+    acc = ((a * R_A + G) + (a * R_A - G)) * (1.0 / (2.0 * R_A))       # the core's Eq. (2.37)
+    out = kkf_smooth(th, acc, gy, EstimatorSettings(filter="kkf_ag"), MODEL)
+    assert np.isnan(out["theta_l_filtered"][:5]).all() and np.isnan(out["theta_l"][:5]).all()
+    assert len(est) == T - 5 and {e.mode for e in est} == {"kkf_ag"}
+    ref = np.array([e.theta_l for e in est])
+    assert np.max(np.abs(out["theta_l_filtered"][5:] - ref)) < 1e-12
+    assert np.all(np.isfinite(out["theta_l"][5:]))

@@ -124,6 +124,15 @@ def test_smoother_signal_needs_the_imus():
     sim = load_single_joint_config()
     d = desired_trajectory(sim.Ts, 800)
     rec = Twin(TwinSetup(sim, {}, PIDGains())).run_iteration(0, 0, d, d, None, 0, {})
+    from flexjoint_ilc.trainer import smoothed_load_angle
+    clean = smoothed_load_angle(rec)[:, 0]
+    imu1 = rec.streams[ifc.LOAD_IMU_1]
+    imu1["gyro_z"][300:310] = 1e3                        # garbage, but flagged "no gyro"
+    imu1["gyro_valid"][300:310] = 0.0
+    flagged = smoothed_load_angle(rec)[:, 0]
+    assert np.max(np.abs(flagged - clean)) < 2e-5        # coasted over, not integrated
+    imu1["gyro_valid"][300:310] = 1.0
+    assert np.max(np.abs(smoothed_load_angle(rec)[:, 0] - clean)) > 1e-3   # (unflagged it would be used)
     del rec.streams[ifc.LOAD_IMU_2]
     with pytest.raises(BagError, match="load/imu_2"):
         train(rec, TrainerConfig(learning_signal="smoother"))

@@ -171,10 +171,11 @@ def read_bag(path, settings: EstimatorSettings | None = None, ns: str = "",
     except Exception as e:      # rosbags raises several types for truncated / corrupt files
         raise ValueError(f"cannot read bag {path}: {type(e).__name__}: {e}") from None
     items.sort(key=lambda it: (it[0], it[1]))
-    for role, rows in evbuf.items():
-        rows.sort()
-        a = np.array(rows, dtype=float)
-        ev[role] = (a[:, 0].astype(np.int64), a[:, 1])
+    for role, rows in evbuf.items():       # stamps stay int64 (epoch ns do not fit a float64)
+        t = np.array([r[0] for r in rows], dtype=np.int64)
+        v = np.array([r[1] for r in rows], dtype=float)
+        o = np.argsort(t, kind="stable")    # stamp order, ties in bag order (as the columnar reader)
+        ev[role] = (t[o], v[o])
     return BagInput(path, items, topics, ev, types)
 
 
@@ -184,6 +185,11 @@ def read_columns(path, settings: EstimatorSettings | None = None, ns: str = "") 
     settings = settings or EstimatorSettings()
     path = Path(path)
     want, evals = _roles(settings)
+    # only the streams this filter reads (EstimatorCore ignores the others): an odd topic the
+    # filter does not use must not send the replay to the slow reader
+    used = {"js"} | ({"imu1", "imu2", "gyro"} if settings.filter != "torsion" else set()) | \
+        ({"cmd"} if settings.filter.startswith("dkf") else set())
+    want = {t: k for t, k in want.items() if k in used}
     try:
         raw = columnar.read_raw_topics(path, lambda topic: _norm(topic, ns) in want or _norm(topic, ns) in evals)
     except ValueError as e:
@@ -200,7 +206,7 @@ def read_columns(path, settings: EstimatorSettings | None = None, ns: str = "") 
         elif r.msgtype == "sensor_msgs/msg/JointState" and len(r.log_ns):
             c = columnar.decode(r)
             pos = c["position"][:, 0] if c["position"].shape[1] else np.full(len(c["stamp_ns"]), np.nan)
-            o = np.lexsort((pos, c["stamp_ns"]))
+            o = np.argsort(c["stamp_ns"], kind="stable")
             ev[evals[t]] = (c["stamp_ns"][o], pos[o])
     if "js" not in roles:
         raise columnar.NotColumnar("no joint_states topic")
@@ -576,7 +582,7 @@ def _torsion(data: BagInput | None, t, joint: str | None) -> np.ndarray:
             names, pos = it[3][0], it[3][1]
             i = _joint_index(tuple(names), joint) if joint else 0
             if i is not None and i < len(pos):
-                rows[it[0]] = pos[i]
+                rows.setdefault(it[0], pos[i])      # first of repeated stamps: the one the core used
     ts = np.array(sorted(rows), dtype=np.int64)
     return _lookup((ts, np.array([rows[k] for k in ts.tolist()], dtype=float)), t)
 
@@ -622,6 +628,7 @@ def read_estimates_bag(path) -> dict:
             m = ts.deserialize_cdr(raw, c.msgtype)
             rows.append((m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
                          float(m.position[0]), float(m.velocity[0]) if len(m.velocity) else math.nan))
-    rows.sort()
-    a = np.array(rows, dtype=float).reshape(-1, 3)
-    return {"t_ns": a[:, 0].astype(np.int64), "theta_l": a[:, 1], "dtheta_l": a[:, 2]}
+    t = np.array([r[0] for r in rows], dtype=np.int64)
+    o = np.argsort(t, kind="stable")
+    return {"t_ns": t[o], "theta_l": np.array([r[1] for r in rows], dtype=float)[o],
+            "dtheta_l": np.array([r[2] for r in rows], dtype=float)[o]}

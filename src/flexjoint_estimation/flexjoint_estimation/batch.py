@@ -219,7 +219,7 @@ def run_clean(kind: str, settings: EstimatorSettings, model: ModelInfo, t_ns, th
     Returns (dict of arrays in pipeline.Estimate's fields, None)."""
     if not HAVE_NUMBA:
         return None, "numba is not installed"
-    if settings.adaptation() is not None:
+    if settings.adaptation() is not None and kind != "torsion":
         return None, "covariance adaptation is on (gains depend on each innovation)"
     t_ns = np.asarray(t_ns, dtype=np.int64)
     why = grid_reason(t_ns, stamps or {})

@@ -90,6 +90,13 @@ def _scan_chunk(recs: bytes, chans: dict) -> dict:
 
 
 def _read_mcap(files, wanted) -> dict:
+    try:
+        return _read_mcap_files(files, wanted)
+    except (struct.error, IndexError, UnicodeDecodeError, TypeError) as e:   # truncated / garbled records
+        raise NotColumnar(f"MCAP records do not parse ({type(e).__name__}: {e})") from None
+
+
+def _read_mcap_files(files, wanted) -> dict:
     from mcap.reader import make_reader
     parts: dict = {}
     types: dict = {}
@@ -147,6 +154,8 @@ def _read_mcap(files, wanted) -> dict:
                     if buf[mo] != 0x07 or struct.unpack_from("<H", buf, mo + 9)[0] != cid:
                         raise NotColumnar(f"{fpath.name}: bad message index for channel {cid}")
                     nbytes = struct.unpack_from("<I", buf, mo + 11)[0]
+                    if nbytes % 16 or mo + 15 + nbytes > len(buf):
+                        raise NotColumnar(f"{fpath.name}: malformed message index for channel {cid}")
                     idx = np.frombuffer(buf, dtype="<u8", count=nbytes // 8, offset=mo + 15).reshape(-1, 2)
                     off = idx[:, 1].astype(np.int64)
                 else:
@@ -341,7 +350,10 @@ def layout_of(msgtype: str, first: bytes) -> Layout:
 def _crosscheck(lay: Layout, first: bytes, cols: dict) -> None:
     """The layout must decode the first message exactly as rosbags does."""
     from .bagreplay import typestore
-    m = typestore().deserialize_cdr(bytes(first), lay.msgtype)
+    try:
+        m = typestore().deserialize_cdr(bytes(first), lay.msgtype)
+    except Exception as e:                    # rosbags cannot decode it either: not ours to guess
+        raise NotColumnar(f"{lay.msgtype}: rosbags cannot deserialise the first message ({e})") from None
     ok = m.header.frame_id == lay.frame_id and \
         m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec == int(cols["stamp_ns"][0])
     if lay.msgtype == _JS:

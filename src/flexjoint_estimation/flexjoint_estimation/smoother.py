@@ -54,7 +54,8 @@ def kkf_smooth(theta_m_s, acc, gyro=None, settings: Optional[EstimatorSettings] 
     theta_m_s: motor encoder (motor-side rad); acc: load angular acceleration from the pair,
     Eq. (2.37) (rad/s^2); gyro: rad/s (KKF-AG) or None (KKF-A). NaN entries are coasted.
     settings: estimator settings (filter kkf_ag / kkf_a, beta, Q, R, ...; adaptation is ignored:
-    the smoother needs the forward covariances of a fixed model).
+    the smoother needs the forward covariances of a fixed model). Samples before the first finite
+    encoder reading are NaN in the output (the filter starts there, as the live estimator does).
     em_R: up to this many EM iterations on the measurement covariance R (diagonal M-step of
     spec 04 §8.3, Eq. C.10: R = mean of (y - C x_{k|T})^2 + C P_{k|T} C^T over the record),
     stopping when no entry changes by more than em_tol (relative). Q stays fixed.
@@ -108,17 +109,19 @@ def _pass(kind, s, model, th, a, g, ok, k0, R):
     f.reset(float(th[k0]))
     kf = f.kf
     T, n, m = th.size, kf.n, kf.m
-    X, XO = np.empty((T, n)), np.empty((T, n))
-    Z, M = np.empty((T, n, n)), np.empty((T, n, n))
+    X, XO = np.full((T, n), np.nan), np.full((T, n), np.nan)
+    Z, M = np.full((T, n, n), np.nan), np.full((T, n, n), np.nan)
     Y = np.full((T, m), np.nan)
     last_acc = 0.0
-    for k in range(T):
+    for k in range(k0, T):             # as the live core: nothing before the first encoder sample
+        if math.isfinite(a[k]):
+            last_acc = a[k]            # the core holds the latest valid acceleration, coasted or not
         if ok[k]:
             f.update(th[k], a[k], None if g is None else g[k])
             Y[k] = f._y
-            last_acc = a[k]
         else:                          # coast: prediction only, the pre-filter holds its input
-            f.coast(th[k] if math.isfinite(th[k]) else None, a[k] if math.isfinite(a[k]) else last_acc)
+            f.coast(th[k] if math.isfinite(th[k]) else None, last_acc)
         X[k], Z[k], XO[k], M[k] = kf.x, kf.Z, kf.x_prior, kf.M
-    Xs, Ps = rts_backward(kf.Ad, X, Z, XO, M)
+    Xs, Ps = np.full_like(X, np.nan), np.full_like(Z, np.nan)
+    Xs[k0:], Ps[k0:] = rts_backward(kf.Ad, X[k0:], Z[k0:], XO[k0:], M[k0:])
     return X, Z, Xs, Ps, Y, kf

@@ -161,7 +161,8 @@ def _fields(msg, msgtype: str) -> dict:
         return {"position": np.asarray(msg.position, float), "velocity": np.asarray(msg.velocity, float),
                 "effort": np.asarray(msg.effort, float)}
     if msgtype == "sensor_msgs/msg/Imu":
-        return {"gyro_z": msg.angular_velocity.z, "acc_x": msg.linear_acceleration.x}
+        return {"gyro_z": msg.angular_velocity.z, "acc_x": msg.linear_acceleration.x,
+                "gyro_valid": float(msg.angular_velocity_covariance[0] != -1.0)}   # -1: no gyro (REP 145)
     raise BagError(f"unexpected stream type {msgtype}")
 
 

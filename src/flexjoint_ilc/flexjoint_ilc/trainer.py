@@ -168,9 +168,15 @@ def smoothed_load_angle(rec: IterationRecord, R11: float = 1e-5) -> np.ndarray:
     from flexjoint_estimation.kkf import TABLE_3_1
     s = EstimatorSettings(filter="kkf_ag", R=f"{R11!r},{TABLE_3_1['n_vl']!r}")
     model = model_from_settings(s)
+    if abs(model.Ts - rec.Ts) > 1e-12:
+        raise BagError(f"{rec.path}: bag sample time {rec.Ts} s differs from the estimator model's "
+                       f"{model.Ts} s; the smoother cannot use it")
     js, i1, i2 = (rec.streams[t] for t in SMOOTHER_STREAMS)
     acc = (i1["acc_x"][:, 0] + i2["acc_x"][:, 0]) * (1.0 / (2.0 * model.R_a))      # Eq. (2.37)
-    out = kkf_smooth(js["position"][:, 0] * model.N, acc, i1["gyro_z"][:, 0], s, model)
+    gyro = i1["gyro_z"][:, 0].copy()
+    if "gyro_valid" in i1:
+        gyro[i1["gyro_valid"][:, 0] == 0] = np.nan          # flagged "no gyro": coasted, as live
+    out = kkf_smooth(js["position"][:, 0] * model.N, acc, gyro, s, model)
     return out["theta_l"][:, None]
 
 

@@ -73,8 +73,8 @@ class Twin:
         cols[ifc.COMMAND]["effort"] = u_log[:, None]
         cols[ifc.JOINT_STATES]["position"] = thm[:, None]
         # the load IMUs as the recorder stores them (plant_node: imu_2 has no gyro, z = 0)
-        cols[ifc.LOAD_IMU_1] = {"gyro_z": gy[:, None], "acc_x": a1[:, None]}
-        cols[ifc.LOAD_IMU_2] = {"gyro_z": np.zeros((Ns, 1)), "acc_x": a2[:, None]}
+        cols[ifc.LOAD_IMU_1] = {"gyro_z": gy[:, None], "acc_x": a1[:, None], "gyro_valid": np.ones((Ns, 1))}
+        cols[ifc.LOAD_IMU_2] = {"gyro_z": np.zeros((Ns, 1)), "acc_x": a2[:, None], "gyro_valid": np.zeros((Ns, 1))}
         meta = {"schema_version": SCHEMA_VERSION, "iteration_k": k, "t0_ns": t0_ns, "Ts": cfg.Ts, "N_s": Ns,
                 "joint_names": list(self.s.joint_names), "source": "twin", "robot": "single_joint",
                 "nominal_scale": self.s.nominal_scale_text, **(meta_extra or {})}
