@@ -276,6 +276,7 @@ class ReplayResult:
         self.filter_s, self.read_s, self.write_s, self.wall_s = filter_s, read_s, 0.0, 0.0
         self.engine, self.fast_reason = engine, fast_reason
         self.reader = "columnar" if engine == "fast" else "rosbags"
+        self.kernel_load_s = 0.0      # fast engine: loading the compiled kernel (once per process)
         self._estimates = estimates
         self.bag_input = None
 
@@ -400,15 +401,17 @@ def _replay_fast(bag, settings, ns, model):
     model = model if model is not None else model_from_settings(settings)
     inp, why = _fast_inputs(data, settings, model)
     data.read_s = time.perf_counter() - t0
-    t1 = time.perf_counter()
     if inp is None:
         return None, why, data
     t_ns, th, dth_l, kw, stamps = inp
+    load_s = batch.ensure_compiled()                  # once per process, reported apart
+    t1 = time.perf_counter()
     r, why = batch.run_clean(settings.filter, settings, model, t_ns, th, dth_l, stamps=stamps, **kw)
     if r is None:
         return None, why, data
     res = ReplayResult(_fast_table(r), {}, [], sum(len(v) for v in stamps.values()) + len(t_ns),
-                       time.perf_counter() - t1, t1 - t0, "fast")
+                       time.perf_counter() - t1, data.read_s, "fast")
+    res.kernel_load_s = load_s
     res.bag_input = data
     return res, "", data
 

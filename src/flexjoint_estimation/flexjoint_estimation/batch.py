@@ -37,7 +37,7 @@ except ImportError:                       # pragma: no cover - numba is a pinned
     def _njit(f):
         return f
 
-__all__ = ["run_clean", "grid_reason", "HAVE_NUMBA", "kf_pass", "prefilter_pass"]
+__all__ = ["run_clean", "grid_reason", "ensure_compiled", "HAVE_NUMBA", "kf_pass", "prefilter_pass"]
 
 
 @_njit
@@ -195,6 +195,21 @@ def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_t
                 for j in range(n):
                     M[i, j] = Mn[i, j]
     return 0, T
+
+
+def ensure_compiled() -> float:
+    """Load (or, on a fresh install, compile) the kernels now; returns the seconds it took
+    (0 when already loaded). numba caches the machine code on disk beside this file, so this is
+    a one-off per process (~0.1 s) rather than per replay."""
+    if not HAVE_NUMBA or (kf_pass.signatures and prefilter_pass.signatures):
+        return 0.0
+    import time
+    t0 = time.perf_counter()
+    one = np.ones((1, 1))
+    prefilter_pass(np.zeros(2), 0.5, 0.25, 0.25, 1.0)
+    kf_pass(one, np.zeros(1), one, one, one, np.zeros(1), one, np.zeros((2, 1)), np.zeros(2), False, 0.0, 0,
+            np.zeros(2), 0.0, np.empty((2, 1)), np.empty((2, 1)))
+    return time.perf_counter() - t0
 
 
 def grid_reason(t_js, streams: dict) -> Optional[str]:

@@ -88,7 +88,9 @@ def cmd_offline(a) -> int:
     print(f"  engine {res.engine}, {res.reader} reader"
           + (f" (fast path declined: {res.fast_reason})" if res.fast_reason else "")
           + f"; read {res.read_s:.3f} s, estimator {res.filter_s:.3f} s "
-          f"({res.filter_s / max(n, 1) * 1e6:.2f} us/sample), write {res.write_s:.3f} s")
+          f"({res.filter_s / max(n, 1) * 1e6:.2f} us/sample)"
+          + (f" + {res.kernel_load_s:.3f} s loading the compiled kernel (once per process)"
+             if res.kernel_load_s else "") + f", write {res.write_s:.3f} s")
     if res.counts:
         print("  events: " + ", ".join(f"{k}={v}" for k, v in sorted(res.counts.items())))
     print(f"  wrote {out}" + (f" and {csv_path}" if csv_path else ""))
