@@ -370,3 +370,23 @@ def test_an_unused_odd_topic_does_not_decline_the_fast_engine(tmp_path, lin):
     assert_same(fast, exact)
     dk, _ = both(bag, filter="dkf_ag")                 # the DKF needs it: declined, with the reason
     assert dk.engine == "exact" and ("layout" in dk.fast_reason or "length" in dk.fast_reason), dk.fast_reason
+
+
+def test_cli_offline_summary_files_and_plot(tmp_path, lin, capsys):
+    from flexjoint_estimation.replay import main
+    bag = write_foreign_bag(tmp_path / "b", cut(lin, 500), storage="mcap")
+    rc = main(["offline", str(bag), "--out", str(tmp_path / "est"), "--plot", str(tmp_path / "est.png"),
+               "-p", "filter:=dkf_ag", "-p", "config_overrides:={sensors: {R_a: 0.2}}"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "500 estimates" in out and "engine fast, columnar reader" in out
+    assert (tmp_path / "est.png").stat().st_size > 10_000
+    assert len((tmp_path / "est.csv").read_text().splitlines()) == 501
+    assert read_estimates_bag(tmp_path / "est")["t_ns"].size == 500
+    rc = main(["offline", str(bag), "--out", str(tmp_path / "est2"), "--no-csv", "-p", "adapt_R:=true"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "engine exact, columnar reader (fast path declined: covariance adaptation" in out
+    assert not (tmp_path / "est2.csv").exists()
+    assert main(["offline", str(tmp_path / "missing")]) == 1
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["offline", str(bag), "--out", str(tmp_path / "est")]) == 1          # refuses to overwrite
+    assert "exists" in capsys.readouterr().err

@@ -430,6 +430,8 @@ def replay_offline(bag, settings: EstimatorSettings | None = None, out_bag=None,
     if reader not in ("auto", "rosbags"):
         raise ValueError(f"reader must be auto or rosbags, got {reader!r}")
     settings = settings or EstimatorSettings()
+    if out_bag is not None and Path(out_bag).exists():      # before the work, not after it
+        raise FileExistsError(f"output bag {out_bag} exists; choose another path")
     t0 = time.perf_counter()
     res, reason, data = (None, "engine=exact", None) if engine == "exact" else _replay_fast(bag, settings, ns, model)
     if res is None:

@@ -2,6 +2,7 @@
 
     replay offline BAG [--out OUT_BAG] [--csv OUT.csv | --no-csv] [-p filter:=dkf_ag ...]
                        [--params-file F] [--engine auto|fast|exact] [--reader auto|rosbags]
+                       [--plot OUT.png]
         run the estimator straight over the bag (no ROS), write the estimates to a new
         rosbag2/MCAP bag (load_estimate, load_estimate/bias, load_estimate/debug) and a CSV.
         auto: a clean record (every sample complete and valid, fixed covariances) goes through
@@ -76,6 +77,48 @@ def _summary(est, data, wall_s, label) -> str:
     return "\n".join(lines)
 
 
+def plot_replay(path, table, data, title: str = "") -> Path:
+    """PNG of a replay: theta_l_hat beside the load encoder / Torsion baseline, the error against
+    the load encoder, and the bias estimates (what a person checks first after a replay)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from .bagreplay import _lookup, _torsion
+    t_ns = table["t_ns"]
+    t = (t_ns - t_ns[0]) * 1e-9 if len(t_ns) else t_ns
+    enc = _lookup(data.evaluation.get("load_encoder"), t_ns)
+    tors = _torsion(data, t_ns, None)
+    fig, ax = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    ax[0].plot(t, table["theta_l"], label="θ̂_ℓ (estimate)")
+    if np.isfinite(enc).any():
+        ax[0].plot(t, enc, "--", label="load encoder")
+    ax[0].plot(t, tors, ":", label="θ_m/N (Torsion)")
+    ax[0].set_ylabel("load angle [rad]")
+    ax[0].legend(loc="best")
+    if np.isfinite(enc).any():
+        ax[1].plot(t, (table["theta_l"] - enc) * 1e3, label="estimate − load encoder")
+        ax[1].plot(t, (tors - enc) * 1e3, alpha=0.6, label="Torsion − load encoder")
+        ax[1].legend(loc="best")
+    else:
+        ax[1].text(0.5, 0.5, "no load encoder in the bag", ha="center", transform=ax[1].transAxes)
+    ax[1].set_ylabel("error [mrad]")
+    ax[2].plot(t, table["b_a"], label="b̂_a [rad/s²]")
+    ax[2].plot(t, table["b_v"], label="b̂_v [rad/s]")
+    ax[2].set_ylabel("bias")
+    ax[2].set_xlabel("t [s] (from the first estimate)")
+    ax[2].legend(loc="best")
+    modes = sorted(set(table["mode"]))
+    fig.suptitle(f"{title} — filter {', '.join(modes)}")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def cmd_offline(a) -> int:
     s = settings_from_args(a.param, a.params_file)
     bag = Path(a.bag)
@@ -93,7 +136,9 @@ def cmd_offline(a) -> int:
              if res.kernel_load_s else "") + f", write {res.write_s:.3f} s")
     if res.counts:
         print("  events: " + ", ".join(f"{k}={v}" for k, v in sorted(res.counts.items())))
-    print(f"  wrote {out}" + (f" and {csv_path}" if csv_path else ""))
+    if a.plot:
+        plot_replay(a.plot, res.table, res.bag_input, f"replay offline {bag.name}")
+    print(f"  wrote {out}" + (f" and {csv_path}" if csv_path else "") + (f" and {a.plot}" if a.plot else ""))
     return 0
 
 
@@ -288,6 +333,8 @@ def main(argv=None) -> int:
             p.add_argument("--no-debug", action="store_true", help="do not write load_estimate/debug "
                            "(else every debug_every-th sample, as the node publishes it)")
             p.add_argument("--no-csv", action="store_true", help="do not write the CSV")
+            p.add_argument("--plot", default=None, help="also write a PNG: estimate vs load encoder / "
+                                                         "Torsion, error, biases")
             p.add_argument("--engine", choices=("auto", "fast", "exact"), default="auto",
                            help="auto: compiled whole-record pass for clean records, else per-sample")
             p.add_argument("--reader", choices=("auto", "rosbags"), default="auto",
