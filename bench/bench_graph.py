@@ -46,6 +46,11 @@ def main() -> None:
             rec = read_iteration(bag, streams=trainer_streams(tc))
             train(rec, tc)  # warm-up (NormOpt builds its lifted impulse response once per model)
             per_setting[setting] = min(timeit.repeat(lambda: train(rec, tc), number=1, repeat=5))
+        tc = TrainerConfig(learning_signal="smoother")          # hybrid, KKF + RTS learning signal
+        rec = read_iteration(bag, streams=trainer_streams(tc))
+        train(rec, tc)
+        per_setting["RefILC(L)+TrqILC(L), smoother signal"] = min(timeit.repeat(lambda: train(rec, tc), number=1,
+                                                                              repeat=5))
     from flexjoint_sim.params import load_single_joint_config
     from flexjoint_sim.single_joint import SingleJointPlant
     plant = SingleJointPlant(load_single_joint_config(), seed=0)

@@ -115,3 +115,25 @@ def test_forward_pass_coasts_exactly_like_the_live_core(lin):
     ref = np.array([e.theta_l for e in est])
     assert np.max(np.abs(out["theta_l_filtered"][5:] - ref)) < 1e-12
     assert np.all(np.isfinite(out["theta_l"][5:]))
+
+
+def test_compiled_passes_equal_the_per_sample_loop(lin):
+    """Clean records go through batch.kf_pass + batch.rts_pass; the numpy loop is the reference."""
+    from flexjoint_estimation import smoother
+    from flexjoint_estimation.batch import rts_pass
+    th, acc, gy = lin["theta_m_s"][:2000], lin["acc_s"][:2000], lin["gyro_s"][:2000]
+    s = EstimatorSettings(filter="kkf_ag")
+    fast = kkf_smooth(th, acc, gy, s, MODEL, em_R=3)
+    slow = kkf_smooth(th, acc, gy, s, MODEL, em_R=3, compiled=False)
+    for k in ("theta_l", "dtheta_l", "theta_l_filtered"):
+        assert np.max(np.abs(fast[k] - slow[k])) < 1e-12, k
+    assert np.allclose(fast["var_theta_l"], slow["var_theta_l"], rtol=1e-9, atol=0)
+    assert np.allclose(fast["R_diag"], slow["R_diag"], rtol=1e-9, atol=0)
+    # rts_pass against the numpy recursion on the same forward pass
+    X, Z, Xs, Ps, Y, kf = smoother._pass("kkf_ag", s, MODEL, th, acc, gy, np.isfinite(gy), 0, None, False)
+    XO = np.array([kf.Ad @ x for x in X])   # not the stored priors: rebuild them independently
+    XO += kf.Bdu[:, 0] * acc[:, None]
+    Mf = np.array([kf.Ad @ z @ kf.Ad.T + kf._BQBt for z in Z])
+    a1, b1 = rts_pass(kf.Ad, X, Z, XO, Mf)
+    a2, b2 = rts_backward(kf.Ad, X, Z, XO, Mf)
+    assert np.max(np.abs(a1 - a2)) < 1e-12 and np.max(np.abs(b1 - b2)) < 1e-15

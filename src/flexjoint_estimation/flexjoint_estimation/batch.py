@@ -37,7 +37,7 @@ except ImportError:                       # pragma: no cover - numba is a pinned
     def _njit(f):
         return f
 
-__all__ = ["run_clean", "grid_reason", "ensure_compiled", "HAVE_NUMBA", "kf_pass", "prefilter_pass"]
+__all__ = ["run_clean", "grid_reason", "ensure_compiled", "rts_pass", "no_full", "HAVE_NUMBA", "kf_pass", "prefilter_pass"]
 
 
 @_njit
@@ -68,6 +68,42 @@ def _mm(A, B, C0, out):
 
 
 @_njit
+def _cholesky(S, L) -> bool:
+    """S = L L^T for a small symmetric matrix; False if S is not positive definite."""
+    m = S.shape[0]
+    for j in range(m):
+        s = S[j, j]
+        for l in range(j):
+            s -= L[j, l] * L[j, l]
+        if not s > 0.0:
+            return False
+        L[j, j] = math.sqrt(s)
+        for i in range(j + 1, m):
+            s = S[i, j]
+            for l in range(j):
+                s -= L[i, l] * L[j, l]
+            L[i, j] = s / L[j, j]
+    return True
+
+
+@_njit
+def _cho_solve(L, B, out):
+    """out = (L L^T)^-1 B, column by column (forward then backward substitution)."""
+    m = L.shape[0]
+    for c in range(B.shape[1]):
+        for i in range(m):
+            s = B[i, c]
+            for l in range(i):
+                s -= L[i, l] * out[l, c]
+            out[i, c] = s / L[i, i]
+        for i in range(m - 1, -1, -1):
+            s = out[i, c]
+            for l in range(i + 1, m):
+                s -= L[l, i] * out[l, c]
+            out[i, c] = s / L[i, i]
+
+
+@_njit
 def _mmt(A, B, C0, out):
     """out = C0 + A B^T."""
     for i in range(A.shape[0]):
@@ -79,12 +115,15 @@ def _mmt(A, B, C0, out):
 
 
 @_njit
-def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_tol, X, Zd):
+def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_tol, X, Zd, XO, Zf, Mf):
     """Eqs. (3.10)-(3.11) over all T samples (correct with Y[k], predict with U[k]).
 
-    Fills X (T, n) with x(k) and Zd (T, n) with diag Z(k). Returns (status, k): status 0 ok;
+    Fills X (T, n) with x(k) and Zd (T, n) with diag Z(k); if XO has T rows, also XO[k] = x^o(k+1),
+    Zf[k] = Z(k), Mf[k] = M(k+1) (what an RTS smoother needs; pass 0-row arrays otherwise).
+    Returns (status, k): status 0 ok;
     1 = the re-initialisation test |chk_v[k] - x^o(k)[chk_i]| > chk_tol fires at sample k;
     2 = S not positive definite at sample k. sst > 0 freezes the gain like the Python filter."""
+    full = XO.shape[0] == Y.shape[0]
     T = Y.shape[0]
     n = Ad.shape[0]
     m = Cd.shape[0]
@@ -116,29 +155,9 @@ def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_t
         if not frozen:
             _mm(Cd, M, zmn, CM)                              # C M
             _mmt(CM, Cd, R, S)                               # S = C M C^T + R
-            for j in range(m):                               # Cholesky S = L L^T
-                s = S[j, j]
-                for l in range(j):
-                    s -= L[j, l] * L[j, l]
-                if not s > 0.0:
-                    return 2, k
-                L[j, j] = math.sqrt(s)
-                for i in range(j + 1, m):
-                    s = S[i, j]
-                    for l in range(j):
-                        s -= L[i, l] * L[j, l]
-                    L[i, j] = s / L[j, j]
-            for c in range(n):                               # Kt = S^-1 C M  (L^T of Eq. 3.11a)
-                for i in range(m):
-                    s = CM[i, c]
-                    for l in range(i):
-                        s -= L[i, l] * Kt[l, c]
-                    Kt[i, c] = s / L[i, i]
-                for i in range(m - 1, -1, -1):
-                    s = Kt[i, c]
-                    for l in range(i + 1, m):
-                        s -= L[l, i] * Kt[l, c]
-                    Kt[i, c] = s / L[i, i]
+            if not _cholesky(S, L):                          # S = L L^T
+                return 2, k
+            _cho_solve(L, CM, Kt)                            # Kt = S^-1 C M  (L^T of Eq. 3.11a)
             if joseph:                                       # Z = (I-KC) M (I-KC)^T + K R K^T
                 for i in range(n):
                     for j in range(n):
@@ -182,6 +201,12 @@ def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_t
         for j in range(n):
             X[k, j] = x[j]
             Zd[k, j] = Z[j, j]
+        if full:
+            for i in range(n):
+                XO[k, i] = xo[i]
+                for j in range(n):
+                    Zf[k, i, j] = Z[i, j]
+                    Mf[k, i, j] = Mn[i, j]
         if not frozen:
             if sst > 0.0 and k % 8 == 0:
                 ok = True
@@ -208,8 +233,73 @@ def ensure_compiled() -> float:
     one = np.ones((1, 1))
     prefilter_pass(np.zeros(2), 0.5, 0.25, 0.25, 1.0)
     kf_pass(one, np.zeros(1), one, one, one, np.zeros(1), one, np.zeros((2, 1)), np.zeros(2), False, 0.0, 0,
-            np.zeros(2), 0.0, np.empty((2, 1)), np.empty((2, 1)))
+            np.zeros(2), 0.0, np.empty((2, 1)), np.empty((2, 1)), *no_full(1))
+    rts_pass(one, np.zeros((2, 1)), np.ones((2, 1, 1)), np.zeros((2, 1)), np.ones((2, 1, 1)))
     return time.perf_counter() - t0
+
+
+def no_full(n: int) -> tuple:
+    """kf_pass's XO, Zf, Mf when the full histories are not wanted."""
+    return np.empty((0, n)), np.empty((0, n, n)), np.empty((0, n, n))
+
+
+@_njit
+def rts_pass(A, X, Z, XO, M):
+    """Rauch-Tung-Striebel backward pass (seed Eq. 5.20), compiled twin of
+    smoother.rts_backward: G_k = Z_k A^T M_{k+1}^-1 by a Cholesky solve of M_{k+1} G_k^T = A Z_k,
+    x_{k|T} = x_k + G_k (x_{k+1|T} - x^o_{k+1}), P_{k|T} = Z_k + G_k (P_{k+1|T} - M_{k+1}) G_k^T.
+    XO[k], M[k] are the priors predicted after sample k. Returns (Xs, Ps); Ps[k] is NaN-filled
+    if M_{k+1} is not positive definite (the caller checks)."""
+    T, n = X.shape
+    Xs = np.empty_like(X)
+    Ps = np.empty_like(Z)
+    Xs[T - 1] = X[T - 1]
+    Ps[T - 1] = Z[T - 1]
+    L = np.zeros((n, n))
+    AZ = np.empty((n, n))
+    Gt = np.empty((n, n))
+    D = np.empty((n, n))
+    GD = np.empty((n, n))
+    zn = np.zeros((n, n))
+    d = np.empty(n)
+    for k in range(T - 2, -1, -1):
+        Mk = M[k]
+        if not _cholesky(Mk, L):                             # M = L L^T
+            Ps[:k + 1] = np.nan
+            Xs[:k + 1] = np.nan
+            return Xs, Ps
+        _mm(A, Z[k], zn, AZ)
+        _cho_solve(L, AZ, Gt)                                # Gt = M^-1 (A Z_k)
+        for i in range(n):
+            d[i] = Xs[k + 1, i] - XO[k, i]
+        for i in range(n):                                   # x_{k|T} = x_k + G d, G = Gt^T
+            s = X[k, i]
+            for l in range(n):
+                s += Gt[l, i] * d[l]
+            Xs[k, i] = s
+        for i in range(n):
+            for j in range(n):
+                D[i, j] = Ps[k + 1, i, j] - Mk[i, j]
+        for i in range(n):                                   # G D
+            for j in range(n):
+                s = 0.0
+                for l in range(n):
+                    s += Gt[l, i] * D[l, j]
+                GD[i, j] = s
+        for i in range(n):                                   # Z + (G D) G^T, symmetrised
+            for j in range(i, n):
+                s = 0.0
+                for l in range(n):
+                    s += GD[i, l] * Gt[l, j]
+                v = Z[k, i, j] + s
+                if i != j:
+                    s2 = 0.0
+                    for l in range(n):
+                        s2 += GD[j, l] * Gt[l, i]
+                    v = 0.5 * (v + Z[k, j, i] + s2)
+                Ps[k, i, j] = v
+                Ps[k, j, i] = v
+    return Xs, Ps
 
 
 def grid_reason(t_js, streams: dict) -> Optional[str]:
@@ -276,7 +366,7 @@ def run_clean(kind: str, settings: EstimatorSettings, model: ModelInfo, t_ns, th
     chk_v = th / N
     status, k = kf_pass(kf.Ad, np.ascontiguousarray(kf.Bdu[:, 0]), kf.Cd, kf._BQBt, kf._R,
                         kf._xo, kf._M, Y, U, bool(kf.joseph), sst, iprior, chk_v,
-                        float(settings.reinit_jump_rad), X, Zd)
+                        float(settings.reinit_jump_rad), X, Zd, *no_full(kf.n))
     if status == 1:
         return None, f"a re-initialisation (plant reset) fires at sample {k}"
     if status == 2:

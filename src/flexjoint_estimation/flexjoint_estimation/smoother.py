@@ -48,7 +48,8 @@ def rts_backward(A, X, Z, XO, M) -> tuple:
 
 
 def kkf_smooth(theta_m_s, acc, gyro=None, settings: Optional[EstimatorSettings] = None,
-               model: Optional[ModelInfo] = None, em_R: int = 0, em_tol: float = 1e-3) -> dict:
+               model: Optional[ModelInfo] = None, em_R: int = 0, em_tol: float = 1e-3,
+               compiled: bool = True) -> dict:
     """Smoothed load angle / rate of a whole single-joint record.
 
     theta_m_s: motor encoder (motor-side rad); acc: load angular acceleration from the pair,
@@ -59,6 +60,8 @@ def kkf_smooth(theta_m_s, acc, gyro=None, settings: Optional[EstimatorSettings] 
     em_R: up to this many EM iterations on the measurement covariance R (diagonal M-step of
     spec 04 §8.3, Eq. C.10: R = mean of (y - C x_{k|T})^2 + C P_{k|T} C^T over the record),
     stopping when no entry changes by more than em_tol (relative). Q stays fixed.
+    compiled: a record without gaps runs both passes compiled (batch.kf_pass / rts_pass);
+    False forces the per-sample numpy loop (the reference).
     Returns theta_l, dtheta_l, var_theta_l (smoothed), theta_l_filtered (the forward pass,
     = the causal estimator's output), each (T,), and the R diagonal used."""
     s = settings or EstimatorSettings(filter="kkf_ag" if gyro is not None else "kkf_a")
@@ -81,7 +84,7 @@ def kkf_smooth(theta_m_s, acc, gyro=None, settings: Optional[EstimatorSettings] 
     R = None
     history = []
     for it in range(max(0, int(em_R)) + 1):
-        X, Z, Xs, Ps, Y, kf = _pass(kind, s, model, th, a, g, ok, first[0], R)
+        X, Z, Xs, Ps, Y, kf = _pass(kind, s, model, th, a, g, ok, first[0], R, compiled)
         R_used = kf.R.diagonal().copy()
         history.append(R_used)
         if it == em_R:
@@ -93,7 +96,7 @@ def kkf_smooth(theta_m_s, acc, gyro=None, settings: Optional[EstimatorSettings] 
         done = np.all(np.abs(R_new - R_used) <= em_tol * R_used)
         R = R_new
         if done:
-            X, Z, Xs, Ps, Y, kf = _pass(kind, s, model, th, a, g, ok, first[0], R)
+            X, Z, Xs, Ps, Y, kf = _pass(kind, s, model, th, a, g, ok, first[0], R, compiled)
             history.append(R.copy())
             break
     return {"theta_l": Xs[:, 1].copy(), "dtheta_l": Xs[:, 2].copy(), "var_theta_l": Ps[:, 1, 1].copy(),
@@ -101,7 +104,7 @@ def kkf_smooth(theta_m_s, acc, gyro=None, settings: Optional[EstimatorSettings] 
             "R_diag": kf.R.diagonal().copy(), "R_history": np.array(history)}
 
 
-def _pass(kind, s, model, th, a, g, ok, k0, R):
+def _pass(kind, s, model, th, a, g, ok, k0, R, compiled=True):
     """One KKF forward pass (with R overriding the settings' if given) and the RTS backward pass."""
     f = build_filter(kind, s, model)
     if R is not None:
@@ -109,6 +112,11 @@ def _pass(kind, s, model, th, a, g, ok, k0, R):
     f.reset(float(th[k0]))
     kf = f.kf
     T, n, m = th.size, kf.n, kf.m
+    if compiled and ok[k0:].all():     # a clean record: both passes compiled (flexjoint_estimation.batch)
+        compiled = _compiled_pass(f, th[k0:], a[k0:], g[k0:] if g is not None else None)
+        if compiled is not None:
+            pad = lambda v: np.concatenate([np.full((k0,) + v.shape[1:], np.nan), v]) if k0 else v  # noqa: E731
+            return tuple(pad(v) for v in compiled[:5]) + (kf,)
     X, XO = np.full((T, n), np.nan), np.full((T, n), np.nan)
     Z, M = np.full((T, n, n), np.nan), np.full((T, n, n), np.nan)
     Y = np.full((T, m), np.nan)
@@ -125,3 +133,25 @@ def _pass(kind, s, model, th, a, g, ok, k0, R):
     Xs, Ps = np.full_like(X, np.nan), np.full_like(Z, np.nan)
     Xs[k0:], Ps[k0:] = rts_backward(kf.Ad, X[k0:], Z[k0:], XO[k0:], M[k0:])
     return X, Z, Xs, Ps, Y, kf
+
+
+def _compiled_pass(f, th, a, g):
+    """(X, Z, Xs, Ps, Y) of a record without gaps through batch.kf_pass + batch.rts_pass (the
+    same arithmetic as the per-sample loop below, ~10x faster); None without numba."""
+    from . import batch
+    if not batch.HAVE_NUMBA:
+        return None
+    kf = f.kf
+    T, n = th.size, kf.n
+    y0 = batch.prefilter_pass(np.ascontiguousarray(th), f.pf_a, f.pf_b0, f.pf_b1, f.lambda0)
+    Y = np.ascontiguousarray(np.column_stack([y0, g]) if g is not None else y0[:, None])
+    X, Zd, XO = np.empty((T, n)), np.empty((T, n)), np.empty((T, n))
+    Z, M = np.empty((T, n, n)), np.empty((T, n, n))
+    status, k = batch.kf_pass(kf.Ad, np.ascontiguousarray(kf.Bdu[:, 0]), kf.Cd, kf._BQBt, kf._R, kf._xo, kf._M,
+                              Y, np.ascontiguousarray(a), bool(kf.joseph), 0.0, 0, th, 0.0, X, Zd, XO, Z, M)
+    if status != 0:
+        raise ValueError(f"smoother forward pass failed at sample {k} (innovation covariance not PD)")
+    Xs, Ps = batch.rts_pass(kf.Ad, X, Z, XO, M)
+    if not np.isfinite(Xs).all():
+        raise ValueError("smoother backward pass: a predicted covariance is not positive definite")
+    return X, Z, Xs, Ps, Y
