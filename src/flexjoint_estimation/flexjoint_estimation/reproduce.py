@@ -1,6 +1,7 @@
 """reproduce: spec 02 §8 scenarios S1-S3 (seed Exp. A-C) on the plant core, in process.
 
-    reproduce [--seeds 5] [--plants L,NL] [--scenarios S1,S2,S3] [--out estimation_repro]
+    reproduce [--seeds 5] [--plants L,NL] [--scenarios S1,S2,S3] [--r-cap envelope|safe|none]
+              [--out estimation_repro]
 
 * Plants (spec §8.1): L = the linear joint (Eq. 2.13, viscous d_m, no TE) and NL = LuGre friction
   + transmission error, both flexjoint_sim.single_joint.SingleJointPlant built from the one YAML
@@ -210,14 +211,17 @@ def metrics(theta_hat, d, r: dict | None = None, name: str = "") -> dict:
 
 
 def run_case(scenario: str, plant: str, seed: int, data: dict, sst: float = 0.0,
-             keep: bool = False) -> dict:
-    """All filters of one scenario on one record. Returns {name: metrics} (+ series if keep)."""
+             keep: bool = False, r_cap: str | None = None) -> dict:
+    """All filters of one scenario on one record. Returns {name: metrics} (+ series if keep).
+    r_cap: the S2/S3 R cap profile instead of the §8.4 'envelope' (spec §8.6 sensitivity run)."""
     out = {}
     tors = data["th_m_enc"] / data["N"]
     out["Torsion"] = metrics(tors, data)
     series = {"t": data["t"], "Torsion": tors - data["th_l_enc"]}
     for name in SCENARIO_FILTERS[scenario]:
         extra = {"steady_state_tol": sst} if sst and scenario in ("S1", "S3-cal") else {}
+        if r_cap and scenario in ("S2", "S3"):
+            extra["R_cap_profile"] = r_cap
         s = scenario_settings(scenario, name, **extra)
         r = run_filter(s, data)
         out[name] = metrics(r["theta_l"], data, r, name)
@@ -239,7 +243,7 @@ def run_case(scenario: str, plant: str, seed: int, data: dict, sst: float = 0.0,
 
 def run_all(plants=("L", "NL"), scenarios=("S1", "S2", "S3"), seeds=(0, 1, 2, 3, 4),
             chirp_s: float = 50.0, track_s: float = 30.0, sst: float = 0.0, substeps: int = 10,
-            verbose: bool = True) -> dict:
+            verbose: bool = True, r_cap: str | None = None) -> dict:
     """{(scenario, plant): {"runs": [per-seed metrics], "series": seed-0 series}}."""
     res = {}
     for plant in plants:
@@ -249,12 +253,12 @@ def run_all(plants=("L", "NL"), scenarios=("S1", "S2", "S3"), seeds=(0, 1, 2, 3,
                 d = simulate_chirp(plant, seed, chirp_s, substeps)
                 for sc in ("S1", "S2"):
                     if sc in scenarios:
-                        r = run_case(sc, plant, seed, d, sst, keep=seed == seeds[0])
+                        r = run_case(sc, plant, seed, d, sst, keep=seed == seeds[0], r_cap=r_cap)
                         _store(res, sc, plant, r)
             if "S3" in scenarios or "S3-cal" in scenarios:
                 d = simulate_tracking(plant, seed, track_s, substeps)
                 for sc in ("S3", "S3-cal") if "S3" in scenarios else ("S3-cal",):
-                    r = run_case(sc, plant, seed, d, sst, keep=seed == seeds[0])
+                    r = run_case(sc, plant, seed, d, sst, keep=seed == seeds[0], r_cap=r_cap)
                     _store(res, sc, plant, r)
             if verbose:
                 print(f"  plant {plant}, seed {seed}: {time.perf_counter() - t0:.1f} s", flush=True)
@@ -291,8 +295,9 @@ def _m(agg, sc, plant, name, metric="rms"):
         return None
 
 
-def checks(agg) -> list:
-    """Spec §8.7(b) A1-A11 on the Monte-Carlo means: (id, case, passed, robust, detail)."""
+def checks(agg, r_cap: str | None = None) -> list:
+    """Spec §8.7(b) A1-A11 on the Monte-Carlo means: (id, case, passed, robust, detail).
+    A6 is robust only for the §8.4 configuration (cap 'envelope'); other caps make it report-only."""
     out = []
 
     def add(cid, case, ok, robust, detail):
@@ -320,7 +325,7 @@ def checks(agg) -> list:
             add("A5", f"S2-{pl}", g("S2", "KKF-AG") <= 1.25 * g("S1", "KKF-AG"), True,
                 f"KKF-AG S2 {g('S2', 'KKF-AG') * 1e3:.4f} <= 1.25 x S1 {g('S1', 'KKF-AG') * 1e3:.4f}")
         if g("S2", "Torsion") is not None:
-            add("A6", f"S2-{pl}", g("S2", "KKF-AG") < g("S2", "DKF-AG"), pl == "L",
+            add("A6", f"S2-{pl}", g("S2", "KKF-AG") < g("S2", "DKF-AG"), pl == "L" and r_cap in (None, "envelope"),
                 f"KKF-AG {g('S2', 'KKF-AG') * 1e3:.4f} < DKF-AG {g('S2', 'DKF-AG') * 1e3:.4f}")
             for n in ("DKF-AG", "KKF-AG"):
                 ra, rv = g("S2", n, "b_a_final_rel"), g("S2", n, "b_v_final_rel")
@@ -482,6 +487,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--steady-state-tol", type=float, default=0.0,
                     help="freeze fixed-covariance gains (faster; 0 = the seed's exact form)")
+    ap.add_argument("--r-cap", default=None, choices=["envelope", "safe", "none"],
+                    help="S2/S3 R cap profile (default: the spec §8.4 'envelope'; §8.6 sensitivity run)")
     a = ap.parse_args(argv)
     plants = tuple(p.strip() for p in a.plants.split(",") if p.strip())
     scen = tuple(s.strip() for s in a.scenarios.split(",") if s.strip())
@@ -489,9 +496,9 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     print(f"spec 02 §8 reproduction: plants {plants}, scenarios {scen}, {a.seeds} seed(s)", flush=True)
-    res = run_all(plants, scen, tuple(range(a.seeds)), a.chirp_s, sst=a.steady_state_tol)
+    res = run_all(plants, scen, tuple(range(a.seeds)), a.chirp_s, sst=a.steady_state_tol, r_cap=a.r_cap)
     agg = aggregate(res)
-    cks = checks(agg)
+    cks = checks(agg, a.r_cap)
     md = "\n\n".join([table_md(agg, a.seeds), detail_md(agg), checks_md(cks)])
     print()
     print(md)
