@@ -71,3 +71,16 @@ def test_checks_table_marks_report_only_items(agg):
     assert cks[("A9", "S3-cal-NL")][2] is True
     md = rp.table_md(agg[0], 1)
     assert "[0.327]" in md and "S3-cal-NL" in md
+
+
+def test_r_cap_sensitivity_changes_only_the_dkf():
+    """Spec §8.6: `--r-cap safe` reaches the S2 filters (the DKF's adapted R sits at the envelope
+    cap, the KKF's never reaches a cap) and turns A6 report-only."""
+    d = rp.simulate_chirp("NL", 3, 12.0)
+    env = rp.run_case("S2", "NL", 3, d)
+    safe = rp.run_case("S2", "NL", 3, d, r_cap="safe")
+    assert safe["DKF-AG"]["rms"] < 0.5 * env["DKF-AG"]["rms"]
+    assert safe["KKF-AG"]["rms"] == pytest.approx(env["KKF-AG"]["rms"], rel=1e-12)
+    agg = rp.aggregate({("S2", "L"): {"runs": [safe]}})
+    a6 = {cap: [c for c in rp.checks(agg, cap) if c[0] == "A6"] for cap in ("envelope", "safe")}
+    assert a6["envelope"][0][3] and not a6["safe"][0][3]       # robust only under the spec's cap
