@@ -1,7 +1,7 @@
 """reproduce: spec 02 §8 scenarios S1-S3 (seed Exp. A-C) on the plant core, in process.
 
     reproduce [--seeds 5] [--plants L,NL] [--scenarios S1,S2,S3] [--r-cap envelope|safe|none]
-              [--out estimation_repro]
+              [-p N_R:=200 ...] [--out estimation_repro]
 
 * Plants (spec §8.1): L = the linear joint (Eq. 2.13, viscous d_m, no TE) and NL = LuGre friction
   + transmission error, both flexjoint_sim.single_joint.SingleJointPlant built from the one YAML
@@ -211,17 +211,23 @@ def metrics(theta_hat, d, r: dict | None = None, name: str = "") -> dict:
 
 
 def run_case(scenario: str, plant: str, seed: int, data: dict, sst: float = 0.0,
-             keep: bool = False, r_cap: str | None = None) -> dict:
+             keep: bool = False, r_cap: str | None = None, overrides: dict | None = None) -> dict:
     """All filters of one scenario on one record. Returns {name: metrics} (+ series if keep).
-    r_cap: the S2/S3 R cap profile instead of the §8.4 'envelope' (spec §8.6 sensitivity run)."""
+    r_cap: the S2/S3 R cap profile instead of the §8.4 'envelope'; overrides: further estimator
+    parameters for the S2/S3 filters (spec §8.6 sensitivity runs: nominal_scale, N_R, adapt_mode;
+    nominal_scale reaches the DKF only, as the KKF has no plant model)."""
     out = {}
     tors = data["th_m_enc"] / data["N"]
     out["Torsion"] = metrics(tors, data)
     series = {"t": data["t"], "Torsion": tors - data["th_l_enc"]}
     for name in SCENARIO_FILTERS[scenario]:
         extra = {"steady_state_tol": sst} if sst and scenario in ("S1", "S3-cal") else {}
-        if r_cap and scenario in ("S2", "S3"):
-            extra["R_cap_profile"] = r_cap
+        if scenario in ("S2", "S3"):
+            if r_cap:
+                extra["R_cap_profile"] = r_cap
+            for k, v in (overrides or {}).items():
+                if k != "nominal_scale" or FILTER_OF[name].startswith("dkf"):
+                    extra[k] = v
         s = scenario_settings(scenario, name, **extra)
         r = run_filter(s, data)
         out[name] = metrics(r["theta_l"], data, r, name)
@@ -243,7 +249,7 @@ def run_case(scenario: str, plant: str, seed: int, data: dict, sst: float = 0.0,
 
 def run_all(plants=("L", "NL"), scenarios=("S1", "S2", "S3"), seeds=(0, 1, 2, 3, 4),
             chirp_s: float = 50.0, track_s: float = 30.0, sst: float = 0.0, substeps: int = 10,
-            verbose: bool = True, r_cap: str | None = None) -> dict:
+            verbose: bool = True, r_cap: str | None = None, overrides: dict | None = None) -> dict:
     """{(scenario, plant): {"runs": [per-seed metrics], "series": seed-0 series}}."""
     res = {}
     for plant in plants:
@@ -253,12 +259,14 @@ def run_all(plants=("L", "NL"), scenarios=("S1", "S2", "S3"), seeds=(0, 1, 2, 3,
                 d = simulate_chirp(plant, seed, chirp_s, substeps)
                 for sc in ("S1", "S2"):
                     if sc in scenarios:
-                        r = run_case(sc, plant, seed, d, sst, keep=seed == seeds[0], r_cap=r_cap)
+                        r = run_case(sc, plant, seed, d, sst, keep=seed == seeds[0], r_cap=r_cap,
+                                     overrides=overrides)
                         _store(res, sc, plant, r)
             if "S3" in scenarios or "S3-cal" in scenarios:
                 d = simulate_tracking(plant, seed, track_s, substeps)
                 for sc in ("S3", "S3-cal") if "S3" in scenarios else ("S3-cal",):
-                    r = run_case(sc, plant, seed, d, sst, keep=seed == seeds[0], r_cap=r_cap)
+                    r = run_case(sc, plant, seed, d, sst, keep=seed == seeds[0], r_cap=r_cap,
+                                     overrides=overrides)
                     _store(res, sc, plant, r)
             if verbose:
                 print(f"  plant {plant}, seed {seed}: {time.perf_counter() - t0:.1f} s", flush=True)
@@ -297,7 +305,8 @@ def _m(agg, sc, plant, name, metric="rms"):
 
 def checks(agg, r_cap: str | None = None) -> list:
     """Spec §8.7(b) A1-A11 on the Monte-Carlo means: (id, case, passed, robust, detail).
-    A6 is robust only for the §8.4 configuration (cap 'envelope'); other caps make it report-only."""
+    The S2/S3 checks are defined for the §8.4 configuration (cap 'envelope', no overrides): under
+    another cap or with overrides (r_cap 'sensitivity') they are report-only."""
     out = []
 
     def add(cid, case, ok, robust, detail):
@@ -325,7 +334,7 @@ def checks(agg, r_cap: str | None = None) -> list:
             add("A5", f"S2-{pl}", g("S2", "KKF-AG") <= 1.25 * g("S1", "KKF-AG"), True,
                 f"KKF-AG S2 {g('S2', 'KKF-AG') * 1e3:.4f} <= 1.25 x S1 {g('S1', 'KKF-AG') * 1e3:.4f}")
         if g("S2", "Torsion") is not None:
-            add("A6", f"S2-{pl}", g("S2", "KKF-AG") < g("S2", "DKF-AG"), pl == "L" and r_cap in (None, "envelope"),
+            add("A6", f"S2-{pl}", g("S2", "KKF-AG") < g("S2", "DKF-AG"), pl == "L",
                 f"KKF-AG {g('S2', 'KKF-AG') * 1e3:.4f} < DKF-AG {g('S2', 'DKF-AG') * 1e3:.4f}")
             for n in ("DKF-AG", "KKF-AG"):
                 ra, rv = g("S2", n, "b_a_final_rel"), g("S2", n, "b_v_final_rel")
@@ -344,6 +353,10 @@ def checks(agg, r_cap: str | None = None) -> list:
             add("A10", f"S3-{pl}", g("S3", "KKF-AG") < g("S3", "DKF-AG") < g("S3", "Torsion"), False,
                 f"KKF-AG {g('S3', 'KKF-AG') * 1e3:.4f}, DKF-AG {g('S3', 'DKF-AG') * 1e3:.4f}, "
                 f"Torsion {g('S3', 'Torsion') * 1e3:.4f}")
+    if r_cap not in (None, "envelope"):     # a §8.6 sensitivity run: S2/S3 checks are report-only
+        out = [(c, case, ok, robust and not (case.startswith("S2") or case.startswith("S3-L")
+                                             or case.startswith("S3-NL")), d)
+               for c, case, ok, robust, d in out]
     return out
 
 
@@ -489,6 +502,9 @@ def main(argv=None) -> int:
                     help="freeze fixed-covariance gains (faster; 0 = the seed's exact form)")
     ap.add_argument("--r-cap", default=None, choices=["envelope", "safe", "none"],
                     help="S2/S3 R cap profile (default: the spec §8.4 'envelope'; §8.6 sensitivity run)")
+    ap.add_argument("-p", "--param", action="append", default=[],
+                    help="S2/S3 estimator parameter name:=value for the §8.6 sensitivity runs, e.g. "
+                         "nominal_scale:=Jl=0.8,kj=1.2, N_R:=200, adapt_mode:=diag (repeatable)")
     a = ap.parse_args(argv)
     plants = tuple(p.strip() for p in a.plants.split(",") if p.strip())
     scen = tuple(s.strip() for s in a.scenarios.split(",") if s.strip())
@@ -496,9 +512,19 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     print(f"spec 02 §8 reproduction: plants {plants}, scenarios {scen}, {a.seeds} seed(s)", flush=True)
-    res = run_all(plants, scen, tuple(range(a.seeds)), a.chirp_s, sst=a.steady_state_tol, r_cap=a.r_cap)
+    overrides = {}
+    for item in a.param:
+        sep = ":=" if ":=" in item else "="
+        if sep not in item:
+            ap.error(f"parameter {item!r} is not name:=value")
+        k, v = item.split(sep, 1)
+        overrides[k.strip()] = v.strip()
+    if overrides:
+        scenario_settings("S2", "DKF-AG", **overrides)          # unknown names / bad values fail here
+    res = run_all(plants, scen, tuple(range(a.seeds)), a.chirp_s, sst=a.steady_state_tol, r_cap=a.r_cap,
+                  overrides=overrides)
     agg = aggregate(res)
-    cks = checks(agg, a.r_cap)
+    cks = checks(agg, a.r_cap if not overrides else "sensitivity")
     md = "\n\n".join([table_md(agg, a.seeds), detail_md(agg), checks_md(cks)])
     print()
     print(md)
