@@ -151,3 +151,24 @@ def test_plan_save_load_round_trip(tmp_path):
         msg = r.deserialize(raw, c.msgtype)
     assert c.topic == ifc.PLAN and len(msg.points) == 50 and msg.points[7].positions[0] == p.positions[7, 0]
     assert msg.points[7].effort[0] == 1.0 and msg.points[7].time_from_start.nanosec == 7_000_000
+
+
+def test_recorder_waits_for_as_they_come_streams(tmp_path):
+    """A delayed 100 Hz stream (extra_topics, e.g. vision) delivers its last messages after the
+    1 kHz streams are complete: the recorder core says when it has caught up."""
+    meta = {"schema_version": 1, "iteration_k": 0, "t0_ns": T0, "Ts": Ts, "N_s": N_s, "bag_path": str(tmp_path / "b"),
+            "sample_topics": [ifc.JOINT_STATES], "extra_topics": {ifc.VISION: ifc.TYPES[ifc.VISION]}}
+    rec = IterationRecorder(meta)
+    P = T["geometry_msgs/msg/PointStamped"]
+    Pt = T["geometry_msgs/msg/Point"]
+    for j in range(N_s):
+        assert rec.offer(ifc.JOINT_STATES, serialize(joint_state(j, [0.0]), "sensor_msgs/msg/JointState"))
+        if j % 10 == 0 and j + 10 < N_s - 30:              # vision lagging 40 ms behind at the end
+            rec.offer(ifc.VISION, serialize(P(header=header(j), point=Pt(x=0.0, y=0.0, z=0.0)),
+                                            "geometry_msgs/msg/PointStamped"))
+    assert rec.complete and not rec.extras_caught_up(10_000_000)
+    for j in range(N_s - 40, N_s, 10):
+        rec.offer(ifc.VISION, serialize(P(header=header(j), point=Pt(x=0.0, y=0.0, z=0.0)),
+                                        "geometry_msgs/msg/PointStamped"))
+    assert rec.extras_caught_up(10_000_000)
+    rec.close("")

@@ -72,6 +72,8 @@ class IterationRecorder:
         self.dropped = 0
         self.duplicates: dict[str, int] = {}
         self.last_stamp: dict[str, int] = {}
+        # streams recorded "as they come" (e.g. 100 Hz vision): newest stamp written, per topic
+        self.extra_last: dict[str, int] = {t: -1 for t in meta.get("extra_topics", {}) if t not in self.counts}
         self.closed = False
         self.write_raw(ifc.ITERATION_META, self.t0, serialize(string_msg(json.dumps(meta)), "std_msgs/msg/String"))
 
@@ -94,8 +96,15 @@ class IterationRecorder:
                 return False
             self.last_stamp[topic] = t
             self.counts[topic] += 1
+        elif topic in self.extra_last and t > self.extra_last[topic]:
+            self.extra_last[topic] = t
         self.write_raw(topic, t, raw)
         return True
+
+    def extras_caught_up(self, tail_ns: int) -> bool:
+        """Every as-they-come stream has delivered a message stamped within tail_ns of the last
+        sample (a delayed sensor's final messages arrive after the 1 kHz streams complete)."""
+        return all(t >= self.t_end - tail_ns for t in self.extra_last.values())
 
     @property
     def complete(self) -> bool:

@@ -41,6 +41,12 @@ class RecorderNode(Node):
     def __init__(self):
         super().__init__("recorder")
         self.stall_timeout = float(declare(self, "stop_timeout_s", 10.0, "close an iteration bag after this much wall time without new samples"))
+        self.extra_tail_ns = int(float(declare(self, "extra_tail_s", 0.05,
+                                               "an as-they-come stream (meta extra_topics, e.g. vision) is complete "
+                                               "once it delivered a stamp this close to the last sample")) * 1e9)
+        self.extra_grace = float(declare(self, "extra_grace_s", 1.0,
+                                         "wall time to wait for as-they-come streams after the 1 kHz streams complete"))
+        self.close_deadline = None
         self.rec: IterationRecorder | None = None
         self.latched: dict[str, tuple[int, bytes]] = {}
         self.last_progress = time.monotonic()
@@ -111,7 +117,10 @@ class RecorderNode(Node):
         if self.rec.offer(topic, raw):
             self.last_progress = time.monotonic()
             if self.rec.complete:
-                self._close("")
+                if self.rec.extras_caught_up(self.extra_tail_ns):
+                    self._close("")
+                elif self.close_deadline is None:      # delayed streams (vision) still in flight
+                    self.close_deadline = time.monotonic() + self.extra_grace
 
     def on_diag(self, raw: bytes):
         if self.rec is not None and not self.rec.closed:
@@ -119,6 +128,7 @@ class RecorderNode(Node):
             self.rec.write_raw(ifc.DIAGNOSTICS, stamp_ns_from_cdr(raw), raw)
 
     def _close(self, reason: str):
+        self.close_deadline = None
         s = self.rec.close(reason)
         level = "ok" if s["complete"] else "warn"
         msg = f"iteration {s['iteration_k']} closed: " + ("complete" if s["complete"] else f"INCOMPLETE ({reason}) {s['counts']}")
@@ -132,6 +142,12 @@ class RecorderNode(Node):
 
     def on_timer(self):
         if self.rec is None or self.rec.closed:
+            return
+        if self.close_deadline is not None and (self.rec.extras_caught_up(self.extra_tail_ns)
+                                                or time.monotonic() >= self.close_deadline):
+            if not self.rec.extras_caught_up(self.extra_tail_ns):
+                self.get_logger().warning(f"closing with as-they-come streams behind: {self.rec.extra_last}")
+            self._close("")
             return
         # streams of this iteration without a matched publisher yet: DDS discovery is per pair of
         # nodes, so the campaign waits for this to be empty before it starts the plant
