@@ -37,7 +37,7 @@ except ImportError:                       # pragma: no cover - numba is a pinned
     def _njit(f):
         return f
 
-__all__ = ["run_clean", "grid_reason", "ensure_compiled", "rts_pass", "no_full", "HAVE_NUMBA", "kf_pass", "prefilter_pass"]
+__all__ = ["run_clean", "grid_reason", "ensure_compiled", "rts_pass", "no_full", "kkf_measurements", "HAVE_NUMBA", "kf_pass", "prefilter_pass"]
 
 
 @_njit
@@ -58,7 +58,8 @@ def prefilter_pass(th, a, b0, b1, lam):
 
 @_njit
 def _mm(A, B, C0, out):
-    """out = C0 + A B (small dense matrices, explicit loops: no BLAS call overhead)."""
+    """out = C0 + A B (small dense matrices, explicit loops: no BLAS call overhead; pass B.T for
+    A B^T -- numba indexes the transposed view in place)."""
     for i in range(A.shape[0]):
         for j in range(B.shape[1]):
             s = C0[i, j]
@@ -104,17 +105,6 @@ def _cho_solve(L, B, out):
 
 
 @_njit
-def _mmt(A, B, C0, out):
-    """out = C0 + A B^T."""
-    for i in range(A.shape[0]):
-        for j in range(B.shape[0]):
-            s = C0[i, j]
-            for l in range(A.shape[1]):
-                s += A[i, l] * B[j, l]
-            out[i, j] = s
-
-
-@_njit
 def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_tol, X, Zd, XO, Zf, Mf):
     """Eqs. (3.10)-(3.11) over all T samples (correct with Y[k], predict with U[k]).
 
@@ -154,7 +144,7 @@ def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_t
             innov[i] = s
         if not frozen:
             _mm(Cd, M, zmn, CM)                              # C M
-            _mmt(CM, Cd, R, S)                               # S = C M C^T + R
+            _mm(CM, Cd.T, R, S)                               # S = C M C^T + R
             if not _cholesky(S, L):                          # S = L L^T
                 return 2, k
             _cho_solve(L, CM, Kt)                            # Kt = S^-1 C M  (L^T of Eq. 3.11a)
@@ -173,7 +163,7 @@ def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_t
                                 s += Kt[a, i] * R[a, b] * Kt[b, j]
                         KRK[i, j] = s
                 _mm(IKC, M, zn, tmp)
-                _mmt(tmp, IKC, KRK, Z)
+                _mm(tmp, IKC.T, KRK, Z)
             else:                                            # Z = M - (C M)^T Kt, Eq. (3.11c)
                 for i in range(n):
                     for j in range(n):
@@ -187,7 +177,7 @@ def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_t
                     Z[i, j] = v
                     Z[j, i] = v
             _mm(Ad, Z, zn, AZ)                               # M(k+1) = A Z A^T + B_w Q B_w^T
-            _mmt(AZ, Ad, BQBt, Mn)
+            _mm(AZ, Ad.T, BQBt, Mn)
         for j in range(n):                                   # x = x^o + L innov, Eq. (3.10a)
             s = xo[j]
             for i in range(m):
@@ -220,6 +210,13 @@ def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_t
                 for j in range(n):
                     M[i, j] = Mn[i, j]
     return 0, T
+
+
+def kkf_measurements(f, th, gyro=None) -> np.ndarray:
+    """Y (T, m) of a KKF over a whole record: the pre-filtered pseudo-measurement lambda0
+    theta_mf_s (spec §4.5) and, for KKF-AG, the gyro -- the rows KKF._update builds per sample."""
+    y0 = prefilter_pass(np.ascontiguousarray(th, dtype=float), f.pf_a, f.pf_b0, f.pf_b1, f.lambda0)
+    return np.ascontiguousarray(np.column_stack([y0, gyro]) if gyro is not None else y0[:, None])
 
 
 def ensure_compiled() -> float:
@@ -350,8 +347,7 @@ def run_clean(kind: str, settings: EstimatorSettings, model: ModelInfo, t_ns, th
     f.reset(float(th[0]))
     kf = f.kf
     if kind.startswith("kkf"):
-        y0 = prefilter_pass(np.ascontiguousarray(th, dtype=float), f.pf_a, f.pf_b0, f.pf_b1, f.lambda0)
-        Y = np.column_stack([y0, gyro]) if ag else y0[:, None]
+        Y = kkf_measurements(f, th, gyro if ag else None)
         U = np.ascontiguousarray(acc, dtype=float)
         ith, idth, iprior = 1, 2, 1
     else:

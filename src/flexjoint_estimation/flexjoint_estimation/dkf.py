@@ -18,7 +18,7 @@ import numpy as np
 from flexjoint_sim.linear_model import two_mass_matrices
 
 from .adaptation import AdaptationConfig
-from .kalman import (LoadEstimate, as_covariance, build_filter, finite_float, run_batch,
+from .kalman import (FilterModel, LoadEstimate, as_covariance, build_filter, finite_float, run_batch,
                      zoh_discretize)
 from .kkf import TABLE_3_1
 
@@ -142,7 +142,7 @@ def dkf_discrete_model(cfg: DKFConfig):
     return Ad, Bdu, Bdw, C
 
 
-class DKF:
+class DKF(FilterModel):
     """DKF-AG (default), DKF-A (use_gyro=False); also encoder-only (use_acc=False too).
 
     ``step(theta_m_s(k), u_s(k), gyro_s(k), acc_s(k))``: correction with the sample-k
@@ -176,14 +176,6 @@ class DKF:
         self.adapter, self.kf = build_filter(self.Ad, self.Bdu, self.Bdw, self.Cd, Q, R, self._M0, cfg, env)
         self._y = np.zeros(m)
         self.initialised = False
-
-    @property
-    def R(self) -> np.ndarray:
-        return self.kf.R
-
-    @property
-    def Q(self) -> np.ndarray:
-        return self.kf.Q
 
     def reset(self, theta_m_s0: float) -> None:
         """Initialise at rest (spec §3.6): x^o(1) = [th, 0, th/N, 0, 0, 0], M(1) default."""

@@ -33,6 +33,7 @@ __all__ = [
     "controllability_rank",
     "as_covariance",
     "finite_float",
+    "FilterModel",
 ]
 
 
@@ -357,6 +358,19 @@ class DiscreteKalmanFilter:
             self._BQBt = self.Bdw @ Q_next @ self.Bdw.T
         self.k += 1
         return x
+
+
+class FilterModel:
+    """What KKF and DKF share around their DiscreteKalmanFilter ``kf``: the current (possibly
+    adapted) covariances."""
+
+    @property
+    def R(self) -> np.ndarray:
+        return self.kf.R
+
+    @property
+    def Q(self) -> np.ndarray:
+        return self.kf.Q
 
 
 def run_batch(update, inputs, kf, record_R: bool = False, on_invalid: str = "raise"):

@@ -20,7 +20,7 @@ import numpy as np
 
 from .adaptation import AdaptationConfig
 from .baselines import torsion_baseline
-from .kalman import (LoadEstimate, as_covariance, build_filter, finite_float, run_batch,
+from .kalman import (FilterModel, LoadEstimate, as_covariance, build_filter, finite_float, run_batch,
                      zoh_discretize)
 
 __all__ = [
@@ -150,7 +150,7 @@ class KKFConfig:
         return v if self.use_gyro else v[:4]
 
 
-class KKF:
+class KKF(FilterModel):
     """KKF-AG (use_gyro=True) or KKF-A. Call ``step`` once per sample (1 kHz).
 
     Sample semantics: ``step(theta_m_s(k), acc_s(k), gyro_s(k))`` corrects with the
@@ -192,14 +192,6 @@ class KKF:
         self._m_prev = 0.0
 
     # ---------------------------------------------------------------- access
-    @property
-    def R(self) -> np.ndarray:
-        return self.kf.R
-
-    @property
-    def Q(self) -> np.ndarray:
-        return self.kf.Q
-
     @property
     def theta_mf(self) -> float:
         """Last pre-filtered motor angle theta_mf_s (motor side rad)."""

@@ -143,8 +143,7 @@ def _compiled_pass(f, th, a, g):
         return None
     kf = f.kf
     T, n = th.size, kf.n
-    y0 = batch.prefilter_pass(np.ascontiguousarray(th), f.pf_a, f.pf_b0, f.pf_b1, f.lambda0)
-    Y = np.ascontiguousarray(np.column_stack([y0, g]) if g is not None else y0[:, None])
+    Y = batch.kkf_measurements(f, th, g)
     X, Zd, XO = np.empty((T, n)), np.empty((T, n)), np.empty((T, n))
     Z, M = np.empty((T, n, n)), np.empty((T, n, n))
     status, k = batch.kf_pass(kf.Ad, np.ascontiguousarray(kf.Bdu[:, 0]), kf.Cd, kf._BQBt, kf._R, kf._xo, kf._M,

@@ -165,14 +165,14 @@ def smoothed_load_angle(rec: IterationRecord, R11: float = 1e-5) -> np.ndarray:
     for topic in SMOOTHER_STREAMS:
         if topic not in rec.streams:
             raise BagError(f"{rec.path}: the smoother learning signal needs {topic}, which is not in the bag")
-    from flexjoint_estimation.kkf import TABLE_3_1
+    from flexjoint_estimation.kkf import TABLE_3_1, combine_accelerometers
     s = EstimatorSettings(filter="kkf_ag", R=f"{R11!r},{TABLE_3_1['n_vl']!r}")
     model = model_from_settings(s)
     if abs(model.Ts - rec.Ts) > 1e-12:
         raise BagError(f"{rec.path}: bag sample time {rec.Ts} s differs from the estimator model's "
                        f"{model.Ts} s; the smoother cannot use it")
     js, i1, i2 = (rec.streams[t] for t in SMOOTHER_STREAMS)
-    acc = (i1["acc_x"][:, 0] + i2["acc_x"][:, 0]) * (1.0 / (2.0 * model.R_a))      # Eq. (2.37)
+    acc = combine_accelerometers(i1["acc_x"][:, 0], i2["acc_x"][:, 0], model.R_a)   # Eq. (2.37)
     gyro = i1["gyro_z"][:, 0].copy()
     if "gyro_valid" in i1:
         gyro[i1["gyro_valid"][:, 0] == 0] = np.nan          # flagged "no gyro": coasted, as live
