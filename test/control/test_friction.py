@@ -30,7 +30,11 @@ def test_sj1_profile_limits():
     assert np.max(x[0]) == pytest.approx(0.1, abs=1e-9)
     for k, lim in zip(range(1, 5), (0.15, 0.4, 4.0, 80.0)):
         assert np.max(np.abs(x[k])) == pytest.approx(lim, rel=1e-9), k
-    assert abs(x[0, -1]) < 1e-9 and abs(x[1, -1]) < 1e-12
+    # The profile is integrated from the snap over n_ex samples, so the end velocity carries
+    # rounding of order n_ex * eps * |v|max (3e-14 here); the bound keeps a 1000x margin over it
+    # (measured: 1.1e-12 on one CPU, below 1e-12 on another).
+    assert abs(x[0, -1]) < 1e-9
+    assert abs(x[1, -1]) < 1e3 * n_ex * np.finfo(float).eps * 0.15
     # the derivatives are consistent with the position
     assert np.max(np.abs(np.gradient(x[0], Ts) - x[1])) < 1e-4
 

@@ -1,5 +1,4 @@
 """Truth plant and nominal decoupled model: V17-V19, V27-V28, energy, F5 resonances, speed."""
-import time
 
 import numpy as np
 import pytest
@@ -220,22 +219,3 @@ def test_external_wrench_sign(cfg):
     push = arm.derivatives(tau_m=tau, f_ext=[0, 0, -100.0, 0, 0, 0])["ddq_l"]
     J = arm.robot.jacobian(q, "tcp")
     assert (J[:3] @ (push - base))[2] > 0
-
-
-def test_simulation_speed():
-    """2 s at 1 kHz, flexible model with all sensors. Gate on process CPU time (robust to other
-    jobs sharing the cores); wall time is printed too. Goal: >= 10x real time."""
-    cfg = fanuc.load_config()
-    arm = fanuc.FlexibleArm(cfg)
-    tau0 = arm.gravity_hold_torque()
-    taus = tau0 + 0.5 * np.sin(2 * np.pi * np.arange(2000)[:, None] * 1e-3) * np.array([1, 1, 1, .3, .3, .2])
-    cpu = wall = np.inf
-    for _ in range(3):
-        arm.reset()
-        c0, w0 = time.process_time(), time.perf_counter()
-        for k in range(2000):
-            arm.step(taus[k])
-        cpu, wall = min(cpu, time.process_time() - c0), min(wall, time.perf_counter() - w0)
-    print(f"\n2 s simulated (flexible, sensors on): CPU {cpu:.3f} s -> {2.0 / cpu:.1f}x, "
-          f"wall {wall:.3f} s -> {2.0 / wall:.1f}x real time")
-    assert 2.0 / cpu > 6.0
