@@ -1,0 +1,291 @@
+"""Result files: every figure the README and docs quote is written here by a command.
+
+A reproduction or benchmark command calls :func:`write_result`, which writes two files under
+``docs/results/`` (or ``$FLEXJOINT_RESULTS``):
+
+* ``<name>.json``: ``{"provenance": {...}, "data": {...}, "tables": {"<table>": "<markdown>"}}``
+* ``<name>.md``: the same tables with a provenance header, for reading on GitHub.
+
+Provenance records the command, the git commit (and whether the tree was dirty), the CPU model,
+numpy's BLAS/LAPACK, library versions and the seeds. Reproduction files are deterministic (a
+second run at the same commit on the same machine writes identical bytes); benchmark files pass
+``volatile=True`` and also record the date and the load average before and after.
+
+Documents embed tables between markers, and never by typing a number::
+
+    <!-- result: ch8_experiments/main -->
+    ...generated table...
+    <!-- /result -->
+
+``python -m flexjoint_sim.results sync`` rewrites every block from its result file;
+``... check`` lists the blocks that differ (the test suite runs the check, so a document cannot
+drift from its result file).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+SCHEMA = 1
+MARKER = re.compile(r"(<!-- result: *(?P<name>[\w.-]+)/(?P<table>[\w.-]+) *-->\n)(?P<body>.*?)(<!-- /result -->)",
+                    re.S)
+
+
+def repo_root(start: Path | None = None) -> Path | None:
+    """The git work tree holding this file (None when installed elsewhere)."""
+    here = Path(start or __file__).resolve()
+    for p in [here] + list(here.parents):
+        if (p / ".git").exists() and (p / "src").is_dir():
+            return p
+    return None
+
+
+def results_dir() -> Path:
+    if os.environ.get("FLEXJOINT_RESULTS"):
+        return Path(os.environ["FLEXJOINT_RESULTS"])
+    root = repo_root()
+    if root is None:
+        raise FileNotFoundError("no repository found for docs/results; set FLEXJOINT_RESULTS")
+    return root / "docs" / "results"
+
+
+def _git(*args) -> str:
+    root = repo_root()
+    if root is None:
+        return ""
+    try:
+        return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True,
+                              timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def blas_config() -> dict:
+    """numpy's BLAS and LAPACK (name, version, architecture): rounding differs between kernels."""
+    import numpy as np
+    try:
+        cfg = np.show_config(mode="dicts")
+        deps = cfg.get("Build Dependencies", {})
+        out = {k: {f: deps[k].get(f) for f in ("name", "version") if deps.get(k, {}).get(f)}
+               for k in ("blas", "lapack") if k in deps}
+    except Exception:  # noqa: BLE001 - older numpy without mode="dicts"
+        out = {}
+    try:
+        from threadpoolctl import threadpool_info  # optional
+        out["threadpools"] = [{k: d.get(k) for k in ("internal_api", "version", "architecture",
+                                                     "num_threads")} for d in threadpool_info()]
+    except Exception:  # noqa: BLE001
+        pass
+    return out
+
+
+def versions() -> dict:
+    import numpy as np
+    out = {"python": platform.python_version(), "numpy": np.__version__}
+    for mod in ("scipy", "pinocchio", "numba"):
+        m = sys.modules.get(mod)
+        if m is not None and getattr(m, "__version__", None):
+            out[mod] = m.__version__
+    return out
+
+
+def loadavg() -> list | None:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        return None
+
+
+def provenance(command, seeds=(), volatile: bool = False, extra: dict | None = None) -> dict:
+    """What produced a result: command, commit, CPU, BLAS, versions, seeds (+ date/load if volatile)."""
+    if not isinstance(command, str):
+        command = " ".join(str(c) for c in command)
+    status = _git("status", "--porcelain", "--untracked-files=no", "--", "src")
+    p = {"schema": SCHEMA, "command": command, "commit": _git("rev-parse", "--short=12", "HEAD") or None,
+         "src_dirty": bool(status), "cpu": cpu_model(), "cores": os.cpu_count(),
+         "blas": blas_config(), "versions": versions(), "seeds": list(seeds)}
+    if volatile:
+        p["date_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+        p["loadavg_before"] = loadavg()
+    if extra:
+        p.update(extra)
+    return p
+
+
+def fmt(x, digits: int = 3) -> str:
+    """A number as the tables print it: 3 significant digits, scientific below 1e-3 or above 1e5."""
+    if x is None:
+        return "–"
+    if isinstance(x, str):
+        return x
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, int):
+        return str(x)
+    x = float(x)
+    if x != x:
+        return "nan"
+    if x == 0:
+        return "0"
+    if 1e-3 <= abs(x) < 1e5:
+        return f"{x:.{digits}g}"
+    return f"{x:.{digits - 1}e}"
+
+
+def md_table(headers, rows) -> str:
+    """A Markdown table; cells are formatted with :func:`fmt` unless already strings."""
+    out = ["| " + " | ".join(str(h) for h in headers) + " |",
+           "|" + "|".join("---" for _ in headers) + "|"]
+    for r in rows:
+        if len(r) != len(headers):
+            raise ValueError(f"row has {len(r)} cells, table has {len(headers)} columns: {r}")
+        out.append("| " + " | ".join(fmt(c) for c in r) + " |")
+    return "\n".join(out) + "\n"
+
+
+def _jsonable(x):
+    import numpy as np
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, float) and x != x:
+        return None
+    return x
+
+
+def write_result(name: str, data: dict, tables: dict, *, command, seeds=(), volatile: bool = False,
+                 extra: dict | None = None, root: Path | None = None) -> Path:
+    """Write ``<root>/<name>.json`` and ``.md``; returns the JSON path.
+
+    tables: {table_name: markdown} (use :func:`md_table`). data: the raw numbers behind them.
+    """
+    if not re.fullmatch(r"[\w.-]+", name) or any(not re.fullmatch(r"[\w.-]+", t) for t in tables):
+        raise ValueError(f"result and table names must be [A-Za-z0-9_.-]: {name!r} {list(tables)}")
+    root = Path(root) if root is not None else results_dir()
+    root.mkdir(parents=True, exist_ok=True)
+    prov = provenance(command, seeds, volatile, extra)
+    if volatile:
+        prov["loadavg_after"] = loadavg()
+    doc = {"provenance": prov, "data": _jsonable(data), "tables": {k: v if v.endswith("\n") else v + "\n"
+                                                                     for k, v in tables.items()}}
+    path = root / f"{name}.json"
+    path.write_text(json.dumps(doc, indent=1, sort_keys=False, allow_nan=False) + "\n")
+    head = [f"# {name}", "", f"Written by `{prov['command']}` at commit `{prov['commit']}`"
+            + (" (uncommitted src changes)" if prov["src_dirty"] else "")
+            + f" on {prov['cpu']} ({prov['cores']} cores); seeds: {prov['seeds'] or '–'}.", ""]
+    if volatile:
+        head += [f"Date {prov['date_utc']}, load average before {prov['loadavg_before']}, "
+                 f"after {prov['loadavg_after']}.", ""]
+    body = []
+    for t, md in doc["tables"].items():
+        body += [f"## {t}", "", md]
+    (root / f"{name}.md").write_text("\n".join(head + body))
+    return path
+
+
+def load_result(name: str, root: Path | None = None) -> dict:
+    root = Path(root) if root is not None else results_dir()
+    path = root / f"{name}.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"result file {path} not found (run the command that writes it)")
+    return json.loads(path.read_text())
+
+
+def render_block(name: str, table: str, root: Path | None = None) -> str:
+    doc = load_result(name, root)
+    if table not in doc["tables"]:
+        raise KeyError(f"{name}.json has no table {table!r} (it has {sorted(doc['tables'])})")
+    p = doc["provenance"]
+    src = f"<sub>Generated from `docs/results/{name}.json` (`{p['command']}`, commit `{p['commit']}`).</sub>\n"
+    return doc["tables"][table] + "\n" + src
+
+
+def sync_text(text: str, root: Path | None = None) -> tuple[str, list]:
+    """Return (text with every result block regenerated, [(name/table, problem)])."""
+    problems = []
+
+    def repl(m):
+        try:
+            return m.group(1) + render_block(m.group("name"), m.group("table"), root) + m.group(5)
+        except (FileNotFoundError, KeyError) as e:
+            problems.append((f"{m.group('name')}/{m.group('table')}", str(e)))
+            return m.group(0)
+    return MARKER.sub(repl, text), problems
+
+
+def documents(root: Path) -> list[Path]:
+    return [p for p in [root / "README.md", *sorted((root / "docs").glob("*.md"))] if p.is_file()]
+
+
+def check(repo: Path | None = None) -> list[str]:
+    """Every result block in README/docs that differs from its result file, or cannot be rendered."""
+    repo = repo or repo_root()
+    out = []
+    for doc in documents(repo):
+        for m in MARKER.finditer(doc.read_text()):
+            ref = f"{m.group('name')}/{m.group('table')}"
+            try:
+                want = render_block(m.group("name"), m.group("table"), repo / "docs" / "results")
+            except (FileNotFoundError, KeyError) as e:
+                out.append(f"{doc.relative_to(repo)}: {ref}: {e}")
+                continue
+            if m.group("body") != want:
+                out.append(f"{doc.relative_to(repo)}: block {ref} differs from its result file "
+                           f"(run `python -m flexjoint_sim.results sync`)")
+    return out
+
+
+def sync(repo: Path | None = None) -> list[Path]:
+    repo = repo or repo_root()
+    changed = []
+    for doc in documents(repo):
+        text = doc.read_text()
+        new, problems = sync_text(text, repo / "docs" / "results")
+        for n, e in problems:
+            print(f"{doc.relative_to(repo)}: {n}: {e}", file=sys.stderr)
+        if new != text:
+            doc.write_text(new)
+            changed.append(doc)
+    return changed
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m flexjoint_sim.results",
+                                 description="Regenerate (sync) or verify (check) the result tables "
+                                             "embedded in README.md and docs/*.md.")
+    ap.add_argument("action", choices=("sync", "check"))
+    a = ap.parse_args(argv)
+    if a.action == "sync":
+        for p in sync():
+            print(f"updated {p}")
+        return 0
+    bad = check()
+    for b in bad:
+        print(b)
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
