@@ -2,6 +2,7 @@
 #   make demo   set up, build, run the hybrid two-stage ILC campaign (10 iterations) on the ROS graph, write a report
 #   make test   set up, build, run the test suite
 #   make bench  speed figures (graph vs twin vs real time, trainer time)
+#   make reproduce-ch5  the seed's ch. 5 arm estimation study (spec 04 §13, 10 seeds, ~20 min)
 PYTHON ?= python3
 VENV   := .venv
 VPY    := $(VENV)/bin/python
@@ -11,7 +12,7 @@ BUILT  := $(WS)/install/.built
 SRC    := $(shell find src -name '*.py' -o -name '*.yaml' -o -name 'package.xml' -o -name 'setup.cfg' | sort)
 DEMO_ARGS ?= --iterations 10 --disturbances --overwrite
 
-.PHONY: all setup build test demo bench clean
+.PHONY: all setup build test demo bench clean reproduce-ch5
 
 all: test
 
@@ -35,6 +36,11 @@ demo: build
 
 bench: build
 	. $(WS)/install/setup.sh && for b in bench/bench_*.py; do $(VPY) $$b || exit 1; done
+
+# seed ch. 5 (spec 04 §13): 6-DOF arm load-side estimation study -> docs/results/estimation_arm.{json,md,/}
+reproduce-ch5: build
+	. $(WS)/install/setup.sh && nice -n 10 $(WS)/install/flexjoint_estimation/lib/flexjoint_estimation/reproduce_arm $(CH5_ARGS)
+	$(VPY) -m flexjoint_sim.results sync
 
 clean:
 	rm -rf $(WS)/build $(WS)/install $(WS)/log

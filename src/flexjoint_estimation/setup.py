@@ -7,7 +7,7 @@ package_name = 'flexjoint_estimation'
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[package_name],
+    packages=[package_name, package_name + '.arm'],
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -24,6 +24,7 @@ setup(
             'estimator_node = flexjoint_estimation.estimator_node:main',
             'replay = flexjoint_estimation.replay:main',
             'reproduce = flexjoint_estimation.reproduce:main',
+            'reproduce_arm = flexjoint_estimation.arm.reproduce:main',
         ],
     },
 )

@@ -23,7 +23,7 @@ from .stages import (DLS_LAMBDA_MAX, DLS_SIGMA0, LowPass, RoughEstimator, StageB
                      rough_estimate, stage_b)
 
 __all__ = ["ArmSettings", "ArmRecord", "ArmEstimate", "estimate", "ArmEstimator", "motor_baseline",
-           "MODES", "SENSORS", "spec_initial_covariances"]
+           "MODES", "SENSORS", "spec_initial_covariances", "fit_covariances"]
 
 MODES = ("offline", "online", "online_fix")
 SENSORS = ("motor", "accel", "gyro", "position", "imu")      # V0 .. V4
@@ -173,23 +173,14 @@ def _ddq_m(rec, s):
     return rec.ddq_m
 
 
-def estimate(rec: ArmRecord, s: ArmSettings, nom: StageANominal, kin: ArmKinematics) -> ArmEstimate:
-    """The whole record through stages A-C (+ smoother and EM offline)."""
-    n, dt = rec.q_m.shape[1], s.dt
-    sc = s.sensor_config
-    if sc == "motor":
-        return motor_baseline(rec.q_m, rec.dq_m, nom.N, dt)
+def _front(rec: ArmRecord, s: ArmSettings, nom: StageANominal, kin: ArmKinematics):
+    """Stages A and B with the setting's filtering: (q_o, stage-C input U, velocity used, qdd, info)."""
+    dt, sc = s.dt, s.sensor_config
     zp = s.mode == "offline"
     q_o, dq_o = rough_estimate(rec.q_m, rec.dq_m, rec.tau_m, nom, dt, _ddq_m(rec, s), s.stage_a_lpf_hz, zp,
                                s.lpf_order)                                            # stage A
     dq_f = lowpass(dq_o, s.lpf_hz, dt, zp, s.lpf_order)                               # §6.3
     info = {"q_o": q_o, "dq_o": dq_o}
-    if sc == "position":                                                              # V3: no filter
-        if rec.p_e is None:
-            raise ValueError("sensor_config 'position' needs the measured TCP position p_e")
-        q = np.array([ik_position(kin, rec.p_e[k], q_o[k], kin.ft) for k in range(rec.T)])
-        nan = np.full_like(q, np.nan)
-        return ArmEstimate(q, nan, nan, nan.copy(), nan.copy(), [], info)
     use_acc = sc in ("accel", "imu")
     use_gyr = sc in ("gyro", "imu")
     if use_acc and rec.f_a is None:
@@ -203,23 +194,53 @@ def estimate(rec: ArmRecord, s: ArmSettings, nom: StageANominal, kin: ArmKinemat
         bias = _accel_bias(kin, q_o, f_f, max(1, int(round(s.static_window_s / dt))))
         info["accel_bias"] = bias
     qdd, vel = stage_b(kin, q_o, dq_f, f_f, w_f, dt, use_acc, use_gyr, s.dls_sigma0, s.dls_lambda_max, bias)
+    U = qdd if s.order == 2 else vel                                                  # stage C input
+    return q_o, U, vel, qdd, info
+
+
+def _em_all(q_o, U, covs, s: ArmSettings):
+    A, B, C = _em.kinematic_model(s.dt, s.order)
+    res = [_em.em(A, B, C, q_o[:, i], U[:, i], covs[i], s.em_max_iter, s.em_rel_tol, s.em_floor)
+           for i in range(q_o.shape[1])]
+    return res, [{"ll": r.ll, "iterations": r.iterations, "converged": r.converged} for r in res]
+
+
+def fit_covariances(rec: ArmRecord, s: ArmSettings, nom: StageANominal, kin: ArmKinematics) -> list:
+    """Pre-tuning for KKF-OnlineFix (spec §8.6 [Impl]): EM (§8.3) over a previous record of the task,
+    on the signals of the setting `s` (its filtering, causal for online modes), so that Q matches the
+    input noise the setting will see. Returns the per-joint JointCov."""
+    q_o, U, vel, _, _ = _front(rec, s, nom, kin)
+    covs = s.covariances if s.covariances is not None else spec_initial_covariances(q_o.shape[1], s.dt, s.order)
+    res, _ = _em_all(q_o, U, _initial(covs, q_o, vel, s.order), s)
+    return [r.cov for r in res]
+
+
+def estimate(rec: ArmRecord, s: ArmSettings, nom: StageANominal, kin: ArmKinematics) -> ArmEstimate:
+    """The whole record through stages A-C (+ smoother and EM offline)."""
+    n, dt = rec.q_m.shape[1], s.dt
+    sc = s.sensor_config
+    if sc == "motor":
+        return motor_baseline(rec.q_m, rec.dq_m, nom.N, dt)
+    if sc == "position":                                                              # V3: no filter
+        if rec.p_e is None:
+            raise ValueError("sensor_config 'position' needs the measured TCP position p_e")
+        q_o, _ = rough_estimate(rec.q_m, rec.dq_m, rec.tau_m, nom, dt, _ddq_m(rec, s), s.stage_a_lpf_hz,
+                                s.mode == "offline", s.lpf_order)
+        q = np.array([ik_position(kin, rec.p_e[k], q_o[k], kin.ft) for k in range(rec.T)])
+        nan = np.full_like(q, np.nan)
+        return ArmEstimate(q, nan, nan, nan.copy(), nan.copy(), [], {"q_o": q_o})
+    q_o, U, vel, qdd, info = _front(rec, s, nom, kin)
     order = s.order
-    U = qdd if order == 2 else vel                                                    # stage C input
     A, B, C = _em.kinematic_model(dt, order)
     covs = s.covariances if s.covariances is not None else spec_initial_covariances(n, dt, order)
     covs = _initial(covs, q_o, vel, order)
     X = np.empty((rec.T, n, order))
     V = np.empty((rec.T, n, order))
     if s.mode == "offline":
-        hist = []
-        out = []
-        for i in range(n):
-            r = _em.em(A, B, C, q_o[:, i], U[:, i], covs[i], s.em_max_iter, s.em_rel_tol, s.em_floor)
+        res, info["em"] = _em_all(q_o, U, covs, s)
+        for i, r in enumerate(res):
             X[:, i], V[:, i] = r.passes["Xs"], np.einsum("kjj->kj", r.passes["Ps"])
-            out.append(r.cov)
-            hist.append({"ll": r.ll, "iterations": r.iterations, "converged": r.converged})
-        covs = out
-        info["em"] = hist
+        covs = [r.cov for r in res]
     elif s.mode == "online_fix":
         for i in range(n):
             p = _em.smooth(A, B, C, q_o[:, i], U[:, i], covs[i], lag=False)

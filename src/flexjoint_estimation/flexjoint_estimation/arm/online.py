@@ -45,45 +45,59 @@ class OnlineMaximisation:
                        dx = x_k|k - A x_k-1|k-1 - B u_k-1 = x_k|k - x_k|k-1       (5.24a)
         R^o_{k+1}    = (y_k - C x_k|k)^2 + C P_k|k C^T                             (5.24b)
         Q_{k+1} = (1 - 1/N_Q) Q_k + Q^o_{k+1} / N_Q,  R likewise                  (5.25)
-    Cross-joint terms are dropped; eigenvalues floored at `floor` (Q) and R at r_floor, so both
-    stay symmetric positive definite. x1, P1 are not adapted (real-time case, §8.4)."""
+    The per-joint 2x2 (or 1x1) blocks are computed side by side; cross-joint terms never appear.
+    Eigenvalues are floored at `floor` (Q) and R at r_floor, so both stay symmetric positive
+    definite. x1, P1 are not adapted (real-time case, §8.4)."""
 
     def __init__(self, A, C, m: int, N_Q: float = 500.0, N_R: float = 500.0, adapt_Q: bool = True,
                  adapt_R: bool = True, floor: float = 1e-16, r_floor: float = 1e-16):
         if not (N_Q >= 1 and N_R >= 1):
             raise ValueError("N_Q and N_R must be >= 1 (spec §8.4)")
-        self.A, self.C, self.m = np.asarray(A, float), np.asarray(C, float), int(m)
-        self._AT, self._CT = self.A.T.copy(), self.C.T.copy()
+        A, C = np.asarray(A, float), np.asarray(C, float)
+        self.m = m = int(m)
+        self.nj = A.shape[0] // m
+        self.A1 = A[:m, :m].copy()                 # one joint's model (the stack is block-diagonal)
+        self._A1T = self.A1.T.copy()
         self.N_Q, self.N_R = float(N_Q), float(N_R)
         self.adapt_Q, self.adapt_R = bool(adapt_Q), bool(adapt_R)
         self.floor, self.r_floor = float(floor), float(r_floor)
-        n = self.A.shape[0]
-        self._mask = np.kron(np.eye(n // self.m), np.ones((self.m, self.m))).astype(bool)
+        self._j = np.arange(self.nj)
         self.n_updates = 0
+
+    def _blk(self, P):
+        n, m = self.nj, self.m
+        return P.reshape(n, m, n, m)[self._j, :, self._j, :]          # (n, m, m) diagonal blocks
 
     def update(self, kf, y, x_post, x_prior, Z, Z_prev):
         R_next = Q_next = None
-        A, C = self.A, self.C
+        n, m = self.nj, self.m
+        Zb = self._blk(Z)
         if self.adapt_R:
-            r = y - C @ x_post
-            Ro = np.diag(r * r + np.diag(C @ Z @ self._CT))
-            R_next = kf.R + (Ro - kf.R) / self.N_R
-            np.fill_diagonal(R_next, np.maximum(np.diag(R_next), self.r_floor))
+            r = y - x_post.reshape(n, m)[:, 0]                      # C = [1 0] per joint
+            Ro = r * r + Zb[:, 0, 0]
+            Rd = np.diag(kf.R)
+            R_next = np.diag(np.maximum(Rd + (Ro - Rd) / self.N_R, self.r_floor))
         if self.adapt_Q and Z_prev is not None:
-            M = kf.M
-            CM = C @ M
-            S = CM @ self._CT + kf.R
-            Kt = np.linalg.solve(S, CM)                            # K^T
-            AZp = A @ Z_prev
-            lag = AZp - Kt.T @ (C @ AZp)                           # (I - K C) A P_k-1|k-1
-            dx = x_post - x_prior
-            Qo = np.outer(dx, dx) + Z - A @ lag.T - lag @ self._AT + AZp @ self._AT
-            Q = kf.Q + (Qo - kf.Q) / self.N_Q
-            Q[~self._mask] = 0.0
-            m = self.m
-            for i in range(0, Q.shape[0], m):                      # SPD per joint block
-                Q[i:i + m, i:i + m] = floor_spd(Q[i:i + m, i:i + m], self.floor)
-            Q_next = Q
+            Mb, Zp = self._blk(kf.M), self._blk(Z_prev)
+            K = Mb[:, :, 0] / (Mb[:, 0, 0] + np.diag(kf.R))[:, None]   # gain per joint (scalar S)
+            AZp = self.A1 @ Zp                                       # (n, m, m)
+            lag = AZp - K[:, :, None] * AZp[:, None, 0, :]           # (I - K C) A P_k-1|k-1
+            dx = (x_post - x_prior).reshape(n, m)
+            lagAT = lag @ self._A1T
+            Qo = dx[:, :, None] * dx[:, None, :] + Zb - np.swapaxes(lagAT, 1, 2) - lagAT + AZp @ self._A1T
+            Qb = self._blk(kf.Q)
+            Qb = Qb + (Qo - Qb) / self.N_Q
+            Qb = 0.5 * (Qb + np.swapaxes(Qb, 1, 2))
+            if m == 2:                                               # smallest eigenvalue, closed form
+                h = 0.5 * (Qb[:, 0, 0] + Qb[:, 1, 1])
+                lo = h - np.sqrt(np.maximum(h * h - (Qb[:, 0, 0] * Qb[:, 1, 1] - Qb[:, 0, 1] ** 2), 0.0))
+            else:
+                lo = Qb[:, 0, 0]
+            for i in np.flatnonzero(lo < self.floor):
+                Qb[i] = floor_spd(Qb[i], self.floor)
+            Qf = np.zeros((n, m, n, m))
+            Qf[self._j, :, self._j, :] = Qb
+            Q_next = Qf.reshape(n * m, n * m)
         self.n_updates += 1
         return R_next, Q_next
 
