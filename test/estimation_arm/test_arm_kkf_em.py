@@ -125,3 +125,31 @@ def test_online_adaptation_keeps_Q_R_spd_and_stacked_equals_per_joint():
     assert min_eig > 0
     np.testing.assert_allclose(np.array(X)[:, 2:4], np.array(X1), rtol=0, atol=1e-12)
     assert isinstance(kf.adapter, OnlineMaximisation) and kf.adapter.n_updates == T
+
+
+def test_online_hook_is_eq_5_24_5_25():
+    """One adaptation step of the block implementation against the dense matrices of (5.24)/(5.25)
+    written out with the stacked A, C and the gain of (5.19c), cross-joint terms masked."""
+    n = 2
+    data = [_data(T=60, seed=20 + i) for i in range(n)]
+    covs = [_cov0(y0=d[3][0]) for d in data]
+    Y = np.column_stack([d[3] for d in data])
+    U = np.column_stack([d[4] for d in data])
+    kf = stacked_filter(DT, covs, 2, adapt=True, N_Q=7.0, N_R=9.0)
+    A, C = kf.Ad, kf.Cd
+    mask = np.kron(np.eye(n), np.ones((2, 2))).astype(bool)
+    for k in range(40):
+        x_prev, Z_prev, M, R, Q, xo = kf.x.copy(), kf.Z.copy(), kf.M.copy(), kf.R.copy(), kf.Q.copy(), kf.x_prior.copy()
+        kf.step(Y[k], U[k])
+        if k == 0:
+            continue
+        K = M @ C.T @ np.linalg.inv(C @ M @ C.T + R)
+        lag = (np.eye(2 * n) - K @ C) @ A @ Z_prev
+        dx = kf.x - A @ x_prev - kf.Bdu @ U[k - 1]
+        np.testing.assert_allclose(dx, kf.x - xo, atol=1e-15)
+        Qo = np.outer(dx, dx) + kf.Z - A @ lag.T - lag @ A.T + A @ Z_prev @ A.T
+        Qn = np.where(mask, (1 - 1 / 7.0) * Q + Qo / 7.0, 0.0)
+        r = Y[k] - C @ kf.x
+        Rn = np.diag((1 - 1 / 9.0) * np.diag(R) + (r * r + np.diag(C @ kf.Z @ C.T)) / 9.0)
+        np.testing.assert_allclose(kf.Q, Qn, rtol=1e-9, atol=1e-9 * np.abs(Qn).max())
+        np.testing.assert_allclose(kf.R, Rn, rtol=1e-12)

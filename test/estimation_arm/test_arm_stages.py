@@ -1,0 +1,207 @@
+"""Stages A and B of the ch. 5 arm estimator (spec 04 §3-§6, §10) and the self-consistency
+tests of §13.4.5, on the project's plant (flexjoint_sim.fanuc.FlexibleArm) and its Pinocchio
+model."""
+import numpy as np
+import pytest
+
+from flexjoint_estimation.arm import estimator as AE
+from flexjoint_estimation.arm import stages as S
+from flexjoint_estimation.arm.model import ArmKinematics, StageANominal, load_config
+from flexjoint_sim.fanuc import FlexibleArm
+
+QUIET = {"sensors": {"imu": {"noise": False}, "compugauge": {"enabled": False}}}
+EXACT = {"sensors": {"encoder": {"velocity": "true", "counts_per_rev": 1 << 40}}}
+
+
+def _merge(*ds):
+    out = {}
+    for d in ds:
+        for k, v in d.items():
+            out[k] = _merge(out.get(k, {}), v) if isinstance(v, dict) else v
+    return out
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return ArmKinematics(load_config())
+
+
+def _postures(cfg, k=6, seed=0):
+    rng = np.random.default_rng(seed)
+    return [cfg.q_home + rng.uniform(-0.4, 0.4, cfg.n) for _ in range(k)]
+
+
+def _run(cfg, T=600, seed=1, amp=0.3, f=2.0):
+    """Open-loop run from a static posture: gravity-hold torque + a smooth multi-joint excitation."""
+    arm = FlexibleArm(cfg, seed=seed)
+    m = arm.reset()
+    tau0 = arm.gravity_hold_torque()
+    rows = []
+    for k in range(T):
+        t = k * arm.dt
+        rows.append((m.q_m, m.dq_m, m.tau_m, m.imu_accel, m.imu_gyro, m.truth.q_l, m.truth.dq_l, m.truth.ddq_l))
+        ramp = min(1.0, t / 0.1)
+        m = arm.step(tau0 + ramp * amp * np.sin(2 * np.pi * f * t + np.arange(cfg.n)) * np.array(cfg.limits.tau_max) / 20)
+    cols = [np.array(c) for c in zip(*rows)]
+    return dict(zip(("q_m", "dq_m", "tau_m", "f_a", "omega_g", "q_l", "dq_l", "ddq_l"), cols))
+
+
+def test_closed_form_solves_the_constraint(kin):
+    """(5.15): A qdd = b to 1e-9 relative at real Jacobians; the null-space part is d's; adding a
+    row-space vector to d changes nothing (spec §5.5)."""
+    rng = np.random.default_rng(2)
+    for q in _postures(kin.cfg):
+        J, _, _ = kin.sensor(q, np.zeros(6))
+        A = J[:3]
+        assert np.linalg.svd(A, compute_uv=False)[-1] > S.DLS_SIGMA0      # no damping here
+        b, d = rng.standard_normal(3) * 5, rng.standard_normal(6) * 3
+        x = S.idk_accel(A, b, d)
+        assert np.linalg.norm(A @ x - b) <= 1e-9 * np.linalg.norm(b)
+        Pn = np.eye(6) - np.linalg.pinv(A) @ A
+        np.testing.assert_allclose(Pn @ x, Pn @ d, atol=1e-12 * np.abs(d).max())
+        np.testing.assert_allclose(S.idk_accel(A, b, d + A.T @ rng.standard_normal(3)), x, rtol=0,
+                                   atol=1e-12 * np.abs(x).max())
+        # equals the textbook form A^+ b + (I - A^+ A) d of Eq. (5.15)
+        Ap = A.T @ np.linalg.inv(A @ A.T)
+        np.testing.assert_allclose(x, Ap @ b + (np.eye(6) - Ap @ A) @ d, rtol=0, atol=1e-10 * np.abs(x).max())
+
+
+def test_damped_near_singularity_stays_bounded(kin):
+    A = np.array([[1.0, 0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0, 0], [0, 0, 1e-6, 0, 0, 0]])
+    x = S.idk_accel(A, np.array([0.0, 0.0, 1.0]), np.zeros(6))
+    assert np.abs(x).max() < 1.0 / S.DLS_LAMBDA_MAX ** 2
+
+
+def test_static_robot_gives_b_zero(kin):
+    """§6.1: the plant's own IMU at rest, in several postures, rotated by R_a(q) plus g_s gives
+    b = 0 (a wrong sign or rotation would leave 9.8 or 19.6 m/s^2)."""
+    cfg = load_config(overrides=QUIET)
+    arm = FlexibleArm(cfg, seed=0)
+    for q in _postures(cfg, 5, seed=4):
+        m = arm.reset(q_l=q)
+        J, jdqd, R = kin.sensor(m.truth.q_l, np.zeros(6))
+        b = R @ m.imu_accel + kin.g - jdqd
+        assert np.linalg.norm(b) < 1e-9 * 9.8
+
+
+def test_moving_robot_satisfies_the_acceleration_constraint(kin):
+    """(5.14)/(5.16) along a moving plant: at the true joint state, A q''_true = b (J_p q'' +
+    J_p' q' equals the sensor's translational acceleration), so the stage-B constraint is the
+    plant's physics, not only self-consistent algebra."""
+    cfg = load_config(overrides=QUIET)
+    d = _run(cfg, T=400)
+    worst = 0.0
+    for k in range(50, 400, 7):
+        J, jdqd, R = kin.sensor(d["q_l"][k], d["dq_l"][k])
+        b = R @ d["f_a"][k] + kin.g - jdqd
+        worst = max(worst, np.linalg.norm(J[:3] @ d["ddq_l"][k] - b) / max(np.linalg.norm(b), 1e-3))
+    assert worst < 1e-9
+
+
+def test_jdot_qdot_matches_finite_difference(kin):
+    """Spec §4.2 unit test: J_p' q' against [J_p(q + h q') - J_p(q - h q')] q' / (2h)."""
+    rng = np.random.default_rng(7)
+    for q in _postures(kin.cfg, 4, seed=8):
+        dq = rng.standard_normal(6)
+        _, jdqd, _ = kin.sensor(q, dq)
+        h = 1e-6
+        Jp = kin.sensor(q + h * dq, np.zeros(6))[0][:3]
+        Jm = kin.sensor(q - h * dq, np.zeros(6))[0][:3]
+        fd = (Jp - Jm) @ dq / (2 * h)
+        assert np.linalg.norm(jdqd - fd) <= 1e-6 * np.linalg.norm(jdqd)
+
+
+@pytest.mark.parametrize("k_scale", [1.0, 100.0])
+def test_rough_estimate_recovers_load_in_the_noise_free_exact_limit(k_scale):
+    """§13.4.5: noise-free sensors, exact nominal parameters (friction off, so (5.3)'s Coulomb +
+    viscous model is exact), q^o tracks q_l: its error is a small fraction of the deflection that
+    the Motor baseline q_m / N carries, and it vanishes in the rigid limit (K_J x100)."""
+    cfg = load_config(overrides=_merge(QUIET, EXACT, {"friction": {"enabled": False}}))
+    K = np.array(cfg.drive.KJ)
+    cfg = load_config(overrides=_merge(QUIET, EXACT, {"friction": {"enabled": False},
+                                                      "drive": {"joint_stiffness": (K * k_scale).tolist()}}))
+    d = _run(cfg, T=500, f=1.5)
+    nom = StageANominal.from_config(cfg)
+    q_o, _ = S.rough_estimate(d["q_m"], d["dq_m"], d["tau_m"], nom, cfg.sim.dt)
+    err = np.abs(q_o - d["q_l"])[50:].max(axis=0)
+    defl = np.abs(d["q_m"] / nom.N - d["q_l"])[50:].max(axis=0)
+    assert (err < 0.05 * defl).all(), (err, defl)
+    if k_scale > 1:
+        assert err.max() < 2e-6
+
+
+def test_causal_filters_streaming_equals_batch():
+    rng = np.random.default_rng(0)
+    x = np.cumsum(rng.standard_normal((300, 4)), axis=0)
+    lp = S.LowPass(100.0, 1e-3)
+    y = np.array([lp(r) for r in x])
+    np.testing.assert_allclose(y, S.lowpass(x, 100.0, 1e-3, zero_phase=False), rtol=0, atol=1e-12)
+    nom = StageANominal.from_config()
+    tau = rng.standard_normal((300, 6))
+    q_m, dq_m = np.cumsum(rng.standard_normal((300, 6)), 0) * 1e-3, rng.standard_normal((300, 6))
+    ra = S.RoughEstimator(nom, 1e-3, 50.0)
+    live = np.array([ra.step(q_m[k], dq_m[k], tau[k])[0] for k in range(300)])
+    batch, _ = S.rough_estimate(q_m, dq_m, tau, nom, 1e-3, None, 50.0, zero_phase=False)
+    np.testing.assert_allclose(live, batch, rtol=0, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def noisy_record():
+    cfg = load_config()
+    d = _run(cfg, T=800, seed=3)
+    return AE.ArmRecord(d["q_m"], d["dq_m"], d["tau_m"], None, d["f_a"], d["omega_g"]), d, cfg
+
+
+@pytest.mark.parametrize("mode,sensor", [("online_fix", "accel"), ("online", "accel"), ("online", "imu"),
+                                         ("online_fix", "gyro")])
+def test_live_step_equals_batch(noisy_record, kin, mode, sensor):
+    rec, _, cfg = noisy_record
+    nom = StageANominal.from_config(cfg)
+    s = AE.ArmSettings(mode=mode, sensor_config=sensor)
+    batch = AE.estimate(rec, s, nom, kin)
+    live = AE.ArmEstimator(s, nom, kin)
+    out = np.array([live.step(rec.q_m[k], rec.dq_m[k], rec.tau_m[k], None, rec.f_a[k], rec.omega_g[k])[0]
+                    for k in range(rec.T)])
+    np.testing.assert_allclose(out, batch.q, rtol=0, atol=1e-10)
+
+
+def test_sensor_variants_are_parameters_of_one_estimator(noisy_record, kin):
+    """V0-V4 through the same estimate(); the position variant (V3) satisfies its constraint."""
+    rec, d, cfg = noisy_record
+    nom = StageANominal.from_config(cfg)
+    p_e = np.array([kin.tcp(q, np.zeros(6), np.zeros(6))[0] for q in d["q_l"]])
+    rec3 = AE.ArmRecord(rec.q_m, rec.dq_m, rec.tau_m, None, rec.f_a, rec.omega_g, p_e)
+    for sc in AE.SENSORS:
+        e = AE.estimate(rec3, AE.ArmSettings(mode="offline", sensor_config=sc, em_max_iter=5), nom, kin)
+        assert np.isfinite(e.q).all()
+        if sc == "position":
+            p = np.array([kin.tcp(q, np.zeros(6), np.zeros(6))[0] for q in e.q[::50]])
+            assert np.abs(p - p_e[::50]).max() < 1e-9
+        if sc in ("accel", "imu"):
+            assert np.isfinite(e.ddq).all() and np.isfinite(e.dq).all()
+
+
+def test_bad_input_is_refused_with_a_clear_message(noisy_record, kin):
+    rec, _, cfg = noisy_record
+    nom = StageANominal.from_config(cfg)
+    with pytest.raises(ValueError, match="dq_m has shape"):
+        AE.ArmRecord(rec.q_m, rec.dq_m[:-1], rec.tau_m)
+    with pytest.raises(ValueError, match="needs the accelerometer"):
+        AE.estimate(AE.ArmRecord(rec.q_m, rec.dq_m, rec.tau_m), AE.ArmSettings(), nom, kin)
+    with pytest.raises(ValueError, match="needs the measured TCP position"):
+        AE.estimate(rec, AE.ArmSettings(sensor_config="position"), nom, kin)
+    with pytest.raises(ValueError, match="mode must be"):
+        AE.ArmSettings(mode="fast")
+    bad = AE.ArmRecord(rec.q_m, rec.dq_m, rec.tau_m, None, rec.f_a.copy(), rec.omega_g)
+    bad.f_a[100] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        AE.estimate(bad, AE.ArmSettings(mode="offline"), nom, kin)
+    with pytest.raises(ValueError, match="offline needs the whole record"):
+        AE.ArmEstimator(AE.ArmSettings(mode="offline"), nom, kin)
+
+
+def test_joint4_is_static_in_the_commanded_square():
+    from flexjoint_sim import cartesian
+    cfg = load_config()
+    pl = cartesian.arm_plan(cartesian.ch5_square(), cfg, feedforward="gravity")
+    assert np.ptp(pl.q[:, 3]) < 1e-9 and np.ptp(pl.q[:, 1]) > 1e-3
