@@ -13,6 +13,7 @@ log-likelihood (spec §8.3 (b)) and the M-step of Eq. (5.23).
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Optional
@@ -106,9 +107,8 @@ def _stats(A, B, C, Y, U, x1, P1, R, Z, XO, M, Xs, Ps, lag_out, want_lag):
     return ll, SQ, SR
 
 
-def kinematic_model(dt: float, order: int = 2):
-    """(A, B, C) of one joint: order 2 = double integrator driven by the acceleration (5.17),
-    order 1 = integrator driven by the velocity (5.27); ZOH, so B = [dt^2/2, dt]^T / [dt]."""
+@functools.lru_cache(maxsize=8)
+def _kinematic_model(dt: float, order: int):
     if order not in (1, 2):
         raise ValueError("kinematic model order must be 1 or 2")
     Ac = np.diag(np.ones(order - 1), 1)
@@ -117,7 +117,15 @@ def kinematic_model(dt: float, order: int = 2):
     A, B, _ = zoh_discretize(Ac, Bu, np.eye(order), dt)
     C = np.zeros((1, order))
     C[0, 0] = 1.0
+    for x in (A, B, C):
+        x.flags.writeable = False
     return A, B, C
+
+
+def kinematic_model(dt: float, order: int = 2):
+    """(A, B, C) of one joint: order 2 = double integrator driven by the acceleration (5.17),
+    order 1 = integrator driven by the velocity (5.27); ZOH, so B = [dt^2/2, dt]^T / [dt]."""
+    return tuple(x.copy() for x in _kinematic_model(float(dt), int(order)))
 
 
 def floor_spd(P, floor: float):

@@ -173,9 +173,23 @@ def _ddq_m(rec, s):
     return rec.ddq_m
 
 
+def _finite(rec: ArmRecord, sc: str):
+    """The batch path needs every sample it uses finite: refuse with the first bad samples named."""
+    need = ["q_m", "dq_m", "tau_m"] + (["f_a"] if sc in ("accel", "imu") else []) + (["omega_g"] if sc in ("gyro", "imu") else [])
+    for k in need:
+        v = getattr(rec, k)
+        if v is None:
+            continue                      # a missing stream is reported by the caller
+        bad = np.flatnonzero(~np.isfinite(v).all(axis=1))
+        if bad.size:
+            raise ValueError(f"record field {k} is not finite at {bad.size} samples (first: {bad[:5].tolist()}); "
+                             "the batch estimator needs finite inputs on every sample")
+
+
 def _front(rec: ArmRecord, s: ArmSettings, nom: StageANominal, kin: ArmKinematics):
     """Stages A and B with the setting's filtering: (q_o, stage-C input U, velocity used, qdd, info)."""
     dt, sc = s.dt, s.sensor_config
+    _finite(rec, sc)
     zp = s.mode == "offline"
     q_o, dq_o = rough_estimate(rec.q_m, rec.dq_m, rec.tau_m, nom, dt, _ddq_m(rec, s), s.stage_a_lpf_hz, zp,
                                s.lpf_order)                                            # stage A

@@ -80,13 +80,12 @@ class ArmKinematics:
 
     def sensor(self, q, dq):
         """(J (6, n) world-aligned [J_p; J_w] of the sensor point, J_p' q' (3,), R_a (3, 3))."""
-        m, d = self.model, self.data
+        m, d, f = self.model, self.data, self.fs
         pin.forwardKinematics(m, d, q, dq, self._zero)
-        R = pin.updateFramePlacement(m, d, self.fs).rotation.copy()
-        jdqd = pin.getFrameClassicalAcceleration(m, d, self.fs, _LWA).linear.copy()
+        R = pin.updateFramePlacement(m, d, f).rotation
+        jdqd = pin.getFrameClassicalAcceleration(m, d, f, _LWA).linear
         pin.computeJointJacobians(m, d)
-        J = pin.getFrameJacobian(m, d, self.fs, _LWA).copy()
-        return J, jdqd, R
+        return pin.getFrameJacobian(m, d, f, _LWA), jdqd, R
 
     def point(self, q, frame: Optional[int] = None):
         """(position (3,), J_p (3, n)) of the sensor point (or frame id) at q."""

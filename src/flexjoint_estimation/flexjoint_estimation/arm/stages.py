@@ -18,6 +18,7 @@ from typing import Optional
 import numpy as np
 from scipy import signal
 
+from ..batch import _njit
 from .model import ArmKinematics, StageANominal
 
 __all__ = ["rough_estimate", "encoder_acceleration", "RoughEstimator", "LowPass", "lowpass", "idk_accel", "idk_velocity",
@@ -173,6 +174,10 @@ def _damped_gram(A, sigma0, lambda_max):
     """A A^T (+ lambda^2 I, spec §5.6) for a 3 x n (or m x n) constraint matrix."""
     G = A @ A.T
     if lambda_max > 0:
+        if G.shape[0] == 3:                               # lambda_min >= det / (tr / 2)^2: no eig needed
+            tr = G[0, 0] + G[1, 1] + G[2, 2]
+            if np.linalg.det(G) / (0.25 * tr * tr) >= sigma0 * sigma0:
+                return G
         s2 = np.linalg.eigvalsh(G)[0]                     # sigma_min(A)^2
         if s2 < sigma0 * sigma0:
             G = G + lambda_max ** 2 * (1.0 - s2 / (sigma0 * sigma0)) * np.eye(G.shape[0])
@@ -246,16 +251,70 @@ class StageB:
         return qdd, v
 
 
+@_njit
+def _solve_pass(A, b, v, dt, sigma0, lambda_max, accumulate):
+    """Eq. (5.15) at every sample (compiled twin of StageB.step's arithmetic): with accumulate,
+    d_k = (v_k - qd_hat_{k-1}) / dt and qd_hat_k = qd_hat_{k-1} + qdd_k dt (5.12), qd_hat(0-) = v_0;
+    without, d_k = v_k (the pointwise velocity problem 5.26)."""
+    T, m, n = A.shape
+    out = np.empty((T, n))
+    dq = v[0].copy()
+    d = np.empty(n)
+    r = np.empty(m)
+    for k in range(T):
+        Ak = A[k]
+        for i in range(n):
+            d[i] = (v[k, i] - dq[i]) / dt if accumulate else v[k, i]
+        G = Ak @ Ak.T
+        if lambda_max > 0:
+            tr = 0.0
+            for i in range(m):
+                tr += G[i, i]
+            if not (m == 3 and np.linalg.det(G) / (0.25 * tr * tr) >= sigma0 * sigma0):
+                s2 = np.linalg.eigvalsh(G)[0]
+                if s2 < sigma0 * sigma0:
+                    lam = lambda_max * lambda_max * (1.0 - s2 / (sigma0 * sigma0))
+                    for i in range(m):
+                        G[i, i] += lam
+        for i in range(m):
+            acc = b[k, i]
+            for j in range(n):
+                acc -= Ak[i, j] * d[j]
+            r[i] = acc
+        z = np.linalg.solve(G, r)
+        for j in range(n):
+            acc = d[j]
+            for i in range(m):
+                acc += Ak[i, j] * z[i]
+            out[k, j] = acc
+            if accumulate:
+                dq[j] += acc * dt
+    return out
+
+
+def sensor_series(kin: ArmKinematics, Q, dQ):
+    """(J (T, 6, n), J_p' q' (T, 3), R_a (T, 3, 3)) of the sensor point along a record."""
+    T, n = Q.shape
+    J, jd, R = np.empty((T, 6, n)), np.empty((T, 3)), np.empty((T, 3, 3))
+    for k in range(T):
+        J[k], jd[k], R[k] = kin.sensor(Q[k], dQ[k])
+    return J, jd, R
+
+
 def stage_b(kin: ArmKinematics, q_o, dq_o, f_a, omega_g, dt, use_accel=True, use_gyro=False,
             sigma0: float = DLS_SIGMA0, lambda_max: float = DLS_LAMBDA_MAX, accel_bias=None):
-    """Stage B over a record: (qdd_hat (T, n) or None, velocity used (T, n))."""
-    sb = StageB(kin, dt, use_accel, use_gyro, sigma0, lambda_max, accel_bias)
-    T, n = np.shape(q_o)
-    qdd = np.empty((T, n)) if use_accel else None
-    vel = np.empty((T, n))
-    for k in range(T):
-        a, vel[k] = sb.step(q_o[k], dq_o[k], None if f_a is None else f_a[k],
-                            None if omega_g is None else omega_g[k])
+    """Stage B over a record: (qdd_hat (T, n) or None, velocity used (T, n)). Kinematics per sample
+    by Pinocchio, the closed forms in one compiled pass."""
+    q_o = np.ascontiguousarray(q_o, float)
+    v = np.ascontiguousarray(dq_o, float)
+    J, jd, R = sensor_series(kin, q_o, v)
+    if use_gyro:                                                     # (5.26), world rate R_g w_g
+        w = np.einsum("kij,kj->ki", R, np.asarray(omega_g, float))
+        v = _solve_pass(np.ascontiguousarray(J[:, 3:]), w, v, dt, sigma0, lambda_max, False)
         if use_accel:
-            qdd[k] = a
-    return qdd, vel
+            J, jd, R = sensor_series(kin, q_o, v)
+    if not use_accel:
+        return None, v
+    bias = np.zeros(3) if accel_bias is None else np.asarray(accel_bias, float)
+    b = np.einsum("kij,kj->ki", R, np.asarray(f_a, float) - bias) + kin.g - jd     # (5.16), (5.14)
+    return _solve_pass(np.ascontiguousarray(J[:, :3]), b, v, dt, sigma0, lambda_max, True), v

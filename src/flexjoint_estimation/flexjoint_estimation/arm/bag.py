@@ -1,0 +1,91 @@
+"""Arm records from rosbag2 bags: joint_states + ee/imu -> ArmRecord (the offline side of ch. 5).
+
+Conventions (flexjoint_sim.interfaces, DESIGN §6): joint_states carries the motor encoders in
+load-side scale (position = q_m / N, velocity = qd_m / N) and the applied motor torque in effort;
+ee/imu the tool IMU (angular_velocity = gyro, linear_acceleration = specific force, IMU axes).
+Joints are taken by name (extra joints are ignored, a missing one is an error), topics match with
+or without a leading '/' and under a namespace. The sample period comes from the joint_states
+stamps; the IMU is aligned to them by stamp. Read through the columnar fast path
+(flexjoint_estimation.columnar), which reproduces what `rosbags` decodes or declines.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from flexjoint_sim import interfaces as ifc
+
+from .. import columnar
+from .estimator import ArmRecord
+
+__all__ = ["ArmBag", "read_arm_bag"]
+
+
+@dataclass
+class ArmBag:
+    record: ArmRecord
+    t_ns: np.ndarray
+    dt: float
+    joint_names: tuple
+    topics: dict
+
+
+def _match(topic: str, want: str, ns: str) -> bool:
+    t = topic.lstrip("/")
+    base = (ns.strip("/") + "/" + want) if ns.strip("/") else want
+    return t == base
+
+
+def read_arm_bag(path, joint_names: Sequence[str], N, ns: str = "") -> ArmBag:
+    """The arm streams of a bag as an ArmRecord (motor side: q_m = N position, qd_m = N velocity).
+
+    Raises ValueError with the reason when the bag cannot be used correctly (missing topic or
+    joint, stamps not strictly increasing, a non-uniform sample grid, IMU samples missing)."""
+    path = Path(path)
+    want = {ifc.JOINT_STATES: None, ifc.EE_IMU: None}
+    try:
+        raw = columnar.read_raw_topics(path, lambda t: any(_match(t, w, ns) for w in want))
+    except columnar.NotColumnar as e:
+        raise ValueError(f"{path}: arm bag outside the columnar reader ({e})") from None
+    for t in raw:
+        for w in want:
+            if _match(t, w, ns):
+                want[w] = t
+    missing = [w for w, t in want.items() if t is None]
+    if missing:
+        raise ValueError(f"{path}: no {', '.join(missing)} topic (topics: {sorted(raw)})")
+    try:
+        js, imu = columnar.decode(raw[want[ifc.JOINT_STATES]]), columnar.decode(raw[want[ifc.EE_IMU]])
+    except columnar.NotColumnar as e:
+        raise ValueError(f"{path}: {e}") from None
+    names = list(js["names"])
+    idx = []
+    for j in joint_names:
+        if j not in names:
+            raise ValueError(f"{path}: joint {j!r} not in joint_states (names: {names})")
+        idx.append(names.index(j))
+    t = js["stamp_ns"]
+    order = np.argsort(t, kind="stable")
+    t = t[order]
+    if len(t) < 3 or not (np.diff(t) > 0).all():
+        raise ValueError(f"{path}: joint_states stamps are not strictly increasing")
+    dts = np.diff(t)
+    dt_ns = int(np.median(dts))
+    if np.abs(dts - dt_ns).max() > 0.01 * dt_ns:
+        raise ValueError(f"{path}: joint_states is not on one sample grid (periods {dts.min()}..{dts.max()} ns)")
+    N = np.asarray(N, float)
+    pos, vel, eff = (js[f][order][:, idx] for f in ("position", "velocity", "effort"))
+    ti = imu["stamp_ns"]
+    io = np.argsort(ti, kind="stable")
+    ti = ti[io]
+    k = np.searchsorted(ti, t)
+    ok = (k < len(ti)) & (ti[np.minimum(k, len(ti) - 1)] == t)
+    if not ok.all():
+        raise ValueError(f"{path}: {int((~ok).sum())} joint_states samples have no ee/imu sample with the same stamp")
+    f_a = imu["linear_acceleration"][io][k]
+    w_g = imu["angular_velocity"][io][k]
+    rec = ArmRecord(pos * N, vel * N, eff, None, f_a, w_g)
+    return ArmBag(rec, t, dt_ns * 1e-9, tuple(joint_names), dict(want))
