@@ -75,6 +75,8 @@ def simulate(cfg, plan, seed: int) -> dict:
     Ns, n = plan.n_samples, cfg.n
     out = {k: np.empty((Ns, n)) for k in ("q_m", "dq_m", "tau_m", "q_l", "dq_l", "ddq_l", "q_m_true", "dq_m_true")}
     out.update({k: np.empty((Ns, 3)) for k in ("f_a", "omega_g", "p_e")})
+    out["ddq_md"] = np.zeros((Ns, n))          # desired motor acceleration (backward difference of the plan's rate)
+    out["ddq_md"][1:] = np.diff(ctrl.tables.dq_md, axis=0) / plan.Ts
     for k in range(Ns):
         tr = m.truth
         out["q_m"][k], out["dq_m"][k], out["tau_m"][k] = m.q_m, m.dq_m, m.tau_m
@@ -194,6 +196,26 @@ def metrics(d, ests: dict, kin, t_stops, dt: float = 1e-3) -> dict:
     return out
 
 
+STAGE_A_VARIANTS = (("desired qdd_m, no tau_J filter (spec §3.2 default)", "desired", 0.0, True),
+                    ("encoder qdd_m, no tau_J filter", "encoder", 0.0, True),
+                    ("encoder qdd_m, tau_J 50 Hz zero-phase (offline default)", "encoder", 50.0, True),
+                    ("encoder qdd_m, tau_J 50 Hz causal (online default)", "encoder", 50.0, False))
+
+
+def stage_a_variants(d, nom, dt: float = 1e-3) -> dict:
+    """RMS error (2-5 s) of the rough estimate q^o for the motor-acceleration / tau_J-filter
+    choices of stage A (the reason for the defaults), beside Motor (q_m / N)."""
+    from .stages import rough_estimate
+    ev = np.arange(d["q_l"].shape[0]) * dt >= T_EVAL
+    out = {}
+    for name, src, fc, zp in STAGE_A_VARIANTS:
+        q_o, _ = rough_estimate(d["q_m"], d["dq_m"], d["tau_m"], nom, dt, d["ddq_md"] if src == "desired" else None,
+                                fc, zp)
+        out[name] = _rms((q_o - d["q_l"])[ev])
+    out["Motor (q_m / N, simulated)"] = _rms((d["q_m_true"] / nom.N - d["q_l"])[ev])
+    return out
+
+
 def checks(m: dict) -> dict:
     """The §13.4 orderings 1-4 on one seed's metrics: {name: (measured, passed)}."""
     mot = m["Motor"]
@@ -244,6 +266,7 @@ def study(seeds, scenarios=("S0", "S0-U"), extras=True, progress=print) -> dict:
             ests = run_settings(d, d_tune, noms[sc], kin, extras and sc == "S0")
             m = metrics(d, ests, kin, t_stops)
             m["_checks"] = checks(m)
+            m["_stage_a"] = stage_a_variants(d, noms[sc])
             if j == 0:
                 first[sc] = (d, ests, m)
             res[sc].append(m)
@@ -303,6 +326,11 @@ def tables(st: dict) -> tuple[dict, dict]:
             if "vibration_hz" in ms[0][s]:
                 rows.append([s, _mmm([m[s]["vibration_hz"] for m in ms]), _mmm([m[s]["vibration_rms_mm"] for m in ms])])
         tab[f"vibration_{sc}"] = md_table(["setting", "dominant frequency after the stop (Hz)", "TCP amplitude RMS (mm)"], rows)
+        rows = []
+        for v in ms[0]["_stage_a"]:
+            arr = np.array([m["_stage_a"][v] for m in ms]) * 1e3
+            rows.append([v] + [_mmm(arr[:, i]) for i in range(arr.shape[1])])
+        tab[f"stage_a_{sc}"] = md_table(["rough estimate q° (stage A)"] + [f"J{i + 1} (mrad)" for i in range(6)], rows)
         # acceptance checks, every seed
         rows, dchk = [], {}
         for name in ms[0]["_checks"]:
@@ -336,8 +364,13 @@ def tables(st: dict) -> tuple[dict, dict]:
         data[sc] = {"table51": d51, "checks": dchk,
                     "per_seed": [{s: {k: m[s][k] for k in ("pos_rms", "vel_rms", "acc_rms", "pos_max", "bias",
                                                            "tcp_pos_mm", "tcp_vel_mm_s", "tcp_acc_mm_s2",
-                                                           "vibration_hz", "em", "covs") if k in m[s]}
-                                  for s in names} | {"truth": m["truth"]} for m in ms]}
+                                                           "vibration_hz", "covs") if k in m[s]}
+                                  | ({"em": [{"iterations": h["iterations"], "converged": h["converged"],
+                                              "ll_first": h["ll"][0], "ll_last": h["ll"][-1],
+                                              "min_rel_step": float(min(np.diff(h["ll"]) / np.abs(h["ll"][1:])))
+                                              if len(h["ll"]) > 1 else None} for h in m[s]["em"]]}
+                                     if "em" in m[s] else {})
+                                  for s in names} | {"truth": m["truth"], "stage_a": m["_stage_a"]} for m in ms]}
     return data, tab
 
 
