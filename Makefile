@@ -40,7 +40,7 @@ bench: build
 # seed ch. 5 (spec 04 §13): 6-DOF arm load-side estimation study -> docs/results/estimation_arm.{json,md,/}
 reproduce-ch5: build
 	. $(WS)/install/setup.sh && nice -n 10 $(WS)/install/flexjoint_estimation/lib/flexjoint_estimation/reproduce_arm $(CH5_ARGS)
-	$(VPY) -m flexjoint_sim.results sync
+	. $(WS)/install/setup.sh && $(VPY) -m flexjoint_sim.results sync
 
 clean:
 	rm -rf $(WS)/build $(WS)/install $(WS)/log
