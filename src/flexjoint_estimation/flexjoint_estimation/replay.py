@@ -8,6 +8,9 @@
         auto: a clean record (every sample complete and valid, fixed covariances) goes through
         the compiled whole-record pass (bagreplay / batch, >= 200x real time), anything else
         through the per-sample core; the summary says which ran and why.
+    replay offline BAG --robot fanuc_m16ib [--modes online,online_fix,offline] [--covariances F.json]
+        the seed ch. 5 arm estimator (flexjoint_estimation.arm) over joint_states + ee/imu: one CSV
+        row per sample and setting (six joint angles / rates / accelerations, TCP estimate).
     replay graph BAG [--rate 1.0] [--record OUT_BAG] [--csv OUT.csv] [--ns NS]
         publish the bag's estimator inputs (joint_states, load/imu_1, load/imu_2, effort_command,
         the gyro topic if configured) with their recorded raw CDR bytes against /clock, paced at
@@ -120,6 +123,9 @@ def plot_replay(path, table, data, title: str = "") -> Path:
 
 
 def cmd_offline(a) -> int:
+    if getattr(a, "robot", "single_joint") == "fanuc_m16ib":
+        from .arm.replay import cmd_offline as arm_offline
+        return arm_offline(a)
     s = settings_from_args(a.param, a.params_file)
     bag = Path(a.bag)
     out = Path(a.out) if a.out else bag.with_name(bag.name + "_estimates")
@@ -337,6 +343,12 @@ def main(argv=None) -> int:
                                                          "Torsion, error, biases")
             p.add_argument("--engine", choices=("auto", "fast", "exact"), default="auto",
                            help="auto: compiled whole-record pass for clean records, else per-sample")
+            p.add_argument("--robot", choices=("single_joint", "fanuc_m16ib"), default="single_joint",
+                           help="fanuc_m16ib: the seed ch. 5 arm estimator over joint_states + ee/imu "
+                                "(flexjoint_estimation.arm.replay; writes a CSV per setting)")
+            p.add_argument("--modes", default=None, help="arm: settings to run, e.g. online,online_fix,offline")
+            p.add_argument("--covariances", default=None, help="arm: pre-tuned Q, R (JSON from an earlier "
+                                                                 "arm replay) for online / online_fix")
             p.add_argument("--reader", choices=("auto", "rosbags"), default="auto",
                            help="exact engine's bag reader: auto (columnar when the bag allows) or rosbags")
         else:
