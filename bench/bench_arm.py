@@ -5,7 +5,7 @@
     EM; yardstick: reading the same bag message by message with `rosbags` (the peer reader);
   * the live estimator step for 6 joints (ArmEstimator.step, online_fix and online); yardstick: one
     sense + step of the arm plant (FlexibleArm) in the same run;
-  * EM on one joint of that record, 10 iterations: ours against pykalman (same model, same data).
+  * EM on one joint of that record, 3 iterations: ours against pykalman (same model, same data).
 Goals (issue 15): replay >= 100x real time, live step <= 150 us, EM >= 5x pykalman.
 Writes docs/results/bench_arm.json/.md (volatile: date and load recorded).
 """
@@ -124,7 +124,7 @@ def main() -> int:
         arm.step(tau)
         pst[k] = time.perf_counter() - t
     out["yardstick_plant_step_us_median"] = float(np.median(pst) * 1e6)
-    print("EM on one joint, 10 iterations: ours vs pykalman ...", flush=True)
+    print("EM on one joint, 3 iterations: ours vs pykalman ...", flush=True)
     import pykalman
     from flexjoint_estimation.arm.estimator import _front, _initial, spec_initial_covariances
     s = ArmSettings(mode="offline")
@@ -132,12 +132,12 @@ def main() -> int:
     c0 = _initial(spec_initial_covariances(6, 1e-3), q_o, vel, 2)[1]
     A, B, C = E.kinematic_model(1e-3)
     y, u = q_o[:, 1], U[:, 1]
-    ob, _ = best(lambda: E.em(A, B, C, y, u, c0, max_iter=10, rel_tol=0.0), 3)
+    ob, _ = best(lambda: E.em(A, B, C, y, u, c0, max_iter=3, rel_tol=0.0), 3)
     kf = pykalman.KalmanFilter(transition_matrices=A, observation_matrices=C, transition_offsets=u[:-1, None] * B[:, 0],
                                observation_offsets=np.zeros(1), transition_covariance=c0.Q,
                                observation_covariance=np.array([[c0.R]]), initial_state_mean=c0.x1,
                                initial_state_covariance=c0.P1)
-    pb, _ = best(lambda: kf.em(y[:, None], n_iter=10, em_vars=["transition_covariance", "observation_covariance",
+    pb, _ = best(lambda: kf.em(y[:, None], n_iter=3, em_vars=["transition_covariance", "observation_covariance",
                                                                "initial_state_mean", "initial_state_covariance"]), 1)
     out.update({"em_ours_s": ob, "em_pykalman_s": pb, "em_speed_ratio": pb / ob})
     from flexjoint_sim.results import fmt, md_table, write_result
@@ -151,7 +151,7 @@ def main() -> int:
              f"plant sense + step {fmt(out['yardstick_plant_step_us_median'])} µs"],
             ["live step, 6 joints, Online (adaptive) (µs, median / p99)",
              f"{fmt(out['live_online_step_us_median'])} / {fmt(out['live_online_step_us_p99'])}", "≤ 150", ""],
-            ["EM, one joint, 5001 samples, 10 iterations: pykalman / ours",
+            ["EM, one joint, 5001 samples, 3 iterations: pykalman / ours",
              f"{fmt(out['em_speed_ratio'])} ({fmt(out['em_pykalman_s'])} s / {fmt(out['em_ours_s'])} s)", "≥ 5", ""]]
     tab = md_table(["measure", "value", "goal", "yardstick (same run)"], rows)
     print()

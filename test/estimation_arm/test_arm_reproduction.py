@@ -14,7 +14,7 @@ import pytest
 from flexjoint_estimation.arm import reproduce as R
 
 # the §13.4 items asserted (a check that fails for some seed is reported in the docs, not here)
-ASSERTED = ("1a", "1b", "1c", "2", "3a", "3b", "4a")
+ASSERTED = ("1a", "1b", "1c", "1d", "2", "3a", "3b", "4a")
 
 
 def _asserted(name):

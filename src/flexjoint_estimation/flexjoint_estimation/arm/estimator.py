@@ -12,7 +12,7 @@ sample (online / online_fix), the same arithmetic as the batch path (tested).
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
-from typing import Mapping, Optional, Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 

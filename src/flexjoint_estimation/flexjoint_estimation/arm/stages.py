@@ -12,7 +12,6 @@ damped least squares below sigma_0 (spec §5.6 [Impl]). Variants: the gyro veloc
 """
 from __future__ import annotations
 
-import math
 from typing import Optional
 
 import numpy as np
