@@ -23,6 +23,7 @@ setup(
         'console_scripts': [
             'recorder_node = flexjoint_ilc.recorder_node:main',
             'trainer = flexjoint_ilc.trainer:main',
+            'recover = flexjoint_ilc.recover:main',
             'campaign = flexjoint_ilc.campaign:main',
             'beta = flexjoint_ilc.convergence:main',
             'experiments = flexjoint_ilc.experiments:main',

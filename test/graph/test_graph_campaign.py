@@ -4,6 +4,7 @@ import dataclasses
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import Reader
 
 from flexjoint_ilc.bagio import TYPESTORE
 from flexjoint_ilc.campaign import CampaignConfig, run_graph_campaign, run_twin_campaign
@@ -18,8 +19,15 @@ def test_two_second_lockstep_run_records_a_complete_bag(tmp_path):
                          trainer=TrainerConfig(setting="RefILC(L)"))
     run_graph_campaign(cfg, verbose=False)
     bag = tmp_path / "short" / "iter_000"
+    with Reader(bag) as rb:
+        assert rb.ros_distro == "jazzy"
     with AnyReader([bag], default_typestore=TYPESTORE) as r:
-        conns = {c.topic: c for c in r.connections}
+        # rosbag2 conventions (issue 12 item 5): absolute names, offered QoS, /clock, ros_distro
+        conns = {c.topic.lstrip("/"): c for c in r.connections}
+        assert all(c.topic.startswith("/") for c in r.connections)
+        assert conns[ifc.JOINT_STATES].ext.offered_qos_profiles, "offered QoS of the plant's publisher"
+        # /clock is recorded as it comes (its publisher keeps only 10 samples for a slow reader)
+        assert 0 < conns[ifc.CLOCK.lstrip("/")].msgcount <= 2000
         for topic in ifc.SAMPLE_TOPICS:
             assert conns[topic].msgtype == ifc.TYPES[topic]
             assert abs(conns[topic].msgcount - 2000) <= 1, (topic, conns[topic].msgcount)

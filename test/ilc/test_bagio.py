@@ -76,17 +76,17 @@ def test_round_trip_with_rosbags_and_mcap(tmp_path):
     with AnyReader([bag], default_typestore=TYPESTORE) as r:
         counts = {c.topic: c.msgcount for c in r.connections}
         types = {c.topic: c.msgtype for c in r.connections}
-    for topic in ifc.SAMPLE_TOPICS:
-        assert counts[topic] == N_s and types[topic] == ifc.TYPES[topic]
-    assert counts[ifc.PLAN] == 1 and counts[ifc.ITERATION_META] == 1
+    for topic in ifc.SAMPLE_TOPICS:          # rosbag2 convention: absolute names in the bag
+        assert counts["/" + topic] == N_s and types["/" + topic] == ifc.TYPES[topic]
+    assert counts["/" + ifc.PLAN] == 1 and counts["/" + ifc.ITERATION_META] == 1
     # the mcap library with its own ROS 2 decoder reads the same storage file
     mcap_file = next(bag.glob("*.mcap"))
     seen = {}
     with open(mcap_file, "rb") as f:
         for _s, ch, _m, ros_msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
             seen.setdefault(ch.topic, []).append(ros_msg)
-    assert len(seen[ifc.LOAD_ENCODER]) == N_s
-    assert seen[ifc.LOAD_ENCODER][17].position[0] == pytest.approx(enc[17], abs=0)
+    assert len(seen["/" + ifc.LOAD_ENCODER]) == N_s
+    assert seen["/" + ifc.LOAD_ENCODER][17].position[0] == pytest.approx(enc[17], abs=0)
     rec = read_iteration(bag)
     assert np.array_equal(rec.desired[:, 0], desired) and np.array_equal(rec.plan[:, 0], plan)
     assert np.array_equal(rec.streams[ifc.LOAD_ENCODER]["position"][:, 0], enc)
@@ -149,7 +149,7 @@ def test_plan_save_load_round_trip(tmp_path):
     with AnyReader([p.save_bag(tmp_path / "plan_bag")], default_typestore=TYPESTORE) as r:
         (c, _, raw), = list(r.messages())
         msg = r.deserialize(raw, c.msgtype)
-    assert c.topic == ifc.PLAN and len(msg.points) == 50 and msg.points[7].positions[0] == p.positions[7, 0]
+    assert c.topic == "/" + ifc.PLAN and len(msg.points) == 50 and msg.points[7].positions[0] == p.positions[7, 0]
     assert msg.points[7].effort[0] == 1.0 and msg.points[7].time_from_start.nanosec == 7_000_000
 
 

@@ -1,41 +1,65 @@
 """Iteration bags: rosbag2 folders with MCAP storage, one per learning iteration (spec 06 §12.3-12.4).
 
-ROS-free: written and read with the `rosbags` library (rosbag2 format, the layout `ros2 bag info`
-and `ros2 bag play` read), from raw CDR bytes exactly as they crossed DDS. The trainer learns only
-from what such a bag contains, so a bag recorded on a real robot is as good as a simulated one.
-Samples are aligned by their header stamps: sample j has stamp t0 + j·Ts (never by receive time).
+ROS-free. Written by the recorder core (`IterationRecorder`, over the crash-safe
+`flexjoint_ilc.mcapbag.BagWriter`) from raw CDR bytes exactly as they crossed DDS; read by
+`read_iteration` with the `rosbags` library. The trainer learns only from what such a bag contains,
+so a bag recorded on a real robot, also one `ros2 bag record` wrote, is as good as a simulated one.
+
+Conventions (rosbag2, DESIGN §6): topic names in the bag are absolute (`/joint_states`,
+`/my_robot/joint_states`), the readers accept relative, absolute and namespaced names
+(`flexjoint_sim.topic_names`); joints are taken by name from each message.
+Samples are aligned by their header stamps: sample j has stamp t0 + j·Ts exactly (never receive time).
 """
 from __future__ import annotations
 
 import hashlib
 import json
+import math
+import re
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from rosbags.highlevel import AnyReader
-from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from flexjoint_sim import interfaces as ifc
+from flexjoint_sim.topic_names import TopicNameError, absolute_name, match_topics
+
+from .mcapbag import CHUNK_BYTES, LIBRARY, BagWriteError, BagWriter, has_footer, mcap_files, read_metadata_yaml
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 SCHEMA_VERSION = 1
 SUMMARY_TOPIC = "ilc/iteration_summary"
-RECORDED_TYPES = dict(ifc.TYPES)
-RECORDED_TYPES.pop(ifc.CLOCK)
-RECORDED_TYPES[SUMMARY_TOPIC] = "std_msgs/msg/String"
+# streams stamped like a leader stream and published right after it: the bag waits for them too
+FOLLOWERS = {ifc.ESTIMATOR_BIAS: ifc.LOAD_ESTIMATE}
+MAX_SAMPLES = 100_000_000          # ~28 h at 1 kHz: beyond this an N_s is nonsense, not an iteration
+_TYPE_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*/msg/[A-Za-z][A-Za-z0-9_]*$")
+_TOPIC_RE = re.compile(r"^/?[A-Za-z~{][A-Za-z0-9_/{}~]*$")
 
 
 class BagError(RuntimeError):
     """An iteration bag that cannot be learned from (missing, truncated, foreign, inconsistent)."""
 
 
-def stamp_ns_from_cdr(raw: bytes) -> int:
-    """Header stamp of a CDR message whose first field is std_msgs/Header (4-byte encapsulation first)."""
-    sec, nsec = struct.unpack_from("<iI", raw, 4)
+def valid_stamp_ns(raw) -> int | None:
+    """Header stamp (ns) of a CDR message whose first field is a Time/Header, or None when the
+    bytes are too short, the stamp is negative or its nanoseconds are out of range."""
+    if len(raw) < 12:
+        return None
+    endian = ">" if raw[1] in (0, 2) else "<"            # encapsulation: CDR_BE / PL_CDR_BE vs LE
+    sec, nsec = struct.unpack_from(endian + "iI", raw, 4)
+    if sec < 0 or nsec >= 1_000_000_000:
+        return None
     return sec * 1_000_000_000 + nsec
+
+
+def stamp_ns_from_cdr(raw) -> int:
+    t = valid_stamp_ns(raw)
+    if t is None:
+        raise BagError("message has no valid header stamp (negative, nanoseconds >= 1e9, or truncated)")
+    return t
 
 
 def serialize(msg, msgtype: str) -> bytes:
@@ -46,94 +70,320 @@ def string_msg(text: str):
     return TYPESTORE.types["std_msgs/msg/String"](data=text)
 
 
-class IterationRecorder:
-    """Writes one iteration bag: a window of N_s samples per stream starting at t0 (ROS-free core)."""
+# ---------------------------------------------------------------------------- metadata schema
+def _int(meta, key, lo, hi):
+    v = meta[key]
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise BagError(f"iteration metadata '{key}' must be an integer in [{lo}, {hi}], got {v!r}")
+    return v
 
-    def __init__(self, meta: dict, topics: dict[str, str] | None = None):
-        for key in ("bag_path", "t0_ns", "Ts", "N_s", "iteration_k"):
-            if key not in meta:
-                raise BagError(f"iteration metadata lacks '{key}'")
+
+def validate_meta(meta) -> dict:
+    """Check an ilc/iteration_meta mapping (spec 06 §12.3); BagError names the first bad field.
+
+    Required: schema_version, bag_path, iteration_k, t0_ns, Ts (a whole number of ns), N_s.
+    Optional, checked when present: joint_names, sample_topics, extra_topics. Other keys are the
+    campaign's (learner state, settings) and pass through."""
+    if not isinstance(meta, dict):
+        raise BagError(f"iteration metadata must be a JSON object, got {type(meta).__name__}")
+    for key in ("schema_version", "bag_path", "t0_ns", "Ts", "N_s", "iteration_k"):
+        if key not in meta:
+            raise BagError(f"iteration metadata lacks '{key}'")
+    if meta["schema_version"] != SCHEMA_VERSION or isinstance(meta["schema_version"], bool):
+        raise BagError(f"iteration metadata schema_version {meta['schema_version']!r} != {SCHEMA_VERSION}")
+    if not isinstance(meta["bag_path"], str) or not meta["bag_path"].strip():
+        raise BagError(f"iteration metadata 'bag_path' must be a non-empty string, got {meta['bag_path']!r}")
+    _int(meta, "iteration_k", 0, 10**9)
+    t0 = _int(meta, "t0_ns", 0, 2**63 - 1)
+    N_s = _int(meta, "N_s", 1, MAX_SAMPLES)
+    Ts = meta["Ts"]
+    if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not math.isfinite(Ts) or not 0 < Ts <= 60:
+        raise BagError(f"iteration metadata 'Ts' must be a finite period in (0, 60] s, got {Ts!r}")
+    Ts_ns = round(Ts * 1e9)
+    if Ts_ns < 1 or abs(Ts * 1e9 - Ts_ns) > 1e-6 * Ts_ns:
+        raise BagError(f"iteration metadata 'Ts' = {Ts!r} s is not a whole number of nanoseconds")
+    if t0 + (N_s - 1) * Ts_ns > 2**63 - 1:
+        raise BagError("iteration metadata t0_ns + (N_s-1)*Ts overflows a 64-bit stamp")
+    names = meta.get("joint_names")
+    if names is not None and (not isinstance(names, list) or not names or len(set(names)) != len(names)
+                              or not all(isinstance(n, str) and n for n in names)):
+        raise BagError(f"iteration metadata 'joint_names' must be a list of distinct non-empty names, got {names!r}")
+    extra = meta.get("extra_topics", {})
+    if not isinstance(extra, dict):
+        raise BagError(f"iteration metadata 'extra_topics' must map topic -> message type, got {extra!r}")
+    for t, mt in extra.items():
+        if not isinstance(t, str) or not _TOPIC_RE.match(t):
+            raise BagError(f"iteration metadata extra topic name {t!r} is not a ROS topic name")
+        if not isinstance(mt, str) or not _TYPE_RE.match(mt) or mt not in TYPESTORE.types:
+            raise BagError(f"iteration metadata extra topic {t}: unknown message type {mt!r}")
+    st = meta.get("sample_topics")
+    if st is not None:
+        if not isinstance(st, list) or not st or not all(isinstance(t, str) for t in st):
+            raise BagError(f"iteration metadata 'sample_topics' must be a non-empty list of topic names, got {st!r}")
+        unknown = [t for t in st if t not in extra and t not in ifc.TYPES]
+        if unknown:
+            raise BagError(f"iteration metadata sample topics {unknown} have no known message type")
+    return meta
+
+
+# ---------------------------------------------------------------------------- recorder core
+class _Slots:
+    """Which samples of one stream are recorded, judged against the exact grid j = 0..N_s-1.
+
+    Duplicates are per stream and per slot, so one bad stamp cannot shadow the samples after it.
+    A sample more than AHEAD slots ahead of the stream's newest one is held back: if the stream
+    then delivers that slot in order, the in-order sample wins (the held one is a conflict); if
+    the stream passes the slot without it (it was lost), the held sample fills it. RUN held samples
+    in a row mean the stream really jumped ahead (a gap of lost cycles): they are written."""
+
+    AHEAD, RUN, PENDING_MAX = 10, 3, 256
+
+    def __init__(self, n: int):
+        self.filled = bytearray(n)
+        self.count = 0
+        self.newest = -1
+        self.pending: dict[int, bytes] = {}
+        self.duplicates = 0
+        self.conflicts: list[int] = []
+        self.late = 0
+
+    def _fill(self, j, raw, out):
+        self.filled[j] = 1
+        self.count += 1
+        if j < self.newest:
+            self.late += 1
+        out.append((j, raw))
+
+    def offer(self, j: int, raw) -> list:
+        out: list = []
+        if self.filled[j]:
+            self.duplicates += 1
+            return out
+        if j <= self.newest + self.AHEAD:
+            if self.pending.pop(j, None) is not None:
+                self.conflicts.append(j)
+            self._fill(j, raw, out)
+            self.newest = max(self.newest, j)
+        elif j in self.pending:
+            self.duplicates += 1
+            return out
+        else:
+            self.pending[j] = raw
+            if all((j - i) in self.pending for i in range(1, self.RUN)):
+                for p in range(j - self.RUN + 1, j + 1):
+                    self._fill(p, self.pending.pop(p), out)
+                self.newest = j
+            elif len(self.pending) > self.PENDING_MAX:
+                p = min(self.pending)
+                self._fill(p, self.pending.pop(p), out)
+                self.newest = max(self.newest, p)
+        self._release(self.newest, out)
+        return out
+
+    def _release(self, upto, out):
+        for p in sorted(p for p in self.pending if p <= upto):
+            raw = self.pending.pop(p)
+            if self.filled[p]:
+                self.conflicts.append(p)
+            else:
+                self._fill(p, raw, out)
+
+    def flush_pending(self) -> list:
+        out: list = []
+        self._release(len(self.filled), out)
+        return out
+
+
+class IterationRecorder:
+    """Writes one iteration bag: a window of N_s samples per stream starting at t0 (ROS-free core).
+
+    `offer(topic, raw)` takes every message the recorder receives and decides: 1 kHz sample
+    streams (meta sample_topics) and their followers (bias) and /clock are kept on the exact
+    grid t0 + j·Ts inside the window, one message per slot; as-they-come streams (meta
+    extra_topics, e.g. 100 Hz vision) inside the window; plan / desired when stamped t0;
+    diagnostics always (a bad stamp is re-logged at the newest good one). Every message not
+    recorded is counted by reason in the summary. `bag_names` maps code topic names to the
+    bag's (absolute) names; `offered_qos` gives each topic's offered QoS profiles (rosbag2 v9 form).
+    """
+
+    def __init__(self, meta: dict, bag_names: dict | None = None, offered_qos: dict | None = None,
+                 chunk_bytes: int = CHUNK_BYTES):
+        meta = validate_meta(meta)
         self.meta = meta
         self.path = Path(meta["bag_path"])
-        if self.path.exists():
-            raise BagError(f"bag path {self.path} already exists; refusing to overwrite a recorded iteration")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.t0 = int(meta["t0_ns"])
-        self.Ts_ns = int(round(float(meta["Ts"]) * 1e9))
+        self.Ts_ns = round(float(meta["Ts"]) * 1e9)
         self.N_s = int(meta["N_s"])
         self.t_end = self.t0 + (self.N_s - 1) * self.Ts_ns
-        self.topics = dict(topics or RECORDED_TYPES)
-        self.topics.update(meta.get("extra_topics", {}))        # e.g. the 6-DOF arm's IMU / vision
-        sample_topics = meta.get("sample_topics", ifc.SAMPLE_TOPICS)
-        self.writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self.writer.open()
-        self.conns = {t: self.writer.add_connection(t, mt, typestore=TYPESTORE) for t, mt in self.topics.items()}
-        self.counts = {t: 0 for t in sample_topics if t in self.topics}
-        self.dropped = 0
-        self.duplicates: dict[str, int] = {}
-        self.last_stamp: dict[str, int] = {}
-        # streams recorded "as they come" (e.g. 100 Hz vision): newest stamp written, per topic
-        self.extra_last: dict[str, int] = {t: -1 for t in meta.get("extra_topics", {}) if t not in self.counts}
+        extra = dict(meta.get("extra_topics", {}))
+        sample = [t for t in meta.get("sample_topics", ifc.SAMPLE_TOPICS)]
+        self.kind: dict[str, str] = {t: "sample" for t in sample}
+        self.types = {t: extra.get(t) or ifc.TYPES[t] for t in sample}
+        for t, mt in extra.items():
+            if t not in self.kind:
+                self.kind[t], self.types[t] = "extra", mt
+        for f, leader in FOLLOWERS.items():
+            if leader in self.kind and f not in self.kind:
+                self.kind[f], self.types[f] = "follower", ifc.TYPES[f]
+        for t, k in ((ifc.CLOCK, "grid"), (ifc.PLAN, "latched"), (ifc.DESIRED, "latched"),
+                     (ifc.ITERATION_META, "meta"), (ifc.DIAGNOSTICS, "diag"), (SUMMARY_TOPIC, "meta")):
+            if t not in self.kind:
+                self.kind[t], self.types[t] = k, ifc.TYPES.get(t, "std_msgs/msg/String")
+        self.joint_names = list(meta.get("joint_names") or [])
+        try:
+            self.writer = BagWriter(self.path, TYPESTORE, chunk_bytes=chunk_bytes, custom_data={
+                "flexjoint.recorder": LIBRARY, "flexjoint.state": "recording",
+                "flexjoint.iteration_k": str(meta["iteration_k"]), "flexjoint.t0_ns": str(self.t0),
+                "flexjoint.N_s": str(self.N_s)})
+        except BagWriteError as e:
+            raise BagError(str(e)) from None
+        bag_names = bag_names or {}
+        offered_qos = offered_qos or {}
+        self.bag_names = {t: bag_names.get(t) or absolute_name(t) for t in self.kind}
+        self.cids = {t: self.writer.add_topic(self.bag_names[t], self.types[t], offered_qos.get(t)) for t in self.kind}
+        self.slots = {t: _Slots(self.N_s) for t, k in self.kind.items() if k in ("sample", "follower", "grid")}
+        self.extra_last: dict[str, int] = {t: -1 for t, k in self.kind.items() if k == "extra"}
+        self.latched_written: set[str] = set()
+        self.dropped: dict[str, dict[str, int]] = {}       # reason -> topic -> count
+        self.t_newest = self.t0
+        self.joint_check: dict[str, list] = {}            # topic -> joint names missing in its first message
         self.closed = False
-        self.write_raw(ifc.ITERATION_META, self.t0, serialize(string_msg(json.dumps(meta)), "std_msgs/msg/String"))
+        self.summary: dict = {}
+        self.writer.write(self.cids[ifc.ITERATION_META], self.t0,
+                          serialize(string_msg(json.dumps(meta)), "std_msgs/msg/String"))
+        self.writer.write_metadata()
 
-    def write_raw(self, topic: str, t_ns: int, raw: bytes) -> None:
-        self.writer.write(self.conns[topic], int(t_ns), raw)
+    # -- bookkeeping
+    @property
+    def counts(self) -> dict:
+        return {t: s.count for t, s in self.slots.items() if self.kind[t] == "sample"}
 
-    def offer(self, topic: str, raw: bytes, t_ns: int | None = None) -> bool:
-        """Write a stream sample if it lies in this iteration's window; True if written."""
-        if self.closed or topic not in self.conns:
+    def _drop(self, reason: str, topic: str) -> None:
+        d = self.dropped.setdefault(reason, {})
+        d[topic] = d.get(topic, 0) + 1
+
+    def _write(self, topic, t, raw) -> None:
+        self.writer.write(self.cids[topic], t, raw)
+        if t > self.t_newest:
+            self.t_newest = t
+
+    def _check_joints(self, topic, raw) -> None:
+        if not self.joint_names or self.types.get(topic) != "sensor_msgs/msg/JointState" or topic in self.joint_check:
+            return
+        try:
+            names = list(TYPESTORE.deserialize_cdr(bytes(raw), "sensor_msgs/msg/JointState").name)
+        except Exception:  # noqa: BLE001  garbled CDR: the reader will refuse the stream with its reason
+            self.joint_check[topic] = ["<unreadable message>"]
+            return
+        self.joint_check[topic] = [n for n in self.joint_names if n not in names]
+
+    # -- input
+    def offer(self, topic: str, raw, t_ns: int | None = None) -> bool:
+        """Record a received message if it belongs to this iteration; True if something was written."""
+        if self.closed or topic not in self.kind:
             return False
-        t = stamp_ns_from_cdr(raw) if t_ns is None else t_ns
-        if topic in self.counts:
-            if t < self.t0 or t > self.t_end:
-                self.dropped += 1
+        kind = self.kind[topic]
+        t = valid_stamp_ns(raw) if t_ns is None else t_ns
+        if kind == "diag":
+            if t is None:
+                self._drop("bad_stamp_relogged", topic)      # kept, at the newest good stamp
+                t = self.t_newest
+            self._write(topic, t, raw)
+            return True
+        if t is None:
+            self._drop("bad_stamp", topic)
+            return False
+        if kind == "meta":
+            return False
+        if kind == "latched":
+            if t != self.t0:
+                self._drop("other_iteration", topic)
                 return False
-            if t <= self.last_stamp.get(topic, -1):
-                # a second message for a sample already recorded (e.g. a controller's safe-torque
-                # repeat while the loop stalled): the first one is what the plant applied
-                self.duplicates[topic] = self.duplicates.get(topic, 0) + 1
+            if topic in self.latched_written:
                 return False
-            self.last_stamp[topic] = t
-            self.counts[topic] += 1
-        elif topic in self.extra_last and t > self.extra_last[topic]:
-            self.extra_last[topic] = t
-        self.write_raw(topic, t, raw)
-        return True
+            self.latched_written.add(topic)
+            self._write(topic, t, raw)
+            return True
+        if t < self.t0 or t > self.t_end:
+            self._drop("outside_window", topic)
+            return False
+        if kind == "extra":
+            self.extra_last[topic] = max(self.extra_last[topic], t)
+            self._write(topic, t, raw)
+            return True
+        d = t - self.t0
+        if d % self.Ts_ns:
+            self._drop("off_grid", topic)
+            return False
+        if kind == "sample":
+            self._check_joints(topic, raw)
+        s = self.slots[topic]
+        dup0 = s.duplicates
+        out = s.offer(d // self.Ts_ns, raw)
+        if s.duplicates > dup0:
+            # a second message for a sample already recorded (e.g. a controller's safe-torque
+            # repeat while the loop stalled): the first one is what the plant applied
+            self._drop("duplicate", topic)
+        for j, r in out:
+            self._write(topic, self.t0 + j * self.Ts_ns, r)
+        return bool(out)
 
-    def extras_caught_up(self, tail_ns: int) -> bool:
+    def write_raw(self, topic: str, t_ns: int, raw) -> None:
+        """Write a message at a given stamp, bypassing the window (kept for callers that know)."""
+        self.offer(topic, raw, t_ns)
+
+    def flush(self) -> None:
+        if not self.closed:
+            self.writer.flush()
+
+    # -- state
+    def caught_up(self, tail_ns: int) -> bool:
         """Every as-they-come stream has delivered a message stamped within tail_ns of the last
-        sample (a delayed sensor's final messages arrive after the 1 kHz streams complete)."""
-        return all(t >= self.t_end - tail_ns for t in self.extra_last.values())
+        sample (a delayed sensor's final messages arrive after the 1 kHz streams complete), and
+        every follower holds as many samples as its leader (the bias published after the last estimate)."""
+        extras = all(t >= self.t_end - tail_ns for t in self.extra_last.values())
+        followers = all(self.slots[f].count >= self.slots[FOLLOWERS[f]].count
+                        for f, k in self.kind.items() if k == "follower")
+        return extras and followers
+
+    extras_caught_up = caught_up
 
     @property
     def complete(self) -> bool:
         return all(c >= self.N_s for c in self.counts.values())
 
+    def status(self) -> dict:
+        per = lambda attr: {t: getattr(s, attr) for t, s in self.slots.items() if getattr(s, attr)}   # noqa: E731
+        return {"counts": self.counts,
+                "followers": {t: s.count for t, s in self.slots.items() if self.kind[t] == "follower"},
+                "dropped": self.dropped, "duplicates_dropped": per("duplicates"),
+                "conflicts": {t: s.conflicts[:20] for t, s in self.slots.items() if s.conflicts},
+                "late_filled": per("late"),
+                "joint_names_missing": {t: m for t, m in self.joint_check.items() if m}}
+
     def close(self, reason: str = "") -> dict:
+        """Write the iteration summary and finish the file; the writer is closed even if the
+        summary fails, so a bag never stays half-open."""
         if self.closed:
             return self.summary
-        self.summary = {"schema_version": SCHEMA_VERSION, "iteration_k": self.meta["iteration_k"],
-                        "N_s": self.N_s, "counts": self.counts, "dropped_outside_window": self.dropped, "duplicates_dropped": self.duplicates,
-                        "complete": self.complete, "abort_reason": reason}
-        self.write_raw(SUMMARY_TOPIC, self.t_end,
-                       serialize(string_msg(json.dumps(self.summary)), "std_msgs/msg/String"))
-        self.writer.close()
-        self.closed = True
+        try:
+            for t, s in self.slots.items():
+                for j, r in s.flush_pending():
+                    self._write(t, self.t0 + j * self.Ts_ns, r)
+            st = self.status()
+            self.summary = {"schema_version": SCHEMA_VERSION, "iteration_k": self.meta["iteration_k"], "N_s": self.N_s,
+                            **st, "dropped_outside_window": sum(self.dropped.get("outside_window", {}).values()),
+                            "complete": self.complete, "abort_reason": reason}
+            self._write(SUMMARY_TOPIC, self.t_end, serialize(string_msg(json.dumps(self.summary)), "std_msgs/msg/String"))
+        finally:
+            self.closed = True
+            self.writer.close({"flexjoint.state": "closed", "flexjoint.complete": str(self.complete).lower()})
         return self.summary
 
 
 # ----------------------------------------------------------------------------------------------
-@dataclass
-class IterationRecord:
-    """Arrays of one iteration, aligned by sample index j (rows) and joint (columns)."""
-    path: Path
-    meta: dict
-    summary: dict
-    desired: np.ndarray            # (N_s, n) desired load trajectory
-    plan: np.ndarray               # (N_s, n) applied load-side plan
-    plan_effort: np.ndarray        # (N_s, n) plan torque feedforward
-    streams: dict = field(default_factory=dict)  # topic -> {"position": ..., ...}
+class IterationFields:
+    """Accessors shared by an iteration's record types (meta, arrays, streams as attributes)."""
 
     @property
     def Ts(self) -> float:
@@ -148,90 +398,239 @@ class IterationRecord:
         return int(self.meta["iteration_k"])
 
     def content_hash(self) -> str:
-        h = hashlib.sha256()
-        for a in (self.desired, self.plan, self.plan_effort):
-            h.update(np.ascontiguousarray(a).tobytes())
-        for t in sorted(self.streams):
-            for f in sorted(self.streams[t]):
-                h.update(np.ascontiguousarray(self.streams[t][f]).tobytes())
-        return h.hexdigest()
+        return content_hash(self.desired, self.plan, self.plan_effort, self.streams)
 
 
-def _traj_arrays(msg, n):
-    pos = np.array([p.positions for p in msg.points], dtype=float).reshape(len(msg.points), n)
+@dataclass
+class IterationRecord(IterationFields):
+    """Arrays of one iteration, aligned by sample index j (rows) and joint (columns, meta joint_names)."""
+    path: Path
+    meta: dict
+    summary: dict
+    desired: np.ndarray            # (N_s, n) desired load trajectory
+    plan: np.ndarray               # (N_s, n) applied load-side plan
+    plan_effort: np.ndarray        # (N_s, n) plan torque feedforward
+    streams: dict = field(default_factory=dict)  # topic -> {"position": ..., ...}
+
+
+def content_hash(desired, plan, plan_effort, streams) -> str:
+    h = hashlib.sha256()
+    for a in (desired, plan, plan_effort):
+        h.update(np.ascontiguousarray(a).tobytes())
+    for t in sorted(streams):
+        for f in sorted(streams[t]):
+            h.update(np.ascontiguousarray(streams[t][f]).tobytes())
+    return h.hexdigest()
+
+
+def _columns(names_in_msg, wanted, topic, what="joint"):
+    idx = []
+    for n in wanted:
+        try:
+            idx.append(names_in_msg.index(n))
+        except ValueError:
+            raise BagError(f"{topic}: {what} '{n}' is not among its names {names_in_msg}") from None
+    return np.array(idx, dtype=int)
+
+
+def _traj_arrays(msg, names, topic):
+    """JointTrajectory -> (positions, effort) with columns in `names` order (by joint name)."""
+    idx = _columns(list(msg.joint_names), names, topic)
+    m = len(msg.joint_names)
+    pos = np.full((len(msg.points), len(names)), np.nan)
     eff = np.zeros_like(pos)
-    if any(len(p.effort) for p in msg.points):
-        eff = np.array([p.effort for p in msg.points], dtype=float).reshape(pos.shape)
+    for i, p in enumerate(msg.points):
+        if len(p.positions) != m:
+            raise BagError(f"{topic}: point {i} has {len(p.positions)} positions for {m} joint names")
+        pos[i] = np.asarray(p.positions, float)[idx]
+        if len(p.effort):
+            if len(p.effort) != m:
+                raise BagError(f"{topic}: point {i} has {len(p.effort)} efforts for {m} joint names")
+            eff[i] = np.asarray(p.effort, float)[idx]
     return pos, eff
 
 
-def _fields(msg, msgtype: str) -> dict:
+def _stream_arrays(msgs, msgtype, names, topic, N_s, slots) -> dict:
+    """Per-sample fields of a stream as (N_s, n) arrays (NaN where a slot holds no sample)."""
+    n = len(names)
     if msgtype == "sensor_msgs/msg/JointState":
-        return {"position": np.asarray(msg.position, float), "velocity": np.asarray(msg.velocity, float),
-                "effort": np.asarray(msg.effort, float)}
+        out = {f: np.full((N_s, n), np.nan) for f in ("position", "velocity", "effort")}
+        seen = set()
+        cache: dict[tuple, np.ndarray] = {}
+        for j, m in zip(slots, msgs):
+            key = tuple(m.name)
+            idx = cache.get(key)
+            if idx is None:
+                if not key:
+                    raise BagError(f"{topic}: JointState without joint names (joints are taken by name)")
+                idx = cache[key] = _columns(list(key), names, topic)
+            for f in ("position", "velocity", "effort"):
+                arr = getattr(m, f)
+                if len(arr):
+                    if len(arr) != len(key):
+                        raise BagError(f"{topic}: sample {j} has {len(arr)} {f} values for {len(key)} joint names")
+                    out[f][j] = np.asarray(arr, float)[idx]
+                    seen.add(f)
+        return {f: out[f] for f in ("position", "velocity", "effort") if f in seen}
     if msgtype == "sensor_msgs/msg/Imu":
-        return {"gyro_z": msg.angular_velocity.z, "acc_x": msg.linear_acceleration.x,
-                "gyro_valid": float(msg.angular_velocity_covariance[0] != -1.0)}   # -1: no gyro (REP 145)
-    raise BagError(f"unexpected stream type {msgtype}")
+        out = {f: np.full((N_s, 1), np.nan) for f in ("gyro_z", "acc_x", "gyro_valid")}
+        for j, m in zip(slots, msgs):
+            out["gyro_z"][j, 0] = m.angular_velocity.z
+            out["acc_x"][j, 0] = m.linear_acceleration.x
+            out["gyro_valid"][j, 0] = float(m.angular_velocity_covariance[0] != -1.0)    # -1: no gyro (REP 145)
+        return out
+    raise BagError(f"{topic}: unexpected stream type {msgtype}")
 
 
-def read_iteration(path, streams=ifc.TRAINER_TOPICS, require_complete: bool = True) -> IterationRecord:
-    """Read and validate one iteration bag. Raises BagError with a clear reason."""
+def _select_meta(metas: list, iteration, path) -> dict:
+    parsed = []
+    for raw in metas:
+        try:
+            parsed.append(json.loads(raw))
+        except (ValueError, TypeError) as e:
+            raise BagError(f"{path}: iteration metadata is not valid JSON ({e})") from None
+    by_k = {}
+    for m in parsed:
+        k = m.get("iteration_k") if isinstance(m, dict) else None
+        by_k.setdefault(k, m)
+    if iteration is not None:
+        if iteration not in by_k:
+            raise BagError(f"{path}: no iteration {iteration} in the bag (iterations {sorted(by_k, key=str)})")
+        meta = by_k[iteration]
+    elif len(by_k) > 1:
+        raise BagError(f"{path}: the bag holds iterations {sorted(by_k, key=str)}; choose one (iteration=...)")
+    else:
+        meta = parsed[-1]
+    if isinstance(meta, dict) and meta.get("schema_version") != SCHEMA_VERSION:
+        raise BagError(f"{path}: schema_version {meta.get('schema_version')} != {SCHEMA_VERSION}")
+    try:
+        return validate_meta(meta)
+    except BagError as e:
+        raise BagError(f"{path}: {e}") from None
+
+
+def read_iteration(path, streams=ifc.TRAINER_TOPICS, require_complete: bool = True, namespace: str | None = None,
+                   iteration: int | None = None) -> IterationRecord:
+    """Read and validate one iteration bag. Raises BagError with a clear reason.
+
+    Accepts our recorder's bags and bags `ros2 bag record` wrote: topic names relative, absolute
+    or under a namespace (given, or detected), extra topics, samples outside the iteration window
+    (ignored), joints in any order or with extra joints in each message (taken by name)."""
     path = Path(path)
     if not (path / "metadata.yaml").is_file():
         raise BagError(f"{path} is not a rosbag2 folder (no metadata.yaml)")
-    wanted = set(streams) | {ifc.ITERATION_META, ifc.PLAN, ifc.DESIRED, SUMMARY_TOPIC}
+    info = read_metadata_yaml(path)
+    custom = (info.get("custom_data") or {}) if isinstance(info.get("custom_data") or {}, dict) else {}
+    recovered = custom.get("flexjoint.recovered") == "true"
+    ours = "flexjoint.recorder" in custom
+    if info.get("storage_identifier", "mcap") == "mcap":
+        cut = [f.name for f in mcap_files(path) if f.is_file() and not has_footer(f)]
+        if cut:
+            raise BagError(f"{path}: {', '.join(cut)} has no MCAP footer: the recording was cut off (recorder killed?); "
+                           f"run `recover {path}` to rebuild its index, then read it again")
+    wanted = list(dict.fromkeys(list(streams) + [ifc.ITERATION_META, ifc.PLAN, ifc.DESIRED, SUMMARY_TOPIC]))
     raw_msgs: dict[str, list] = {}
     types: dict[str, str] = {}
     try:
         with AnyReader([path], default_typestore=TYPESTORE) as reader:
-            conns = [c for c in reader.connections if c.topic in wanted]
-            types = {c.topic: c.msgtype for c in conns}
+            try:
+                match = match_topics([c.topic for c in reader.connections], wanted, namespace)
+            except TopicNameError as e:
+                raise BagError(f"{path}: {e}") from None
+            rev = {bag: rel for rel, bag in match.topics.items()}
+            conns = [c for c in reader.connections if c.topic in rev]
+            types = {rev[c.topic]: c.msgtype for c in conns}
             for conn, _t, raw in reader.messages(connections=conns):
-                raw_msgs.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
+                raw_msgs.setdefault(rev[conn.topic], []).append((conn.msgtype, bytes(raw)))
     except BagError:
         raise
     except Exception as e:  # rosbags raises several types for truncated / corrupt files
         raise BagError(f"cannot read bag {path}: {type(e).__name__}: {e}") from None
+
+    def decode(topic, item):
+        try:
+            return TYPESTORE.deserialize_cdr(item[1], item[0])
+        except Exception as e:  # noqa: BLE001
+            raise BagError(f"{path}: a {topic} message does not decode as {item[0]} ({type(e).__name__}: {e})") from None
+
     if ifc.ITERATION_META not in raw_msgs:
         raise BagError(f"{path} has no {ifc.ITERATION_META}: not a flexjoint iteration bag")
-    try:
-        meta = json.loads(raw_msgs[ifc.ITERATION_META][0].data)
-    except (ValueError, AttributeError) as e:
-        raise BagError(f"{path}: iteration metadata is not valid JSON ({e})") from None
-    if meta.get("schema_version") != SCHEMA_VERSION:
-        raise BagError(f"{path}: schema_version {meta.get('schema_version')} != {SCHEMA_VERSION}")
-    summary = json.loads(raw_msgs[SUMMARY_TOPIC][-1].data) if SUMMARY_TOPIC in raw_msgs else {}
-    if require_complete and not summary:
-        raise BagError(f"{path}: no iteration summary (recording was cut off)")
-    N_s, n = int(meta["N_s"]), len(meta["joint_names"])
-    t0, Ts_ns = int(meta["t0_ns"]), int(round(float(meta["Ts"]) * 1e9))
+    meta = _select_meta([decode(ifc.ITERATION_META, m).data for m in raw_msgs[ifc.ITERATION_META]], iteration, path)
+    k = meta["iteration_k"]
+    summaries = []
+    for m in raw_msgs.get(SUMMARY_TOPIC, []):
+        try:
+            s = json.loads(decode(SUMMARY_TOPIC, m).data)
+        except ValueError:
+            continue
+        if isinstance(s, dict) and s.get("iteration_k") == k:
+            summaries.append(s)
+    summary = summaries[-1] if summaries else {}
+    N_s, names = int(meta["N_s"]), meta.get("joint_names")
+    if not names:
+        raise BagError(f"{path}: iteration metadata lacks 'joint_names'")
+    t0, Ts_ns = int(meta["t0_ns"]), round(float(meta["Ts"]) * 1e9)
+    prefix = f"{path}: recovered bag (the recorder was killed; {custom.get('flexjoint.recovered_note', '')}), " \
+        if recovered else f"{path}: "
+
+    latched = {}
     for topic in (ifc.PLAN, ifc.DESIRED):
-        if topic not in raw_msgs:
-            raise BagError(f"{path}: no {topic} message")
-    plan, plan_eff = _traj_arrays(raw_msgs[ifc.PLAN][-1], n)
-    desired, _ = _traj_arrays(raw_msgs[ifc.DESIRED][-1], n)
+        at_t0 = [decode(topic, m) for m in raw_msgs.get(topic, [])]
+        at_t0 = [m for m in at_t0 if m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec == t0]
+        if not at_t0:
+            raise BagError(f"{prefix}no {topic} message stamped with the iteration start t0")
+        latched[topic] = _traj_arrays(at_t0[-1], names, topic)
+    plan, plan_eff = latched[ifc.PLAN]
+    desired, _ = latched[ifc.DESIRED]
     if plan.shape[0] != N_s or desired.shape[0] != N_s:
-        raise BagError(f"{path}: plan/desired have {plan.shape[0]}/{desired.shape[0]} points, expected {N_s}")
-    out_streams = {}
+        raise BagError(f"{prefix}plan/desired have {plan.shape[0]}/{desired.shape[0]} points, expected {N_s}")
+
     problems = []
+    if (ours or recovered) and not summary and require_complete:
+        problems.append("no iteration summary (the recording was cut off before the recorder closed the bag)")
+    out_streams = {}
     for topic in streams:
         if topic in (ifc.ITERATION_META, ifc.PLAN, ifc.DESIRED):
             continue
-        msgs = raw_msgs.get(topic, [])
-        stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in msgs], dtype=np.int64)
-        j = (stamps - t0) // Ts_ns if len(msgs) else stamps
-        ok = len(msgs) == N_s and np.array_equal(j, np.arange(N_s)) and np.all((stamps - t0) % Ts_ns == 0)
-        if not ok:
-            problems.append(f"{topic}: {len(msgs)} of {N_s} samples" + ("" if len(msgs) != N_s else " (stamps not contiguous)"))
+        items = raw_msgs.get(topic, [])
+        slots, msgs = [], []
+        taken = {}
+        off_grid = conflicts = 0
+        for item in items:
+            t = valid_stamp_ns(item[1])
+            if t is None or t < t0:
+                continue
+            d = t - t0
+            if d > (N_s - 1) * Ts_ns:
+                continue
+            if d % Ts_ns:
+                off_grid += 1
+                continue
+            j = d // Ts_ns
+            if j in taken:
+                conflicts += taken[j] != item[1]
+                continue
+            taken[j] = item[1]
+            slots.append(j)
+            msgs.append(item)
+        if len(slots) != N_s or conflicts:
+            p = f"{topic}: {len(slots)} of {N_s} samples"
+            if len(slots) < N_s:
+                have = np.zeros(N_s, bool)
+                have[slots] = True
+                p += f" (first missing j={int(np.argmin(have))})"
+            if off_grid:
+                p += f", {off_grid} stamped off the Ts grid"
+            if conflicts:
+                p += f", {conflicts} slots stamped twice with different content"
+            problems.append(p)
             if require_complete:
                 continue
-        mt = types.get(topic)
         if not msgs:
             continue
-        cols = [_fields(m, mt) for m in msgs]
-        out_streams[topic] = {k: np.array([c[k] for c in cols], dtype=float).reshape(len(msgs), -1)
-                              for k in cols[0] if np.size(cols[0][k]) > 0}
+        decoded = [decode(topic, m) for m in msgs]
+        out_streams[topic] = _stream_arrays(decoded, types[topic], names, topic, N_s, slots)
     if problems and require_complete:
-        raise BagError(f"iteration bag {path} is incomplete: " + "; ".join(problems))
+        raise BagError((prefix + "incomplete: " if recovered else f"iteration bag {path} is incomplete: ")
+                       + "; ".join(problems))
     return IterationRecord(path, meta, summary, desired, plan, plan_eff, out_streams)

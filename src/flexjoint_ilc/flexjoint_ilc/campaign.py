@@ -7,6 +7,10 @@ the recorder to close the bag, then train plan k+1 from that bag alone. Writes r
 and summary.json into the campaign folder.
 
     campaign [--name demo] [--iterations 5] [--twin] [--nominal-scale Jl=1.15,kj=0.85] ...
+
+An update whose error grew too much is rejected and the best plan runs again; an update that
+diverges (errors rising from the best plan to the rejection, or rejected twice from the same best
+plan) stops the campaign with exit code 3 and the best plan kept in best_plan.npz.
 """
 from __future__ import annotations
 
@@ -293,6 +297,9 @@ def run_campaign(cfg: CampaignConfig, runner: str = "graph", verbose: bool = Tru
     folder = _prepare_folder(cfg) if (write or runner == "graph") else cfg.folder
     plan = Plan(desired.copy(), np.zeros_like(desired), ["joint1"], Ts, {"source": "desired trajectory"})
     best = (math.inf, plan)
+    since_best: list[float] = []          # learning-error RMS of the iterations after the best one
+    rollbacks: dict[str, int] = {}        # best plan digest -> rejections that fell back to it
+    stopped = ""
     results, t_campaign = [], time.monotonic()
     run = GraphRunner(cfg, folder, N_s, Ts) if runner == "graph" else TwinRunner(cfg)
     streams = tuple(set(EVAL_STREAMS) | set(trainer_streams(cfg.trainer)))
@@ -318,8 +325,19 @@ def run_campaign(cfg: CampaignConfig, runner: str = "graph", verbose: bool = Tru
                     nxt.save_bag(folder / f"plan_{k + 1:03d}")      # the same plan as a JointTrajectory bag
                 if nxt.info["e_rms"] < best[0]:
                     best = (nxt.info["e_rms"], plan)
+                    since_best = []
+                else:
+                    since_best.append(nxt.info["e_rms"])
                 plan = nxt
-            except (BagError, UpdateRejected) as e:
+            except UpdateRejected as e:
+                m["trainer_refused"] = str(e)
+                stopped = _divergence(best, since_best, rollbacks, k)
+                if stopped:
+                    print(f"iteration {k}: {e}; {stopped}", flush=True)
+                else:
+                    print(f"iteration {k}: {e}; reusing the best plan ({best[1].digest()})", flush=True)
+                plan, since_best = best[1], []
+            except BagError as e:                  # data refused: not learned from, the best plan runs again
                 print(f"iteration {k}: {e}; reusing the best plan ({best[1].digest()})", flush=True)
                 m["trainer_refused"] = str(e)
                 plan = best[1]
@@ -327,14 +345,46 @@ def run_campaign(cfg: CampaignConfig, runner: str = "graph", verbose: bool = Tru
             results.append(m)
             if verbose:
                 _progress(k, cfg.iterations, m, m["wall_s"])
+            if stopped:
+                m["stopped"] = stopped
+                break
     finally:
         run.close()
     summary = _summary(cfg, results, time.monotonic() - t_campaign, N_s * Ts, run.name)
     summary["beta_peaks"] = betas
+    summary["best_plan"] = {"digest": best[1].digest(), "e_rms": best[0] if math.isfinite(best[0]) else None}
+    if stopped:
+        summary["stopped"] = stopped
+        if write or runner == "graph":
+            best[1].save(folder / "best_plan.npz")
+            summary["best_plan"]["file"] = str(folder / "best_plan.npz")
     if write:
         from .report import write_report
         write_report(folder, summary)
     return summary
+
+
+DIVERGENCE_RISE = 1.01        # "rising" = each iteration's error above the previous by more than 1 %
+
+
+def _divergence(best, since_best: list, rollbacks: dict, k: int) -> str:
+    """Decide after a rejected update (error > reject factor x best) whether to fall back to the
+    best plan once more or to stop (issue 11 item 3): falling back repeats the very update that
+    diverged, so a run of rising errors from the best plan to the rejection, or a second
+    rejection back to the same best plan, stops the campaign. A lone bad iteration right after
+    the best one (a disturbance) gets one retry. Returns the reason to stop, or ''."""
+    d = best[1].digest()
+    rollbacks[d] = rollbacks.get(d, 0) + 1
+    chain = [best[0]] + since_best
+    rising = len(chain) >= 2 and all(b > a * DIVERGENCE_RISE for a, b in zip(chain, chain[1:]))
+    if rising:
+        return (f"the learning error rose in each of the {len(since_best)} iterations after the best plan "
+                f"({best[0]:.3e} rad) up to the rejection at k={k}: the update diverges; falling back would repeat "
+                f"it, so the campaign stops with the best plan ({d}) kept")
+    if rollbacks[d] >= 2:
+        return (f"the update from the best plan ({d}, {best[0]:.3e} rad) was rejected {rollbacks[d]} times, the "
+                f"last at k={k}: it diverges; the campaign stops with the best plan kept")
+    return ""
 
 
 def run_graph_campaign(cfg: CampaignConfig, verbose: bool = True) -> dict:
@@ -386,6 +436,11 @@ def main(argv=None) -> int:
     except (FileExistsError, FileNotFoundError, TimeoutError, RuntimeError, ValueError) as e:
         print(f"campaign failed: {e}", file=sys.stderr)
         return 1
+    if s.get("stopped"):
+        where = s["best_plan"].get("file", "")
+        print(f"campaign stopped after {len(s['iterations'])} iterations: {s['stopped']}"
+              + (f"; best plan: {where}" if where else ""), file=sys.stderr)
+        return 3
     print(f"done: RMS load error {s['iterations'][0]['rms_truth']:.3e} -> {s['iterations'][-1]['rms_truth']:.3e} rad "
           f"(x{s['rms_ratio_last_first']:.3f}), {s['real_time_ratio']:.2f}x real time; report: {cfg.folder / 'report.md'}")
     return 0

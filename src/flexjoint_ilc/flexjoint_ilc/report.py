@@ -34,6 +34,8 @@ def write_report(folder: Path, summary: dict) -> None:
     refused = [m for m in its if "trainer_refused" in m]
     if refused:
         lines += ["Trainer refusals:", ""] + [f"- k={m['k']}: {m['trainer_refused']}" for m in refused]
+    if summary.get("stopped"):
+        lines += ["", f"**Campaign stopped**: {summary['stopped']}."]
     (folder / "report.md").write_text("\n".join(lines) + "\n")
 
 

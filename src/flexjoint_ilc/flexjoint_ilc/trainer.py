@@ -13,7 +13,9 @@ norm-optimal ILC on the torque feedforward (not in the seed), for comparison.
 
 CLI (what `ros2 run flexjoint_ilc trainer` runs):
     trainer BAG --out PLAN.npz [--setting 'RefILC(L)+TrqILC(L)'] [--q-cutoff-hz 30]
-            [--signal load_encoder|estimate|smoother]
+            [--signal load_encoder|estimate|smoother] [--namespace /my_robot] [--iteration K]
+Exit codes: 0 plan written; 2 refused (bag missing, cut off, incomplete or foreign; data not
+finite or outliers; update rejected), with one line saying why; 1 bad configuration or output.
 """
 from __future__ import annotations
 
@@ -34,6 +36,7 @@ from flexjoint_control.nominal import nominal_for_robot, parse_scale
 from flexjoint_sim import interfaces as ifc
 
 from .bagio import BagError, IterationRecord, read_iteration
+from .learning_data import DataLimits, TrainingRecord, check_angle, check_learning_data
 from .laws import (QFilterConfig, apply_QL, ch8_gains, ch9_gains, ep_norm, f1_inverse, inverse_tf, motor_reference,
                    plant_tf, q_filter, simulate_tf)
 
@@ -120,9 +123,10 @@ class Plan:
     def save_bag(self, path, t0_ns: int = 0) -> Path:
         """The plan as a one-message rosbag2/MCAP bag on `plan` (trajectory_msgs/JointTrajectory),
         readable by `ros2 bag play` to feed a controller node directly."""
-        from rosbags.rosbag2 import StoragePlugin, Writer
+        from flexjoint_sim.topic_names import absolute_name
 
         from .bagio import TYPESTORE, serialize
+        from .mcapbag import BagWriter, qos_entry
         T = TYPESTORE.types
         P, D = T["trajectory_msgs/msg/JointTrajectoryPoint"], T["builtin_interfaces/msg/Duration"]
         Ts_ns = int(round(self.Ts * 1e9))
@@ -133,9 +137,8 @@ class Plan:
                                        frame_id="")
         msg = T["trajectory_msgs/msg/JointTrajectory"](header=hdr, joint_names=list(self.joint_names), points=pts)
         path = Path(path)
-        w = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
-        w.open()
-        c = w.add_connection(ifc.PLAN, ifc.TYPES[ifc.PLAN], typestore=TYPESTORE)
+        w = BagWriter(path, TYPESTORE)          # rosbag2 conventions: absolute name, the latched QoS offered
+        c = w.add_topic(absolute_name(ifc.PLAN), ifc.TYPES[ifc.PLAN], [qos_entry(depth=1, durability="transient_local")])
         w.write(c, t0_ns, serialize(msg, ifc.TYPES[ifc.PLAN]))
         w.close()
         return path
@@ -187,6 +190,12 @@ def learning_signal(rec: IterationRecord, cfg: TrainerConfig) -> np.ndarray:
     if topic not in rec.streams:
         raise BagError(f"{rec.path}: learning signal {cfg.learning_signal} ({topic}) is not in the bag")
     return rec.streams[topic]["position"]
+
+
+@lru_cache(maxsize=8)
+def _torque_limit(robot: str) -> tuple:
+    """The actuators' torque limits (model YAML), which no recorded command can exceed."""
+    return tuple(float(v) for v in nominal_for_robot(robot).torque_limit)
 
 
 def record_nominal(rec: IterationRecord) -> NominalJoints:
@@ -243,13 +252,18 @@ def _normopt_step(e: np.ndarray, g: np.ndarray, weight: float) -> np.ndarray:
     return d
 
 
-def train(rec: IterationRecord, cfg: TrainerConfig) -> Plan:
-    """One ILC update (spec 06 §5.7). Returns plan k+1; raises UpdateRejected or BagError."""
+def train(rec: IterationRecord | TrainingRecord, cfg: TrainerConfig) -> Plan:
+    """One ILC update (spec 06 §5.7). Returns plan k+1; raises UpdateRejected or BagError
+    (BadLearningData when the record holds values it must not learn from)."""
     t_start = time.perf_counter()
+    rec = TrainingRecord.of(rec)                 # the learnable part only: no ground truth past this line
+    check_learning_data(rec, cfg, _torque_limit(rec.meta.get("robot", "single_joint")))
     Ts = rec.Ts
     ref_side, trq_model = cfg.stages
     ls = dict(rec.meta.get("learner_state") or {})
     y = learning_signal(rec, cfg)
+    if cfg.learning_signal == "smoother":
+        check_angle(f"{rec.path}: smoothed load angle", y, rec.desired, Ts, DataLimits())
     e = rec.desired - y                                        # e_k = q_ld - q_l (RefILC(L))
     e_rms = float(np.sqrt(np.mean(e ** 2)))
     best = ls.get("best_e_rms")
@@ -324,9 +338,10 @@ def train(rec: IterationRecord, cfg: TrainerConfig) -> Plan:
     return Plan(rec.desired + rho_next, tau_next, list(rec.meta["joint_names"]), Ts, info)
 
 
-def train_from_bag(path, cfg: TrainerConfig | None = None) -> Plan:
+def train_from_bag(path, cfg: TrainerConfig | None = None, namespace: str | None = None,
+                   iteration: int | None = None) -> Plan:
     cfg = cfg or TrainerConfig()
-    return train(read_iteration(path, streams=trainer_streams(cfg)), cfg)
+    return train(read_iteration(path, streams=trainer_streams(cfg), namespace=namespace, iteration=iteration), cfg)
 
 
 def main(argv=None) -> int:
@@ -339,17 +354,28 @@ def main(argv=None) -> int:
     ap.add_argument("--signal", default="load_encoder", choices=sorted(SIGNALS))
     ap.add_argument("--gain-law", default="auto", choices=["auto", "fixed", "ch8_example", "ch9_eq912"])
     ap.add_argument("--bag-out", default="", help="also write the plan as a JointTrajectory rosbag2/MCAP folder")
+    ap.add_argument("--namespace", default=None,
+                    help="namespace of the bag's topics, e.g. /my_robot (default: detected from the bag)")
+    ap.add_argument("--iteration", type=int, default=None, help="iteration k, when one bag holds several")
     a = ap.parse_args(argv)
-    cfg = TrainerConfig(setting=a.setting, learning_signal=a.signal, q=QFilterConfig(a.q_cutoff_hz, a.q_order),
-                        gain_law=a.gain_law)
     try:
-        plan = train_from_bag(a.bag, cfg)
+        cfg = TrainerConfig(setting=a.setting, learning_signal=a.signal, q=QFilterConfig(a.q_cutoff_hz, a.q_order),
+                            gain_law=a.gain_law)
+    except ValueError as e:
+        print(f"trainer: bad configuration: {e}", file=sys.stderr)
+        return 1
+    try:
+        plan = train_from_bag(a.bag, cfg, namespace=a.namespace, iteration=a.iteration)
     except (BagError, UpdateRejected) as e:
         print(f"trainer: refused: {e}", file=sys.stderr)
         return 2
-    plan.save(a.out)
-    if a.bag_out:
-        plan.save_bag(a.bag_out)
+    try:
+        plan.save(a.out)
+        if a.bag_out:
+            plan.save_bag(a.bag_out)
+    except (OSError, RuntimeError) as e:
+        print(f"trainer: cannot write the plan: {e}", file=sys.stderr)
+        return 1
     print(f"trainer: {cfg.setting} plan {plan.digest()} from {a.bag} (e_rms {plan.info['e_rms']:.3e} rad, "
           f"gamma_r {plan.info['gamma_r']:.2f}, gamma_u {plan.info['gamma_u']:.2f}) -> {a.out}")
     return 0
