@@ -207,7 +207,7 @@ class IterationRecorder:
     """
 
     def __init__(self, meta: dict, bag_names: dict | None = None, offered_qos: dict | None = None,
-                 chunk_bytes: int = CHUNK_BYTES):
+                 chunk_bytes: int = CHUNK_BYTES, max_age_s: float = 0.1):
         meta = validate_meta(meta)
         self.meta = meta
         self.path = Path(meta["bag_path"])
@@ -231,7 +231,7 @@ class IterationRecorder:
                 self.kind[t], self.types[t] = k, ifc.TYPES.get(t, "std_msgs/msg/String")
         self.joint_names = list(meta.get("joint_names") or [])
         try:
-            self.writer = BagWriter(self.path, TYPESTORE, chunk_bytes=chunk_bytes, custom_data={
+            self.writer = BagWriter(self.path, TYPESTORE, chunk_bytes=chunk_bytes, max_age_s=max_age_s, custom_data={
                 "flexjoint.recorder": LIBRARY, "flexjoint.state": "recording",
                 "flexjoint.iteration_k": str(meta["iteration_k"]), "flexjoint.t0_ns": str(self.t0),
                 "flexjoint.N_s": str(self.N_s)})
@@ -540,7 +540,7 @@ def read_iteration(path, streams=ifc.TRAINER_TOPICS, require_complete: bool = Tr
             rev = {bag: rel for rel, bag in match.topics.items()}
             conns = [c for c in reader.connections if c.topic in rev]
             types = {rev[c.topic]: c.msgtype for c in conns}
-            for conn, _t, raw in reader.messages(connections=conns):
+            for conn, _t, raw in (reader.messages(connections=conns) if conns else ()):   # [] would mean all
                 raw_msgs.setdefault(rev[conn.topic], []).append((conn.msgtype, bytes(raw)))
     except BagError:
         raise
@@ -554,7 +554,10 @@ def read_iteration(path, streams=ifc.TRAINER_TOPICS, require_complete: bool = Tr
             raise BagError(f"{path}: a {topic} message does not decode as {item[0]} ({type(e).__name__}: {e})") from None
 
     if ifc.ITERATION_META not in raw_msgs:
-        raise BagError(f"{path} has no {ifc.ITERATION_META}: not a flexjoint iteration bag")
+        topics = sorted(set(match.topics.values()) | set(match.extra))
+        raise BagError(f"{path} has no {match.namespace}{ifc.ITERATION_META}: not a flexjoint iteration bag"
+                       + (" under that namespace" if namespace is not None else "")
+                       + f" (its topics: {', '.join(topics[:12])}{' ...' if len(topics) > 12 else ''})")
     meta = _select_meta([decode(ifc.ITERATION_META, m).data for m in raw_msgs[ifc.ITERATION_META]], iteration, path)
     k = meta["iteration_k"]
     summaries = []

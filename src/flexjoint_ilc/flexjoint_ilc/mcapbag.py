@@ -7,8 +7,9 @@ message encoding `cdr`, channel metadata `offered_qos_profiles` as the YAML stri
 Crash safety (issue 11 item 1): a SIGKILL loses only what the process holds in memory, so the
 writer keeps little there:
 * chunks are small (`chunk_bytes`, 64 KiB ~ 25 ms of an iteration) and each finished chunk is
-  handed to the OS at once (`mcap.writer.Writer.flush`); the recorder node also flushes on a
-  0.1 s wall timer, so nothing older than ~0.1 s is only in memory;
+  handed to the OS at once (`mcap.writer.Writer.flush`); a chunk also ends when it is older than
+  `max_age_s` (0.1 s wall) at the next write, and the recorder node flushes on a timer when no
+  data comes, so nothing older than ~0.1 s is only in memory;
 * metadata.yaml is written when the bag opens and rewritten (atomically) while it records, so a
   killed bag is still a rosbag2 folder with its topics listed.
 A killed bag has no MCAP footer/summary; `recover_bag` (the `recover` command) rebuilds it the
@@ -123,7 +124,7 @@ class BagWriter:
     `typestore` supplies message definitions and type hashes (rosbags' typestore API)."""
 
     def __init__(self, path, typestore, chunk_bytes: int = CHUNK_BYTES, metadata_every_s: float = 1.0,
-                 custom_data: dict | None = None):
+                 custom_data: dict | None = None, max_age_s: float = 0.1):
         self.path = Path(path)
         self.typestore = typestore
         try:
@@ -145,6 +146,8 @@ class BagWriter:
         self.counts: dict[int, int] = {}
         self.t_min, self.t_max = None, None
         self._pending = 0
+        self.max_age_s = max_age_s
+        self._last_flush = time.monotonic()
         self._last_meta = -math.inf
         self.closed = False
 
@@ -164,7 +167,7 @@ class BagWriter:
         self.t_min = t_ns if self.t_min is None else min(self.t_min, t_ns)
         self.t_max = t_ns if self.t_max is None else max(self.t_max, t_ns)
         self._pending += len(raw) + 31                          # message record overhead
-        if self._pending >= self.chunk_bytes:
+        if self._pending >= self.chunk_bytes or time.monotonic() - self._last_flush >= self.max_age_s:
             self.flush()
 
     def flush(self) -> None:
@@ -175,6 +178,7 @@ class BagWriter:
         if self._pending:
             self._mcap.flush()
             self._pending = 0
+        self._last_flush = time.monotonic()
         if time.monotonic() - self._last_meta >= self.metadata_every_s:
             self.write_metadata()
 

@@ -176,7 +176,7 @@ class RecorderNode(Node):
         names = self._bag_names()
         try:
             self.rec = IterationRecorder(meta, bag_names=names, offered_qos=self._offered_qos(names),
-                                         chunk_bytes=self.chunk_bytes)
+                                         chunk_bytes=self.chunk_bytes, max_age_s=self.flush_period)
         except (BagError, OSError) as e:
             self.rec = None
             self.diag.problem("cannot_open", f"cannot record iteration: {e}", level="error")
