@@ -165,3 +165,27 @@ def test_missing_joint_refused_by_name(rec, tmp_path):
     write_ros2_record_bag(bag, rec, pick=("shoulder", "wrist", "elbow"))     # joint1 is not there
     with pytest.raises(BagError, match="joint 'joint1' is not among its names"):
         train_from_bag(bag)
+
+
+def test_data_limits_sit_far_above_clean_runs():
+    """The outlier bounds keep a margin of at least 20x over real data, so a clean run is never
+    refused and rounding cannot flip a decision (first iteration, accurate and 15 % models)."""
+    from flexjoint_control.baseline import PIDGains
+    from flexjoint_ilc.campaign import desired_trajectory
+    from flexjoint_ilc.learning_data import DataLimits
+    from flexjoint_ilc.trainer import _torque_limit
+    from flexjoint_ilc.twin import Twin, TwinSetup
+    from flexjoint_sim.params import load_single_joint_config
+    lim, worst = DataLimits(), {"e": 0.0, "rate": 0.0, "u": 0.0}
+    for scale in ({}, {"Jl": 1.15, "kj": 0.85}):
+        sim = load_single_joint_config(None, {"disturbances": {"dfm_amplitude": 0.2, "spring_enabled": True}})
+        d = desired_trajectory(sim.Ts)
+        r = Twin(TwinSetup(sim, scale, PIDGains())).run_iteration(0, 0, d, d.copy(), None, 0, {})
+        for t in (ifc.LOAD_ENCODER, ifc.LOAD_ESTIMATE, ifc.JOINT_STATES):
+            e = r.streams[t]["position"] - d
+            worst["e"] = max(worst["e"], float(np.abs(e).max()))
+            worst["rate"] = max(worst["rate"], float(np.abs(np.diff(e, axis=0)).max()) / sim.Ts)
+        worst["u"] = max(worst["u"], float(np.abs(r.streams[ifc.COMMAND]["effort"]).max()))
+    print(worst)
+    assert lim.max_error_rad >= 20 * worst["e"] and lim.max_error_rate >= 20 * worst["rate"]
+    assert _torque_limit("single_joint")[0] >= 2 * worst["u"]          # commands far from saturation

@@ -131,9 +131,9 @@ def _run_arm_trajectory(graph, orch, tcp):
 def _read(bag):
     out = {}
     with AnyReader([bag], default_typestore=TYPESTORE) as r:
-        conns = {c.topic: c for c in r.connections}
+        conns = {c.topic.lstrip("/"): c for c in r.connections}      # bags hold absolute names
         for c, _, raw in r.messages(connections=list(conns.values())):
-            out.setdefault(c.topic, []).append(r.deserialize(raw, c.msgtype))
+            out.setdefault(c.topic.lstrip("/"), []).append(r.deserialize(raw, c.msgtype))
         types = {t: c.msgtype for t, c in conns.items()}
     return out, types
 

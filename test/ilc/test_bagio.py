@@ -172,3 +172,30 @@ def test_recorder_waits_for_as_they_come_streams(tmp_path):
                                         "geometry_msgs/msg/PointStamped"))
     assert rec.extras_caught_up(10_000_000)
     rec.close("")
+
+
+def test_fast_mcap_writer_is_byte_identical_to_the_library():
+    """The recorder's add_message shortcut writes exactly the bytes of mcap's own Writer
+    (chunks, message indexes, statistics, summary), with out-of-order times and flushes."""
+    import io
+    import random
+
+    from mcap.writer import CompressionType, Writer as LibWriter
+
+    from flexjoint_ilc.mcapbag import _Writer
+    outs = []
+    for cls in (LibWriter, _Writer):
+        rng = random.Random(3)
+        buf = io.BytesIO()
+        w = cls(buf, chunk_size=4096, compression=CompressionType.NONE)
+        w.start("ros2", "test")
+        sid = w.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
+        chans = [w.register_channel(f"/t{i}", "cdr", sid, {"offered_qos_profiles": ""}) for i in range(3)]
+        for j in range(3000):
+            t = 10**9 + j * 10**6 + rng.randrange(-3 * 10**6, 3 * 10**6)
+            w.add_message(rng.choice(chans), t, rng.randbytes(rng.randrange(0, 300)), t + 7, j % 5)
+            if j % 700 == 0:
+                w.flush()
+        w.finish()
+        outs.append(buf.getvalue())
+    assert len(outs[0]) > 100_000 and outs[0] == outs[1]

@@ -177,7 +177,8 @@ class _Slots:
                 p = min(self.pending)
                 self._fill(p, self.pending.pop(p), out)
                 self.newest = max(self.newest, p)
-        self._release(self.newest, out)
+        if self.pending:
+            self._release(self.newest, out)
         return out
 
     def _release(self, upto, out):
@@ -315,7 +316,7 @@ class IterationRecorder:
         if d % self.Ts_ns:
             self._drop("off_grid", topic)
             return False
-        if kind == "sample":
+        if kind == "sample" and topic not in self.joint_check:
             self._check_joints(topic, raw)
         s = self.slots[topic]
         dup0 = s.duplicates

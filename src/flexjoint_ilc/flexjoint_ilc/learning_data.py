@@ -9,8 +9,7 @@ Two guards (issue 10 item 6, issue 11 item 3):
   a BagError), on every iteration including the first: non-finite values in any signal learned
   from, angles farther from the desired trajectory than any tracking run gets (a spike, a
   wrong unit), angle jumps between two samples faster than the load can move, commands beyond
-  the actuator's torque limit. The bounds are wide (50x and 30x over the largest values seen in
-  the seed's runs, see DataLimits), so rounding can never flip a refusal.
+  the actuator's torque limit. The bounds are wide (DataLimits), so rounding cannot flip a refusal.
 """
 from __future__ import annotations
 
@@ -69,12 +68,12 @@ def _ro(a) -> np.ndarray:
 
 @dataclass(frozen=True)
 class DataLimits:
-    """Bounds of plausible learning data. Measured on the seed's single-joint runs (twin, k = 0,
-    accurate and 15 % models, all disturbances): |angle - desired| <= 2.2e-3 rad, sample-to-sample
-    change of that difference <= 6.9e-5 rad, |command| <= 0.86 N·m (limit 5 N·m)."""
-    max_error_rad: float = 0.1          # 45x the largest tracking error seen
-    max_error_rate: float = 2.0         # rad/s: 2e-3 rad per 1 ms sample, 29x the largest seen
-    torque_rel_margin: float = 1e-6     # a command may exceed the torque limit by rounding only
+    """Bounds of plausible learning data, at least 20x above what the seed's single-joint runs
+    show (iteration 0, accurate and 15 % models, all disturbances; held by
+    test_faults_trainer.py::test_data_limits_sit_far_above_clean_runs)."""
+    max_error_rad: float = 0.1          # |angle - desired|
+    max_error_rate: float = 2.0         # rad/s: change of (angle - desired) between two samples / Ts
+    torque_rel_margin: float = 1e-6     # a command may exceed the actuator's torque limit by rounding only
 
 
 def learned_signals(cfg) -> list[tuple[str, str, str]]:

@@ -22,13 +22,14 @@ from __future__ import annotations
 import io
 import math
 import os
+import struct
 import time
 from importlib.metadata import version as _pkg_version
 from pathlib import Path
 
 import yaml
 from mcap.reader import make_reader
-from mcap.records import Channel, Header, Message, Metadata, Schema
+from mcap.records import Channel, Header, Message, MessageIndex, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer as McapWriter
 
@@ -118,6 +119,41 @@ def _topic_entry(name, msgtype, qos: list, digest: str, count: int) -> dict:
 
 
 # ---------------------------------------------------------------------------- writer
+class _Writer(McapWriter):
+    """The mcap library's Writer, with add_message appending a message record in one struct.pack
+    instead of the library's eight small writes (14.6 -> 3.1 us per message measured here; the
+    recorder writes ~10 messages per 1 ms sample). Everything else (chunks, indexes, CRCs, summary,
+    footer) is the library's; test_faults_recorder checks that the bytes are identical to
+    `mcap.writer.Writer.add_message`'s. Uses the Writer's private state: mcap is pinned."""
+
+    _message_head = struct.Struct("<BQHIQQ").pack
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0):
+        st = self._Writer__statistics
+        if st.message_count == 0 or log_time < st.message_start_time:
+            st.message_start_time = log_time
+        if log_time > st.message_end_time:
+            st.message_end_time = log_time
+        st.channel_message_counts[channel_id] += 1
+        st.message_count += 1
+        cb = self._Writer__chunk_builder
+        if cb is None:                                     # unchunked files: the library's own path
+            return McapWriter.add_message(self, channel_id, log_time, data, publish_time, sequence)
+        if cb.num_messages == 0 or log_time < cb.message_start_time:
+            cb.message_start_time = log_time
+        if log_time > cb.message_end_time:
+            cb.message_end_time = log_time
+        index = cb.message_indices.get(channel_id)
+        if index is None:
+            index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        buf = cb.record_writer._buffer
+        index.records.append((log_time, buf.tell()))
+        cb.num_messages += 1
+        buf.write(self._message_head(5, 22 + len(data), channel_id, sequence, log_time, publish_time))
+        buf.write(data)
+        self._Writer__maybe_finalize_chunk()
+
+
 class BagWriter:
     """One rosbag2 folder with one MCAP file, written through `mcap.writer.Writer`.
 
@@ -136,7 +172,7 @@ class BagWriter:
         self.file = self.path / f"{self.path.name}_0.mcap"
         self._fh = open(self.file, "xb")
         # our own flush decides the chunk boundaries; the library's limit is only a backstop
-        self._mcap = McapWriter(self._fh, chunk_size=4 * chunk_bytes, compression=CompressionType.NONE)
+        self._mcap = _Writer(self._fh, chunk_size=4 * chunk_bytes, compression=CompressionType.NONE)
         self._mcap.start(profile="ros2", library=LIBRARY)
         self.chunk_bytes = int(chunk_bytes)
         self.metadata_every_s = metadata_every_s
@@ -162,10 +198,12 @@ class BagWriter:
         return cid
 
     def write(self, cid: int, t_ns: int, raw: bytes) -> None:
-        self._mcap.add_message(cid, t_ns, bytes(raw), t_ns)
+        self._mcap.add_message(cid, t_ns, raw, t_ns)
         self.counts[cid] += 1
-        self.t_min = t_ns if self.t_min is None else min(self.t_min, t_ns)
-        self.t_max = t_ns if self.t_max is None else max(self.t_max, t_ns)
+        if self.t_min is None or t_ns < self.t_min:
+            self.t_min = t_ns
+        if self.t_max is None or t_ns > self.t_max:
+            self.t_max = t_ns
         self._pending += len(raw) + 31                          # message record overhead
         if self._pending >= self.chunk_bytes or time.monotonic() - self._last_flush >= self.max_age_s:
             self.flush()

@@ -14,7 +14,8 @@ offered QoS profiles as its publishers offer them, /clock, `ros_distro: jazzy`.
 The node never dies on input: every handler catches and counts its errors (diagnostics
 `count.handler_error.*`); malformed iteration metadata is refused with its reason (`count.bad_meta`)
 and leaves a recording in progress alone; messages the core does not record are counted by reason
-(`dropped.*`). State on `diagnostics`: state, iteration_k, bag, complete, counts, unmatched.
+(`dropped.*`). State on `diagnostics`: state, iteration_k, bag, complete, counts, unmatched, and
+while recording `recorded.<stream>` (samples recorded so far, 5 Hz).
 """
 from __future__ import annotations
 
@@ -118,7 +119,7 @@ class RecorderNode(Node):
         self.create_service(Trigger, ifc.RECORDER_STOP, self.on_stop)
         wall_timer(self, min(0.1, self.flush_period), self.on_timer)
         wall_timer(self, 1.0, self.on_diag_timer)
-        self._last_flush = time.monotonic()
+        self._last_flush = self._last_progress = time.monotonic()
         self.get_logger().info("recorder ready: waiting for ilc/iteration_meta")
 
     # ------------------------------------------------------------------ names and QoS for the bag
@@ -262,9 +263,14 @@ class RecorderNode(Node):
     def on_timer(self):
         if self.rec is None or self.rec.closed:
             return
-        if time.monotonic() - self._last_flush >= self.flush_period:
+        now = time.monotonic()
+        if now - self._last_flush >= self.flush_period:
             self.rec.flush()
-            self._last_flush = time.monotonic()
+            self._last_flush = now
+        if now - self._last_progress >= 0.2:             # progress: samples recorded per stream so far
+            self._last_progress = now
+            self.diag.set(self.diag.level, None, **{f"recorded.{t}": c for t, c in self.rec.counts.items()})
+            self.diag.publish()
         if self.close_deadline is not None and (self.rec.caught_up(self.extra_tail_ns)
                                                 or time.monotonic() >= self.close_deadline):
             if not self.rec.caught_up(self.extra_tail_ns):
@@ -304,7 +310,8 @@ class RecorderNode(Node):
 
 
 def main(args=None):
-    run_node(RecorderNode, "recorder", args)
+    import os
+    run_node(RecorderNode, "recorder", args, executor=os.environ.get("FLEXJOINT_RECORDER_EXECUTOR"))
 
 
 if __name__ == "__main__":

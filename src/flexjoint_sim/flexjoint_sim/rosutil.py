@@ -114,14 +114,14 @@ def wall_timer(node, period_s: float, callback):
     return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
-def spin(node) -> None:
+def spin(node, executor: str | None = None) -> None:
     """Spin with rclpy's EventsExecutor (several times cheaper per callback than the default
     wait-set executor, which matters at 1 kHz on a small machine); FLEXJOINT_EXECUTOR=single
-    selects the SingleThreadedExecutor."""
+    selects the SingleThreadedExecutor for every node, `executor` a node's own default."""
     import os
 
     import rclpy
-    if os.environ.get("FLEXJOINT_EXECUTOR", "events") == "events":
+    if os.environ.get("FLEXJOINT_EXECUTOR", executor or "events") == "events":
         from rclpy.experimental import EventsExecutor
         ex = EventsExecutor()
     else:
@@ -135,7 +135,7 @@ def spin(node) -> None:
         ex.shutdown()
 
 
-def run_node(factory, label: str, args=None) -> None:
+def run_node(factory, label: str, args=None, executor: str | None = None) -> None:
     """main() of every node: configuration errors at construction give one clear line and exit
     code 2 (no traceback, no crash loop); errors while running are logged by rclpy per callback."""
     import sys
@@ -149,7 +149,7 @@ def run_node(factory, label: str, args=None) -> None:
         except (ValueError, FileNotFoundError, KeyError) as e:
             print(f"[{label}] configuration error: {e}", file=sys.stderr, flush=True)
             raise SystemExit(2)
-        spin(node)
+        spin(node, executor)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass  # SIGINT / SIGTERM: a normal stop, no traceback
     finally:
