@@ -40,6 +40,10 @@ from flexjoint_sim.results import fmt, md_table, write_result
 MARGIN_S = 0.2
 
 
+def pct(x) -> str:
+    return "–" if x is None or x != x else f"{100 * x:.1f} %"
+
+
 def stamps_by_topic_rosbags(bag) -> dict:
     out = {}
     with AnyReader([bag], default_typestore=TYPESTORE) as r:
@@ -149,7 +153,6 @@ def main(argv=None) -> int:
                           "fraction_kept_of_recorded": frac_rec, "min_fraction_of_recorded": kept_rec,
                           "dropped_tail_bytes": f0.get("dropped_tail_bytes", 0), "status": f0["status"],
                           "loadavg": os.getloadavg()[0]})
-            pct = lambda x: "–" if x != x else f"{100 * x:.1f} %"      # noqa: E731
             rows.append([k, fmt(kill_after), len(due), lag if lag is not None else "–",
                          pct(kept["rosbags"]), pct(kept["mcap"]), pct(kept_rec["rosbags"]), pct(kept_rec["mcap"]),
                          f0.get("dropped_tail_bytes", 0), f"{os.getloadavg()[0]:.1f}"])
@@ -170,10 +173,12 @@ def main(argv=None) -> int:
             "kills": md_table(["kill", "after [s]", "samples due", "recorder behind [samples]",
                                "kept, rosbags", "kept, mcap", "kept of recorded, rosbags", "kept of recorded, mcap",
                                "tail dropped [bytes]", "load"], rows),
-            "summary": md_table(["reader", "kills", "min kept", "median kept", "min kept of recorded",
-                                 "median kept of recorded"],
-                                [[r, len(kills), v["of_graph"]["min"], v["of_graph"]["median"],
-                                  v["of_recorded"]["min"], v["of_recorded"]["median"]] for r, v in summary.items()])}
+            "summary": md_table(["reader", "kills", "kept: min", "kept: median", "kept of recorded: min",
+                                 "kept of recorded: median", "load average"],
+                                [[r, len(kills), pct(v["of_graph"]["min"]), pct(v["of_graph"]["median"]),
+                                  pct(v["of_recorded"]["min"]), pct(v["of_recorded"]["median"]),
+                                  f"{min(x['loadavg'] for x in kills):.1f}–{max(x['loadavg'] for x in kills):.1f}"]
+                                 for r, v in summary.items()])}
         path = write_result("bench_recorder_kill", {"kills": kills, "summary": summary, "margin_s": MARGIN_S}, tables,
                             command=["python", "bench/bench_recorder_kill.py", *sys.argv[1:]], seeds=[a.seed],
                             volatile=True)
