@@ -329,10 +329,6 @@ class IterationRecorder:
             self._write(topic, self.t0 + j * self.Ts_ns, r)
         return bool(out)
 
-    def write_raw(self, topic: str, t_ns: int, raw) -> None:
-        """Write a message at a given stamp, bypassing the window (kept for callers that know)."""
-        self.offer(topic, raw, t_ns)
-
     def flush(self) -> None:
         if not self.closed:
             self.writer.flush()

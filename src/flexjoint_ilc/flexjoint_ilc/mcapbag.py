@@ -295,7 +295,7 @@ def _salvage(f: Path):
                     metas.append(rec)
                 good = fh.tell()
         except Exception as e:  # noqa: BLE001  a cut or garbled tail: every record before it is good
-            reason = f"{type(e).__name__} after byte {good} of {size}"
+            reason = f"a cut or corrupt record after byte {good} of {size} ({type(e).__module__}.{type(e).__name__})"
     return header, schemas, channels, messages, metas, reason, good, size
 
 
