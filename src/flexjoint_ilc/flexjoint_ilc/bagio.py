@@ -81,16 +81,17 @@ def _int(meta, key, lo, hi):
 def validate_meta(meta) -> dict:
     """Check an ilc/iteration_meta mapping (spec 06 §12.3); BagError names the first bad field.
 
-    Required: schema_version, bag_path, iteration_k, t0_ns, Ts (a whole number of ns), N_s.
-    Optional, checked when present: joint_names, sample_topics, extra_topics. Other keys are the
-    campaign's (learner state, settings) and pass through."""
+    Required: bag_path, iteration_k, t0_ns, Ts (a whole number of ns), N_s. Optional, checked when
+    present: schema_version (the trainer requires it), joint_names, sample_topics, extra_topics.
+    Other keys are the campaign's (learner state, settings) and pass through."""
     if not isinstance(meta, dict):
         raise BagError(f"iteration metadata must be a JSON object, got {type(meta).__name__}")
-    for key in ("schema_version", "bag_path", "t0_ns", "Ts", "N_s", "iteration_k"):
+    for key in ("bag_path", "t0_ns", "Ts", "N_s", "iteration_k"):
         if key not in meta:
             raise BagError(f"iteration metadata lacks '{key}'")
-    if meta["schema_version"] != SCHEMA_VERSION or isinstance(meta["schema_version"], bool):
-        raise BagError(f"iteration metadata schema_version {meta['schema_version']!r} != {SCHEMA_VERSION}")
+    sv = meta.get("schema_version", SCHEMA_VERSION)
+    if sv != SCHEMA_VERSION or isinstance(sv, bool):
+        raise BagError(f"iteration metadata schema_version {sv!r} != {SCHEMA_VERSION}")
     if not isinstance(meta["bag_path"], str) or not meta["bag_path"].strip():
         raise BagError(f"iteration metadata 'bag_path' must be a non-empty string, got {meta['bag_path']!r}")
     _int(meta, "iteration_k", 0, 10**9)
