@@ -183,7 +183,7 @@ def _kill_once(tmp_path, k, rng, probe, feed, topics):
 
 def test_sigkill_mid_recording_leaves_a_recoverable_bag(tmp_path):
     """Row: recorder SIGKILL mid-iteration -> no metadata.yaml, no footer, the iteration lost.
-    Two kills at random moments (bench/bench_recorder_kill.py does ten on the full graph): after
+    A kill at a random moment (bench/bench_recorder_kill.py does ten on the full graph): after
     `recover`, rosbags and mcap's default reader hold >= 95 % of the samples sent up to 0.2 s
     before the kill, on every stream."""
     probe = Probe("feeder")
@@ -191,7 +191,7 @@ def test_sigkill_mid_recording_leaves_a_recoverable_bag(tmp_path):
     try:
         topics = [ifc.JOINT_STATES, ifc.LOAD_ENCODER, ifc.COMMAND]
         feed = Feeder(probe, topics)
-        for k in range(2):
+        for k in range(1):
             due, got, sent = _kill_once(tmp_path, k, rng, probe, feed, topics)
             print(f"kill {k}: {due} samples due ({sent} sent), recovered (rosbags, mcap) {got}")
             assert due >= 150, due

@@ -169,7 +169,8 @@ def test_missing_joint_refused_by_name(rec, tmp_path):
 
 def test_data_limits_sit_far_above_clean_runs():
     """The outlier bounds keep a margin of at least 20x over real data, so a clean run is never
-    refused and rounding cannot flip a decision (first iteration, accurate and 15 % models)."""
+    refused and rounding cannot flip a decision (first iteration, 15 % model error, all
+    disturbances: the larger errors of the seed's two cases)."""
     from flexjoint_control.baseline import PIDGains
     from flexjoint_ilc.campaign import desired_trajectory
     from flexjoint_ilc.learning_data import DataLimits
@@ -177,7 +178,7 @@ def test_data_limits_sit_far_above_clean_runs():
     from flexjoint_ilc.twin import Twin, TwinSetup
     from flexjoint_sim.params import load_single_joint_config
     lim, worst = DataLimits(), {"e": 0.0, "rate": 0.0, "u": 0.0}
-    for scale in ({}, {"Jl": 1.15, "kj": 0.85}):
+    for scale in ({"Jl": 1.15, "kj": 0.85},):
         sim = load_single_joint_config(None, {"disturbances": {"dfm_amplitude": 0.2, "spring_enabled": True}})
         d = desired_trajectory(sim.Ts)
         r = Twin(TwinSetup(sim, scale, PIDGains())).run_iteration(0, 0, d, d.copy(), None, 0, {})
