@@ -13,7 +13,7 @@ from _foreign_bag import write_foreign_bag
 from flexjoint_estimation.bagreplay import read_estimates_bag, replay_offline
 from flexjoint_estimation.dkf import DKF, DKFConfig
 from flexjoint_estimation.kkf import KKF, KKFConfig
-from flexjoint_estimation.pipeline import EstimatorCore, EstimatorSettings, ModelInfo
+from flexjoint_estimation.pipeline import EstimatorCore, EstimatorSettings, ModelInfo, deflection_noise
 
 R_A = 0.2
 G = 9.81
@@ -52,21 +52,32 @@ def kin():
     return kinematic_motion(T_s=6.0, seed=3)
 
 
+def kkf_default_ref(d, s):
+    """The core KKF-AG with the node's default R11 (measured from the same data, start phase)."""
+    r11 = deflection_noise(s, MODEL).schedule(d["theta_m_s"] / 80.0, d["gyro_s"],
+                                               int(round(s.t_switch_s / MODEL.Ts)))
+    return KKF(KKFConfig()).run(d["theta_m_s"], d["acc_s"], d["gyro_s"], R11=r11)
+
+
 def kinds(core):
     return {k for k, _, _ in core.events}
 
 
 @pytest.mark.parametrize("flt", ["kkf_ag", "kkf_a", "dkf_ag", "dkf_a"])
 def test_pipeline_equals_core_filter(lin, flt):
-    core = EstimatorCore(EstimatorSettings(filter=flt, adapt_R=True, N_R=500), MODEL)
+    settings = EstimatorSettings(filter=flt, adapt_R=True, N_R=500)
+    core = EstimatorCore(settings, MODEL)
     est = feed(core, lin)
     assert len(est) == len(lin["u"]) and not core.events
     acc = (lin["acc_s"] * R_A + G + lin["acc_s"] * R_A - G) / (2 * R_A)
     from flexjoint_estimation.adaptation import AdaptationConfig
     ad = AdaptationConfig(N_R=500)
     if flt.startswith("kkf"):
+        # kkf_ag: the measured R11 (R11_mode deflection, a floor under Eq. 3.14), from the data alone
+        dn = deflection_noise(settings, MODEL)
+        r11 = dn.schedule(lin["theta_m_s"] / 80.0, lin["gyro_s"], 1000) if dn is not None else None
         ref = KKF(KKFConfig(use_gyro=flt == "kkf_ag", adaptation=ad)).run(
-            lin["theta_m_s"], acc, lin["gyro_s"] if flt == "kkf_ag" else None, record_R=True)
+            lin["theta_m_s"], acc, lin["gyro_s"] if flt == "kkf_ag" else None, record_R=True, R11=r11)
     else:
         ref = DKF(DKFConfig(use_gyro=flt == "dkf_ag", adaptation=ad)).run(
             lin["theta_m_s"], lin["u"], lin["gyro_s"] if flt == "dkf_ag" else None, acc, record_R=True)
@@ -74,7 +85,14 @@ def test_pipeline_equals_core_filter(lin, flt):
     assert np.max(np.abs(th - ref["theta_l"])) < 1e-12
     assert np.max(np.abs(np.array([e.b_a for e in est]) - ref["b_a"])) < 1e-9
     R = np.array([e.R_diag for e in est])
-    assert np.allclose(R, ref["R_diag"], rtol=1e-9, atol=0)
+    want = ref["R_diag"].copy()
+    if flt == "kkf_ag":
+        # the core reports a new measured R11 on the sample whose push produced it (used from
+        # the next sample on, as the estimates above show); run() records it one row later
+        ch = np.nonzero(r11[1:] != r11[:-1])[0]
+        assert len(ch) >= 1                       # the start phase ends
+        want[ch, 0] = np.maximum(want[ch, 0], r11[ch + 1])
+    assert np.allclose(R[:-1], want[:-1], rtol=1e-9, atol=0)
     assert all(e.mode == flt for e in est)
 
 
@@ -190,7 +208,7 @@ def test_foreign_bag_replays_offline_like_the_core(tmp_path, lin, flt):
     s = EstimatorSettings(filter=flt, debug_every=1)
     res = replay_offline(bag, s, out_bag=tmp_path / "out", out_csv=tmp_path / "out.csv", model=MODEL)
     acc = lin["acc_s"]
-    ref = (KKF(KKFConfig()).run(lin["theta_m_s"], acc, lin["gyro_s"]) if flt == "kkf_ag" else
+    ref = (kkf_default_ref(lin, s) if flt == "kkf_ag" else
            DKF(DKFConfig()).run(lin["theta_m_s"], lin["u"], lin["gyro_s"], acc))
     th = np.array([e.theta_l for e in res.estimates])
     assert len(th) == len(lin["u"]) and not res.counts

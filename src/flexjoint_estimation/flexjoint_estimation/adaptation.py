@@ -279,3 +279,187 @@ class CovarianceAdapter:
                 Q_next = Q + (Q_star - Q) * (1.0 / self.window(c.N_Q, kf.k))  # Eq. (3.12c)
                 Q_next = self._finish(Q_next.tolist(), self._Q_lo, self._Q_hi, self.Q_stats)
         return R_next, Q_next
+
+
+# ------------------------------------------------------------------------------------------------
+# Pseudo-measurement noise from the data (issue 22; spec 02 §8.8 lesson 2). Not in the seed.
+#
+# The KKF's pseudo-measurement theta_m/N differs from theta_l by the joint deflection
+# delta = theta_m/N - theta_l (plus transmission error). Table 3.1 gives it the encoder's
+# quantisation variance (8.2e-9 rad^2), and Eq. (3.14) cannot raise it: its a-posteriori residual
+# shrinks with R, so R11 -> floor is a fixed point and the filter follows theta_m/N (the literal
+# S3 result). delta is not white: it is a slow, coloured error (sigma ~ 0.4 mrad, correlated over
+# ~0.1-0.3 s in closed loop). A white sequence of the same low-frequency power has the variance
+#     R11 = sum_k C_delta(k) = sigma^2 (1 + 2 sum_{k>=1} rho(k)) ~= 2 sigma^2 tau_c / T_s
+# (the long-run variance; for an Ornstein-Uhlenbeck error exactly the PSD at 0 divided by T_s).
+# sigma^2 and rho are measured without ground truth from the structure function of the
+# increments of the pseudo-measurement minus the integrated rate sensor (gyro):
+#     D(L) = Var[(y(k) - y(k-L)) - T_s sum_{j=k-L+1}^{k} g(j)] = 2 sigma^2 (1 - rho(L)) + L var_g T_s^2
+# (the constant gyro bias drops out of the variance; the white gyro noise is subtracted), so
+# h(L) = (D(L) - L var_g T_s^2) / 2 -> sigma^2 at lags beyond the correlation time, and
+# rho(L) = 1 - h(L) / sigma^2. The error model is open loop (it does not use the filter's
+# state), so it cannot collapse the way Eq. (3.14) does, and it is the same for any kinematic
+# filter with a "joint angle from the motor side" pseudo-measurement and a rate sensor on the
+# link: the arm's per-joint channels use one instance each.
+# ------------------------------------------------------------------------------------------------
+@dataclass
+class DeflectionNoiseConfig:
+    """Window and lags of the deflection-noise estimate (times in seconds)."""
+
+    window_s: float = 10.0       # sliding data window (several correlation times and motions)
+    max_lag_s: float = 1.0       # longest lag: beyond the closed-loop correlation time (~0.1-0.3 s)
+    update_every: int = 250      # recompute every n samples (4 Hz at 1 kHz)
+    min_fill: float = 4.0        # lags up to (data in the window) / min_fill are used, so the
+                                 # estimate starts with the first motion and widens to max_lag_s
+
+    def __post_init__(self):
+        if not (self.window_s > 0 and self.max_lag_s > 0 and self.window_s >= 2 * self.max_lag_s):
+            raise ValueError("deflection noise: need window_s >= 2 max_lag_s > 0")
+        if not self.update_every >= 1 or not self.min_fill >= 1:
+            raise ValueError("deflection noise: update_every >= 1 and min_fill >= 1 required")
+
+
+class DeflectionNoise:
+    """Running long-run variance of a pseudo-measurement's coloured error (see the block above).
+
+    ``push(y, g)`` per sample: y = the pseudo-measurement's source (theta_m_s / N, rad), g = the
+    rate sensor of the same angle (gyro, rad/s); either may be NaN (a lost or bad sample: the
+    increments across it are dropped, the time base is kept). ``value`` is the R11 in force
+    (``prior`` until a full lag range of data with motion in it), ``sigma2`` / ``tau_c`` the
+    fitted statistics. Every lag's increment sums are kept over the sliding window, so a sample
+    costs O(lags) and ``schedule`` (the offline fast engine) gives the same values from cumulative
+    sums over a whole record.
+    """
+
+    def __init__(self, Ts: float, floor: float, prior: float, rate_noise_var: float = 0.0,
+                 cfg: Optional[DeflectionNoiseConfig] = None):
+        if not (Ts > 0 and floor > 0 and prior >= floor and rate_noise_var >= 0):
+            raise ValueError("DeflectionNoise: Ts > 0, prior >= floor > 0 and rate_noise_var >= 0 "
+                             "required")
+        self.cfg = cfg = cfg or DeflectionNoiseConfig()
+        self.Ts, self.floor, self.prior, self.var_g = float(Ts), float(floor), float(prior), float(rate_noise_var)
+        # evidence of motion: the deflection variance must exceed a few times the encoder's
+        # own per-sample variance (the floor), else the window saw the joint at rest
+        self.evidence = 4.0 * self.floor
+        self.W = max(4, int(round(cfg.window_s / Ts)))
+        self.Lmax = max(2, min(int(round(cfg.max_lag_s / Ts)), self.W // 2))
+        self.lags = np.array(sorted({int(round(v)) for v in np.geomspace(1, self.Lmax, 14)}),
+                             dtype=np.int64)
+        self._gyro_term = self.lags * self.var_g * self.Ts ** 2      # white gyro noise in D(L)
+        self.reset()
+
+    def reset(self) -> None:
+        self._B = self.W + self.Lmax                   # ring of z: the window plus the longest lag
+        self._z = np.full(self._B, np.nan)             # z = y - integral of g
+        self.n = 0
+        self._cum = 0.0
+        self.value = self.prior
+        self.sigma2 = math.nan
+        self.tau_c = math.nan
+        self.updates = 0
+
+    def restart(self) -> None:
+        """Forget the data window (a restart or reset of the record) but keep the learned value
+        as the new prior: it describes the joint and its motion, not one run."""
+        v = self.value
+        self.reset()
+        self.value = v
+
+    def push(self, y: float, g: float) -> bool:
+        """Add one sample; True when ``value`` changed (it applies from the next sample)."""
+        n = self.n
+        if g == g and y == y and abs(g) < math.inf and abs(y) < math.inf:
+            self._cum += g * self.Ts
+            self._z[n % self._B] = y - self._cum
+        else:
+            self._z[n % self._B] = math.nan     # unknown: increments across it are dropped
+        self.n = n = n + 1
+        if n % self.cfg.update_every:
+            return False
+        # the increments dz_i = z_i - z_{i-L} of samples i in the window [n-W, n-1], i >= L
+        m = min(n, self._B)
+        i0 = n % self._B
+        z = np.concatenate((self._z[i0:], self._z[:i0])) if n >= self._B else self._z[:n]
+        first = n - m                                  # sample index of z[0]
+        nl = len(self.lags)
+        S1, S2, cnt = np.zeros(nl), np.zeros(nl), np.zeros(nl, dtype=np.int64)
+        lo = max(0, n - self.W)
+        for j, L in enumerate(self.lags):
+            a = max(lo, int(L)) - first               # z index of the first increment's end
+            if a >= m:
+                continue
+            dz = z[a:] - z[a - L:m - L]
+            ok = np.isfinite(dz)
+            if not ok.all():
+                dz = dz[ok]
+            cnt[j] = dz.size
+            S1[j] = dz.sum()
+            S2[j] = np.dot(dz, dz)
+        old = self.value
+        self.value = self.from_sums(S1, S2, cnt, min(n, self.W), old)
+        return self.value != old
+
+    def from_sums(self, S1, S2, cnt, n_win: int, current: float) -> float:
+        """R11 from the window's increment sums per lag (shared by ``push`` and ``schedule``)."""
+        use = (self.lags * self.cfg.min_fill <= n_win) & (cnt >= 16)
+        if use.sum() < 4 or not use[-1]:
+            # no full lag range yet (start-up): keep the prior. Trusting theta_m/N too much at
+            # the first motion bakes its deflection into the estimate and the gyro-bias state
+            return current
+        c = cnt.astype(float)
+        h = 0.5 * (S2 / c - (S1 / c) ** 2 - self._gyro_term)
+        s2 = float(h[-1])
+        self.sigma2 = s2
+        if not (math.isfinite(s2) and s2 > self.evidence):
+            # no deflection above the encoder's own noise in the window (the joint is at rest):
+            # a rest period must not lower R11 before the next motion
+            return current
+        rho = np.clip(1.0 - h / s2, 0.0, 1.0)
+        # sum_{k>=1} rho(k) by the trapezoid rule over the geometric lag grid (rho(0) = 1)
+        L = np.concatenate(([0.0], self.lags.astype(float)))
+        r = np.concatenate(([1.0], rho))
+        tail = max(float(np.sum(0.5 * (r[1:] + r[:-1]) * np.diff(L))) - 0.5, 0.0)
+        self.tau_c = tail * self.Ts
+        self.updates += 1
+        return max(self.floor, s2 * (1.0 + 2.0 * tail))
+
+    def schedule(self, y, g, start: int = 0) -> np.ndarray:
+        """R11 in force at every sample of a whole record (what per-sample ``push`` calls give,
+        to rounding): values[k] is used by the filter at sample k; the first ``start`` samples
+        get the floor (the pipeline's start phase). Resets the estimator first and leaves it as
+        after the last sample."""
+        y = np.asarray(y, float)
+        g = np.asarray(g, float)
+        T = len(y)
+        start0 = int(start)
+        self.reset()
+        good = np.isfinite(y) & np.isfinite(g)
+        cum = np.cumsum(np.where(good, g, 0.0) * self.Ts)
+        z = np.where(good, y - cum, np.nan)
+        nl = len(self.lags)
+        # cumulative sums of dz, dz^2 and counts per lag, indexed by sample (prefix sums)
+        P1 = np.zeros((T + 1, nl))
+        P2 = np.zeros((T + 1, nl))
+        PC = np.zeros((T + 1, nl), dtype=np.int64)
+        for j, L in enumerate(self.lags):
+            dz = np.full(T, np.nan)
+            dz[L:] = z[L:] - z[:-L]
+            ok = np.isfinite(dz)
+            d0 = np.where(ok, dz, 0.0)
+            P1[1:, j] = np.cumsum(d0)
+            P2[1:, j] = np.cumsum(d0 * d0)
+            PC[1:, j] = np.cumsum(ok)
+        out = np.empty(T)
+        v = self.prior
+        U = self.cfg.update_every
+        start = 0
+        for n in range(U, T + 1, U):               # after sample n-1: a new value from sample n
+            out[start:n] = v
+            a = max(0, n - self.W)
+            v = self.from_sums(P1[n] - P1[a], P2[n] - P2[a], PC[n] - PC[a], min(n, self.W), v)
+            start = n
+        out[start:] = v
+        out[:start0] = self.floor
+        self.value = v
+        self.n = T
+        return out

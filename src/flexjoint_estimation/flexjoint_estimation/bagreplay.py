@@ -324,7 +324,10 @@ def _fast_table(r: dict) -> dict:
     dbg[:, 10] = r["coasted"]
     out = {k: r[k] for k in ("t_ns",) + _SCALARS}
     out["debug"], out["mode"] = dbg, [r["mode"]] * T
-    out["R_diag"], out["Q_diag"] = r["R_diag"], r["Q_diag"]
+    if r.get("R11") is not None:       # measured R11 (R11_mode deflection): varies per row
+        dbg[:, 4] = r["R11"]
+    else:
+        out["R_diag"], out["Q_diag"] = r["R_diag"], r["Q_diag"]
     return out
 
 

@@ -25,7 +25,7 @@ from typing import Optional
 
 import numpy as np
 
-from .pipeline import EstimatorSettings, ModelInfo, build_filter
+from .pipeline import EstimatorSettings, ModelInfo, build_filter, deflection_noise
 
 try:                                      # numba compiles the loops; without it: per-sample path
     import numba
@@ -105,16 +105,21 @@ def _cho_solve(L, B, out):
 
 
 @_njit
-def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_tol, X, Zd, XO, Zf, Mf):
+def kf_pass(Ad, bu, Cd, BQBt, R0, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_tol, X, Zd, XO, Zf, Mf,
+            r11):
     """Eqs. (3.10)-(3.11) over all T samples (correct with Y[k], predict with U[k]).
 
     Fills X (T, n) with x(k) and Zd (T, n) with diag Z(k); if XO has T rows, also XO[k] = x^o(k+1),
     Zf[k] = Z(k), Mf[k] = M(k+1) (what an RTS smoother needs; pass 0-row arrays otherwise).
+    r11: per-sample R[0, 0] (the KKF's measured pseudo-measurement variance, set before sample k
+    as the pipeline does; a change unfreezes the gain), or an empty array for a constant R0.
     Returns (status, k): status 0 ok;
     1 = the re-initialisation test |chk_v[k] - x^o(k)[chk_i]| > chk_tol fires at sample k;
     2 = S not positive definite at sample k. sst > 0 freezes the gain like the Python filter."""
     full = XO.shape[0] == Y.shape[0]
     T = Y.shape[0]
+    R = R0.copy()
+    vary = r11.shape[0] == T
     n = Ad.shape[0]
     m = Cd.shape[0]
     xo = xo0.copy()
@@ -137,6 +142,9 @@ def kf_pass(Ad, bu, Cd, BQBt, R, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_t
     for k in range(T):
         if chk_tol > 0.0 and k > 0 and abs(chk_v[k] - xo[chk_i]) > chk_tol:
             return 1, k
+        if vary and r11[k] != R[0, 0]:
+            R[0, 0] = r11[k]
+            frozen = False
         for i in range(m):                                   # innovation, Eq. (3.10c)
             s = Y[k, i]
             for j in range(n):
@@ -230,7 +238,7 @@ def ensure_compiled() -> float:
     one = np.ones((1, 1))
     prefilter_pass(np.zeros(2), 0.5, 0.25, 0.25, 1.0)
     kf_pass(one, np.zeros(1), one, one, one, np.zeros(1), one, np.zeros((2, 1)), np.zeros(2), False, 0.0, 0,
-            np.zeros(2), 0.0, np.empty((2, 1)), np.empty((2, 1)), *no_full(1))
+            np.zeros(2), 0.0, np.empty((2, 1)), np.empty((2, 1)), *no_full(1), np.empty(0))
     rts_pass(one, np.zeros((2, 1)), np.ones((2, 1, 1)), np.zeros((2, 1)), np.ones((2, 1, 1)))
     return time.perf_counter() - t0
 
@@ -360,9 +368,17 @@ def run_clean(kind: str, settings: EstimatorSettings, model: ModelInfo, t_ns, th
     Zd = np.empty((T, kf.n))
     sst = float(settings.steady_state_tol) if settings.steady_state_tol > 0 else 0.0
     chk_v = th / N
+    dn = deflection_noise(settings, model) if kind == settings.filter else None
+    r11 = dn.schedule(th / N, gyro, int(round(settings.t_switch_s / model.Ts))) if dn is not None \
+        else np.empty(0)
     status, k = kf_pass(kf.Ad, np.ascontiguousarray(kf.Bdu[:, 0]), kf.Cd, kf._BQBt, kf._R,
                         kf._xo, kf._M, Y, U, bool(kf.joseph), sst, iprior, chk_v,
-                        float(settings.reinit_jump_rad), X, Zd, *no_full(kf.n))
+                        float(settings.reinit_jump_rad), X, Zd, *no_full(kf.n), r11)
+    R_end = kf._R.copy()
+    r11_after = None
+    if len(r11):                      # what the core reports: R after the sample's own update
+        R_end[0, 0] = dn.value
+        r11_after = np.append(r11[1:], dn.value)
     if status == 1:
         return None, f"a re-initialisation (plant reset) fires at sample {k}"
     if status == 2:
@@ -373,5 +389,5 @@ def run_clean(kind: str, settings: EstimatorSettings, model: ModelInfo, t_ns, th
         b_a, b_v = X[:, 4], (X[:, 5] if ag else nan)
     return dict(t_ns=t_ns, theta_l=X[:, ith], dtheta_l=X[:, idth], b_a=b_a, b_v=b_v,
                 var_theta_l=Zd[:, ith], var_dtheta_l=Zd[:, idth],
-                R_diag=tuple(kf._R.diagonal().tolist()), Q_diag=tuple(kf._Q.diagonal().tolist()),
-                mode=kind, coasted=np.zeros(T, bool)), None
+                R_diag=tuple(R_end.diagonal().tolist()), Q_diag=tuple(kf._Q.diagonal().tolist()),
+                mode=kind, coasted=np.zeros(T, bool), R11=r11_after), None

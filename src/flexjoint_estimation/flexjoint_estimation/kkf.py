@@ -262,7 +262,7 @@ class KKF(FilterModel):
                             pd, kf.innovation.copy(), pd[1], pd[2], x.copy(), kf.k - 1)
 
     def run(self, theta_m_s, acc_s, gyro_s=None, record_R: bool = False,
-            on_invalid: str = "raise") -> dict:
+            on_invalid: str = "raise", R11=None) -> dict:
         """Batch replay (offline). Returns arrays theta_l, dtheta_l, b_a, b_v, x, P_diag,
         innovation (and R_diag when record_R) and n_skipped. Bad samples: 'raise' ->
         ValueError naming the index; 'skip' -> the filter ignores the sample (as a node
@@ -281,7 +281,28 @@ class KKF(FilterModel):
                 raise ValueError("gyro_s must have the same length")
         else:
             gy = [None] * T
-        X, P, I, Rh, skipped = run_batch(self._update, (th, acc, gy), self.kf, record_R, on_invalid)
+        upd = self._update
+        if R11 is not None:
+            r11 = np.asarray(R11, float).ravel()
+            if r11.size != T:
+                raise ValueError("R11 must have one value per sample")
+            kf, base = self.kf, self._update
+
+            last = [math.nan]
+
+            def upd(th_k, acc_k, gy_k, _it=iter(r11)):
+                v = next(_it)
+                if not self.initialised and math.isfinite(th_k):
+                    self.reset(th_k)             # before R11 is set: reset restores R(1)
+                R = kf._R
+                if v != last[0] and (self.adapter is None or R[0, 0] < v):  # on change, as the pipeline
+                    last[0] = v
+                    R = R.copy()
+                    R[0, 0] = v
+                    kf.set_R(R)
+                last[0] = v
+                return base(th_k, acc_k, gy_k)
+        X, P, I, Rh, skipped = run_batch(upd, (th, acc, gy), self.kf, record_R, on_invalid)
         out = dict(theta_l=X[:, 1].copy(), dtheta_l=X[:, 2].copy(), b_a=-X[:, 3],
                    b_v=X[:, 4].copy() if self.use_gyro else np.full(T, np.nan),
                    x=X, P_diag=P, innovation=I, n_skipped=skipped)

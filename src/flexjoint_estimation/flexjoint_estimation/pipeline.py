@@ -35,7 +35,7 @@ from typing import Optional
 
 import numpy as np
 
-from .adaptation import AdaptationConfig
+from .adaptation import AdaptationConfig, DeflectionNoise, DeflectionNoiseConfig
 from .dkf import DKF, DKFConfig, DKF_M0
 from .kkf import KKF, KKFConfig, KKF_M0, TABLE_3_1
 
@@ -44,6 +44,7 @@ __all__ = ["FILTERS", "EstimatorSettings", "ModelInfo", "Estimate", "EstimatorCo
            "PARAM_DOC", "DEBUG_FIELDS"]
 
 FILTERS = ("kkf_ag", "kkf_a", "dkf_ag", "dkf_a", "torsion")
+R11_MODES = ("deflection", "fixed")
 TOPIC_KEYS = ("js", "imu1", "imu2", "gyro", "cmd")
 # layout of the debug output (JointState names / CSV columns); absent entries are NaN
 DEBUG_FIELDS = ("b_a", "b_v", "var_theta_l", "var_dtheta_l", "R_1", "R_2", "R_3",
@@ -69,7 +70,8 @@ PARAM_DOC = {
     "N_R": "R moving-average window (samples), spec §5.6: 1000 chirp, 5000 tracking",
     "N_Q": "Q moving-average window (samples)",
     "N_start": "Remark 3.4 schedule: window before t_switch_s (0: off)",
-    "t_switch_s": "end of the N_start phase (s after (re)initialisation)",
+    "t_switch_s": "end of the start phase (s after (re)initialisation): the N_start window of "
+                  "Eq. 3.14, and R11 at its floor before the measured R11 (R11_mode deflection)",
     "adapt_mode": "full (Eq. 3.14) | diag (drop off-diagonals), spec §5.7",
     "adapt_bounded": "apply the spec §5.7 positive-definiteness / bounds projection",
     "R_cap_profile": "R cap: envelope (Fig. 3.7 axes) | safe (1e3 x R(1)) | none",
@@ -87,6 +89,14 @@ PARAM_DOC = {
                   "waited for any more",
     "max_pending": "samples kept waiting for incomplete parts before they are processed anyway",
     "debug_every": "publish load_estimate/debug every n-th sample (0: never)",
+    "R11_mode": "KKF-AG pseudo-measurement variance R11: deflection (measured from the data: the "
+                "long-run variance of theta_m/N - theta_l, adaptation.DeflectionNoise; a floor "
+                "under Eq. 3.14 when adapt_R) | fixed (R as given, Table 3.1 by default)",
+    "R11_prior": "R11 (rad^2) before the data have shown a full window of motion (R11_mode "
+                 "deflection); 1e-5 = sigma^2 tau_c / Ts for sigma 0.4 mrad, tau_c 0.1 s",
+    "deflection_window_s": "data window of the R11 estimate (s)",
+    "deflection_max_lag_s": "longest lag of the R11 estimate (s): beyond the deflection's "
+                            "correlation time",
 }
 
 
@@ -161,6 +171,10 @@ class EstimatorSettings:
     max_wait_s: float = 5.0
     max_pending: int = 10000
     debug_every: int = 10
+    R11_mode: str = "deflection"
+    R11_prior: float = 1e-5
+    deflection_window_s: float = 10.0
+    deflection_max_lag_s: float = 1.0
 
     @classmethod
     def from_mapping(cls, d: dict) -> "EstimatorSettings":
@@ -189,6 +203,11 @@ class EstimatorSettings:
                 raise ValueError(f"{nm} must be > 0")
         if self.reinit_jump_rad < 0 or self.max_pending < 1 or self.debug_every < 0:
             raise ValueError("reinit_jump_rad >= 0, max_pending >= 1 and debug_every >= 0 required")
+        if self.R11_mode not in R11_MODES:
+            raise ValueError(f"R11_mode must be one of {R11_MODES}, got {self.R11_mode!r}")
+        if not (math.isfinite(self.R11_prior) and self.R11_prior > 0):
+            raise ValueError(f"R11_prior must be a finite variance > 0, got {self.R11_prior!r}")
+        DeflectionNoiseConfig(self.deflection_window_s, self.deflection_max_lag_s)
         parse_floats(self.Q), parse_floats(self.R), parse_floats(self.M0)
         parse_scale(self.nominal_scale)
         self.adaptation()          # validates the adaptation switches
@@ -357,6 +376,11 @@ class EstimatorCore:
             ["acc"] + (["gyro"] if p.endswith("_ag") else []) + (["u"] if p.startswith("dkf") else [])
         self._inv2Ra = 1.0 / (2.0 * self.R_a)
         self._diag_cache = {}
+        self.defl = deflection_noise(settings, self.model)
+        # start phase (the seed's Remark 3.4 t_switch): the biases are unknown (M0) and only the
+        # tight encoder pseudo-measurement makes them observable quickly, so R11 stays at its
+        # floor for t_switch_s after every (re)initialisation, then the measured value applies
+        self.n_switch = int(round(settings.t_switch_s / self.model.Ts))
         self.filters: dict = {}
         self.events: list = []
         self.counts: dict = {}
@@ -365,7 +389,10 @@ class EstimatorCore:
 
     # ------------------------------------------------------------------ state
     def reset_all(self) -> None:
-        """Forget everything (service reset / restart): next sample initialises the filter."""
+        """Forget everything (service reset / restart): next sample initialises the filter.
+        The measured R11 is kept (as the prior of the next run); its data window restarts."""
+        if self.defl is not None:
+            self.defl.restart()
         self.pending: dict = {}
         self.order: list = []
         self.streak: dict = {k: 0 for k in self.topics}
@@ -391,6 +418,17 @@ class EstimatorCore:
         if f is None and kind != "torsion":
             f = self.filters[kind] = build_filter(kind, self.s, self.model)
         return f
+
+    def _apply_R11(self, f) -> None:
+        """Put the measured pseudo-measurement variance into a KKF (a floor under Eq. 3.14)."""
+        if self.defl is None or not isinstance(f, KKF):
+            return
+        v = self.defl.value if f.kf.k >= self.n_switch else self.defl.floor
+        R = f.kf._R
+        if R[0, 0] != v and (f.adapter is None or R[0, 0] < v):
+            R = R.copy()
+            R[0, 0] = v
+            f.kf.set_R(R)
 
     # ------------------------------------------------------------------ assembly
     def push(self, key: str, t: int, data) -> list:
@@ -543,6 +581,7 @@ class EstimatorCore:
             if not th_ok:
                 return None
             f.reset(th)
+            self._apply_R11(f)
         elif th_ok and self.s.reinit_jump_rad > 0:
             kf = f.kf
             prior = kf._xo[1] if kind.startswith("kkf") else kf._xo[2]
@@ -554,6 +593,7 @@ class EstimatorCore:
                 self._reset_filters(t)
                 f = self.active = self._filter(kind)
                 f.reset(th)
+                self._apply_R11(f)
         need_gyro = kind.endswith("_ag")
         coasted = False
         try:
@@ -587,6 +627,10 @@ class EstimatorCore:
                         "sample coasted (prediction only)")
         if th_ok:
             self._last_th = th
+        if self.defl is not None and (self.defl.push(th / self.N if th_ok else _NAN,
+                                                     _NAN if gyro is None else gyro)
+                                      or f.kf.k == self.n_switch):
+            self._apply_R11(f)
         kf = f.kf
         Z = kf._Z
         R, Q = kf._R, kf._Q
@@ -689,6 +733,19 @@ class EstimatorCore:
             x[0] = th
             x[1] = N * x[3]
             dst.reset_state(x, M)
+
+
+def deflection_noise(s: EstimatorSettings, model: ModelInfo) -> Optional[DeflectionNoise]:
+    """The R11 estimator of a configuration (None unless KKF-AG with R11_mode 'deflection').
+    Floor: the configured R11 (Table 3.1: the encoder's quantisation); gyro noise: R22."""
+    if s.filter != "kkf_ag" or s.R11_mode != "deflection":
+        return None
+    R = parse_floats(s.R)
+    if R is None or len(R) < 2:
+        R = (TABLE_3_1["n_lf"], TABLE_3_1["n_vl"])
+    floor = float(R[0])
+    return DeflectionNoise(model.Ts, floor, max(floor, float(s.R11_prior)), float(R[1]),
+                           DeflectionNoiseConfig(s.deflection_window_s, s.deflection_max_lag_s))
 
 
 def table_3_1() -> dict:

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .pipeline import EstimatorSettings, ModelInfo, build_filter, model_from_settings
+from .pipeline import EstimatorSettings, ModelInfo, build_filter, deflection_noise, model_from_settings
 
 # seed §7.1 (RMS, 1e-3 rad) and the spec §8.8 cross-check, for the side-by-side table
 SEED_71 = {"S1": dict(Torsion=0.327, **{"DKF-AG": 0.116, "DKF-A": 0.116, "KKF-AG": 0.105, "KKF-A": 0.181}),
@@ -164,7 +164,11 @@ def run_filter(settings: EstimatorSettings, d: dict, model: ModelInfo | None = N
     acc = (d["a1"] + d["a2"]) / (2.0 * d["R_a"])                  # Eq. (2.37)
     adapt = settings.adapt_R or settings.adapt_Q
     if settings.filter.startswith("kkf"):
-        r = f.run(d["th_m_enc"], acc, d["gyro"] if f.use_gyro else None, record_R=adapt)
+        dn = deflection_noise(settings, model)       # the node's measured R11 (R11_mode deflection)
+        r11 = None if dn is None else dn.schedule(d["th_m_enc"] / model.N, d["gyro"],
+                                                  int(round(settings.t_switch_s / model.Ts)))
+        r = f.run(d["th_m_enc"], acc, d["gyro"] if f.use_gyro else None, record_R=adapt or dn is not None,
+                  R11=r11)
     else:
         r = f.run(d["th_m_enc"], d["u"], d["gyro"] if f.use_gyro else None, acc, record_R=adapt)
     return r
