@@ -358,6 +358,11 @@ class DeflectionNoise:
         self.tau_c = math.nan
         self.updates = 0
 
+    @property
+    def measured(self) -> float:
+        """The data's value alone (nan until a full window with motion), for the health check."""
+        return self.value if self.updates else math.nan
+
     def restart(self) -> None:
         """Forget the data window (a restart or reset of the record) but keep the learned value
         as the new prior: it describes the joint and its motion, not one run."""

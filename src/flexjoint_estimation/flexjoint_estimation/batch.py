@@ -25,7 +25,8 @@ from typing import Optional
 
 import numpy as np
 
-from .pipeline import EstimatorSettings, ModelInfo, build_filter, deflection_noise
+from .health import health_from_arrays
+from .pipeline import EstimatorSettings, ModelInfo, build_filter, deflection_noise, monitor_noise
 
 try:                                      # numba compiles the loops; without it: per-sample path
     import numba
@@ -106,13 +107,14 @@ def _cho_solve(L, B, out):
 
 @_njit
 def kf_pass(Ad, bu, Cd, BQBt, R0, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_tol, X, Zd, XO, Zf, Mf,
-            r11):
+            r11, NE):
     """Eqs. (3.10)-(3.11) over all T samples (correct with Y[k], predict with U[k]).
 
     Fills X (T, n) with x(k) and Zd (T, n) with diag Z(k); if XO has T rows, also XO[k] = x^o(k+1),
     Zf[k] = Z(k), Mf[k] = M(k+1) (what an RTS smoother needs; pass 0-row arrays otherwise).
     r11: per-sample R[0, 0] (the KKF's measured pseudo-measurement variance, set before sample k
     as the pipeline does; a change unfreezes the gain), or an empty array for a constant R0.
+    NE: (T, m) to receive the normalised innovations nu_i / sqrt(S_ii) (health.py), or 0 rows.
     Returns (status, k): status 0 ok;
     1 = the re-initialisation test |chk_v[k] - x^o(k)[chk_i]| > chk_tol fires at sample k;
     2 = S not positive definite at sample k. sst > 0 freezes the gain like the Python filter."""
@@ -120,6 +122,7 @@ def kf_pass(Ad, bu, Cd, BQBt, R0, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_
     T = Y.shape[0]
     R = R0.copy()
     vary = r11.shape[0] == T
+    want_ne = NE.shape[0] == T
     n = Ad.shape[0]
     m = Cd.shape[0]
     xo = xo0.copy()
@@ -186,6 +189,9 @@ def kf_pass(Ad, bu, Cd, BQBt, R0, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_
                     Z[j, i] = v
             _mm(Ad, Z, zn, AZ)                               # M(k+1) = A Z A^T + B_w Q B_w^T
             _mm(AZ, Ad.T, BQBt, Mn)
+        if want_ne:
+            for i in range(m):
+                NE[k, i] = innov[i] / math.sqrt(S[i, i])
         for j in range(n):                                   # x = x^o + L innov, Eq. (3.10a)
             s = xo[j]
             for i in range(m):
@@ -238,7 +244,7 @@ def ensure_compiled() -> float:
     one = np.ones((1, 1))
     prefilter_pass(np.zeros(2), 0.5, 0.25, 0.25, 1.0)
     kf_pass(one, np.zeros(1), one, one, one, np.zeros(1), one, np.zeros((2, 1)), np.zeros(2), False, 0.0, 0,
-            np.zeros(2), 0.0, np.empty((2, 1)), np.empty((2, 1)), *no_full(1), np.empty(0))
+            np.zeros(2), 0.0, np.empty((2, 1)), np.empty((2, 1)), *no_full(1), np.empty(0), np.empty((0, 1)))
     rts_pass(one, np.zeros((2, 1)), np.ones((2, 1, 1)), np.zeros((2, 1)), np.ones((2, 1, 1)))
     return time.perf_counter() - t0
 
@@ -369,16 +375,17 @@ def run_clean(kind: str, settings: EstimatorSettings, model: ModelInfo, t_ns, th
     sst = float(settings.steady_state_tol) if settings.steady_state_tol > 0 else 0.0
     chk_v = th / N
     dn = deflection_noise(settings, model) if kind == settings.filter else None
-    r11 = dn.schedule(th / N, gyro, int(round(settings.t_switch_s / model.Ts))) if dn is not None \
-        else np.empty(0)
+    NE = np.empty((T, kf.m))
+    n_switch = int(round(settings.t_switch_s / model.Ts))
+    r11 = dn.schedule(th / N, gyro, n_switch) if dn is not None else np.empty(0)
     status, k = kf_pass(kf.Ad, np.ascontiguousarray(kf.Bdu[:, 0]), kf.Cd, kf._BQBt, kf._R,
                         kf._xo, kf._M, Y, U, bool(kf.joseph), sst, iprior, chk_v,
-                        float(settings.reinit_jump_rad), X, Zd, *no_full(kf.n), r11)
+                        float(settings.reinit_jump_rad), X, Zd, *no_full(kf.n), r11, NE)
     R_end = kf._R.copy()
     r11_after = None
     if len(r11):                      # what the core reports: R after the sample's own update
-        R_end[0, 0] = dn.value
-        r11_after = np.append(r11[1:], dn.value)
+        R_end[0, 0] = dn.value if T >= n_switch else dn.floor        # R11 for a next sample
+        r11_after = np.append(r11[1:], R_end[0, 0])
     if status == 1:
         return None, f"a re-initialisation (plant reset) fires at sample {k}"
     if status == 2:
@@ -387,7 +394,13 @@ def run_clean(kind: str, settings: EstimatorSettings, model: ModelInfo, t_ns, th
         b_a, b_v = -X[:, 3], (X[:, 4] if ag else nan)
     else:
         b_a, b_v = X[:, 4], (X[:, 5] if ag else nan)
-    return dict(t_ns=t_ns, theta_l=X[:, ith], dtheta_l=X[:, idth], b_a=b_a, b_v=b_v,
+    # health (the same report as the core's): the R11 in use against the measured error power
+    ref = dn if dn is not None else monitor_noise(settings, model)
+    if ref is not None and dn is None:
+        ref.schedule(th / N, gyro)
+    health = health_from_arrays(NE, float(R_end[0, 0]) if kind.startswith("kkf") else math.nan,
+                                ref.measured if ref is not None else math.nan, f.output_names)
+    return dict(t_ns=t_ns, theta_l=X[:, ith], dtheta_l=X[:, idth], b_a=b_a, b_v=b_v, health=health,
                 var_theta_l=Zd[:, ith], var_dtheta_l=Zd[:, idth],
                 R_diag=tuple(R_end.diagonal().tolist()), Q_diag=tuple(kf._Q.diagonal().tolist()),
                 mode=kind, coasted=np.zeros(T, bool), R11=r11_after), None

@@ -37,9 +37,11 @@ import numpy as np
 
 from .adaptation import AdaptationConfig, DeflectionNoise, DeflectionNoiseConfig
 from .dkf import DKF, DKFConfig, DKF_M0
+from .health import HealthReport, InnovationMonitor
 from .kkf import KKF, KKFConfig, KKF_M0, TABLE_3_1
 
-__all__ = ["FILTERS", "EstimatorSettings", "ModelInfo", "Estimate", "EstimatorCore",
+__all__ = ["FILTERS", "R11_MODES", "EstimatorSettings", "ModelInfo", "Estimate", "EstimatorCore",
+           "deflection_noise", "monitor_noise",
            "build_filter", "model_from_settings", "parse_floats", "parse_scale",
            "PARAM_DOC", "DEBUG_FIELDS"]
 
@@ -377,6 +379,11 @@ class EstimatorCore:
         self._inv2Ra = 1.0 / (2.0 * self.R_a)
         self._diag_cache = {}
         self.defl = deflection_noise(settings, self.model)
+        # health (health.py): the R11 in use against the measured error power of theta_m/N, and
+        # the innovation statistics of the configured filter
+        self.defl_ref = self.defl if self.defl is not None else monitor_noise(settings, self.model)
+        self.monitor = None
+        self._follows_motor = False
         # start phase (the seed's Remark 3.4 t_switch): the biases are unknown (M0) and only the
         # tight encoder pseudo-measurement makes them observable quickly, so R11 stays at its
         # floor for t_switch_s after every (re)initialisation, then the measured value applies
@@ -391,8 +398,10 @@ class EstimatorCore:
     def reset_all(self) -> None:
         """Forget everything (service reset / restart): next sample initialises the filter.
         The measured R11 is kept (as the prior of the next run); its data window restarts."""
-        if self.defl is not None:
-            self.defl.restart()
+        if self.defl_ref is not None:
+            self.defl_ref.restart()
+        if getattr(self, "monitor", None) is not None:
+            self.monitor.reset()
         self.pending: dict = {}
         self.order: list = []
         self.streak: dict = {k: 0 for k in self.topics}
@@ -627,10 +636,22 @@ class EstimatorCore:
                         "sample coasted (prediction only)")
         if th_ok:
             self._last_th = th
-        if self.defl is not None and (self.defl.push(th / self.N if th_ok else _NAN,
-                                                     _NAN if gyro is None else gyro)
-                                      or f.kf.k == self.n_switch):
-            self._apply_R11(f)
+        dref = self.defl_ref
+        if dref is not None:
+            changed = dref.push(th / self.N if th_ok else _NAN, _NAN if gyro is None else gyro)
+            if self.defl is not None and (changed or f.kf.k == self.n_switch):
+                self._apply_R11(f)
+        if kind == self.primary:
+            mon = self.monitor
+            if mon is None:
+                mon = self.monitor = InnovationMonitor(f.kf.m)
+            if coasted:
+                mon.push(None)
+            else:
+                Sd, nu = f.kf._S, f.kf._innov
+                mon.push([nu[i] / math.sqrt(Sd[i, i]) for i in range(mon.m)])
+                if mon.b_n == 0 and dref is not None:       # a block ended: the theta_m/N test
+                    self._check_follows_motor(f)
         kf = f.kf
         Z = kf._Z
         R, Q = kf._R, kf._Q
@@ -642,6 +663,27 @@ class EstimatorCore:
         return Estimate(t, float(th_l), float(dth), float(b_a), float(b_v),
                         float(Z[vi[0], vi[0]]), float(Z[vi[1], vi[1]]), c["Rd"], c["Qd"],
                         kind, coasted)
+
+    def _check_follows_motor(self, f) -> None:
+        rep = self.health()
+        if rep.follows_motor != self._follows_motor:
+            self._follows_motor = rep.follows_motor
+            if rep.follows_motor:
+                self._event("follows_motor", rep.warning() + "; " + rep.text().split(". WARNING")[0])
+            else:
+                self._event("follows_motor_cleared", "the filter no longer follows theta_m/N: " + rep.text(), "ok")
+
+    def health(self) -> HealthReport:
+        """Innovation statistics since the last reset and the theta_m/N test (health.py)."""
+        mon = self.monitor
+        f = self.filters.get(self.primary)
+        names = f.output_names if f is not None else ()
+        if mon is None:
+            return HealthReport(0, (), (), _NAN, _NAN, names)
+        nis, white = mon.totals()
+        r11 = float(f.kf._R[0, 0]) if isinstance(f, KKF) else _NAN
+        meas = self.defl_ref.measured if self.defl_ref is not None else _NAN
+        return HealthReport(mon.n, nis, white, r11, meas, names)
 
     # ------------------------------------------------------------------ modes
     def _is_missing(self, ch: str, t: int) -> bool:
@@ -736,9 +778,17 @@ class EstimatorCore:
 
 
 def deflection_noise(s: EstimatorSettings, model: ModelInfo) -> Optional[DeflectionNoise]:
-    """The R11 estimator of a configuration (None unless KKF-AG with R11_mode 'deflection').
-    Floor: the configured R11 (Table 3.1: the encoder's quantisation); gyro noise: R22."""
-    if s.filter != "kkf_ag" or s.R11_mode != "deflection":
+    """The R11 estimator of a configuration (None unless KKF-AG with R11_mode 'deflection')."""
+    if s.R11_mode != "deflection":
+        return None
+    return monitor_noise(s, model)
+
+
+def monitor_noise(s: EstimatorSettings, model: ModelInfo) -> Optional[DeflectionNoise]:
+    """The measured error power of theta_m/N for a KKF-AG configuration, whatever R11_mode (the
+    health check compares the R11 in use against it). Floor: the configured R11 (Table 3.1: the
+    encoder's quantisation); gyro noise: R22. None without a gyro (KKF-A, DKF, Torsion)."""
+    if s.filter != "kkf_ag":
         return None
     R = parse_floats(s.R)
     if R is None or len(R) < 2:

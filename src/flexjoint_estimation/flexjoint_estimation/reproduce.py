@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -40,9 +41,14 @@ CROSS_88 = {("S1", "L"): {"Torsion": 0.415, "DKF-AG": 0.012, "DKF-A": 0.012, "KK
 B_V, B_A, R_A = 8.0e-3, 0.030, 0.25          # spec §8.2 / §2.5 (proposed)
 VAR_ACC = 3.2841e-3
 
-FILTER_OF = {"DKF-AG": "dkf_ag", "DKF-A": "dkf_a", "KKF-AG": "kkf_ag", "KKF-A": "kkf_a"}
-SCENARIO_FILTERS = {"S1": ("DKF-AG", "DKF-A", "KKF-AG", "KKF-A"), "S2": ("DKF-AG", "KKF-AG"),
-                    "S3": ("DKF-AG", "KKF-AG"), "S3-cal": ("KKF-AG",)}
+# "KKF-AG default" is the estimator node's default configuration (EstimatorSettings(), only the
+# plant's R_a from the model): no per-scenario setting at all, R11 measured from the data
+# (R11_mode deflection, issue 22). The other rows are the literal spec §8.4 configurations.
+DEFAULT = "KKF-AG default"
+FILTER_OF = {"DKF-AG": "dkf_ag", "DKF-A": "dkf_a", "KKF-AG": "kkf_ag", "KKF-A": "kkf_a", DEFAULT: "kkf_ag"}
+SCENARIO_FILTERS = {"S1": ("DKF-AG", "DKF-A", "KKF-AG", "KKF-A", DEFAULT), "S2": ("DKF-AG", "KKF-AG", DEFAULT),
+                    "S3": ("DKF-AG", "KKF-AG", DEFAULT), "S3-cal": ("KKF-AG",)}
+LITERAL = {sc: tuple(n for n in v if n != DEFAULT) for sc, v in SCENARIO_FILTERS.items()}
 
 
 
@@ -78,6 +84,10 @@ def scenario_settings(scenario: str, name: str, **extra) -> EstimatorSettings:
     """Spec §8.4 row as estimator-node parameters (usable with ros2 run ... --params-file)."""
     kind = FILTER_OF[name]
     s = dict(filter=kind, config_overrides=json.dumps({"sensors": {"R_a": R_A}}))
+    if name == DEFAULT:
+        s.update(extra)
+        return EstimatorSettings.from_mapping(s)
+    s["R11_mode"] = "fixed"                       # §8.4: R as the table gives it
     if scenario == "S1":
         s["beta"] = 1.0
     elif scenario in ("S2", "S3"):
@@ -226,7 +236,9 @@ def run_case(scenario: str, plant: str, seed: int, data: dict, sst: float = 0.0,
     series = {"t": data["t"], "Torsion": tors - data["th_l_enc"]}
     for name in SCENARIO_FILTERS[scenario]:
         extra = {"steady_state_tol": sst} if sst and scenario in ("S1", "S3-cal") else {}
-        if scenario in ("S2", "S3"):
+        if name == DEFAULT:
+            extra = {}                            # the node's defaults, whatever the study
+        elif scenario in ("S2", "S3"):
             if r_cap:
                 extra["R_cap_profile"] = r_cap
             for k, v in (overrides or {}).items():
@@ -235,6 +247,7 @@ def run_case(scenario: str, plant: str, seed: int, data: dict, sst: float = 0.0,
         s = scenario_settings(scenario, name, **extra)
         r = run_filter(s, data)
         out[name] = metrics(r["theta_l"], data, r, name)
+        out[name]["ratio_motor"] = out[name]["rms"] / out["Torsion"]["rms"]
         if keep:
             series[name] = r["theta_l"] - data["th_l_enc"]
             series[name + ":b_a"], series[name + ":b_v"] = r["b_a"], r["b_v"]
@@ -285,7 +298,8 @@ def _store(res, sc, plant, r):
 
 
 def aggregate(res) -> dict:
-    """Monte-Carlo mean / std of every scalar metric."""
+    """Monte-Carlo mean / std of every scalar metric, and (median, min, max) of the RMS and of the
+    ratio to motor-only under the keys 'rms_mmm' / 'ratio_motor_mmm'."""
     agg = {}
     for key, e in res.items():
         a = {}
@@ -296,6 +310,10 @@ def aggregate(res) -> dict:
                     vals.setdefault(mk, []).append(mv)
             a[name] = {mk: (np.mean(v, axis=0).tolist(), np.std(v, axis=0).tolist())
                        for mk, v in vals.items()}
+            for mk in ("rms", "ratio_motor"):
+                if mk in vals:
+                    a[name][mk + "_mmm"] = (float(np.median(vals[mk])), float(np.min(vals[mk])),
+                                            float(np.max(vals[mk])))
         agg[key] = a
     return agg
 
@@ -320,7 +338,7 @@ def checks(agg, r_cap: str | None = None) -> list:
     for pl in ("L", "NL"):
         g = lambda sc, n, m="rms": _m(agg, sc, pl, n, m)  # noqa: E731
         if g("S1", "Torsion") is not None:
-            worst = max(g("S1", n) for n in SCENARIO_FILTERS["S1"])
+            worst = max(g("S1", n) for n in LITERAL["S1"])
             add("A1", f"S1-{pl}", worst < g("S1", "Torsion"), True,
                 f"max filter {worst * 1e3:.4f} < Torsion {g('S1', 'Torsion') * 1e3:.4f} mrad")
             add("A2", f"S1-{pl}", g("S1", "KKF-AG") < g("S1", "KKF-A"), True,
@@ -357,6 +375,16 @@ def checks(agg, r_cap: str | None = None) -> list:
             add("A10", f"S3-{pl}", g("S3", "KKF-AG") < g("S3", "DKF-AG") < g("S3", "Torsion"), False,
                 f"KKF-AG {g('S3', 'KKF-AG') * 1e3:.4f}, DKF-AG {g('S3', 'DKF-AG') * 1e3:.4f}, "
                 f"Torsion {g('S3', 'Torsion') * 1e3:.4f}")
+        # issue 22: the node's default configuration, on every seed (worst seed, not the mean)
+        if g("S3", "Torsion") is not None and g("S3", DEFAULT) is not None:
+            med, lo, hi = agg[("S3", pl)][DEFAULT]["ratio_motor_mmm"]
+            add("D1", f"S3-{pl}", hi <= 0.6, True,
+                f"{DEFAULT} / motor-only: median {med:.3f}, worst seed {hi:.3f} <= 0.6")
+        for sc in ("S1", "S2"):
+            if g(sc, "Torsion") is not None and g(sc, DEFAULT) is not None:
+                d_, k_ = agg[(sc, pl)][DEFAULT]["rms_mmm"][0], agg[(sc, pl)]["KKF-AG"]["rms_mmm"][0]
+                add("D2", f"{sc}-{pl}", d_ <= k_, True,
+                    f"{DEFAULT} median {d_ * 1e3:.4f} <= literal §8.4 KKF-AG {k_ * 1e3:.4f} mrad")
     if r_cap not in (None, "envelope"):     # a §8.6 sensitivity run: S2/S3 checks are report-only
         out = [(c, case, ok, robust and not (case.startswith("S2") or case.startswith("S3-L")
                                              or case.startswith("S3-NL")), d)
@@ -364,12 +392,13 @@ def checks(agg, r_cap: str | None = None) -> list:
     return out
 
 
-COLS = ("Torsion", "DKF-AG", "DKF-A", "KKF-AG", "KKF-A")
+COLS = ("Torsion", "DKF-AG", "DKF-A", "KKF-AG", "KKF-A", DEFAULT)
 
 
 def table_md(agg, n_seeds: int) -> str:
-    lines = [f"RMS of theta_l_hat - theta_l,s (load encoder), 1e-3 rad, mean ± std over {n_seeds} "
-             "seed(s); [seed §7.1 figure annotation] and (spec §8.8 cross-check, one seed)", "",
+    lines = [f"RMS of theta_l_hat - theta_l,s (load encoder), 1e-3 rad, median (min–max) over {n_seeds} "
+             "seed(s); [seed §7.1 figure annotation] and (spec §8.8 cross-check, one seed). Torsion is "
+             f"motor-only, theta_m,s / N. {DEFAULT}: the node's defaults.", "",
              "| case | " + " | ".join(COLS) + " |", "|---|" + "---|" * len(COLS)]
     for sc in ("S1", "S2", "S3", "S3-cal"):
         for pl in ("L", "NL"):
@@ -381,8 +410,8 @@ def table_md(agg, n_seeds: int) -> str:
                 if v is None:
                     cells.append("–")
                     continue
-                mu, sd = v["rms"]
-                cell = f"{mu * 1e3:.3f} ± {sd * 1e3:.3f}"
+                md, lo, hi = v["rms_mmm"]
+                cell = f"{md * 1e3:.3f} ({lo * 1e3:.3f}–{hi * 1e3:.3f})"
                 ref = SEED_71.get(sc, {}).get(c)
                 if ref is not None:
                     cell += f" [{ref:.3f}]"
@@ -419,6 +448,43 @@ def detail_md(agg) -> str:
                                  f"error RMS {m['track_est_err_rms'][0] * 1e3:.3f} mrad, correlation "
                                  f"{m['track_corr'][0]:.3f}")
     return "\n".join(lines)
+
+
+def default_md(agg, n_seeds: int) -> str:
+    """The node's default KKF-AG against motor-only and the literal §8.4 KKF-AG, per case."""
+    lines = [f"RMS in 1e-3 rad and ratio to motor-only (theta_m,s / N), median (min–max) over {n_seeds} "
+             "seed(s)", "",
+             "| case | motor-only θm/N | literal §8.4 KKF-AG | default KKF-AG | default / motor-only |",
+             "|---|---|---|---|---|"]
+    for sc in ("S1", "S2", "S3"):
+        for pl in ("L", "NL"):
+            a = agg.get((sc, pl), {})
+            if DEFAULT not in a:
+                continue
+            c = lambda n, k="rms_mmm", f=1e3, d=3: "{:.{d}f} ({:.{d}f}–{:.{d}f})".format(  # noqa: E731
+                *(x * f for x in a[n][k]), d=d)
+            lines.append(f"| {sc}-{pl} | {c('Torsion')} | {c('KKF-AG')} | {c(DEFAULT)} | "
+                         f"{c(DEFAULT, 'ratio_motor_mmm', 1.0)} |")
+    return "\n".join(lines)
+
+
+def ordering_md(agg) -> str:
+    """The seed's orderings (spec §8.7 a), stated from the medians of this run, per plant."""
+    out = []
+    for sc, exp in (("S1", "Exp. A"), ("S2", "Exp. B"), ("S3", "Exp. C")):
+        names = ("KKF-AG", "DKF-AG", "Torsion")
+        for pl in ("L", "NL"):
+            a = agg.get((sc, pl))
+            if not a or any(n not in a for n in names):
+                continue
+            v = [a[n]["rms_mmm"][0] for n in names]
+            holds = v[0] < v[1] < v[2]
+            order = " < ".join(n for _, n in sorted(zip(v, names)))
+            out.append(f"* {exp} ({sc}-{pl}): the seed's KKF-AG < DKF-AG < Torsion "
+                       f"{'holds' if holds else 'does **not** hold'}; measured {order} "
+                       f"({', '.join(f'{n} {x * 1e3:.3f}' for n, x in zip(names, v))} mrad, medians; "
+                       "literal §8.4 settings).")
+    return "\n".join(out)
 
 
 def checks_md(cks) -> str:
@@ -502,6 +568,9 @@ def main(argv=None) -> int:
     ap.add_argument("--chirp-s", type=float, default=50.0, help="chirp duration (spec: 50 s)")
     ap.add_argument("--out", default="estimation_repro")
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--result", default=None, metavar="NAME",
+                    help="also write docs/results/NAME.json/.md (flexjoint_sim.results), e.g. "
+                         "ch3_estimation; docs/estimation.md embeds its tables")
     ap.add_argument("--steady-state-tol", type=float, default=0.0,
                     help="freeze fixed-covariance gains (faster; 0 = the seed's exact form)")
     ap.add_argument("--r-cap", default=None, choices=["envelope", "safe", "none"],
@@ -529,10 +598,21 @@ def main(argv=None) -> int:
                   overrides=overrides)
     agg = aggregate(res)
     cks = checks(agg, a.r_cap if not overrides else "sensitivity")
-    md = "\n\n".join([table_md(agg, a.seeds), detail_md(agg), checks_md(cks)])
+    tables = dict(main=table_md(agg, a.seeds), default=default_md(agg, a.seeds), orderings=ordering_md(agg),
+                  detail=detail_md(agg), checks=checks_md(cks))
+    md = "\n\n".join(tables.values())
     print()
     print(md)
     (out / "results.md").write_text(md + "\n")
+    if a.result:
+        from flexjoint_sim.results import write_result
+        cmd = "reproduce " + " ".join(argv if argv is not None else sys.argv[1:])
+        js0 = {f"{sc}-{pl}": v for (sc, pl), v in agg.items()}
+        paths = write_result(a.result, {"metrics": js0, "chirp_s": a.chirp_s,
+                                        "checks": [dict(id=c[0], case=c[1], passed=c[2], robust=c[3],
+                                                        measured=c[4]) for c in cks]},
+                             tables, command=cmd.strip(), seeds=list(range(a.seeds)))
+        print(f"result file: {paths}")
     js = {f"{sc}-{pl}": v for (sc, pl), v in agg.items()}
     (out / "results.json").write_text(json.dumps(
         {"seeds": a.seeds, "chirp_s": a.chirp_s, "metrics": js, "seed_7_1": SEED_71,

@@ -148,7 +148,7 @@ def _compiled_pass(f, th, a, g):
     Z, M = np.empty((T, n, n)), np.empty((T, n, n))
     status, k = batch.kf_pass(kf.Ad, np.ascontiguousarray(kf.Bdu[:, 0]), kf.Cd, kf._BQBt, kf._R, kf._xo, kf._M,
                               Y, np.ascontiguousarray(a), bool(kf.joseph), 0.0, 0, th, 0.0, X, Zd, XO, Z, M,
-                              np.empty(0))
+                              np.empty(0), np.empty((0, kf.m)))
     if status != 0:
         raise ValueError(f"smoother forward pass failed at sample {k} (innovation covariance not PD)")
     Xs, Ps = batch.rts_pass(kf.Ad, X, Z, XO, M)
