@@ -279,6 +279,8 @@ class ReplayResult:
         self.kernel_load_s = 0.0      # fast engine: loading the compiled kernel (once per process)
         self._estimates = estimates
         self.bag_input = None
+        self.health = None            # health.HealthReport (innovations, the theta_m/N test)
+        self.quality: dict = {}       # coverage, gaps, fallbacks, engine (``quality``)
 
     @property
     def estimates(self) -> list:
@@ -329,6 +331,50 @@ def _fast_table(r: dict) -> dict:
     else:
         out["R_diag"], out["Q_diag"] = r["R_diag"], r["Q_diag"]
     return out
+
+
+def quality(res: "ReplayResult", settings: EstimatorSettings) -> dict:
+    """What a user checks before trusting a replay: how many joint_states samples the bag had, how
+    many were estimated (coverage), the stamp gaps, the samples coasted or run by a fallback
+    filter, the events, the engine, and the filter's health."""
+    data = res.bag_input
+    js_t = _js_stamps(data)
+    n_js = len(js_t)
+    t = res.table["t_ns"]
+    modes = res.table["mode"]
+    dbg = res.table["debug"]
+    gaps, lost, period = 0, 0, math.nan
+    if n_js > 2:
+        d = np.diff(np.unique(js_t))
+        period = float(np.median(d)) * 1e-9
+        big = d > 1.5 * np.median(d)
+        gaps = int(big.sum())
+        lost = int(np.sum(np.rint(d[big] / np.median(d)) - 1))
+    q = dict(joint_states_samples=n_js, estimates=len(t), coverage=(len(t) / n_js) if n_js else 0.0,
+             period_s=period, gaps=gaps, lost_samples=lost,
+             coasted=int(np.sum(dbg[:, 10] != 0)) if len(t) else 0,
+             fallback_samples=int(sum(1 for m in modes if m != settings.filter)),
+             engine=res.engine, fast_reason=res.fast_reason, events=dict(res.counts),
+             filter=settings.filter)
+    if res.health is not None:
+        q["health"] = res.health.as_dict()
+    return q
+
+
+def quality_text(q: dict) -> str:
+    lines = [f"  quality: {q['estimates']}/{q['joint_states_samples']} joint_states samples estimated "
+             f"(coverage {q['coverage'] * 100:.1f} %), period {q['period_s'] * 1e3:.4g} ms, "
+             f"{q['gaps']} gaps ({q['lost_samples']} lost samples), {q['coasted']} coasted, "
+             f"{q['fallback_samples']} on a fallback filter, engine {q['engine']}"]
+    return "\n".join(lines)
+
+
+def _js_stamps(data) -> np.ndarray:
+    if data is None:
+        return np.zeros(0, np.int64)
+    if getattr(data, "columns", None) is not None and "js" in data.columns:
+        return np.asarray(data.columns["js"]["stamp_ns"], np.int64)
+    return np.array([it[0] for it in (data.items or ()) if it[2] == "js"], dtype=np.int64)
 
 
 def table_estimates(tb: dict) -> list:
@@ -414,6 +460,7 @@ def _replay_fast(bag, settings, ns, model):
         return None, why, data
     res = ReplayResult(_fast_table(r), {}, [], sum(len(v) for v in stamps.values()) + len(t_ns),
                        time.perf_counter() - t1, data.read_s, "fast")
+    res.health = r.get("health")
     res.kernel_load_s = load_s
     res.bag_input = data
     return res, "", data
@@ -459,6 +506,8 @@ def replay_offline(bag, settings: EstimatorSettings | None = None, out_bag=None,
                            reason, estimates=est)
         res.reader = "columnar" if data.columns is not None else "rosbags"
         res.bag_input = data
+        res.health = core.health()
+    res.quality = quality(res, settings)
     t2 = time.perf_counter()
     N = model.N if model is not None else model_from_settings(settings).N
     if out_bag is not None:

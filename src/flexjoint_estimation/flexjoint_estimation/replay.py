@@ -26,6 +26,7 @@ mapping) are the estimator node's parameters.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -142,10 +143,50 @@ def cmd_offline(a) -> int:
              if res.kernel_load_s else "") + f", write {res.write_s:.3f} s")
     if res.counts:
         print("  events: " + ", ".join(f"{k}={v}" for k, v in sorted(res.counts.items())))
+    from .bagreplay import quality_text
+    print(quality_text(res.quality))
+    if res.health is not None and res.health.samples:
+        print("  " + res.health.text())
+    summary = out.with_name(out.name + ".summary.json")
+    summary.write_text(json.dumps(_jsonable(dict(bag=str(bag), command="replay offline", **res.quality)),
+                                  indent=1) + "\n")
     if a.plot:
         plot_replay(a.plot, res.table, res.bag_input, f"replay offline {bag.name}")
-    print(f"  wrote {out}" + (f" and {csv_path}" if csv_path else "") + (f" and {a.plot}" if a.plot else ""))
+    print(f"  wrote {out}" + (f" and {csv_path}" if csv_path else "") + (f" and {a.plot}" if a.plot else "")
+          + f"; quality summary {summary}")
+    if n == 0:
+        seen = joint_names_seen(res.bag_input)
+        print(f"replay: nothing was estimated from {bag} (joint {s.joint_names[0]!r}"
+              + (f"; joint_states names in the bag: {seen}" if seen else "")
+              + (f"; events {dict(res.counts)}" if res.counts else "") + ")", file=sys.stderr)
+        return 3
     return 0
+
+
+def joint_names_seen(data) -> list:
+    """joint_states names in a replayed bag (to say why nothing was estimated)."""
+    if data is None:
+        return []
+    cols = getattr(data, "columns", None)
+    if cols is not None and "js" in cols:
+        return sorted(set(cols["js"]["names"]))
+    seen = set()
+    for it in (data.items or ())[:2000]:
+        if it[2] == "js":
+            seen.update(it[3][0])
+    return sorted(seen)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and x != x:
+        return None
+    if hasattr(x, "item"):
+        return x.item()
+    return x
 
 
 class GraphReplayer:
