@@ -17,42 +17,14 @@ from _foreign_bag import write_foreign_bag
 from flexjoint_estimation.bagreplay import replay_offline
 from flexjoint_estimation.pipeline import EstimatorSettings
 
-T_S = 14.0
+
 
 
 @pytest.fixture(scope="module")
-def closed_loop(tmp_path_factory):
-    from flexjoint_control.baseline import BaselineController, NominalJoints, PIDGains
-    from flexjoint_sim.params import load_single_joint_config
-    from flexjoint_sim.single_joint import SingleJointPlant
-    cfg = load_single_joint_config(None, {"disturbances": {"dfm_amplitude": 0.05, "dfm_freq_hz": 2.3,
-                                                           "dfm_onset_s": 4.0, "spring_enabled": True,
-                                                           "spring_theta_c": 0.25}})
-    Ts = cfg.Ts
-    n = int(round(T_S / Ts))
-    t = np.arange(n) * Ts
-    fade = np.clip((t - 1.0) / 2.0, 0.0, 1.0)
-    fade = fade * fade * (3 - 2 * fade)                      # smooth start from rest
-    ref = fade * (0.35 * np.sin(2 * np.pi * 0.37 * (t - 1)) + 0.12 * np.sin(2 * np.pi * 1.3 * (t - 1))
-                  + 0.04 * np.sin(2 * np.pi * 3.1 * (t - 1)))
-    ctrl = BaselineController(NominalJoints.from_params(cfg.plant), PIDGains(30.0, 0.3, 1.0), Ts,
-                              cfg.plant.torque_limit, "ch6")
-    ctrl.load_plan(ref[:, None])
-    ctrl.reset()
-    plant = SingleJointPlant(cfg, seed=2026)
-    m, dm = np.zeros(1), np.zeros(1)
-    d = {k: np.empty(n) for k in ("theta_m_s", "gyro_s", "acc_s", "theta_l_s", "u")}
-    R_a = cfg.sensors.R_a
-    for k in range(n):
-        s = plant.sense()
-        m[0], dm[0] = s.th_m_enc, s.dth_m_enc
-        u = float(ctrl.step(k, m, dm).u[0])
-        d["theta_m_s"][k], d["gyro_s"][k], d["theta_l_s"][k] = s.th_m_enc, s.gyro, s.th_l_enc
-        d["acc_s"][k] = (s.a1 + s.a2) / (2 * R_a)
-        d["u"][k] = plant.step(u)
-    assert abs(R_a - 0.2) < 1e-12                            # the bag writer's accelerometer radius
+def closed_loop(tmp_path_factory, closed_loop_data):
+    d, N = closed_loop_data
     bag = write_foreign_bag(tmp_path_factory.mktemp("cl") / "foreign_closed_loop", d, storage="mcap")
-    motor = d["theta_m_s"] / cfg.plant.N
+    motor = d["theta_m_s"] / N
     return bag, d, float(np.sqrt(np.mean((motor - d["theta_l_s"]) ** 2)))
 
 

@@ -157,7 +157,9 @@ def test_time_backwards_and_plant_reset_reinitialise(kin):
     assert "time_backwards" in kinds(core) and len(est) == 10
     assert abs(est[0].theta_l - kin["theta_m_s"][0] / 80) < 1e-9   # re-initialised at rest
     core.events.clear()
-    est = feed(core, kin, 2000, 2100, theta_offset=-0.3, t_offset=-3 * 10**9 + 10**8)
+    # time runs on right after the restart's last sample (a stamp gap beyond time_jump_s would
+    # be a jump forward in time, test/faults), and the encoder jumps
+    est = feed(core, kin, 2000, 2100, theta_offset=-0.3, t_offset=-5 * 10**9 + 10**7)
     assert "state_jump" in kinds(core)                           # encoder jumped, time ran on
     assert abs(est[-1].theta_l - (kin["theta_m_s"][2099] / 80 - 0.3)) < 0.02
 

@@ -353,6 +353,7 @@ class DeflectionNoise:
         self._z = np.full(self._B, np.nan)             # z = y - integral of g
         self.n = 0
         self._cum = 0.0
+        self._g_prev = 0.0
         self.value = self.prior
         self.sigma2 = math.nan
         self.tau_c = math.nan
@@ -373,11 +374,15 @@ class DeflectionNoise:
     def push(self, y: float, g: float) -> bool:
         """Add one sample; True when ``value`` changed (it applies from the next sample)."""
         n = self.n
-        if g == g and y == y and abs(g) < math.inf and abs(y) < math.inf:
-            self._cum += g * self.Ts
+        g_ok = g == g and abs(g) < math.inf
+        if g_ok:
+            self._g_prev = g
+        # the rate integral must not lose a lost sample's share: hold the last gyro reading
+        self._cum += (g if g_ok else self._g_prev) * self.Ts
+        if g_ok and y == y and abs(y) < math.inf:
             self._z[n % self._B] = y - self._cum
         else:
-            self._z[n % self._B] = math.nan     # unknown: increments across it are dropped
+            self._z[n % self._B] = math.nan     # unknown: increments to and from it are dropped
         self.n = n = n + 1
         if n % self.cfg.update_every:
             return False
@@ -438,8 +443,12 @@ class DeflectionNoise:
         T = len(y)
         start0 = int(start)
         self.reset()
-        good = np.isfinite(y) & np.isfinite(g)
-        cum = np.cumsum(np.where(good, g, 0.0) * self.Ts)
+        gok = np.isfinite(g)
+        good = np.isfinite(y) & gok
+        idx = np.where(gok, np.arange(T), -1)              # hold the last gyro reading (push)
+        np.maximum.accumulate(idx, out=idx)
+        gh = np.where(idx >= 0, g[np.maximum(idx, 0)], 0.0)
+        cum = np.cumsum(gh * self.Ts)
         z = np.where(good, y - cum, np.nan)
         nl = len(self.lags)
         # cumulative sums of dz, dz^2 and counts per lag, indexed by sample (prefix sums)

@@ -31,7 +31,8 @@ import numpy as np
 from flexjoint_sim import interfaces as ifc
 
 from . import columnar
-from .pipeline import DEBUG_FIELDS, Estimate, EstimatorCore, EstimatorSettings, model_from_settings
+from .pipeline import (DEBUG_FIELDS, Estimate, EstimatorCore, EstimatorSettings, measured_period, model_from_settings,
+                       rate_differs)
 
 __all__ = ["BagInput", "read_bag", "read_columns", "items_from_columns", "replay_offline", "write_estimates_bag", "write_csv",
            "ReplayResult", "typestore", "ROLE_ORDER", "estimates_table", "ENGINES"]
@@ -333,6 +334,15 @@ def _fast_table(r: dict) -> dict:
     return out
 
 
+def data_model(model, js_stamps):
+    """The model at the bag's own sample period (measured from its joint_states stamps), so both
+    engines discretise the filters at the rate of the data (the core would measure the same)."""
+    Ts = measured_period(js_stamps)
+    if Ts == Ts and Ts > 0 and rate_differs(Ts, model.Ts):
+        return model.at_rate(Ts)
+    return model
+
+
 def quality(res: "ReplayResult", settings: EstimatorSettings) -> dict:
     """What a user checks before trusting a replay: how many joint_states samples the bag had, how
     many were estimated (coverage), the stamp gaps, the samples coasted or run by a fallback
@@ -355,14 +365,20 @@ def quality(res: "ReplayResult", settings: EstimatorSettings) -> dict:
              coasted=int(np.sum(dbg[:, 10] != 0)) if len(t) else 0,
              fallback_samples=int(sum(1 for m in modes if m != settings.filter)),
              engine=res.engine, fast_reason=res.fast_reason, events=dict(res.counts),
-             filter=settings.filter)
+             filter=settings.filter, model_Ts_s=getattr(res, "model_Ts", math.nan))
     if res.health is not None:
         q["health"] = res.health.as_dict()
     return q
 
 
 def quality_text(q: dict) -> str:
-    lines = [f"  quality: {q['estimates']}/{q['joint_states_samples']} joint_states samples estimated "
+    rate = ""
+    if q["period_s"] == q["period_s"] and q["model_Ts_s"] == q["model_Ts_s"] and \
+            rate_differs(q["period_s"], q["model_Ts_s"]):
+        rate = (f"  rate: the bag's joint_states come every {q['period_s'] * 1e3:.4g} ms "
+                f"({1 / q['period_s']:.4g} Hz), the model's Ts is {q['model_Ts_s'] * 1e3:.4g} ms: the "
+                "filters ran at the bag's period\n")
+    lines = [rate + f"  quality: {q['estimates']}/{q['joint_states_samples']} joint_states samples estimated "
              f"(coverage {q['coverage'] * 100:.1f} %), period {q['period_s'] * 1e3:.4g} ms, "
              f"{q['gaps']} gaps ({q['lost_samples']} lost samples), {q['coasted']} coasted, "
              f"{q['fallback_samples']} on a fallback filter, engine {q['engine']}"]
@@ -447,7 +463,7 @@ def _replay_fast(bag, settings, ns, model):
         data = read_columns(bag, settings, ns)
     except columnar.NotColumnar as e:
         return None, f"bag not columnar-readable: {e}", None
-    model = model if model is not None else model_from_settings(settings)
+    model = data_model(model if model is not None else model_from_settings(settings), _js_stamps(data))
     inp, why = _fast_inputs(data, settings, model)
     data.read_s = time.perf_counter() - t0
     if inp is None:
@@ -483,6 +499,7 @@ def replay_offline(bag, settings: EstimatorSettings | None = None, out_bag=None,
     if out_bag is not None and Path(out_bag).exists():      # before the work, not after it
         raise FileExistsError(f"output bag {out_bag} exists; choose another path")
     t0 = time.perf_counter()
+    model_Ts = (model if model is not None else model_from_settings(settings)).Ts
     res, reason, data = (None, "engine=exact", None) if engine == "exact" else _replay_fast(bag, settings, ns, model)
     if res is None:
         if engine == "fast":
@@ -500,6 +517,7 @@ def replay_offline(bag, settings: EstimatorSettings | None = None, out_bag=None,
         else:
             data = read_bag(bag, settings, ns)
         t2 = time.perf_counter()
+        model = data_model(model if model is not None else model_from_settings(settings), _js_stamps(data))
         est, core = run_core(data.items, settings, model)
         res = ReplayResult(estimates_table(est), dict(core.counts), core.all_events, len(data.items),
                            time.perf_counter() - t2, t2 - t1 + getattr(data, "read_s", 0.0), "exact",
@@ -507,6 +525,7 @@ def replay_offline(bag, settings: EstimatorSettings | None = None, out_bag=None,
         res.reader = "columnar" if data.columns is not None else "rosbags"
         res.bag_input = data
         res.health = core.health()
+    res.model_Ts = model_Ts
     res.quality = quality(res, settings)
     t2 = time.perf_counter()
     N = model.N if model is not None else model_from_settings(settings).N

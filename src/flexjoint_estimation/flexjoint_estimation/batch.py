@@ -319,6 +319,13 @@ def grid_reason(t_js, streams: dict) -> Optional[str]:
         return "no joint_states samples"
     if len(t_js) > 1 and not (np.diff(t_js) > 0).all():
         return "joint_states stamps are not strictly increasing (duplicates, reordering or a restart)"
+    if len(t_js) > 2:
+        d = np.diff(t_js)
+        med = np.median(d)
+        if (d > 1.5 * med).any():
+            lost = int(np.sum(np.rint(d[d > 1.5 * med] / med) - 1))
+            return (f"joint_states has {int((d > 1.5 * med).sum())} gap(s) ({lost} lost samples); "
+                    "the exact engine predicts across them")
     for name, t in streams.items():
         if len(t) != len(t_js) or not np.array_equal(t, t_js):
             return f"{name} does not carry exactly the joint_states stamps (lost, extra or shifted samples)"

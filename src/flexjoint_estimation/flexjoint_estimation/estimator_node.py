@@ -27,7 +27,23 @@ from std_srvs.srv import Trigger
 from flexjoint_sim import interfaces as ifc
 from flexjoint_sim.rosutil import qos_recorded, Diagnostics, qos_stream, run_node, stamp_from_ns, wall_timer
 
-from .pipeline import DEBUG_FIELDS, PARAM_DOC, EstimatorCore, EstimatorSettings
+from .pipeline import DEBUG_FIELDS, PARAM_DOC, PARAM_RANGES, EstimatorCore, EstimatorSettings
+
+
+READ_ONLY = ("gyro_topic",)
+
+
+def _descriptor(k: str) -> ParameterDescriptor:
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange
+    d = ParameterDescriptor(description=PARAM_DOC.get(k, ""), dynamic_typing=True,
+                            read_only=k in READ_ONLY)
+    r = PARAM_RANGES.get(k)
+    if r is not None:
+        if isinstance(r[0], int) and isinstance(r[1], int):
+            d.integer_range = [IntegerRange(from_value=r[0], to_value=r[1], step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(r[0]), to_value=float(r[1]), step=0.0)]
+    return d
 
 
 def _ns(stamp) -> int:
@@ -39,11 +55,15 @@ class EstimatorNode(Node):
         super().__init__("estimator")
         vals = {}
         for k, default in EstimatorSettings().to_mapping().items():
-            self.declare_parameter(k, default, ParameterDescriptor(description=PARAM_DOC.get(k, ""),
-                                                                   dynamic_typing=True))
+            try:
+                self.declare_parameter(k, default, _descriptor(k))
+            except Exception as e:          # rclpy's range / type refusals: one clear line, exit 2
+                raise ValueError(f"parameter {k}: {e}") from None
             vals[k] = self.get_parameter(k).value
         self.settings = s = EstimatorSettings.from_mapping(vals)
         self.core = EstimatorCore(s)
+        self._next = None                   # (settings, core) accepted at run time, applied between samples
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.joint_names = list(s.joint_names)
         self.debug_every = int(s.debug_every)
         q = qos_stream()
@@ -52,20 +72,20 @@ class EstimatorNode(Node):
         self.pub_bias = self.create_publisher(Imu, ifc.ESTIMATOR_BIAS, qr)
         self.pub_dbg = self.create_publisher(JointState, ifc.ESTIMATOR_DEBUG, qr)
         push = self._push
+        # every input is subscribed whatever the filter, so `filter` can change at run time (the
+        # core ignores the streams its filter does not use)
         self.create_subscription(JointState, ifc.JOINT_STATES,
                                  lambda m: push("js", m, (m.name, m.position, m.velocity)), q)
-        if s.filter != "torsion":
-            self.create_subscription(Imu, ifc.LOAD_IMU_1, lambda m: push(
-                "imu1", m, (m.angular_velocity.z, m.angular_velocity_covariance[0] != -1.0,
-                            m.linear_acceleration.x)), q)
-            self.create_subscription(Imu, ifc.LOAD_IMU_2,
-                                     lambda m: push("imu2", m, m.linear_acceleration.x), q)
-            if s.gyro_topic:
-                self.create_subscription(Imu, s.gyro_topic,
-                                         lambda m: push("gyro", m, m.angular_velocity.z), q)
-        if s.filter.startswith("dkf"):
-            self.create_subscription(JointState, ifc.COMMAND,
-                                     lambda m: push("cmd", m, (m.name, m.effort)), q)
+        self.create_subscription(Imu, ifc.LOAD_IMU_1, lambda m: push(
+            "imu1", m, (m.angular_velocity.z, m.angular_velocity_covariance[0] != -1.0,
+                        m.linear_acceleration.x)), q)
+        self.create_subscription(Imu, ifc.LOAD_IMU_2,
+                                 lambda m: push("imu2", m, m.linear_acceleration.x), q)
+        if s.gyro_topic:
+            self.create_subscription(Imu, s.gyro_topic,
+                                     lambda m: push("gyro", m, m.angular_velocity.z), q)
+        self.create_subscription(JointState, ifc.COMMAND,
+                                 lambda m: push("cmd", m, (m.name, m.effort)), q)
         self.create_service(Trigger, ifc.ESTIMATOR_RESET, self.on_reset)
         # messages built once, refilled per sample
         self.m_est = JointState(name=self.joint_names)
@@ -93,8 +113,44 @@ class EstimatorNode(Node):
         self.diag.publish()
         return resp
 
+    # ------------------------------------------------------------------ parameters
+    def _on_set_parameters(self, params):
+        """A run-time change is validated as a whole configuration (the same checks as at
+        start-up) and applied between two samples, or refused with the reason: never accepted
+        and ignored."""
+        from rcl_interfaces.msg import SetParametersResult
+        d = self.settings.to_mapping()
+        for p in params:
+            if p.name not in d:
+                continue
+            if p.name in READ_ONLY:
+                return SetParametersResult(successful=False, reason=f"{p.name} is read-only: "
+                                           "it sets a subscription at start-up; restart the node")
+            d[p.name] = p.value
+        try:
+            s = EstimatorSettings.from_mapping(d)
+            core = EstimatorCore(s)
+        except (ValueError, FileNotFoundError, KeyError) as e:
+            return SetParametersResult(successful=False, reason=str(e))
+        self._next = (s, core)
+        changed = ", ".join(f"{p.name}={p.value!r}" for p in params)
+        self.get_logger().info(f"parameters accepted ({changed}): the estimator restarts with them "
+                               "at the next sample (re-initialised from the motor encoder)")
+        return SetParametersResult(successful=True)
+
+    def _apply_next(self) -> None:
+        s, core = self._next
+        self._next = None
+        self.settings, self.core = s, core
+        self.joint_names = list(s.joint_names)
+        self.m_est.name = self.joint_names
+        self.debug_every = int(s.debug_every)
+        self.diag.set("ok", f"parameters applied: filter {s.filter}", filter=s.filter, mode=s.filter)
+
     # ------------------------------------------------------------------ data path
     def _push(self, key: str, msg, data) -> None:
+        if self._next is not None:          # a safe point: between two samples
+            self._apply_next()
         core = self.core
         out = core.push(key, _ns(msg.header.stamp), data)
         if core.events:
@@ -127,9 +183,16 @@ class EstimatorNode(Node):
                         R_diag=" ".join(f"{r:.4g}" for r in e.R_diag),
                         Q_diag=" ".join(f"{q:.4g}" for q in e.Q_diag),
                         var_theta_l=f"{e.var_theta_l:.3g}")
+            h = self.core.health()             # innovation statistics, the theta_m/N test
+            if h.samples:
+                vals.update(NIS=" ".join(f"{v:.3g}" for v in h.nis),
+                            whiteness=" ".join(f"{v:+.2f}" for v in h.white),
+                            R11_ratio=f"{h.r11_ratio:.3g}", follows_motor=str(h.follows_motor))
             if e.mode != self.settings.filter:
                 self.diag.set("error", f"running fallback {e.mode} instead of {self.settings.filter} "
                                        "(a sensor stream is missing)", **vals)
+            elif h.follows_motor:
+                self.diag.set("warn", h.warning(), **vals)
             elif time.monotonic() - self._last_problem > 2.0:
                 self.diag.set("ok", "estimating", **vals)
             else:

@@ -99,6 +99,25 @@ PARAM_DOC = {
     "deflection_window_s": "data window of the R11 estimate (s)",
     "deflection_max_lag_s": "longest lag of the R11 estimate (s): beyond the deflection's "
                             "correlation time",
+    "encoder_range_rad": "joint_states positions beyond +-this (rad, load side) are not a reading: "
+                         "rejected and counted (the gyro and accelerometer ranges come from the "
+                         "model YAML, sensors.gyro_range / accel_range)",
+    "estimate_range_rad": "an estimate this far (rad) from theta_m/N, or non-finite, is not "
+                          "published: the filter is re-initialised",
+    "pair_tolerance_s": "parts of one sample (joint_states, IMUs, command) are paired when their "
+                        "stamps differ by at most this (s); 0: half the measured sample period",
+}
+
+# Declared ranges (inclusive) of the numeric parameters: validate() checks them and the node
+# declares them as FloatingPointRange / IntegerRange, so `ros2 param describe` shows them.
+PARAM_RANGES = {
+    "beta": (1e-3, 100.0), "fb_hz": (1e-3, 1e4), "N_R": (1.0, 1e9), "N_Q": (1.0, 1e9),
+    "N_start": (0.0, 1e9), "t_switch_s": (0.0, 1e4), "floor_factor": (1e-12, 1.0),
+    "steady_state_tol": (0.0, 1.0), "missing_after_s": (1e-4, 1e3), "time_jump_s": (1e-4, 1e6),
+    "reinit_jump_rad": (0.0, 1e3), "max_wait_s": (1e-4, 1e3), "max_pending": (1, 10_000_000),
+    "debug_every": (0, 1_000_000), "R11_prior": (1e-15, 1.0), "deflection_window_s": (0.01, 3600.0),
+    "deflection_max_lag_s": (1e-3, 600.0), "encoder_range_rad": (1e-3, 1e9),
+    "estimate_range_rad": (1e-6, 1e6), "pair_tolerance_s": (0.0, 1.0),
 }
 
 
@@ -177,6 +196,9 @@ class EstimatorSettings:
     R11_prior: float = 1e-5
     deflection_window_s: float = 10.0
     deflection_max_lag_s: float = 1.0
+    encoder_range_rad: float = 1e4
+    estimate_range_rad: float = 0.5
+    pair_tolerance_s: float = 0.0
 
     @classmethod
     def from_mapping(cls, d: dict) -> "EstimatorSettings":
@@ -196,6 +218,14 @@ class EstimatorSettings:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     def validate(self) -> None:
+        for nm, (lo, hi) in PARAM_RANGES.items():
+            v = getattr(self, nm)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+                raise ValueError(f"{nm} must be a finite number in [{lo:g}, {hi:g}], got {v!r}")
+        for nm in ("Q", "R", "M0"):
+            vals = parse_floats(getattr(self, nm))
+            if vals is not None and not all(math.isfinite(v) and v > 0 for v in vals):
+                raise ValueError(f"{nm} entries must be finite variances > 0, got {getattr(self, nm)!r}")
         if self.filter not in FILTERS:
             raise ValueError(f"filter must be one of {FILTERS}, got {self.filter!r}")
         if not self.joint_names or len(self.joint_names) != 1:
@@ -260,6 +290,32 @@ class ModelInfo:
     R_a: float
     Ts: float
     nominal: dict                       # J_m, J_l, k_j, d_j, d_m, d_l, N (DKF model, scaled)
+    gyro_range: float = math.inf        # rad/s, sensors.gyro_range: a reading beyond is rejected
+    accel_range: float = math.inf       # m/s^2 per accelerometer, sensors.accel_range
+    Ts_ref: float = math.nan            # the period the covariances are given at, when Ts is the
+                                        # data's measured period (``at_rate``); nan: Ts itself
+
+    def at_rate(self, Ts: float) -> "ModelInfo":
+        """The same model run at the data's sample period: the KKF is kinematic and the DKF's
+        model continuous, so both are discretised (ZOH) at Ts; the bias random walks, given per
+        sample at Ts_ref, scale with Ts / Ts_ref (sensor noise is per sample and does not)."""
+        from dataclasses import replace
+        ref = self.Ts if self.Ts_ref != self.Ts_ref else self.Ts_ref
+        return replace(self, Ts=float(Ts), Ts_ref=ref)
+
+
+RATE_SAMPLES = 20            # joint_states intervals whose median is the measured sample period
+
+
+def rate_differs(Ts_data: float, Ts: float) -> bool:
+    """A measured period more than 1 % off the model's: the filters must be discretised anew."""
+    return abs(Ts_data / Ts - 1.0) > 0.01
+
+
+def measured_period(stamps_ns) -> float:
+    """Median stamp interval (s) of a joint_states stream (robust to lost samples and jitter)."""
+    t = np.unique(np.asarray(stamps_ns, dtype=np.int64))
+    return float(np.median(np.diff(t))) * 1e-9 if t.size > 2 else math.nan
 
 
 def model_from_settings(s: EstimatorSettings) -> ModelInfo:
@@ -274,7 +330,8 @@ def model_from_settings(s: EstimatorSettings) -> ModelInfo:
     nominal = dict(J_m=p.Jm, J_l=p.Jl, k_j=p.kj, d_j=p.dj, d_m=p.dm, d_l=p.dl, N=p.N)
     for k, f in parse_scale(s.nominal_scale).items():
         nominal[k] *= f
-    return ModelInfo(N=float(p.N), R_a=float(cfg.sensors.R_a), Ts=float(cfg.Ts), nominal=nominal)
+    return ModelInfo(N=float(p.N), R_a=float(cfg.sensors.R_a), Ts=float(cfg.Ts), nominal=nominal,
+                     gyro_range=float(cfg.sensors.gyro_range), accel_range=float(cfg.sensors.accel_range))
 
 
 def _variant(vals: Optional[tuple], primary: str, kind: str, which: str):
@@ -297,6 +354,12 @@ def build_filter(kind: str, s: EstimatorSettings, model: ModelInfo):
     if kind == "torsion":
         return None
     Q = _variant(parse_floats(s.Q), s.filter, kind, "Q")
+    ratio = model.Ts / model.Ts_ref if model.Ts_ref == model.Ts_ref else 1.0
+    if ratio != 1.0:                      # bias random walks per sample scale with the period
+        if Q is None:
+            Q = (KKFConfig(use_gyro=kind == "kkf_ag").default_Q() if kind.startswith("kkf") else
+                 DKFConfig.from_plant(model.nominal, use_gyro=kind == "dkf_ag").default_Q())
+        Q = (Q[0],) + tuple(q * ratio for q in Q[1:])
     R = _variant(parse_floats(s.R), s.filter, kind, "R")
     M0 = _variant(parse_floats(s.M0), s.filter, kind, "M0")
     sst = float(s.steady_state_tol) if s.steady_state_tol > 0 else None
@@ -370,14 +433,20 @@ class EstimatorCore:
             (["cmd"] if self.needs_cmd else [])
         self._topic_set = frozenset(self.topics)
         self.missing_ns = int(round(settings.missing_after_s * 1e9))
-        self.stall_samples = max(1, int(round(settings.missing_after_s / self.model.Ts)))
+        self._set_timing()
         self.wait_ns = int(round(settings.max_wait_s * 1e9))
         self.jump_ns = int(round(settings.time_jump_s * 1e9))
+        self.enc_range = settings.encoder_range_rad * self.N       # motor side
         p = self.primary
         self._needed = [] if p == "torsion" else \
             ["acc"] + (["gyro"] if p.endswith("_ag") else []) + (["u"] if p.startswith("dkf") else [])
         self._inv2Ra = 1.0 / (2.0 * self.R_a)
         self._diag_cache = {}
+        self.filters: dict = {}
+        # build every filter this configuration can run now, so bad numbers (beta, R, Q, M0,
+        # nominal_scale) are refused at start-up with the reason, not on the first sample
+        for kind in reachable(p):
+            self._filter_new(kind)
         self.defl = deflection_noise(settings, self.model)
         # health (health.py): the R11 in use against the measured error power of theta_m/N, and
         # the innovation statistics of the configured filter
@@ -387,12 +456,35 @@ class EstimatorCore:
         # start phase (the seed's Remark 3.4 t_switch): the biases are unknown (M0) and only the
         # tight encoder pseudo-measurement makes them observable quickly, so R11 stays at its
         # floor for t_switch_s after every (re)initialisation, then the measured value applies
-        self.n_switch = int(round(settings.t_switch_s / self.model.Ts))
-        self.filters: dict = {}
         self.events: list = []
         self.counts: dict = {}
         self._names_cache: dict = {}
         self.reset_all()
+
+    def _set_timing(self) -> None:
+        Ts = self.model.Ts
+        self.stall_samples = max(1, int(round(self.s.missing_after_s / Ts)))
+        self.Ts_ns = Ts * 1e9
+        tol = self.s.pair_tolerance_s if self.s.pair_tolerance_s > 0 else 0.5 * Ts
+        self.pair_tol_ns = int(round(tol * 1e9)) - 1 if self.s.pair_tolerance_s <= 0 else int(round(tol * 1e9))
+        self.max_coast = max(1, int(round(self.s.time_jump_s / Ts)))
+        self.n_switch = int(round(self.s.t_switch_s / Ts))
+
+    def _rediscretise(self, Ts: float, t: int) -> None:
+        """The data's measured period differs from the model's: rebuild every filter at it."""
+        old = self.model.Ts
+        self.model = self.model.at_rate(Ts)
+        self._event("rate", f"joint_states arrive every {Ts * 1e3:.4g} ms ({1 / Ts:.4g} Hz), the model "
+                            f"says Ts = {old * 1e3:.4g} ms: the filters are discretised at the data's "
+                            f"period from t={t * 1e-9:.3f} s (re-initialised)")
+        self.filters = {}
+        for kind in reachable(self.primary):
+            self._filter_new(kind)
+        self.defl = deflection_noise(self.s, self.model)
+        self.defl_ref = self.defl if self.defl is not None else monitor_noise(self.s, self.model)
+        self.monitor = None
+        self._set_timing()
+        self.active = None
 
     # ------------------------------------------------------------------ state
     def reset_all(self) -> None:
@@ -404,6 +496,7 @@ class EstimatorCore:
             self.monitor.reset()
         self.pending: dict = {}
         self.order: list = []
+        self._future: list = []            # parts stamped far ahead of the stream (_quarantine)
         self.streak: dict = {k: 0 for k in self.topics}
         self.last_seen: dict = {}
         self.newest_js = -1
@@ -416,11 +509,24 @@ class EstimatorCore:
         self._last_th = None
         self._last_acc = 0.0
         self._last_u = 0.0
-        self._prev_t = None
+        self._prev_t = None                # stamp of the last processed sample (gaps are coasted)
+        self._periods: list = []           # first joint_states intervals (the measured rate)
+        self.lost = 0
+
+    def _out_of_range(self, what: str, v: float, rng: float, t: int) -> None:
+        self._event("out_of_range", f"{what} reading {v:.6g} is outside the sensor range +-{rng:g} "
+                                    f"at t={t * 1e-9:.6f} s; rejected (sample coasted)")
 
     def _event(self, kind: str, text: str, level: str = "warn") -> None:
         self.counts[kind] = self.counts.get(kind, 0) + 1
         self.events.append((kind, level, text))
+
+    def _filter_new(self, kind: str):
+        if kind != "torsion" and kind not in self.filters:
+            try:
+                self.filters[kind] = build_filter(kind, self.s, self.model)
+            except ValueError as e:
+                raise ValueError(f"estimator parameters refused ({kind}): {e}") from None
 
     def _filter(self, kind: str):
         f = self.filters.get(kind)
@@ -443,6 +549,14 @@ class EstimatorCore:
     def push(self, key: str, t: int, data) -> list:
         if key not in self._topic_set:
             return []
+        ref = max(self.newest_js, self.last_t)
+        if ref >= 0 and t - ref > self.jump_ns:
+            return self._quarantine(key, t, data, ref)
+        if key == "js" and self._future:
+            q, self._future = self._future, []
+            self._event("future_stamp", f"{len(q)} part(s) stamped {(q[0][1] - ref) * 1e-9:.3f} s ahead of "
+                                        f"the stream (first {q[0][0]} at t={q[0][1] * 1e-9:.6f} s) were "
+                                        "discarded: the stream went on from where it was")
         if t <= self.last_t:
             if t < self.last_t - self.jump_ns:
                 self._event("time_backwards",
@@ -454,6 +568,8 @@ class EstimatorCore:
                                            "was processed; ignored")
                 self.streak[key] = 0                  # the stream is alive: wait for it again
                 return []
+        if self.pair_tol_ns > 0 and t not in self.pending and self.pending:
+            t = self._pair(key, t)
         parts = self.pending.get(t)
         if parts is None:
             parts = self.pending[t] = {}
@@ -466,6 +582,49 @@ class EstimatorCore:
             self.newest_js = t
         return self._drain()
 
+    def _pair(self, key: str, t: int) -> int:
+        """Stamp under which a part is filed: a sample's parts need not carry identical stamps
+        (an IMU stamped 0.3 ms after the encoder), only stamps within pair_tol_ns. A part joins
+        the nearest pending joint_states sample within the tolerance; joint_states takes in the
+        parts that came before it under their own stamps."""
+        tol, pending = self.pair_tol_ns, self.pending
+        near = [tk for tk in pending if abs(tk - t) <= tol]
+        if not near:
+            return t
+        if key != "js":
+            with_js = [tk for tk in near if "js" in pending[tk] and key not in pending[tk]]
+            return min(with_js, key=lambda tk: abs(tk - t)) if with_js else t
+        parts = pending.setdefault(t, {})
+        if len(parts) == 0:
+            heapq.heappush(self.order, t)
+        for tk in near:
+            if "js" not in pending[tk]:
+                for k, v in pending.pop(tk).items():     # heap entry dropped lazily in _drain
+                    parts.setdefault(k, v)
+        return t
+
+    FUTURE_CONFIRM = 3         # joint_states samples that make a jump forward in time real
+
+    def _quarantine(self, key, t, data, ref) -> list:
+        """A part stamped more than time_jump_s ahead of the stream: held, not adopted. It is
+        discarded when the stream goes on where it was; it is adopted (with a re-initialisation,
+        like a restart) only when FUTURE_CONFIRM joint_states samples continue from it."""
+        q = self._future
+        if q and t < q[-1][1] - self.jump_ns:                  # not consistent with the held ones
+            q.clear()
+        q.append((key, t, data))
+        if sum(1 for k, _, _ in q if k == "js") < self.FUTURE_CONFIRM:
+            return []
+        self._event("time_forward", f"stamps jumped {(q[0][1] - ref) * 1e-9:.3f} s forward and "
+                                    f"{self.FUTURE_CONFIRM} joint_states samples continued from there: "
+                                    "re-initialising the filter")
+        held, self._future = sorted(q, key=lambda it: it[1]), []
+        self.reset_all()
+        out = []
+        for k, tk, d in held:
+            out += self.push(k, tk, d)
+        return out
+
     def _drain(self) -> list:
         """Process pending samples in stamp order. A missing part is waited for unless its
         stream delivered a later stamp (lost), has missed the last ``stall_samples`` samples
@@ -477,7 +636,10 @@ class EstimatorCore:
         topics = self.topics
         while order:
             t = order[0]
-            parts = pending[t]
+            parts = pending.get(t)
+            if parts is None:                    # merged into another stamp by _pair
+                heapq.heappop(order)
+                continue
             if len(parts) < len(topics) and not (self.newest_js - t > wait_ns
                                                  or len(order) > self.s.max_pending):
                 wait = False
@@ -503,6 +665,8 @@ class EstimatorCore:
         out = []
         while self.order:
             t = heapq.heappop(self.order)
+            if t not in self.pending:
+                continue
             e = self._process(t, self.pending.pop(t))
             if e is not None:
                 out.append(e)
@@ -534,9 +698,24 @@ class EstimatorCore:
             return None
         if self.t_start is None:
             self.t_start = t
+        prev = self._prev_t
+        self._prev_t = t
+        measuring = len(self._periods) < RATE_SAMPLES
+        if prev is not None and measuring:                          # the data's own rate
+            self._periods.append(t - prev)
+            if len(self._periods) == RATE_SAMPLES:
+                Ts = float(np.median(self._periods)) * 1e-9
+                if rate_differs(Ts, self.model.Ts):
+                    self._rediscretise(Ts, t)
+                    prev = None
         th = float(pos[i]) * self.N
         dth_l = float(vel[i]) if i < len(vel) else _NAN
         th_ok = math.isfinite(th)
+        th_oor = th_ok and abs(th) > self.enc_range                 # not a reading: rejected
+        if th_oor:
+            self._out_of_range("motor encoder", th / self.N, self.s.encoder_range_rad, t)
+            th_ok = False
+            th = _NAN
         # --- channels of this sample
         gyro = acc = u = None
         imu1 = parts.get("imu1")
@@ -545,9 +724,16 @@ class EstimatorCore:
             gyro = g if _finite(g) else None
         elif imu1 is not None and imu1[1] and _finite(imu1[0]):
             gyro = float(imu1[0])
+        if gyro is not None and abs(gyro) > self.model.gyro_range:
+            self._out_of_range("gyro", gyro, self.model.gyro_range, t)
+            gyro = None
         imu2 = parts.get("imu2")
         if imu1 is not None and imu2 is not None and _finite(imu1[2]) and _finite(imu2):
-            acc = (imu1[2] + imu2) * self._inv2Ra                  # Eq. (2.37)
+            ar = self.model.accel_range
+            if abs(imu1[2]) > ar or abs(imu2) > ar:
+                self._out_of_range("accelerometer", imu1[2] if abs(imu1[2]) > ar else imu2, ar, t)
+            else:
+                acc = (imu1[2] + imu2) * self._inv2Ra              # Eq. (2.37)
         if self.needs_cmd:
             c = parts.get("cmd")
             if c is not None:
@@ -572,11 +758,26 @@ class EstimatorCore:
             self._switch(mode, t, th if th_ok else self._last_th)
         f = self.active
         kind = self.mode
+        if prev is not None and not measuring and f is not None and f.initialised:
+            n = int(round((t - prev) / self.Ts_ns))
+            if 1 < n <= self.max_coast:        # lost samples: predicted across, not skipped
+                for _ in range(n - 1):
+                    if kind.startswith("kkf"):
+                        f.coast(None, self._last_acc)
+                    else:
+                        f.coast(self._last_u)
+                    if self.defl_ref is not None:
+                        self.defl_ref.push(_NAN, _NAN)
+                    if self.monitor is not None:
+                        self.monitor.push(None)
+                self.lost += n - 1
+                self._event("lost_samples", f"{n - 1} sample(s) lost before t={t * 1e-9:.6f} s: "
+                                            "predicted across (prediction only)")
         if acc is not None:
             self._last_acc = acc
         if u is not None:
             self._last_u = u
-        if not th_ok:
+        if not th_ok and not th_oor:
             self._event("nonfinite_sample", f"non-finite motor encoder at t={t * 1e-9:.6f} s; "
                                             "sample coasted (prediction only)")
         if kind == "torsion":
@@ -634,6 +835,14 @@ class EstimatorCore:
             self._event("missing_sample" if absent else "nonfinite_sample",
                         f"no valid {'/'.join(missing)} at t={t * 1e-9:.6f} s (parts {sorted(parts)}); "
                         "sample coasted (prediction only)")
+        if not (math.isfinite(th_l) and math.isfinite(dth)) or (
+                th_ok and abs(th_l - th / self.N) > self.s.estimate_range_rad):
+            self._event("estimate_out_of_range",
+                        f"estimate theta_l={th_l:.6g} rad, rate {dth:.6g} rad/s at t={t * 1e-9:.6f} s is "
+                        f"non-finite or more than {self.s.estimate_range_rad:g} rad from theta_m/N; not "
+                        "published, the filter is re-initialised", "error")
+            self._reset_filters(t)
+            return None
         if th_ok:
             self._last_th = th
         dref = self.defl_ref
@@ -775,6 +984,12 @@ class EstimatorCore:
             x[0] = th
             x[1] = N * x[3]
             dst.reset_state(x, M)
+
+
+def reachable(primary: str) -> tuple:
+    """The configured filter and the fallbacks it can switch to (module docstring)."""
+    return dict(kkf_ag=("kkf_ag", "kkf_a"), kkf_a=("kkf_a",), dkf_ag=("dkf_ag", "dkf_a", "kkf_ag", "kkf_a"),
+                dkf_a=("dkf_a", "kkf_a"), torsion=()).get(primary, ())
 
 
 def deflection_noise(s: EstimatorSettings, model: ModelInfo) -> Optional[DeflectionNoise]:
