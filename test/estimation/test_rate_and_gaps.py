@@ -33,11 +33,18 @@ def _rms(res, d):
     return float(np.sqrt(np.mean(e * e)))
 
 
-def test_500_hz_bag_runs_at_its_own_rate(bags):
+def _against_clean(bags, name):
+    """(replay of bag `name`, its RMS over the clean 1 kHz bag's), printed for the report."""
     b, d, _ = bags
-    full, half = replay_offline(b["full"]), replay_offline(b["half"])
-    ratio = _rms(half, d) / _rms(full, d)
-    print(f"500 Hz / 1 kHz RMS = {ratio:.3f}")
+    res = replay_offline(b[name])
+    ratio = _rms(res, d) / _rms(replay_offline(b["full"]), d)
+    print(f"{name} / clean 1 kHz RMS = {ratio:.3f}")
+    return res, ratio
+
+
+def test_500_hz_bag_runs_at_its_own_rate(bags):
+    b = bags[0]
+    half, ratio = _against_clean(bags, "half")
     assert ratio < 1.5
     q = half.quality
     assert q["period_s"] == pytest.approx(2e-3) and q["model_Ts_s"] == pytest.approx(1e-3)
@@ -47,10 +54,8 @@ def test_500_hz_bag_runs_at_its_own_rate(bags):
 
 
 def test_lost_cycles_are_predicted_across(bags):
-    b, d, n_lost = bags
-    full, lossy = replay_offline(b["full"]), replay_offline(b["lossy"])
-    ratio = _rms(lossy, d) / _rms(full, d)
-    print(f"2 % lost / clean RMS = {ratio:.3f}")
+    n_lost = bags[2]
+    lossy, ratio = _against_clean(bags, "lossy")
     assert ratio < 1.5
     assert lossy.engine == "exact" and "gap" in lossy.fast_reason     # batch.py refuses gaps
     assert lossy.counts["lost_samples"] > 0 and lossy.quality["lost_samples"] == n_lost
