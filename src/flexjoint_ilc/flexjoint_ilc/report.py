@@ -20,14 +20,21 @@ def write_report(folder: Path, summary: dict) -> None:
              f"disturbances {'on (spec 06 §8.1)' if cfg.get('disturbances') else 'off'}. "
              f"Convergence check (spec 06 §6) peaks: {betas}.", "",
              "| k | RMS load error (truth) [rad] | max [rad] | RMS (load encoder) [rad] | KKF RMS error [rad] "
-             "| γ_r | γ_u | wall [s] |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| motor-only RMS error [rad] | KKF / motor-only | γ_r | γ_u | wall [s] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     nan = float("nan")
     for m in its:
         lines.append(f"| {m['k']} | {m.get('rms_truth', nan):.3e} | {m.get('max_truth', nan):.3e} | "
                      f"{m.get('rms_encoder', nan):.3e} | {m.get('rms_estimator', nan):.3e} | "
+                     f"{m.get('rms_motor', nan):.3e} | {_ratio(m.get('rms_estimator', nan), m.get('rms_motor', nan)):.2f} | "
                      f"{m.get('gamma_r', nan):.2f} | {m.get('gamma_u', nan):.2f} | {m.get('wall_s', nan):.2f} |")
-    lines += ["", f"Final / initial RMS: {summary['rms_ratio_last_first']:.4f}. "
+    lines += ["", "Columns: the tracking errors are desired minus actual load angle (truth, and as the "
+              "144 000-count load encoder sees it). **KKF RMS error** is the live load-side estimator's "
+              "error, RMS of θ̂_ℓ − θ_ℓ (truth) over the iteration: how well the estimator node running "
+              "beside the controller (default `kkf_ag`) knows the load angle; it is not a tracking error "
+              "and does not fall with the iterations. **Motor-only** is the same error for θ_m/N, the "
+              "motor encoder alone (what an estimator must beat); the ratio below 1 is what the load-side "
+              "sensors add.", "", f"Final / initial RMS: {summary['rms_ratio_last_first']:.4f}. "
               f"Load-encoder resolution 2π/144000 = {summary['load_encoder_resolution_rad']:.3e} rad.",
               f"Simulated {summary['simulated_s']:.1f} s in {summary['wall_s']:.1f} s wall "
               f"({summary['real_time_ratio']:.2f}× real time).", "", "![RMS per iteration](rms.png)", ""]
@@ -35,6 +42,10 @@ def write_report(folder: Path, summary: dict) -> None:
     if refused:
         lines += ["Trainer refusals:", ""] + [f"- k={m['k']}: {m['trainer_refused']}" for m in refused]
     (folder / "report.md").write_text("\n".join(lines) + "\n")
+
+
+def _ratio(a: float, b: float) -> float:
+    return a / b if b and b == b else float("nan")
 
 
 def _plot(path: Path, its, summary) -> None:
