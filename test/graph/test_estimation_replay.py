@@ -151,3 +151,28 @@ def test_bag_from_another_tool_replays_over_the_graph(live):
     assert np.array_equal(a[0], b[0])
     assert np.max(np.abs(a[1] - b[1])) < 1e-9 and np.nanmax(np.abs(a[3] - b[3])) < 1e-9
     assert np.sqrt(np.mean((a[1] - d["theta_l"]) ** 2)) < 1e-4
+
+
+def test_run_time_debug_every_applies_and_graph_record_writes_only_published_rows(live):
+    """Issue 12: a run-time parameter change is applied (not successful-and-ignored), and
+    `replay graph --record` writes the debug rows the node published, not one per estimate."""
+    from rcl_interfaces.msg import Parameter as P, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from rosbags.highlevel import AnyReader
+    tmp, _, _, probe = live
+    _, u = chirp(T_s=0.6)
+    d = simulate_linear_joint(u, seed=9)
+    bag = write_foreign_bag(tmp / "foreign_dbg", d, storage="mcap")
+    req = SetParameters.Request(parameters=[P(name="debug_every", value=ParameterValue(
+        type=ParameterType.PARAMETER_INTEGER, integer_value=10))])
+    res = probe.call(probe.client(SetParameters, "/estimator/set_parameters"), req)
+    assert res.results[0].successful
+    assert probe.call(probe.client(Trigger, ifc.ESTIMATOR_RESET), Trigger.Request()).success
+    s = EstimatorSettings.from_mapping({**PARAMS, "debug_every": 10})
+    out = replay_graph(bag, s, rate=3.0, wait_s=10, timeout_s=15, verbose=False, record_bag=tmp / "rec_dbg")
+    n = len(out["estimates"])
+    assert n == len(u)
+    with AnyReader([tmp / "rec_dbg"]) as r:
+        counts = {c.topic: c.msgcount for c in r.connections}
+    n_dbg = next(v for k, v in counts.items() if k.endswith("load_estimate/debug"))
+    assert abs(n_dbg - n // 10) <= 2                 # before: n rows, 9 of 10 of them invented

@@ -562,10 +562,12 @@ def _encode(template, layout, t_ns, fields: dict) -> np.ndarray:
     return out
 
 
-def write_estimates_bag(path, estimates, joint_names, debug: bool = True, debug_every: int = 1) -> Path:
+def write_estimates_bag(path, estimates, joint_names, debug: bool = True, debug_every: int = 1,
+                        debug_mask=None) -> Path:
     """rosbag2 folder (MCAP) with the node's output topics: load_estimate and load_estimate/bias
     per estimate, load_estimate/debug every ``debug_every``-th (as the node publishes it).
-    ``estimates``: a list of pipeline.Estimate or a table (estimates_table)."""
+    ``estimates``: a list of pipeline.Estimate or a table (estimates_table). ``debug_mask``: which
+    rows get a debug message (what a node was seen to publish), instead of every debug_every-th."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     tb = estimates_table(estimates)
     ts = typestore()
@@ -599,7 +601,10 @@ def write_estimates_bag(path, estimates, joint_names, debug: bool = True, debug_
     if debug:                       # frame_id = mode: one template per mode (string length varies)
         modes = np.asarray(tb["mode"], dtype=object)
         every = np.zeros(T, bool)
-        every[debug_every - 1::debug_every] = True        # the node's n % debug_every == 0, n from 1
+        if debug_mask is not None:
+            every[:] = np.asarray(debug_mask, bool)
+        else:
+            every[debug_every - 1::debug_every] = True    # the node's n % debug_every == 0, n from 1
         for mode in dict.fromkeys(tb["mode"]):
             sel = np.flatnonzero((modes == mode) & every)
             if not len(sel):

@@ -339,10 +339,11 @@ def replay_graph(bag, settings: EstimatorSettings | None = None, rate: float = 1
         wall = r.play(data.items, rate, record=record)
         r.collect(data.n_samples, timeout_s)
         est = r.estimates()
+        published_debug = [e.t_ns in r.dbg for e in est]
     finally:
         r.close()
-    if record_bag is not None:
-        write_estimates_bag(record_bag, est, settings.joint_names)
+    if record_bag is not None:              # only the debug rows the node published (not invented)
+        write_estimates_bag(record_bag, est, settings.joint_names, debug_mask=published_debug)
     if record_csv is not None:
         write_csv(record_csv, est, data.evaluation, 80.0, data, joint=settings.joint_names[0])
     if verbose:
