@@ -7,11 +7,12 @@ T0 = 5 * 10**9
 
 
 def write_foreign_bag(path, d, storage="sqlite3", shuffle=True, with_cmd=True, keep=None, imu_offset_ns=0,
-                      joint="joint1"):
+                      joint="joint1", ns=""):
     """A rosbag2 folder made with rosbags alone, as `ros2 bag record` would: absolute topic
     names, log time = receive time (jittered, not the stamp order), no flexjoint metadata.
     keep: sample indices to write (default all; every other one = a 500 Hz bag, a random 98 % =
-    2 % lost cycles), stamped T0 + k ms; imu_offset_ns: the IMUs stamped that much later."""
+    2 % lost cycles), stamped T0 + k ms; imu_offset_ns: the IMUs stamped that much later;
+    ns: a namespace prefix on every topic (a robot recorded under /ns)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
     ts = get_typestore(Stores.ROS2_JAZZY)
@@ -24,7 +25,7 @@ def write_foreign_bag(path, d, storage="sqlite3", shuffle=True, with_cmd=True, k
     plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
     rows = []
     with Writer(path, version=8 if storage == "sqlite3" else 9, storage_plugin=plugin) as w:
-        c = {n: w.add_connection(n, t, typestore=ts) for n, t in
+        c = {n: w.add_connection((("/" + ns.strip("/")) if ns else "") + n, t, typestore=ts) for n, t in
              [("/joint_states", "sensor_msgs/msg/JointState"), ("/load/imu_1", "sensor_msgs/msg/Imu"),
               ("/load/imu_2", "sensor_msgs/msg/Imu"), ("/effort_command", "sensor_msgs/msg/JointState"),
               ("/load/joint_states", "sensor_msgs/msg/JointState"), ("/tf", "tf2_msgs/msg/TFMessage")]}

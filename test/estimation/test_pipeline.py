@@ -223,6 +223,20 @@ def test_foreign_bag_replays_offline_like_the_core(tmp_path, lin, flt):
     assert enc == pytest.approx(lin["theta_l_s"][-1])
 
 
+def test_namespaced_bag_from_ros2_bag_record_is_resolved(tmp_path, lin):
+    """Absolute names under a robot namespace, extra topics (/tf): auto-detected, or --ns."""
+    lin = {k: (v[:600] if isinstance(v, np.ndarray) else v) for k, v in lin.items()}
+    plain = replay_offline(write_foreign_bag(tmp_path / "plain", lin, storage="mcap"), model=MODEL)
+    bag = write_foreign_bag(tmp_path / "ns", lin, storage="mcap", ns="my_robot")
+    for ns in ("", "/my_robot"):
+        res = replay_offline(bag, model=MODEL, ns=ns)
+        assert np.array_equal(res.table["theta_l"], plain.table["theta_l"]) and len(res.table["t_ns"]) == 600
+    from flexjoint_estimation.bagreplay import resolve_namespace
+    assert resolve_namespace(["/joint_states", "/arm_b/joint_states"]) == ""      # unprefixed wins
+    with pytest.raises(ValueError, match="several namespaces"):
+        resolve_namespace(["/arm_a/joint_states", "/arm_b/joint_states", "/tf"])
+
+
 def test_bad_bags_are_refused_clearly(tmp_path, lin):
     with pytest.raises(ValueError, match="does not exist"):
         replay_offline(tmp_path / "nope")

@@ -59,6 +59,40 @@ def _norm(topic: str, ns: str) -> str:
     return t
 
 
+_NS_ROLES = tuple(v for k, v in vars(ifc).items() if k.isupper() and isinstance(v, str) and "/" not in v[:1])
+
+
+def resolve_namespace(topics, ns: str = "") -> str:
+    """The namespace under which a bag's estimator topics live. `ros2 bag record` writes absolute
+    names (/joint_states) and, on a namespaced robot, a prefix (/my_robot/joint_states): an
+    explicit ``ns`` wins; else none if joint_states is there unprefixed; else the one prefix that
+    carries a joint_states topic (auto-detected); several: refused, naming them.
+    (Local for now; to be unified with flexjoint_sim's topic-name resolution helper.)"""
+    if ns:
+        return ns.strip("/")
+    names = [t.lstrip("/") for t in topics]
+    if ifc.JOINT_STATES in names:
+        return ""
+    pre = set()
+    for n in names:                        # the longest of our names that ends the topic is its role
+        for role in sorted((r for r in _NS_ROLES if n.endswith("/" + r)), key=len, reverse=True)[:1]:
+            pre.add(n[:-len(role) - 1])
+    pre = sorted(p for p in pre if p + "/" + ifc.JOINT_STATES in names)
+    if len(pre) > 1:
+        raise ValueError(f"the bag has joint_states under several namespaces {['/' + p for p in pre]}: "
+                         "choose one with --ns")
+    return pre[0] if pre else ""
+
+
+def bag_topics(path) -> list:
+    from rosbags.highlevel import AnyReader
+    try:
+        with AnyReader([Path(path)], default_typestore=typestore()) as r:
+            return [c.topic for c in r.connections]
+    except Exception:                      # unreadable bags are refused (with the reason) by the readers
+        return []
+
+
 def _stamp(raw: bytes) -> int:
     sec, nsec = struct.unpack_from("<iI", raw, 4)      # std_msgs/Header first, after encapsulation
     return sec * 1_000_000_000 + nsec
@@ -499,6 +533,7 @@ def replay_offline(bag, settings: EstimatorSettings | None = None, out_bag=None,
     if out_bag is not None and Path(out_bag).exists():      # before the work, not after it
         raise FileExistsError(f"output bag {out_bag} exists; choose another path")
     t0 = time.perf_counter()
+    ns = resolve_namespace(bag_topics(bag), ns)
     model_Ts = (model if model is not None else model_from_settings(settings)).Ts
     res, reason, data = (None, "engine=exact", None) if engine == "exact" else _replay_fast(bag, settings, ns, model)
     if res is None:

@@ -325,7 +325,8 @@ def replay_graph(bag, settings: EstimatorSettings | None = None, rate: float = 1
                  timeout_s: float = 60.0, domain_id=None, verbose: bool = True) -> dict:
     """Publish a bag's estimator inputs into a running estimator; returns what came back."""
     settings = settings or EstimatorSettings()
-    data = read_bag(bag, settings, ns, keep_raw=True)
+    from .bagreplay import bag_topics, resolve_namespace
+    data = read_bag(bag, settings, resolve_namespace(bag_topics(bag), ns), keep_raw=True)
     record = record_bag is not None or record_csv is not None
     r = GraphReplayer(data, settings, record=True, domain_id=domain_id)
     try:
