@@ -245,3 +245,23 @@ def test_bad_bags_are_refused_clearly(tmp_path, lin):
     (bag / next(p.name for p in bag.iterdir() if p.suffix == ".mcap")).write_bytes(b"garbage")
     with pytest.raises(ValueError, match="cannot read bag"):
         replay_offline(bag)
+
+
+def test_reset_keeps_the_sensor_biases_and_the_measured_R11(kin):
+    """A reset (the ILC campaign's, every iteration) re-initialises the joint's state from the
+    encoder but starts the biases from their last estimates: a plant reset moves the joint, not
+    the sensors' biases."""
+    core = EstimatorCore(EstimatorSettings(), MODEL)
+    est = feed(core, kin)
+    b_a, b_v, r11 = est[-1].b_a, est[-1].b_v, core.defl.value
+    assert abs(b_v - kin["b_v"]) < 0.2 * abs(kin["b_v"])
+    core.reset_all()
+    again = feed(core, kin, 0, 1)[0]
+    prior = core.active.kf.M1.diagonal()
+    assert core.active.kf._M[4, 4] < 0.01 * prior[4]                 # b_v kept with its small variance
+    assert core.defl.value == r11 and again.R_diag[0] == r11         # no start phase needed
+    fresh = feed(EstimatorCore(EstimatorSettings(), MODEL), kin, 0, 200)[-1]
+    kept = feed(core, kin, 1, 200)[-1]
+    # (this record is in motion at the reset, which the re-initialisation takes for rest: part of
+    # that velocity error passes into the biases either way) the kept start is the better one
+    assert abs(fresh.b_v - b_v) > 2 * abs(kept.b_v - b_v) and abs(fresh.b_a - b_a) > abs(kept.b_a - b_a)

@@ -489,7 +489,11 @@ class EstimatorCore:
     # ------------------------------------------------------------------ state
     def reset_all(self) -> None:
         """Forget everything (service reset / restart): next sample initialises the filter.
-        The measured R11 is kept (as the prior of the next run); its data window restarts."""
+        What describes the sensors, not the run, is kept as the next run's prior: the measured
+        R11 (its data window restarts) and the bias estimates b_a, b_v with their variances (a
+        plant reset moves the joint, not the gyro's or the accelerometers' bias; re-learning them
+        from M0 in every 4 s ILC iteration costs more than the estimator gains)."""
+        self._keep_bias = self._bias_state() if getattr(self, "filters", None) else None
         if self.defl_ref is not None:
             self.defl_ref.restart()
         if getattr(self, "monitor", None) is not None:
@@ -534,11 +538,40 @@ class EstimatorCore:
             f = self.filters[kind] = build_filter(kind, self.s, self.model)
         return f
 
+    def _bias_state(self) -> Optional[dict]:
+        """{name: (value, variance)} of the running filter's bias states (a-priori), or None."""
+        f = getattr(self, "active", None)
+        if f is None or not getattr(f, "initialised", False):
+            return getattr(self, "_keep_bias", None)
+        xs, Ms = f.kf._xo, f.kf._M.diagonal()
+        out = {}
+        for j, n in enumerate(f.state_names):
+            if n in ("neg_b_a", "b_a", "b_v"):
+                out["b_a" if n != "b_v" else "b_v"] = ((-xs[j] if n == "neg_b_a" else xs[j]), Ms[j])
+        return out or None
+
+    def _restore_bias(self, f) -> None:
+        """After a filter's (re)initialisation following a reset: start its bias states from the
+        kept estimates (variance as estimated, at most the M0 value)."""
+        kb = self._keep_bias
+        if not kb:
+            return
+        kf = f.kf
+        for j, n in enumerate(f.state_names):
+            key = "b_v" if n == "b_v" else ("b_a" if n in ("neg_b_a", "b_a") else None)
+            if key in kb:
+                v, var = kb[key]
+                kf._xo[j] = -v if n == "neg_b_a" else v
+                kf._M[j, :] = 0.0
+                kf._M[:, j] = 0.0
+                kf._M[j, j] = min(max(var, 1e-12), kf.M1[j, j])
+
     def _apply_R11(self, f) -> None:
         """Put the measured pseudo-measurement variance into a KKF (a floor under Eq. 3.14)."""
         if self.defl is None or not isinstance(f, KKF):
             return
-        v = self.defl.value if f.kf.k >= self.n_switch else self.defl.floor
+        start = f.kf.k < self.n_switch and not self._keep_bias    # biases from M0: start phase
+        v = self.defl.floor if start else self.defl.value
         R = f.kf._R
         if R[0, 0] != v and (f.adapter is None or R[0, 0] < v):
             R = R.copy()
@@ -791,6 +824,7 @@ class EstimatorCore:
             if not th_ok:
                 return None
             f.reset(th)
+            self._restore_bias(f)
             self._apply_R11(f)
         elif th_ok and self.s.reinit_jump_rad > 0:
             kf = f.kf
