@@ -12,7 +12,7 @@ BUILT  := $(WS)/install/.built
 SRC    := $(shell find src -name '*.py' -o -name '*.yaml' -o -name 'package.xml' -o -name 'setup.cfg' | sort)
 DEMO_ARGS ?= --iterations 10 --disturbances --overwrite
 
-.PHONY: all setup build test demo bench clean reproduce-ch5
+.PHONY: all setup build test demo bench clean reproduce reproduce-ch3 reproduce-ch5
 
 all: test
 
@@ -36,6 +36,15 @@ demo: build
 
 bench: build
 	. $(WS)/install/setup.sh && for b in bench/bench_*.py; do $(VPY) $$b || exit 1; done
+
+# Figures from commands: each slot rewrites its docs/results/<name>.json/.md; then
+# `python -m flexjoint_sim.results sync` regenerates the blocks in README/docs.
+reproduce: reproduce-ch3 reproduce-ch5
+
+reproduce-ch3: build
+	. $(WS)/install/setup.sh && nice -n 10 $(WS)/install/flexjoint_estimation/lib/flexjoint_estimation/reproduce \
+		--seeds 5 --out estimation_repro --result ch3_estimation --no-plots
+	. $(WS)/install/setup.sh && $(VPY) -m flexjoint_sim.results sync
 
 # seed ch. 5 (spec 04 §13): 6-DOF arm load-side estimation study -> docs/results/estimation_arm.{json,md,/}
 reproduce-ch5: build

@@ -265,3 +265,15 @@ def test_reset_keeps_the_sensor_biases_and_the_measured_R11(kin):
     # (this record is in motion at the reset, which the re-initialisation takes for rest: part of
     # that velocity error passes into the biases either way) the kept start is the better one
     assert abs(fresh.b_v - b_v) > 2 * abs(kept.b_v - b_v) and abs(fresh.b_a - b_a) > abs(kept.b_a - b_a)
+
+
+def test_packaged_params_file_lists_every_parameter_with_its_default():
+    import pathlib
+
+    import yaml
+
+    import flexjoint_estimation
+    path = pathlib.Path(flexjoint_estimation.__file__).parent / "config" / "estimator.yaml"
+    y = yaml.safe_load(path.read_text())["estimator"]["ros__parameters"]
+    assert EstimatorSettings.from_mapping(y) == EstimatorSettings()
+    assert set(y) == set(EstimatorSettings().to_mapping())

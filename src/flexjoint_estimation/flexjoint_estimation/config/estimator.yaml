@@ -34,3 +34,10 @@ estimator:
     max_wait_s: 5.0
     max_pending: 10000
     debug_every: 10
+    R11_mode: 'deflection'
+    R11_prior: 1.0e-5
+    deflection_window_s: 10.0
+    deflection_max_lag_s: 1.0
+    encoder_range_rad: 10000.0
+    estimate_range_rad: 0.5
+    pair_tolerance_s: 0.0
