@@ -452,17 +452,20 @@ class DeflectionNoise:
         z = np.where(good, y - cum, np.nan)
         nl = len(self.lags)
         # cumulative sums of dz, dz^2 and counts per lag, indexed by sample (prefix sums)
-        P1 = np.zeros((T + 1, nl))
-        P2 = np.zeros((T + 1, nl))
-        PC = np.zeros((T + 1, nl), dtype=np.int64)
+        D = np.zeros((nl, T))                      # increments per lag (0 where undefined)
+        OK = np.zeros((nl, T), dtype=np.int64)
         for j, L in enumerate(self.lags):
-            dz = np.full(T, np.nan)
-            dz[L:] = z[L:] - z[:-L]
-            ok = np.isfinite(dz)
-            d0 = np.where(ok, dz, 0.0)
-            P1[1:, j] = np.cumsum(d0)
-            P2[1:, j] = np.cumsum(d0 * d0)
-            PC[1:, j] = np.cumsum(ok)
+            if L < T:
+                d0 = z[L:] - z[:-L]
+                ok = np.isfinite(d0)
+                D[j, L:] = np.where(ok, d0, 0.0)
+                OK[j, L:] = ok
+        P1 = np.zeros((nl, T + 1))                 # prefix sums along the record, all lags at once
+        P2 = np.zeros((nl, T + 1))
+        PC = np.zeros((nl, T + 1), dtype=np.int64)
+        P1[:, 1:] = np.cumsum(D, axis=1)
+        P2[:, 1:] = np.cumsum(D * D, axis=1)
+        PC[:, 1:] = np.cumsum(OK, axis=1)
         out = np.empty(T)
         v = self.prior
         U = self.cfg.update_every
@@ -470,7 +473,7 @@ class DeflectionNoise:
         for n in range(U, T + 1, U):               # after sample n-1: a new value from sample n
             out[start:n] = v
             a = max(0, n - self.W)
-            v = self.from_sums(P1[n] - P1[a], P2[n] - P2[a], PC[n] - PC[a], min(n, self.W), v)
+            v = self.from_sums(P1[:, n] - P1[:, a], P2[:, n] - P2[:, a], PC[:, n] - PC[:, a], min(n, self.W), v)
             start = n
         out[start:] = v
         out[:start0] = self.floor
