@@ -494,6 +494,7 @@ class EstimatorCore:
         plant reset moves the joint, not the gyro's or the accelerometers' bias; re-learning them
         from M0 in every 4 s ILC iteration costs more than the estimator gains)."""
         self._keep_bias = self._bias_state() if getattr(self, "filters", None) else None
+        self._bias_restored = False
         if self.defl_ref is not None:
             self.defl_ref.restart()
         if getattr(self, "monitor", None) is not None:
@@ -554,6 +555,7 @@ class EstimatorCore:
         """After a filter's (re)initialisation following a reset: start its bias states from the
         kept estimates (variance as estimated, at most the M0 value)."""
         kb = self._keep_bias
+        self._bias_restored = bool(kb)
         if not kb:
             return
         kf = f.kf
@@ -570,7 +572,7 @@ class EstimatorCore:
         """Put the measured pseudo-measurement variance into a KKF (a floor under Eq. 3.14)."""
         if self.defl is None or not isinstance(f, KKF):
             return
-        start = f.kf.k < self.n_switch and not self._keep_bias    # biases from M0: start phase
+        start = f.kf.k < self.n_switch and not self._bias_restored    # biases from M0: start phase
         v = self.defl.floor if start else self.defl.value
         R = f.kf._R
         if R[0, 0] != v and (f.adapter is None or R[0, 0] < v):
@@ -837,6 +839,7 @@ class EstimatorCore:
                 self._reset_filters(t)
                 f = self.active = self._filter(kind)
                 f.reset(th)
+                self._bias_restored = False           # biases from M0 again: start phase
                 self._apply_R11(f)
         need_gyro = kind.endswith("_ag")
         coasted = False
