@@ -100,7 +100,9 @@ def test_forward_pass_coasts_exactly_like_the_live_core(lin):
     th[:5] = np.nan
     gy[300:305] = np.nan
     a[305:310] = np.nan
-    core = EstimatorCore(EstimatorSettings(filter="kkf_ag"), MODEL)
+    # the smoother takes R as given (its caller chooses R11); the live core the same way
+    fixed = EstimatorSettings(filter="kkf_ag", R11_mode="fixed")
+    core = EstimatorCore(fixed, MODEL)
     est = []
     for k in range(T):
         t = 10**9 + k * 1_000_000
@@ -109,7 +111,7 @@ def test_forward_pass_coasts_exactly_like_the_live_core(lin):
         est += core.push("imu2", t, a[k] * R_A - G)
     est += core.flush()
     acc = ((a * R_A + G) + (a * R_A - G)) * (1.0 / (2.0 * R_A))       # the core's Eq. (2.37)
-    out = kkf_smooth(th, acc, gy, EstimatorSettings(filter="kkf_ag"), MODEL)
+    out = kkf_smooth(th, acc, gy, fixed, MODEL)
     assert np.isnan(out["theta_l_filtered"][:5]).all() and np.isnan(out["theta_l"][:5]).all()
     assert len(est) == T - 5 and {e.mode for e in est} == {"kkf_ag"}
     ref = np.array([e.theta_l for e in est])

@@ -16,6 +16,8 @@ filter (kalman.DiscreteKalmanFilter). A sample with a missing / non-finite part 
 Covariances from the settings (Table 3.1 by default); optionally R is re-estimated by EM (the
 diagonal M-step of spec 04 §8.3 with Q held fixed). Used by the ILC trainer's `smoother` learning
 signal (flexjoint_ilc.trainer, docs/ilc.md).
+R is taken as the settings give it (``R11_mode`` is the causal node's setting; the smoother's caller
+chooses its R11, e.g. the trainer's ``smoother_R11``).
 """
 from __future__ import annotations
 
