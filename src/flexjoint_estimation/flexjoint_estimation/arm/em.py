@@ -172,7 +172,7 @@ def smooth(A, B, C, Y, U, cov: JointCov, lag: bool = True) -> dict:
     R = np.array([[float(cov.R)]])
     status, k = batch.kf_pass(A, np.ascontiguousarray(B[:, 0]), C, np.ascontiguousarray(cov.Q), R,
                               np.array(cov.x1, float), np.array(cov.P1, float), Y, U, False, 0.0, 0,
-                              U, 0.0, X, Zd, XO, Z, M)
+                              U, 0.0, X, Zd, XO, Z, M, np.empty(0), np.empty((0, C.shape[0])))
     if status != 0:
         raise ValueError(f"forward pass failed at sample {k}: innovation covariance not positive definite")
     Xs, Ps = batch.rts_pass(A, X, Z, XO, M)
