@@ -7,7 +7,7 @@ T0 = 5 * 10**9
 
 
 def write_foreign_bag(path, d, storage="sqlite3", shuffle=True, with_cmd=True, keep=None, imu_offset_ns=0,
-                      joint="joint1", ns=""):
+                      joint="joint1", ns="", t0_ns=T0):
     """A rosbag2 folder made with rosbags alone, as `ros2 bag record` would: absolute topic
     names, log time = receive time (jittered, not the stamp order), no flexjoint metadata.
     keep: sample indices to write (default all; every other one = a 500 Hz bag, a random 98 % =
@@ -30,7 +30,7 @@ def write_foreign_bag(path, d, storage="sqlite3", shuffle=True, with_cmd=True, k
               ("/load/imu_2", "sensor_msgs/msg/Imu"), ("/effort_command", "sensor_msgs/msg/JointState"),
               ("/load/joint_states", "sensor_msgs/msg/JointState"), ("/tf", "tf2_msgs/msg/TFMessage")]}
         for k in (range(len(d["theta_m_s"])) if keep is None else [int(i) for i in keep]):
-            t = T0 + k * 1_000_000
+            t = t0_ns + k * 1_000_000
             h = H(stamp=Time(sec=t // 10**9, nanosec=t % 10**9), frame_id="")
             ti = t + imu_offset_ns
             hi = H(stamp=Time(sec=ti // 10**9, nanosec=ti % 10**9), frame_id="")

@@ -277,3 +277,13 @@ def test_packaged_params_file_lists_every_parameter_with_its_default():
     y = yaml.safe_load(path.read_text())["estimator"]["ros__parameters"]
     assert EstimatorSettings.from_mapping(y) == EstimatorSettings()
     assert set(y) == set(EstimatorSettings().to_mapping())
+
+
+def test_reset_is_a_fresh_start_when_priors_are_not_kept(kin):
+    s = EstimatorSettings(reset_keeps_priors=False)
+    core = EstimatorCore(s, MODEL)
+    feed(core, kin)
+    core.reset_all()
+    again = [e.theta_l for e in feed(core, kin, 0, 500)]
+    fresh = [e.theta_l for e in feed(EstimatorCore(s, MODEL), kin, 0, 500)]
+    assert again == fresh

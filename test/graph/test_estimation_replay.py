@@ -32,7 +32,8 @@ from _foreign_bag import write_foreign_bag  # noqa: E402
 
 pytestmark = pytest.mark.graph
 N_LIVE = 1200
-PARAMS = {"filter": "dkf_ag", "debug_every": 1, "adapt_R": True, "N_R": 500.0}
+# reset_keeps_priors false: each replay after estimator/reset starts fresh, as the offline replay
+PARAMS = {"filter": "dkf_ag", "debug_every": 1, "adapt_R": True, "N_R": 500.0, "reset_keeps_priors": False}
 REC = {ifc.JOINT_STATES: JointState, ifc.LOAD_IMU_1: Imu, ifc.LOAD_IMU_2: Imu, ifc.COMMAND: JointState,
        ifc.LOAD_ENCODER: JointState, ifc.LOAD_ESTIMATE: JointState, ifc.ESTIMATOR_DEBUG: JointState}
 
@@ -162,7 +163,7 @@ def test_run_time_debug_every_applies_and_graph_record_writes_only_published_row
     tmp, _, _, probe = live
     _, u = chirp(T_s=0.6)
     d = simulate_linear_joint(u, seed=9)
-    bag = write_foreign_bag(tmp / "foreign_dbg", d, storage="mcap")
+    bag = write_foreign_bag(tmp / "foreign_dbg", d, storage="mcap", t0_ns=50 * 10**9)   # stamps no other replay used
     req = SetParameters.Request(parameters=[P(name="debug_every", value=ParameterValue(
         type=ParameterType.PARAMETER_INTEGER, integer_value=10))])
     res = probe.call(probe.client(SetParameters, "/estimator/set_parameters"), req)

@@ -106,6 +106,8 @@ PARAM_DOC = {
                           "published: the filter is re-initialised",
     "pair_tolerance_s": "parts of one sample (joint_states, IMUs, command) are paired when their "
                         "stamps differ by at most this (s); 0: half the measured sample period",
+    "reset_keeps_priors": "a reset (service, restart) keeps the bias estimates and the measured R11 "
+                          "as the next run's prior (false: a reset is a fresh start, as a new node)",
 }
 
 # Declared ranges (inclusive) of the numeric parameters: validate() checks them and the node
@@ -199,6 +201,7 @@ class EstimatorSettings:
     encoder_range_rad: float = 1e4
     estimate_range_rad: float = 0.5
     pair_tolerance_s: float = 0.0
+    reset_keeps_priors: bool = True
 
     @classmethod
     def from_mapping(cls, d: dict) -> "EstimatorSettings":
@@ -493,10 +496,11 @@ class EstimatorCore:
         R11 (its data window restarts) and the bias estimates b_a, b_v with their variances (a
         plant reset moves the joint, not the gyro's or the accelerometers' bias; re-learning them
         from M0 in every 4 s ILC iteration costs more than the estimator gains)."""
-        self._keep_bias = self._bias_state() if getattr(self, "filters", None) else None
+        keep = self.s.reset_keeps_priors
+        self._keep_bias = self._bias_state() if keep and getattr(self, "filters", None) else None
         self._bias_restored = False
         if self.defl_ref is not None:
-            self.defl_ref.restart()
+            self.defl_ref.restart() if keep else self.defl_ref.reset()
         if getattr(self, "monitor", None) is not None:
             self.monitor.reset()
         self.pending: dict = {}

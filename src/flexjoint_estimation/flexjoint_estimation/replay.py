@@ -287,13 +287,16 @@ class GraphReplayer:
                 self.ex.spin_once(timeout_sec=0)
         return time.monotonic() - wall0
 
-    def collect(self, n_expected: int, timeout: float, quiet_s: float = 3.0) -> None:
+    def collect(self, n_expected: int, timeout: float, quiet_s: float = 3.0, n_debug: int = 0) -> None:
+        """Spin until n_expected estimates (and n_debug debug rows: that stream may lag behind
+        under load) came back, or nothing new came for quiet_s."""
         end = time.monotonic() + timeout
         last_n, last_change = -1, time.monotonic()
-        while time.monotonic() < end and len(self.est) < n_expected:
+        while time.monotonic() < end and (len(self.est) < n_expected or len(self.dbg) < n_debug):
             self.ex.spin_once(timeout_sec=0.05)
-            if len(self.est) != last_n:
-                last_n, last_change = len(self.est), time.monotonic()
+            n = len(self.est) + len(self.dbg)
+            if n != last_n:
+                last_n, last_change = n, time.monotonic()
             elif time.monotonic() - last_change > quiet_s and last_n > 0:
                 break
         self.spin_for(0.2)
@@ -338,7 +341,8 @@ def replay_graph(bag, settings: EstimatorSettings | None = None, rate: float = 1
             print(f"replaying {data.n_samples} samples of {bag} at "
                   f"{'max speed' if rate <= 0 else f'{rate:g}x'} real time", flush=True)
         wall = r.play(data.items, rate, record=record)
-        r.collect(data.n_samples, timeout_s)
+        r.collect(data.n_samples, timeout_s,
+                  n_debug=data.n_samples // settings.debug_every if settings.debug_every else 0)
         est = r.estimates()
         published_debug = [e.t_ns in r.dbg for e in est]
     finally:

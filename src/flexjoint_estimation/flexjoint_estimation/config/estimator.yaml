@@ -41,3 +41,4 @@ estimator:
     encoder_range_rad: 10000.0
     estimate_range_rad: 0.5
     pair_tolerance_s: 0.0
+    reset_keeps_priors: true
