@@ -13,7 +13,7 @@ from _foreign_bag import write_foreign_bag
 from flexjoint_estimation.bagreplay import read_estimates_bag, replay_offline
 from flexjoint_estimation.dkf import DKF, DKFConfig
 from flexjoint_estimation.kkf import KKF, KKFConfig
-from flexjoint_estimation.pipeline import EstimatorCore, EstimatorSettings, ModelInfo
+from flexjoint_estimation.pipeline import EstimatorCore, EstimatorSettings, ModelInfo, deflection_noise
 
 R_A = 0.2
 G = 9.81
@@ -52,21 +52,32 @@ def kin():
     return kinematic_motion(T_s=6.0, seed=3)
 
 
+def kkf_default_ref(d, s):
+    """The core KKF-AG with the node's default R11 (measured from the same data, start phase)."""
+    r11 = deflection_noise(s, MODEL).schedule(d["theta_m_s"] / 80.0, d["gyro_s"],
+                                               int(round(s.t_switch_s / MODEL.Ts)))
+    return KKF(KKFConfig()).run(d["theta_m_s"], d["acc_s"], d["gyro_s"], R11=r11)
+
+
 def kinds(core):
     return {k for k, _, _ in core.events}
 
 
 @pytest.mark.parametrize("flt", ["kkf_ag", "kkf_a", "dkf_ag", "dkf_a"])
 def test_pipeline_equals_core_filter(lin, flt):
-    core = EstimatorCore(EstimatorSettings(filter=flt, adapt_R=True, N_R=500), MODEL)
+    settings = EstimatorSettings(filter=flt, adapt_R=True, N_R=500)
+    core = EstimatorCore(settings, MODEL)
     est = feed(core, lin)
     assert len(est) == len(lin["u"]) and not core.events
     acc = (lin["acc_s"] * R_A + G + lin["acc_s"] * R_A - G) / (2 * R_A)
     from flexjoint_estimation.adaptation import AdaptationConfig
     ad = AdaptationConfig(N_R=500)
     if flt.startswith("kkf"):
+        # kkf_ag: the measured R11 (R11_mode deflection, a floor under Eq. 3.14), from the data alone
+        dn = deflection_noise(settings, MODEL)
+        r11 = dn.schedule(lin["theta_m_s"] / 80.0, lin["gyro_s"], 1000) if dn is not None else None
         ref = KKF(KKFConfig(use_gyro=flt == "kkf_ag", adaptation=ad)).run(
-            lin["theta_m_s"], acc, lin["gyro_s"] if flt == "kkf_ag" else None, record_R=True)
+            lin["theta_m_s"], acc, lin["gyro_s"] if flt == "kkf_ag" else None, record_R=True, R11=r11)
     else:
         ref = DKF(DKFConfig(use_gyro=flt == "dkf_ag", adaptation=ad)).run(
             lin["theta_m_s"], lin["u"], lin["gyro_s"] if flt == "dkf_ag" else None, acc, record_R=True)
@@ -74,7 +85,14 @@ def test_pipeline_equals_core_filter(lin, flt):
     assert np.max(np.abs(th - ref["theta_l"])) < 1e-12
     assert np.max(np.abs(np.array([e.b_a for e in est]) - ref["b_a"])) < 1e-9
     R = np.array([e.R_diag for e in est])
-    assert np.allclose(R, ref["R_diag"], rtol=1e-9, atol=0)
+    want = ref["R_diag"].copy()
+    if flt == "kkf_ag":
+        # the core reports a new measured R11 on the sample whose push produced it (used from
+        # the next sample on, as the estimates above show); run() records it one row later
+        ch = np.nonzero(r11[1:] != r11[:-1])[0]
+        assert len(ch) >= 1                       # the start phase ends
+        want[ch, 0] = np.maximum(want[ch, 0], r11[ch + 1])
+    assert np.allclose(R[:-1], want[:-1], rtol=1e-9, atol=0)
     assert all(e.mode == flt for e in est)
 
 
@@ -139,7 +157,9 @@ def test_time_backwards_and_plant_reset_reinitialise(kin):
     assert "time_backwards" in kinds(core) and len(est) == 10
     assert abs(est[0].theta_l - kin["theta_m_s"][0] / 80) < 1e-9   # re-initialised at rest
     core.events.clear()
-    est = feed(core, kin, 2000, 2100, theta_offset=-0.3, t_offset=-3 * 10**9 + 10**8)
+    # time runs on right after the restart's last sample (a stamp gap beyond time_jump_s would
+    # be a jump forward in time, test/faults), and the encoder jumps
+    est = feed(core, kin, 2000, 2100, theta_offset=-0.3, t_offset=-5 * 10**9 + 10**7)
     assert "state_jump" in kinds(core)                           # encoder jumped, time ran on
     assert abs(est[-1].theta_l - (kin["theta_m_s"][2099] / 80 - 0.3)) < 0.02
 
@@ -190,7 +210,7 @@ def test_foreign_bag_replays_offline_like_the_core(tmp_path, lin, flt):
     s = EstimatorSettings(filter=flt, debug_every=1)
     res = replay_offline(bag, s, out_bag=tmp_path / "out", out_csv=tmp_path / "out.csv", model=MODEL)
     acc = lin["acc_s"]
-    ref = (KKF(KKFConfig()).run(lin["theta_m_s"], acc, lin["gyro_s"]) if flt == "kkf_ag" else
+    ref = (kkf_default_ref(lin, s) if flt == "kkf_ag" else
            DKF(DKFConfig()).run(lin["theta_m_s"], lin["u"], lin["gyro_s"], acc))
     th = np.array([e.theta_l for e in res.estimates])
     assert len(th) == len(lin["u"]) and not res.counts
@@ -203,6 +223,20 @@ def test_foreign_bag_replays_offline_like_the_core(tmp_path, lin, flt):
     assert enc == pytest.approx(lin["theta_l_s"][-1])
 
 
+def test_namespaced_bag_from_ros2_bag_record_is_resolved(tmp_path, lin):
+    """Absolute names under a robot namespace, extra topics (/tf): auto-detected, or --ns."""
+    lin = {k: (v[:600] if isinstance(v, np.ndarray) else v) for k, v in lin.items()}
+    plain = replay_offline(write_foreign_bag(tmp_path / "plain", lin, storage="mcap"), model=MODEL)
+    bag = write_foreign_bag(tmp_path / "ns", lin, storage="mcap", ns="my_robot")
+    for ns in ("", "/my_robot"):
+        res = replay_offline(bag, model=MODEL, ns=ns)
+        assert np.array_equal(res.table["theta_l"], plain.table["theta_l"]) and len(res.table["t_ns"]) == 600
+    from flexjoint_estimation.bagreplay import resolve_namespace
+    assert resolve_namespace(["/joint_states", "/arm_b/joint_states"]) == ""      # unprefixed wins
+    with pytest.raises(ValueError, match="several namespaces"):
+        resolve_namespace(["/arm_a/joint_states", "/arm_b/joint_states", "/tf"])
+
+
 def test_bad_bags_are_refused_clearly(tmp_path, lin):
     with pytest.raises(ValueError, match="does not exist"):
         replay_offline(tmp_path / "nope")
@@ -211,3 +245,45 @@ def test_bad_bags_are_refused_clearly(tmp_path, lin):
     (bag / next(p.name for p in bag.iterdir() if p.suffix == ".mcap")).write_bytes(b"garbage")
     with pytest.raises(ValueError, match="cannot read bag"):
         replay_offline(bag)
+
+
+def test_reset_keeps_the_sensor_biases_and_the_measured_R11(kin):
+    """A reset (the ILC campaign's, every iteration) re-initialises the joint's state from the
+    encoder but starts the biases from their last estimates: a plant reset moves the joint, not
+    the sensors' biases."""
+    core = EstimatorCore(EstimatorSettings(), MODEL)
+    est = feed(core, kin)
+    b_a, b_v, r11 = est[-1].b_a, est[-1].b_v, core.defl.value
+    assert abs(b_v - kin["b_v"]) < 0.2 * abs(kin["b_v"])
+    core.reset_all()
+    again = feed(core, kin, 0, 1)[0]
+    prior = core.active.kf.M1.diagonal()
+    assert core.active.kf._M[4, 4] < 0.01 * prior[4]                 # b_v kept with its small variance
+    assert core.defl.value == r11 and again.R_diag[0] == r11         # no start phase needed
+    fresh = feed(EstimatorCore(EstimatorSettings(), MODEL), kin, 0, 200)[-1]
+    kept = feed(core, kin, 1, 200)[-1]
+    # (this record is in motion at the reset, which the re-initialisation takes for rest: part of
+    # that velocity error passes into the biases either way) the kept start is the better one
+    assert abs(fresh.b_v - b_v) > 2 * abs(kept.b_v - b_v) and abs(fresh.b_a - b_a) > abs(kept.b_a - b_a)
+
+
+def test_packaged_params_file_lists_every_parameter_with_its_default():
+    import pathlib
+
+    import yaml
+
+    import flexjoint_estimation
+    path = pathlib.Path(flexjoint_estimation.__file__).parent / "config" / "estimator.yaml"
+    y = yaml.safe_load(path.read_text())["estimator"]["ros__parameters"]
+    assert EstimatorSettings.from_mapping(y) == EstimatorSettings()
+    assert set(y) == set(EstimatorSettings().to_mapping())
+
+
+def test_reset_is_a_fresh_start_when_priors_are_not_kept(kin):
+    s = EstimatorSettings(reset_keeps_priors=False)
+    core = EstimatorCore(s, MODEL)
+    feed(core, kin)
+    core.reset_all()
+    again = [e.theta_l for e in feed(core, kin, 0, 500)]
+    fresh = [e.theta_l for e in feed(EstimatorCore(s, MODEL), kin, 0, 500)]
+    assert again == fresh

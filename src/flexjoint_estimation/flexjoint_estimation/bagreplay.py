@@ -31,7 +31,8 @@ import numpy as np
 from flexjoint_sim import interfaces as ifc
 
 from . import columnar
-from .pipeline import DEBUG_FIELDS, Estimate, EstimatorCore, EstimatorSettings, model_from_settings
+from .pipeline import (DEBUG_FIELDS, Estimate, EstimatorCore, EstimatorSettings, measured_period, model_from_settings,
+                       rate_differs)
 
 __all__ = ["BagInput", "read_bag", "read_columns", "items_from_columns", "replay_offline", "write_estimates_bag", "write_csv",
            "ReplayResult", "typestore", "ROLE_ORDER", "estimates_table", "ENGINES"]
@@ -56,6 +57,40 @@ def _norm(topic: str, ns: str) -> str:
     if ns and t.startswith(ns + "/"):
         t = t[len(ns) + 1:]
     return t
+
+
+_NS_ROLES = tuple(v for k, v in vars(ifc).items() if k.isupper() and isinstance(v, str) and "/" not in v[:1])
+
+
+def resolve_namespace(topics, ns: str = "") -> str:
+    """The namespace under which a bag's estimator topics live. `ros2 bag record` writes absolute
+    names (/joint_states) and, on a namespaced robot, a prefix (/my_robot/joint_states): an
+    explicit ``ns`` wins; else none if joint_states is there unprefixed; else the one prefix that
+    carries a joint_states topic (auto-detected); several: refused, naming them.
+    (Local for now; to be unified with flexjoint_sim's topic-name resolution helper.)"""
+    if ns:
+        return ns.strip("/")
+    names = [t.lstrip("/") for t in topics]
+    if ifc.JOINT_STATES in names:
+        return ""
+    pre = set()
+    for n in names:                        # the longest of our names that ends the topic is its role
+        for role in sorted((r for r in _NS_ROLES if n.endswith("/" + r)), key=len, reverse=True)[:1]:
+            pre.add(n[:-len(role) - 1])
+    pre = sorted(p for p in pre if p + "/" + ifc.JOINT_STATES in names)
+    if len(pre) > 1:
+        raise ValueError(f"the bag has joint_states under several namespaces {['/' + p for p in pre]}: "
+                         "choose one with --ns")
+    return pre[0] if pre else ""
+
+
+def bag_topics(path) -> list:
+    from rosbags.highlevel import AnyReader
+    try:
+        with AnyReader([Path(path)], default_typestore=typestore()) as r:
+            return [c.topic for c in r.connections]
+    except Exception:                      # unreadable bags are refused (with the reason) by the readers
+        return []
 
 
 def _stamp(raw: bytes) -> int:
@@ -279,6 +314,8 @@ class ReplayResult:
         self.kernel_load_s = 0.0      # fast engine: loading the compiled kernel (once per process)
         self._estimates = estimates
         self.bag_input = None
+        self.health = None            # health.HealthReport (innovations, the theta_m/N test)
+        self.quality: dict = {}       # coverage, gaps, fallbacks, engine (``quality``)
 
     @property
     def estimates(self) -> list:
@@ -324,8 +361,70 @@ def _fast_table(r: dict) -> dict:
     dbg[:, 10] = r["coasted"]
     out = {k: r[k] for k in ("t_ns",) + _SCALARS}
     out["debug"], out["mode"] = dbg, [r["mode"]] * T
-    out["R_diag"], out["Q_diag"] = r["R_diag"], r["Q_diag"]
+    if r.get("R11") is not None:       # measured R11 (R11_mode deflection): varies per row
+        dbg[:, 4] = r["R11"]
+    else:
+        out["R_diag"], out["Q_diag"] = r["R_diag"], r["Q_diag"]
     return out
+
+
+def data_model(model, js_stamps):
+    """The model at the bag's own sample period (measured from its joint_states stamps), so both
+    engines discretise the filters at the rate of the data (the core would measure the same)."""
+    Ts = measured_period(js_stamps)
+    if Ts == Ts and Ts > 0 and rate_differs(Ts, model.Ts):
+        return model.at_rate(Ts)
+    return model
+
+
+def quality(res: "ReplayResult", settings: EstimatorSettings) -> dict:
+    """What a user checks before trusting a replay: how many joint_states samples the bag had, how
+    many were estimated (coverage), the stamp gaps, the samples coasted or run by a fallback
+    filter, the events, the engine, and the filter's health."""
+    data = res.bag_input
+    js_t = _js_stamps(data)
+    n_js = len(js_t)
+    t = res.table["t_ns"]
+    modes = res.table["mode"]
+    dbg = res.table["debug"]
+    gaps, lost, period = 0, 0, math.nan
+    if n_js > 2:
+        d = np.diff(np.unique(js_t))
+        period = float(np.median(d)) * 1e-9
+        big = d > 1.5 * np.median(d)
+        gaps = int(big.sum())
+        lost = int(np.sum(np.rint(d[big] / np.median(d)) - 1))
+    q = dict(joint_states_samples=n_js, estimates=len(t), coverage=(len(t) / n_js) if n_js else 0.0,
+             period_s=period, gaps=gaps, lost_samples=lost,
+             coasted=int(np.sum(dbg[:, 10] != 0)) if len(t) else 0,
+             fallback_samples=int(sum(1 for m in modes if m != settings.filter)),
+             engine=res.engine, fast_reason=res.fast_reason, events=dict(res.counts),
+             filter=settings.filter, model_Ts_s=getattr(res, "model_Ts", math.nan))
+    if res.health is not None:
+        q["health"] = res.health.as_dict()
+    return q
+
+
+def quality_text(q: dict) -> str:
+    rate = ""
+    if q["period_s"] == q["period_s"] and q["model_Ts_s"] == q["model_Ts_s"] and \
+            rate_differs(q["period_s"], q["model_Ts_s"]):
+        rate = (f"  rate: the bag's joint_states come every {q['period_s'] * 1e3:.4g} ms "
+                f"({1 / q['period_s']:.4g} Hz), the model's Ts is {q['model_Ts_s'] * 1e3:.4g} ms: the "
+                "filters ran at the bag's period\n")
+    lines = [rate + f"  quality: {q['estimates']}/{q['joint_states_samples']} joint_states samples estimated "
+             f"(coverage {q['coverage'] * 100:.1f} %), period {q['period_s'] * 1e3:.4g} ms, "
+             f"{q['gaps']} gaps ({q['lost_samples']} lost samples), {q['coasted']} coasted, "
+             f"{q['fallback_samples']} on a fallback filter, engine {q['engine']}"]
+    return "\n".join(lines)
+
+
+def _js_stamps(data) -> np.ndarray:
+    if data is None:
+        return np.zeros(0, np.int64)
+    if getattr(data, "columns", None) is not None and "js" in data.columns:
+        return np.asarray(data.columns["js"]["stamp_ns"], np.int64)
+    return np.array([it[0] for it in (data.items or ()) if it[2] == "js"], dtype=np.int64)
 
 
 def table_estimates(tb: dict) -> list:
@@ -398,7 +497,7 @@ def _replay_fast(bag, settings, ns, model):
         data = read_columns(bag, settings, ns)
     except columnar.NotColumnar as e:
         return None, f"bag not columnar-readable: {e}", None
-    model = model if model is not None else model_from_settings(settings)
+    model = data_model(model if model is not None else model_from_settings(settings), _js_stamps(data))
     inp, why = _fast_inputs(data, settings, model)
     data.read_s = time.perf_counter() - t0
     if inp is None:
@@ -411,6 +510,7 @@ def _replay_fast(bag, settings, ns, model):
         return None, why, data
     res = ReplayResult(_fast_table(r), {}, [], sum(len(v) for v in stamps.values()) + len(t_ns),
                        time.perf_counter() - t1, data.read_s, "fast")
+    res.health = r.get("health")
     res.kernel_load_s = load_s
     res.bag_input = data
     return res, "", data
@@ -433,6 +533,8 @@ def replay_offline(bag, settings: EstimatorSettings | None = None, out_bag=None,
     if out_bag is not None and Path(out_bag).exists():      # before the work, not after it
         raise FileExistsError(f"output bag {out_bag} exists; choose another path")
     t0 = time.perf_counter()
+    ns = resolve_namespace(bag_topics(bag), ns)
+    model_Ts = (model if model is not None else model_from_settings(settings)).Ts
     res, reason, data = (None, "engine=exact", None) if engine == "exact" else _replay_fast(bag, settings, ns, model)
     if res is None:
         if engine == "fast":
@@ -450,12 +552,16 @@ def replay_offline(bag, settings: EstimatorSettings | None = None, out_bag=None,
         else:
             data = read_bag(bag, settings, ns)
         t2 = time.perf_counter()
+        model = data_model(model if model is not None else model_from_settings(settings), _js_stamps(data))
         est, core = run_core(data.items, settings, model)
         res = ReplayResult(estimates_table(est), dict(core.counts), core.all_events, len(data.items),
                            time.perf_counter() - t2, t2 - t1 + getattr(data, "read_s", 0.0), "exact",
                            reason, estimates=est)
         res.reader = "columnar" if data.columns is not None else "rosbags"
         res.bag_input = data
+        res.health = core.health()
+    res.model_Ts = model_Ts
+    res.quality = quality(res, settings)
     t2 = time.perf_counter()
     N = model.N if model is not None else model_from_settings(settings).N
     if out_bag is not None:
@@ -491,10 +597,12 @@ def _encode(template, layout, t_ns, fields: dict) -> np.ndarray:
     return out
 
 
-def write_estimates_bag(path, estimates, joint_names, debug: bool = True, debug_every: int = 1) -> Path:
+def write_estimates_bag(path, estimates, joint_names, debug: bool = True, debug_every: int = 1,
+                        debug_mask=None) -> Path:
     """rosbag2 folder (MCAP) with the node's output topics: load_estimate and load_estimate/bias
     per estimate, load_estimate/debug every ``debug_every``-th (as the node publishes it).
-    ``estimates``: a list of pipeline.Estimate or a table (estimates_table)."""
+    ``estimates``: a list of pipeline.Estimate or a table (estimates_table). ``debug_mask``: which
+    rows get a debug message (what a node was seen to publish), instead of every debug_every-th."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     tb = estimates_table(estimates)
     ts = typestore()
@@ -528,7 +636,10 @@ def write_estimates_bag(path, estimates, joint_names, debug: bool = True, debug_
     if debug:                       # frame_id = mode: one template per mode (string length varies)
         modes = np.asarray(tb["mode"], dtype=object)
         every = np.zeros(T, bool)
-        every[debug_every - 1::debug_every] = True        # the node's n % debug_every == 0, n from 1
+        if debug_mask is not None:
+            every[:] = np.asarray(debug_mask, bool)
+        else:
+            every[debug_every - 1::debug_every] = True    # the node's n % debug_every == 0, n from 1
         for mode in dict.fromkeys(tb["mode"]):
             sel = np.flatnonzero((modes == mode) & every)
             if not len(sel):

@@ -26,6 +26,7 @@ mapping) are the estimator node's parameters.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -142,10 +143,50 @@ def cmd_offline(a) -> int:
              if res.kernel_load_s else "") + f", write {res.write_s:.3f} s")
     if res.counts:
         print("  events: " + ", ".join(f"{k}={v}" for k, v in sorted(res.counts.items())))
+    from .bagreplay import quality_text
+    print(quality_text(res.quality))
+    if res.health is not None and res.health.samples:
+        print("  " + res.health.text())
+    summary = out.with_name(out.name + ".summary.json")
+    summary.write_text(json.dumps(_jsonable(dict(bag=str(bag), command="replay offline", **res.quality)),
+                                  indent=1) + "\n")
     if a.plot:
         plot_replay(a.plot, res.table, res.bag_input, f"replay offline {bag.name}")
-    print(f"  wrote {out}" + (f" and {csv_path}" if csv_path else "") + (f" and {a.plot}" if a.plot else ""))
+    print(f"  wrote {out}" + (f" and {csv_path}" if csv_path else "") + (f" and {a.plot}" if a.plot else "")
+          + f"; quality summary {summary}")
+    if n == 0:
+        seen = joint_names_seen(res.bag_input)
+        print(f"replay: nothing was estimated from {bag} (joint {s.joint_names[0]!r}"
+              + (f"; joint_states names in the bag: {seen}" if seen else "")
+              + (f"; events {dict(res.counts)}" if res.counts else "") + ")", file=sys.stderr)
+        return 3
     return 0
+
+
+def joint_names_seen(data) -> list:
+    """joint_states names in a replayed bag (to say why nothing was estimated)."""
+    if data is None:
+        return []
+    cols = getattr(data, "columns", None)
+    if cols is not None and "js" in cols:
+        return sorted(set(cols["js"]["names"]))
+    seen = set()
+    for it in (data.items or ())[:2000]:
+        if it[2] == "js":
+            seen.update(it[3][0])
+    return sorted(seen)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and x != x:
+        return None
+    if hasattr(x, "item"):
+        return x.item()
+    return x
 
 
 class GraphReplayer:
@@ -246,13 +287,16 @@ class GraphReplayer:
                 self.ex.spin_once(timeout_sec=0)
         return time.monotonic() - wall0
 
-    def collect(self, n_expected: int, timeout: float, quiet_s: float = 3.0) -> None:
+    def collect(self, n_expected: int, timeout: float, quiet_s: float = 3.0, n_debug: int = 0) -> None:
+        """Spin until n_expected estimates (and n_debug debug rows: that stream may lag behind
+        under load) came back, or nothing new came for quiet_s."""
         end = time.monotonic() + timeout
         last_n, last_change = -1, time.monotonic()
-        while time.monotonic() < end and len(self.est) < n_expected:
+        while time.monotonic() < end and (len(self.est) < n_expected or len(self.dbg) < n_debug):
             self.ex.spin_once(timeout_sec=0.05)
-            if len(self.est) != last_n:
-                last_n, last_change = len(self.est), time.monotonic()
+            n = len(self.est) + len(self.dbg)
+            if n != last_n:
+                last_n, last_change = n, time.monotonic()
             elif time.monotonic() - last_change > quiet_s and last_n > 0:
                 break
         self.spin_for(0.2)
@@ -284,7 +328,8 @@ def replay_graph(bag, settings: EstimatorSettings | None = None, rate: float = 1
                  timeout_s: float = 60.0, domain_id=None, verbose: bool = True) -> dict:
     """Publish a bag's estimator inputs into a running estimator; returns what came back."""
     settings = settings or EstimatorSettings()
-    data = read_bag(bag, settings, ns, keep_raw=True)
+    from .bagreplay import bag_topics, resolve_namespace
+    data = read_bag(bag, settings, resolve_namespace(bag_topics(bag), ns), keep_raw=True)
     record = record_bag is not None or record_csv is not None
     r = GraphReplayer(data, settings, record=True, domain_id=domain_id)
     try:
@@ -296,12 +341,14 @@ def replay_graph(bag, settings: EstimatorSettings | None = None, rate: float = 1
             print(f"replaying {data.n_samples} samples of {bag} at "
                   f"{'max speed' if rate <= 0 else f'{rate:g}x'} real time", flush=True)
         wall = r.play(data.items, rate, record=record)
-        r.collect(data.n_samples, timeout_s)
+        r.collect(data.n_samples, timeout_s,
+                  n_debug=data.n_samples // settings.debug_every if settings.debug_every else 0)
         est = r.estimates()
+        published_debug = [e.t_ns in r.dbg for e in est]
     finally:
         r.close()
-    if record_bag is not None:
-        write_estimates_bag(record_bag, est, settings.joint_names)
+    if record_bag is not None:              # only the debug rows the node published (not invented)
+        write_estimates_bag(record_bag, est, settings.joint_names, debug_mask=published_debug)
     if record_csv is not None:
         write_csv(record_csv, est, data.evaluation, 80.0, data, joint=settings.joint_names[0])
     if verbose:

@@ -16,6 +16,8 @@ filter (kalman.DiscreteKalmanFilter). A sample with a missing / non-finite part 
 Covariances from the settings (Table 3.1 by default); optionally R is re-estimated by EM (the
 diagonal M-step of spec 04 §8.3 with Q held fixed). Used by the ILC trainer's `smoother` learning
 signal (flexjoint_ilc.trainer, docs/ilc.md).
+R is taken as the settings give it (``R11_mode`` is the causal node's setting; the smoother's caller
+chooses its R11, e.g. the trainer's ``smoother_R11``).
 """
 from __future__ import annotations
 
@@ -147,7 +149,8 @@ def _compiled_pass(f, th, a, g):
     X, Zd, XO = np.empty((T, n)), np.empty((T, n)), np.empty((T, n))
     Z, M = np.empty((T, n, n)), np.empty((T, n, n))
     status, k = batch.kf_pass(kf.Ad, np.ascontiguousarray(kf.Bdu[:, 0]), kf.Cd, kf._BQBt, kf._R, kf._xo, kf._M,
-                              Y, np.ascontiguousarray(a), bool(kf.joseph), 0.0, 0, th, 0.0, X, Zd, XO, Z, M)
+                              Y, np.ascontiguousarray(a), bool(kf.joseph), 0.0, 0, th, 0.0, X, Zd, XO, Z, M,
+                              np.empty(0), np.empty((0, kf.m)))
     if status != 0:
         raise ValueError(f"smoother forward pass failed at sample {k} (innovation covariance not PD)")
     Xs, Ps = batch.rts_pass(kf.Ad, X, Z, XO, M)
