@@ -10,14 +10,16 @@ setup(
     packages=[package_name],
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name, ['package.xml', 'LICENSE']),
         ('share/' + package_name + '/config', glob(package_name + '/config/*.yaml')),
     ],
     install_requires=['setuptools'],
+    extras_require={'test': ['pytest']},   # colcon test runs pytest only for packages that ask
     zip_safe=True,
-    maintainer='flexjoint developers',
-    maintainer_email='dev@flexjoint.invalid',
-    description='Real-time controllers (feedforward + PID, friction compensation, DOB, ARC) and controller node (seed ch. 6-7).',
+    maintainer='flexjoint maintainers',
+    maintainer_email='maintainers@flexjoint.invalid',
+    description='Real-time controllers (feedforward + PID, friction compensation, DOB, ARC) '
+                'and controller node (seed ch. 6-7).',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -10,13 +10,14 @@ setup(
     packages=[package_name],
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name, ['package.xml', 'LICENSE']),
         ('share/' + package_name + '/config', glob(package_name + '/config/*.yaml')),
     ],
     install_requires=['setuptools'],
+    extras_require={'test': ['pytest']},   # colcon test runs pytest only for packages that ask
     zip_safe=True,
-    maintainer='flexjoint developers',
-    maintainer_email='dev@flexjoint.invalid',
+    maintainer='flexjoint maintainers',
+    maintainer_email='maintainers@flexjoint.invalid',
     description='Iterative learning control: laws, bag recorder, trainer, learning campaigns (seed ch. 8-10).',
     license='Apache-2.0',
     entry_points={

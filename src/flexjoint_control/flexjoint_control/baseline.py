@@ -25,6 +25,7 @@ from .twomass import delta, params
 @dataclass(frozen=True)
 class NominalJoints:
     """Nominal (controller-side) two-mass parameters per joint, motor-side units (spec 01 §0.4)."""
+
     N: np.ndarray
     Jm: np.ndarray
     Jl: np.ndarray
@@ -47,6 +48,7 @@ class NominalJoints:
 @dataclass(frozen=True)
 class PIDGains:
     """C(s) = (k_v + k_i/s)(s + k_p), Eq. (6.9); defaults are the seed's testbed gains (§6.4.2)."""
+
     kp: float = 30.0
     kv: float = 0.3
     ki: float = 1.0
@@ -80,6 +82,7 @@ def feedforward_filters(nom: NominalJoints, i: int, mode: str):
 @dataclass
 class PlanTables:
     """Per-sample reference and feedforward for one plan (rows = samples j, cols = joints)."""
+
     q_md: np.ndarray      # motor reference (motor side, rad)
     dq_md: np.ndarray     # its rate
     tau_ln: np.ndarray    # linear feedforward F2 q_md (N·m, motor side)
@@ -144,6 +147,7 @@ class BaselineController:
     the plan's offline tables (see flexjoint_control.friction). None or 'none' = No-Comp, the
     unchanged baseline.
     """
+
     nominal: NominalJoints
     gains: PIDGains = field(default_factory=PIDGains)
     Ts: float = 1e-3

@@ -19,14 +19,13 @@ import math
 import time
 
 import numpy as np
-import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from flexjoint_sim import interfaces as ifc
-from flexjoint_sim.rosutil import (qos_recorded, Diagnostics, declare, ns_from_stamp, qos_latched, qos_stream, stamp_from_ns,
-                                   run_node, wall_timer)
+from flexjoint_sim.rosutil import (qos_recorded, Diagnostics, declare, ns_from_stamp, qos_latched, qos_stream,
+                                   stamp_from_ns, run_node, wall_timer)
 
 from .baseline import BaselineController, PIDGains, PlanError
 from .friction import COMPENSATORS, SNAPSHOT_FIELDS, FrictionConfig
@@ -155,11 +154,14 @@ class ControllerNode(Node):
                                        ("kv", "velocity-loop gain (N·m·s/rad)"),
                                        ("ki", "velocity-loop integral gain (N·m/rad)"))}
         integrator_limit = declare(self, "integrator_limit", 1.0, "PI integrator clamp (N·m)")
-        torque_limit = declare(self, "torque_limit", 0.0, "command saturation (N·m, motor side; 0: the model YAML's limits)")
-        ff = declare(self, "feedforward", "exact", "exact (Eq. 8.3: F1 = P_mu/P_lu, F2 = 1/P_mu) | ch6 (Eqs. 6.7-6.8, damping neglected)")
+        torque_limit = declare(self, "torque_limit", 0.0,
+                               "command saturation (N·m, motor side; 0: the model YAML's limits)")
+        ff = declare(self, "feedforward", "exact",
+                     "exact (Eq. 8.3: F1 = P_mu/P_lu, F2 = 1/P_mu) | ch6 (Eqs. 6.7-6.8, damping neglected)")
         self.state_timeout = declare(self, "state_timeout_s", 0.1, "wall time without valid state -> safe torque")
         self.safe_value = float(declare(self, "safe_torque", 0.0, "torque commanded on bad/stale input"))
-        comp = declare(self, "friction_compensation", "none", "none | ff_coulomb | fb_adaptive | ff_adaptive | hybrid (seed ch. 6)")
+        comp = declare(self, "friction_compensation", "none",
+                       "none | ff_coulomb | fb_adaptive | ff_adaptive | hybrid (seed ch. 6)")
         if comp not in COMPENSATORS:
             raise ValueError(f"friction_compensation must be one of {COMPENSATORS}, got {comp!r}")
 
@@ -232,7 +234,8 @@ class ControllerNode(Node):
             self.obs = LoadAngleObserver(cfg.plant.N, cfg.sensors.R_a, cfg.Ts,
                                          float(declare(self, "kkf_beta", 1.0, "KKF pre-filter factor (spec 02 §4.2)")))
             self.create_subscription(Imu, ifc.LOAD_IMU_1, lambda m: self.on_load_part(
-                "imu1", ns_from_stamp(m.header.stamp), (float(m.angular_velocity.z), float(m.linear_acceleration.x))), q)
+                "imu1", ns_from_stamp(m.header.stamp),
+                (float(m.angular_velocity.z), float(m.linear_acceleration.x))), q)
             self.create_subscription(Imu, ifc.LOAD_IMU_2, lambda m: self.on_load_part(
                 "imu2", ns_from_stamp(m.header.stamp), float(m.linear_acceleration.x)), q)
         else:
@@ -330,7 +333,8 @@ class ControllerNode(Node):
         if list(msg.name) != self.joint_names:
             bad = ("bad_state_names", f"joint_states names {list(msg.name)} != {self.joint_names}")
         elif len(msg.position) != n or len(msg.velocity) != n:
-            bad = ("bad_state_length", f"joint_states with {len(msg.position)} positions / {len(msg.velocity)} velocities for {n} joints")
+            bad = ("bad_state_length", f"joint_states with {len(msg.position)} positions / "
+                                       f"{len(msg.velocity)} velocities for {n} joints")
         else:
             th = np.asarray(msg.position, dtype=float) * self.N   # load-side scale -> motor side
             dth = np.asarray(msg.velocity, dtype=float) * self.N

@@ -417,7 +417,9 @@ class HybridSupervisor:
 
 # ------------------------------------------------------------------------ one joint, per sample
 class JointFriction:
-    """The compensator of one joint as the controller calls it (A.11 order of operations):
+    """The compensator of one joint as the controller calls it.
+
+    Per sample, in the A.11 order of operations:
 
         x1, x2 = reference()                         injection at step k (F1, Eq. 6.8)
         F, ddx1, f_l = estimate(v, vd, j)            F_hat (F2, Eq. 6.7) and the injected f_l_hat

@@ -187,8 +187,8 @@ def report(res: dict[str, dict], title: str) -> list[str]:
         lines.append("  supervisor: " + "; ".join(
             f"exec {h['index'] + 1} q{h['state']}: {h['decision']}" for h in res[hyb]["supervisor"]))
         if "first_q1" in conv:
-            lines.append(f"  first q1 execution: {conv['first_q1'] + 1}; r̂ℓ/N at the end {conv['rl_over_N_final']:.3f} "
-                         f"(true {res[hyb]['rl_true_over_N']:.3f})")
+            lines.append(f"  first q1 execution: {conv['first_q1'] + 1}; "
+                         f"r̂ℓ/N at the end {conv['rl_over_N_final']:.3f} (true {res[hyb]['rl_true_over_N']:.3f})")
         lines.append("")
     return lines
 
@@ -214,7 +214,8 @@ def main(argv=None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     summary, lines = {"executions": a.executions, "trajectory": a.trajectory, "plant_overrides": overrides}, []
-    sets = ([] if a.only_literal else [("project", False)]) + ([("literal", True)] if (a.literal or a.only_literal) else [])
+    sets = ([] if a.only_literal else [("project", False)]) + \
+        ([("literal", True)] if (a.literal or a.only_literal) else [])
     t_all = time.monotonic()
     for name, literal in sets:
         print(f"{name} laws: {a.executions} executions of {a.trajectory.upper()} per variant "

@@ -34,8 +34,8 @@ from . import columnar
 from .pipeline import (DEBUG_FIELDS, Estimate, EstimatorCore, EstimatorSettings, measured_period, model_from_settings,
                        rate_differs)
 
-__all__ = ["BagInput", "read_bag", "read_columns", "items_from_columns", "replay_offline", "write_estimates_bag", "write_csv",
-           "ReplayResult", "typestore", "ROLE_ORDER", "estimates_table", "ENGINES"]
+__all__ = ["BagInput", "read_bag", "read_columns", "items_from_columns", "replay_offline", "write_estimates_bag",
+           "write_csv", "ReplayResult", "typestore", "ROLE_ORDER", "estimates_table", "ENGINES"]
 
 ENGINES = ("auto", "fast", "exact")
 

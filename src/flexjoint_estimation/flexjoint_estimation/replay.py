@@ -18,8 +18,9 @@
         (`estimator_node`, use_sim_time:=true); --record captures what it publishes.
 
 The graph path and `--engine exact` run the same ``pipeline.EstimatorCore`` and give bit-identical
-estimates when no message is lost; the fast engine agrees with them to rounding (~1e-15 rad). The bag's own load_estimate is never re-published (it
-would collide with the live estimator's output); it is kept in the CSV as `recorded_estimate`.
+estimates when no message is lost; the fast engine agrees with them to rounding (~1e-15 rad).
+The bag's own load_estimate is never re-published (it would collide with the live estimator's
+output); it is kept in the CSV as `recorded_estimate`.
 Parameters (-p name:=value or name=value, --params-file with a ROS 2 parameter file or a flat
 mapping) are the estimator node's parameters.
 """
@@ -360,8 +361,8 @@ def replay_graph(bag, settings: EstimatorSettings | None = None, rate: float = 1
 
 def cmd_graph(a) -> int:
     s = settings_from_args(a.param, a.params_file)
-    out = replay_graph(a.bag, s, a.rate, a.record, a.csv or (Path(a.record).with_suffix(".csv")
-                                                               if a.record else None),
+    out = replay_graph(a.bag, s, a.rate, a.record,
+                       a.csv or (Path(a.record).with_suffix(".csv") if a.record else None),
                        a.ns, a.wait, a.timeout, a.domain_id)
     if a.record:
         print(f"  wrote {a.record}")
@@ -386,8 +387,8 @@ def main(argv=None) -> int:
             p.add_argument("--no-debug", action="store_true", help="do not write load_estimate/debug "
                            "(else every debug_every-th sample, as the node publishes it)")
             p.add_argument("--no-csv", action="store_true", help="do not write the CSV")
-            p.add_argument("--plot", default=None, help="also write a PNG: estimate vs load encoder / "
-                                                         "Torsion, error, biases")
+            p.add_argument("--plot", default=None,
+                           help="also write a PNG: estimate vs load encoder / Torsion, error, biases")
             p.add_argument("--engine", choices=("auto", "fast", "exact"), default="auto",
                            help="auto: compiled whole-record pass for clean records, else per-sample")
             p.add_argument("--robot", choices=("single_joint", "fanuc_m16ib"), default="single_joint",

@@ -51,7 +51,6 @@ SCENARIO_FILTERS = {"S1": ("DKF-AG", "DKF-A", "KKF-AG", "KKF-A", DEFAULT), "S2":
 LITERAL = {sc: tuple(n for n in v if n != DEFAULT) for sc, v in SCENARIO_FILTERS.items()}
 
 
-
 def _save(fig, path):
     """Lay out, write (90 dpi) and close a figure; returns its path."""
     import matplotlib.pyplot as plt
@@ -59,6 +58,7 @@ def _save(fig, path):
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
+
 
 def plant_overrides(plant: str, substeps: int = 10) -> dict:
     """Overrides of the packaged single_joint.yaml that give the spec 02 §8.1/§8.2 plants."""
@@ -283,7 +283,7 @@ def run_all(plants=("L", "NL"), scenarios=("S1", "S2", "S3"), seeds=(0, 1, 2, 3,
                 d = simulate_tracking(plant, seed, track_s, substeps)
                 for sc in ("S3", "S3-cal") if "S3" in scenarios else ("S3-cal",):
                     r = run_case(sc, plant, seed, d, sst, keep=seed == seeds[0], r_cap=r_cap,
-                                     overrides=overrides)
+                                 overrides=overrides)
                     _store(res, sc, plant, r)
             if verbose:
                 print(f"  plant {plant}, seed {seed}: {time.perf_counter() - t0:.1f} s", flush=True)

@@ -125,7 +125,8 @@ class Orchestrator:
     def _on_diag(self, msg):
         for st in msg.status:
             vals = {kv.key: kv.value for kv in st.values}
-            vals["_level"], vals["_message"] = int.from_bytes(st.level, "little") if isinstance(st.level, bytes) else int(st.level), st.message
+            level = int.from_bytes(st.level, "little") if isinstance(st.level, bytes) else int(st.level)
+            vals["_level"], vals["_message"] = level, st.message
             self.status[st.name] = vals
             if vals["_level"] >= 2 and st.message not in self.problems[-5:]:
                 self.problems.append(f"{st.name}: {st.message}")
@@ -442,7 +443,8 @@ def main(argv=None) -> int:
               + (f"; best plan: {where}" if where else ""), file=sys.stderr)
         return 3
     print(f"done: RMS load error {s['iterations'][0]['rms_truth']:.3e} -> {s['iterations'][-1]['rms_truth']:.3e} rad "
-          f"(x{s['rms_ratio_last_first']:.3f}), {s['real_time_ratio']:.2f}x real time; report: {cfg.folder / 'report.md'}")
+          f"(x{s['rms_ratio_last_first']:.3f}), {s['real_time_ratio']:.2f}x real time; "
+          f"report: {cfg.folder / 'report.md'}")
     return 0
 
 

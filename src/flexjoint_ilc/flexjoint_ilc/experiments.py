@@ -50,7 +50,8 @@ def ordering_checks(res: dict) -> list[tuple[str, bool, str]]:
         h, r, m = rms("15%", HYBRID), rms("15%", "RefILC(L)"), rms("15%", "RefILC(L)+TrqILC(M)")
         inc = sum(b > a * 1.10 for a, b in zip(h, h[1:]))
         others = [rms("15%", s)[-1] for s in SETTINGS if s != HYBRID and ("15%", s) in res]
-        checks += [("15%: hybrid lowest at the last iteration", h[-1] < min(others), f"{h[-1]:.3e} vs {min(others):.3e}"),
+        checks += [("15%: hybrid lowest at the last iteration", h[-1] < min(others),
+                    f"{h[-1]:.3e} vs {min(others):.3e}"),
                    ("15%: hybrid increases (>10 %) at most once", inc <= 1, f"{inc} increases"),
                    ("15%: RefILC(L) non-monotonic", any(b > a for a, b in zip(r, r[1:])), ""),
                    ("15%: order hybrid < RefILC(L) < RefILC(L)+TrqILC(M) at the end", h[-1] < r[-1] < m[-1],
@@ -74,8 +75,9 @@ def write(out: Path, res: dict) -> None:
     lines = ["# Seed ch. 8 experiments (spec 06 §8, §12.2)", "",
              "RMS load-side error (ground truth) per iteration, all disturbances on.", ""]
     for ax, case in zip(axes[0], cases):
-        lines += [f"## {case}", "", "| setting | " + " | ".join(f"k={k}" for k in range(len(next(iter(res.values()))["iterations"]))) + " |",
-                  "|---|" + "---|" * len(next(iter(res.values()))["iterations"])]
+        n_it = len(next(iter(res.values()))["iterations"])
+        lines += [f"## {case}", "", "| setting | " + " | ".join(f"k={k}" for k in range(n_it)) + " |",
+                  "|---|" + "---|" * n_it]
         for (c, setting), s in res.items():
             if c != case:
                 continue
@@ -96,7 +98,8 @@ def write(out: Path, res: dict) -> None:
     lines += [f"| {name} | {'yes' if ok else 'NO'} | {txt} |" for name, ok, txt in ordering_checks(res)]
     lines += ["", "![experiments](experiments.png)", ""]
     (out / "experiments.md").write_text("\n".join(lines))
-    (out / "experiments.json").write_text(json.dumps({f"{c}|{s}": v for (c, s), v in res.items()}, indent=1, default=str))
+    (out / "experiments.json").write_text(json.dumps({f"{c}|{s}": v for (c, s), v in res.items()},
+                                                     indent=1, default=str))
 
 
 def main(argv=None) -> int:

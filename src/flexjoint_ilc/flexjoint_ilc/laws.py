@@ -28,6 +28,7 @@ from flexjoint_control.twomass import MODELS, delta, plant_tf  # noqa: F401 (re-
 @dataclass(frozen=True)
 class QFilterConfig:
     """Q1: Butterworth low-pass (spec 06 §2.3 assumed default: 2nd order, 30 Hz for the single joint)."""
+
     cutoff_hz: float = 30.0
     order: int = 2
     method: str = "gust"      # Gustafsson edge handling (seed §8.3.1 footnote)

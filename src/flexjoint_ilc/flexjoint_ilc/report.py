@@ -61,7 +61,8 @@ def _plot(path: Path, its, summary) -> None:
     ax.axhline(summary["load_encoder_resolution_rad"], color="gray", lw=0.8, ls=":", label="load-encoder resolution")
     ax.set_xlabel("iteration k")
     ax.set_ylabel("rad")
-    ax.set_title(f"{summary['config']['trainer']['setting']}: campaign {summary['config']['name']} ({summary['runner']})")
+    cfg = summary['config']
+    ax.set_title(f"{cfg['trainer']['setting']}: campaign {cfg['name']} ({summary['runner']})")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     fig.tight_layout()

@@ -100,6 +100,7 @@ class TrainerConfig:
 @dataclass
 class Plan:
     """A load-side plan: one row per control period, plus per-sample torque feedforward."""
+
     positions: np.ndarray
     effort: np.ndarray
     joint_names: list
@@ -133,8 +134,8 @@ class Plan:
         pts = [P(positions=self.positions[j].copy(), velocities=np.zeros(0), accelerations=np.zeros(0),
                  effort=self.effort[j].copy(), time_from_start=D(sec=(j * Ts_ns) // 10**9, nanosec=(j * Ts_ns) % 10**9))
                for j in range(self.positions.shape[0])]
-        hdr = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=t0_ns // 10**9, nanosec=t0_ns % 10**9),
-                                       frame_id="")
+        stamp = T["builtin_interfaces/msg/Time"](sec=t0_ns // 10**9, nanosec=t0_ns % 10**9)
+        hdr = T["std_msgs/msg/Header"](stamp=stamp, frame_id="")
         msg = T["trajectory_msgs/msg/JointTrajectory"](header=hdr, joint_names=list(self.joint_names), points=pts)
         path = Path(path)
         w = BagWriter(path, TYPESTORE)          # rosbag2 conventions: absolute name, the latched QoS offered
@@ -327,7 +328,8 @@ def train(rec: IterationRecord | TrainingRecord, cfg: TrainerConfig) -> Plan:
         tau_next = q_filter(tau + g_u * d, cfg.q, Ts)
     else:
         tau_next = q_filter(tau, cfg.q, Ts)
-    clipped = {"rho": int(np.sum(np.abs(rho_next) > cfg.rho_limit)), "tau_nl": int(np.sum(np.abs(tau_next) > cfg.tau_nl_limit))}
+    clipped = {"rho": int(np.sum(np.abs(rho_next) > cfg.rho_limit)),
+               "tau_nl": int(np.sum(np.abs(tau_next) > cfg.tau_nl_limit))}
     rho_next = np.clip(rho_next, -cfg.rho_limit, cfg.rho_limit)
     tau_next = np.clip(tau_next, -cfg.tau_nl_limit, cfg.tau_nl_limit)
     info["clipped_samples"] = clipped

@@ -43,7 +43,8 @@ class Twin:
         self.kkf = KKF(KKFConfig(N=cfg.plant.N, beta=setup.kkf_beta, use_gyro=True, Ts=cfg.Ts))
 
     def run_iteration(self, k: int, seed: int, desired: np.ndarray, plan: np.ndarray,
-                      plan_effort: np.ndarray | None = None, t0_ns: int = 0, meta_extra: dict | None = None) -> IterationRecord:
+                      plan_effort: np.ndarray | None = None, t0_ns: int = 0,
+                      meta_extra: dict | None = None) -> IterationRecord:
         cfg = self.s.sim
         Ns = desired.shape[0]
         self.plant.reset(seed=seed)
@@ -64,7 +65,8 @@ class Twin:
                 self.kkf.reset(th_est)
             e = self.kkf.step(th_est, combine_accelerometers(s.a1, s.a2, R_a), float(s.gyro))
             self.plant.step(float(out.u[0]))
-            enc_l[j], th_l[j], dth_l[j], est[j], u_log[j], thm[j] = s.th_l_enc, s.th_l, s.dth_l, e.theta_l, out.u[0], s.th_m_enc / Np
+            enc_l[j], th_l[j], dth_l[j] = s.th_l_enc, s.th_l, s.dth_l
+            est[j], u_log[j], thm[j] = e.theta_l, out.u[0], s.th_m_enc / Np
             gy[j], a1[j], a2[j] = s.gyro, s.a1, s.a2
         cols[ifc.LOAD_ENCODER]["position"] = enc_l[:, None]
         cols[ifc.GROUND_TRUTH]["position"] = th_l[:, None]

@@ -35,11 +35,13 @@ class ArmTrajectory(Node):
         self.path_name = declare(self, "path", "ch5_square", f"TCP path: {' | '.join(cartesian.PATHS)}")
         self.ff = declare(self, "feedforward", "gravity", "none | gravity | rnea (rigid-body remainder)")
         self.friction = bool(declare(self, "friction", False, "add Coulomb/Stribeck friction feedforward"))
-        self.defl = bool(declare(self, "deflection_compensation", True, "plan positions += K^-1 tau (static joint deflection)"))
+        self.defl = bool(declare(self, "deflection_compensation", True,
+                                 "plan positions += K^-1 tau (static joint deflection)"))
         self.names = list(declare(self, "joint_names", [f"joint{i + 1}" for i in range(6)], "controller joint names"))
         self.plant = declare(self, "plant", "plant", "plant node name (its set_parameters service)")
         self.run_it = bool(declare(self, "run", True, "start the plant once the controller armed the plan"))
-        self.bag_path = declare(self, "bag_path", "", "non-empty: publish ilc/iteration_meta so a recorder writes this bag")
+        self.bag_path = declare(self, "bag_path", "",
+                                "non-empty: publish ilc/iteration_meta so a recorder writes this bag")
         self.timeout = float(declare(self, "timeout_s", 60.0, "wall time per waiting step"))
         if self.path_name not in cartesian.PATHS:
             raise ValueError(f"path must be one of {list(cartesian.PATHS)}, got {self.path_name!r}")
@@ -125,7 +127,8 @@ class ArmTrajectory(Node):
                         and self.status[plant].get("steps_in_run") == str(N_s), "the run to finish")
         out["wall_s"] = time.monotonic() - t
         out["x_realtime"] = N_s * pl.Ts / out["wall_s"]
-        log.info(f"{self.path_name} done: {N_s} samples in {out['wall_s']:.2f} s wall ({out['x_realtime']:.2f}x real time)")
+        log.info(f"{self.path_name} done: {N_s} samples in {out['wall_s']:.2f} s wall "
+                 f"({out['x_realtime']:.2f}x real time)")
         return out
 
 

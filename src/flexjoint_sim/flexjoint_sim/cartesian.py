@@ -54,6 +54,7 @@ class IKError(RuntimeError):
 @dataclass(frozen=True)
 class MoveLimits:
     """Bounds of one rest-to-rest Cartesian move (m/s, m/s^2, m/s^3, m/s^4 along the path)."""
+
     vmax: float
     amax: float
     jmax: float
@@ -72,6 +73,7 @@ class MoveLimits:
 @dataclass
 class TcpPath:
     """Sampled TCP path: rows are samples t_k = k Ts; orientation is the flange frame's."""
+
     t: np.ndarray
     p: np.ndarray        # (Ns, 3) TCP position, world
     v: np.ndarray        # (Ns, 3)
@@ -253,8 +255,8 @@ class TcpPathBuilder:
                     W[k0 + i] = Jr @ rd
                     DW[k0 + i] = Jr @ rdd + pin.rpy.computeRpyJacobianTimeDerivative(rpy, rd, pin.WORLD) @ rd
             segs.append(("move", k0, k0 + n, {"length": geom.length, "kind": type(geom).__name__.strip("_").lower(),
-                                               "duration": n * self.Ts,
-                                               "peak_speed": float(np.max(np.abs(sd)))}))
+                                              "duration": n * self.Ts,
+                                              "peak_speed": float(np.max(np.abs(sd)))}))
         P[self._n:], Rr[self._n:] = self._p, self._R
         t = np.arange(m) * self.Ts
         return TcpPath(t, P[:m].copy(), V[:m].copy(), A[:m].copy(), J[:m].copy(), Rr[:m].copy(),
@@ -281,7 +283,7 @@ class ArmIK:
         self.fo = robot.fid[orientation_frame]
         self.tol, self.max_iter = float(tol), int(max_iter)
         self.sigma0, self.lambda_max = float(sigma0), float(lambda_max)
-        m, d = self.model, self.data
+        m = self.model
         # fixed rotation from the orientation frame to the position frame (same body: link 6)
         if m.frames[self.fp].parentJoint != m.frames[self.fo].parentJoint:
             raise ValueError("ArmIK: position and orientation frames must be on the same link")
@@ -384,6 +386,7 @@ FEEDFORWARD = ("none", "gravity", "rnea")
 @dataclass
 class ArmPlan:
     """Load-side joint plan of a TCP path plus the controller inputs (rows = samples)."""
+
     path: TcpPath
     q: np.ndarray           # desired load trajectory q_d
     dq: np.ndarray
@@ -429,7 +432,6 @@ def arm_plan(path: TcpPath, cfg=None, robot=None, q_seed=None, feedforward: str 
     q_seed = cfg.q_home if q_seed is None else q_seed
     sol = ik.trajectory(path, q_seed)
     q, dq, ddq = sol["q"], sol["dq"], sol["ddq"]
-    n = q.shape[1]
     if check_limits:
         bad = check_joint_limits(q, cfg.limits.q_min, cfg.limits.q_max)
         if bad:

@@ -84,6 +84,7 @@ class PayloadParams:
 @dataclass(frozen=True, eq=False)
 class FrictionTable:
     """Per-joint LuGre parameters, motor side (Table B.1)."""
+
     Fc: np.ndarray
     Fs: np.ndarray
     vs: np.ndarray
@@ -660,6 +661,7 @@ def lugre_z_step(z, v, h, Fc, Fs, vs, sigma0):
 @dataclass
 class FlexState:
     """Full truth state (n each). z: LuGre state (motor velocity); z_l: load instance (option)."""
+
     q_m: np.ndarray
     dq_m: np.ndarray
     q_l: np.ndarray
@@ -692,6 +694,7 @@ class GroundTruth:
 @dataclass(eq=False, slots=True)
 class Measurement:
     """One 1 kHz sample. Encoder fields motor side; *_load = divided by N (JointState scale)."""
+
     t: float
     step: int
     q_m: np.ndarray
@@ -942,7 +945,7 @@ class FlexibleArm:
 
     def _f_flex(self, i):
         """Stage derivative at self._xs into K[i] (Eq. 2.24 with the §3.4 friction recipe)."""
-        out, n, xs = self._K[i], self.n, self._xs
+        out, xs = self._K[i], self._xs
         np.dot(self._A, xs, out=out)
         kl = self._Kl[i]
         if self._te:
@@ -1072,11 +1075,14 @@ class FlexibleArm:
                 self._set_b(0.0, 0.0)
             xs[:] = x                                                      # RK4
             f(0)
-            np.multiply(k0, 0.5 * h, out=xs); xs += x
+            np.multiply(k0, 0.5 * h, out=xs)
+            xs += x
             f(1)
-            np.multiply(k1, 0.5 * h, out=xs); xs += x
+            np.multiply(k1, 0.5 * h, out=xs)
+            xs += x
             f(2)
-            np.multiply(k2, h, out=xs); xs += x
+            np.multiply(k2, h, out=xs)
+            xs += x
             f(3)
             x += W @ Kb
         self.k += 1
@@ -1219,6 +1225,7 @@ class FlexibleArm:
 @dataclass(frozen=True, eq=False)
 class JointTF:
     """Per-joint transfer functions (2.31), polynomial coefficients, highest power first."""
+
     den: np.ndarray
     mu: np.ndarray     # P_mu  tau_m -> q_m
     lu: np.ndarray     # P_lu  tau_m -> q_l

@@ -7,16 +7,21 @@ as a robot driver does; torques are motor-side N·m in JointState.effort.
 """
 
 CLOCK = "/clock"
-JOINT_STATES = "joint_states"                  # motor encoders, load-side scale (+ backward-difference velocity, applied torque)
-LOAD_IMU_1 = "load/imu_1"                      # gyro (angular_velocity.z) + accelerometer 1 (linear_acceleration.x, tangential)
+# motor encoders, load-side scale (+ backward-difference velocity, applied torque)
+JOINT_STATES = "joint_states"
+# gyro (angular_velocity.z) + accelerometer 1 (linear_acceleration.x, tangential)
+LOAD_IMU_1 = "load/imu_1"
 LOAD_IMU_2 = "load/imu_2"                      # accelerometer 2 (linear_acceleration.x); no gyro (covariance[0] = -1)
 LOAD_ENCODER = "load/joint_states"             # 144k counts/rev load encoder: evaluation and offline learning only
 GROUND_TRUTH = "ground_truth/joint_states"     # simulator truth: load angle, velocity, effort = joint (spring) torque
 COMMAND = "effort_command"                     # JointState.effort = motor torque command; stamp = state it answers
-CONTROLLER_REFERENCE = "controller/reference"  # JointState: position = motor reference / N, velocity = rate / N, effort = tau_ln
+# JointState: position = motor reference / N, velocity = rate / N, effort = tau_ln
+CONTROLLER_REFERENCE = "controller/reference"
 LOAD_ESTIMATE = "load_estimate"                # JointState: estimated load angle / velocity
-ESTIMATOR_BIAS = "load_estimate/bias"          # Imu: angular_velocity.z = gyro bias b_v, linear_acceleration.x = accel bias b_a (rad/s^2)
-PLAN = "plan"                                  # JointTrajectory (latched): load-side plan + per-sample torque feedforward
+# Imu: angular_velocity.z = gyro bias b_v, linear_acceleration.x = accel bias b_a (rad/s^2)
+ESTIMATOR_BIAS = "load_estimate/bias"
+# JointTrajectory (latched): load-side plan + per-sample torque feedforward
+PLAN = "plan"
 DESIRED = "ilc/desired"                        # JointTrajectory (latched): the desired load trajectory of the campaign
 ITERATION_META = "ilc/iteration_meta"          # std_msgs/String JSON (latched): what the recorder needs to open a bag
 DIAGNOSTICS = "diagnostics"                    # diagnostic_msgs/DiagnosticArray from every node
@@ -53,13 +58,18 @@ TRAINER_TOPICS = (PLAN, DESIRED, ITERATION_META, LOAD_ENCODER, JOINT_STATES, COM
                   CONTROLLER_REFERENCE, LOAD_ESTIMATE)
 
 # appended by flexjoint_estimation (spec 02): per-sample estimator internals for studies / replay
-ESTIMATOR_DEBUG = "load_estimate/debug"        # JointState: name = field labels (b_a, b_v, variances, adapted R/Q diagonals), position = values; frame_id = filter running
+# JointState: name = field labels (b_a, b_v, variances, adapted R/Q diagonals), position = values;
+# frame_id = filter running
+ESTIMATOR_DEBUG = "load_estimate/debug"
 TYPES[ESTIMATOR_DEBUG] = "sensor_msgs/msg/JointState"
 
 # --- 6-DOF arm (robot:=fanuc_m16ib; spec 01 §6.4, §7.2). Every stamp is the acquisition time. ---
-EE_IMU = "ee/imu"                              # Imu: end-effector IMU (ADIS16400), gyro + specific force in IMU axes, 1 kHz
-VISION = "vision/tcp"                          # PointStamped: CompuGauge-like TCP position (world), 100 Hz, delivered 10 ms after its stamp
-GROUND_TRUTH_TCP = "ground_truth/tcp_pose"     # PoseStamped: simulator truth TCP pose (world; orientation = payload/TCP axes)
+# Imu: end-effector IMU (ADIS16400), gyro + specific force in IMU axes, 1 kHz
+EE_IMU = "ee/imu"
+# PointStamped: CompuGauge-like TCP position (world), 100 Hz, delivered 10 ms after its stamp
+VISION = "vision/tcp"
+# PoseStamped: simulator truth TCP pose (world; orientation = payload/TCP axes)
+GROUND_TRUTH_TCP = "ground_truth/tcp_pose"
 TYPES[EE_IMU] = "sensor_msgs/msg/Imu"
 TYPES[VISION] = "geometry_msgs/msg/PointStamped"
 TYPES[GROUND_TRUTH_TCP] = "geometry_msgs/msg/PoseStamped"
@@ -68,12 +78,16 @@ ARM_SAMPLE_TOPICS = (JOINT_STATES, EE_IMU, GROUND_TRUTH, GROUND_TRUTH_TCP, COMMA
 ARM_EXTRA_TOPICS = {EE_IMU: TYPES[EE_IMU], VISION: TYPES[VISION], GROUND_TRUTH_TCP: TYPES[GROUND_TRUTH_TCP]}
 
 # appended by flexjoint_control (spec 05 Part A, seed ch. 6): friction compensation estimates
-FRICTION_ESTIMATE = "controller/friction_estimate"   # JointState: name = '<joint>/<field>' (F_hat, f_l_hat, k0..k2, z0, z1, r_l, state, w_l, p_m, gate, frozen), position = values; stamp = the sample
+# JointState: name = '<joint>/<field>' (F_hat, f_l_hat, k0..k2, z0, z1, r_l, state, w_l, p_m, gate, frozen),
+# position = values; stamp = the sample
+FRICTION_ESTIMATE = "controller/friction_estimate"
 TYPES[FRICTION_ESTIMATE] = "sensor_msgs/msg/JointState"
 
 # appended for the FANUC sensors of spec 03 §3.7 / issue 3: PSD camera (off by default) and TCP twist truth
-PSD_MARKERS = "psd/markers"                     # PoseArray: PSD camera marker positions (world), 1 kHz, no delay; the axis the camera looks along is NaN
-GROUND_TRUTH_TCP_TWIST = "ground_truth/tcp_twist"   # TwistStamped: simulator truth TCP linear and angular velocity (world)
+# PoseArray: PSD camera marker positions (world), 1 kHz, no delay; the axis the camera looks along is NaN
+PSD_MARKERS = "psd/markers"
+# TwistStamped: simulator truth TCP linear and angular velocity (world)
+GROUND_TRUTH_TCP_TWIST = "ground_truth/tcp_twist"
 TYPES[PSD_MARKERS] = "geometry_msgs/msg/PoseArray"
 TYPES[GROUND_TRUTH_TCP_TWIST] = "geometry_msgs/msg/TwistStamped"
 # the TCP twist truth is recorded with the arm's other 1 kHz streams

@@ -126,8 +126,9 @@ class PlantNode(Node):
         super().__init__("plant")
         self.robot = declare(self, "robot", "single_joint", "robot model: single_joint | fanuc_m16ib")
         config_file = declare(self, "config_file", "", "model YAML (empty: packaged default)")
-        overrides = yaml.safe_load(declare(self, "config_overrides", "", "YAML/JSON mapping merged over the model YAML, "
-                                                                       "e.g. '{disturbances: {spring_enabled: true}}'") or "{}")
+        overrides = yaml.safe_load(declare(self, "config_overrides", "",
+                                           "YAML/JSON mapping merged over the model YAML, "
+                                           "e.g. '{disturbances: {spring_enabled: true}}'") or "{}")
         if not isinstance(overrides, dict):
             raise ValueError(f"config_overrides must be a mapping, got {overrides!r}")
         self.mode = declare(self, "mode", "lockstep", "lockstep | realtime")
@@ -135,7 +136,8 @@ class PlantNode(Node):
         self.run_steps = int(declare(self, "run_steps", 0, "pause after this many steps per run (0: never)"))
         autostart = bool(declare(self, "autostart", False, "start stepping at launch"))
         self.lockstep_timeout = float(declare(self, "lockstep_timeout_s", 2.0, "wall time to wait for a command"))
-        self.command_timeout = float(declare(self, "command_timeout_s", 0.01, "realtime: command older than this -> 0 torque"))
+        self.command_timeout = float(declare(self, "command_timeout_s", 0.01,
+                                             "realtime: command older than this -> 0 torque"))
         self.publish_truth = bool(declare(self, "publish_ground_truth", True, "publish simulator truth"))
         if self.robot not in ROBOTS:
             raise ValueError(f"robot must be one of {ROBOTS}, got {self.robot!r}")
@@ -374,7 +376,8 @@ class PlantNode(Node):
     def _validate(self, msg: JointState) -> np.ndarray | None:
         n = self.sim.n
         if msg.name and list(msg.name) != self.joint_names:
-            self.diag.problem("bad_command_names", f"rejected command: joint names {list(msg.name)} != {self.joint_names}")
+            self.diag.problem("bad_command_names",
+                              f"rejected command: joint names {list(msg.name)} != {self.joint_names}")
             return None
         if len(msg.effort) != n:
             self.diag.problem("bad_command_length", f"rejected command: {len(msg.effort)} efforts for {n} joints")

@@ -188,8 +188,8 @@ def write_result(name: str, data: dict, tables: dict, *, command, seeds=(), vola
     prov = provenance(command, seeds, volatile, extra)
     if volatile:
         prov["loadavg_after"] = loadavg()
-    doc = {"provenance": prov, "data": _jsonable(data), "tables": {k: v if v.endswith("\n") else v + "\n"
-                                                                     for k, v in tables.items()}}
+    doc = {"provenance": prov, "data": _jsonable(data),
+           "tables": {k: v if v.endswith("\n") else v + "\n" for k, v in tables.items()}}
     path = root / f"{name}.json"
     path.write_text(json.dumps(doc, indent=1, sort_keys=False, allow_nan=False) + "\n")
     head = [f"# {name}", "", f"Written by `{prov['command']}` at commit `{prov['commit']}`"
