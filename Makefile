@@ -3,6 +3,8 @@
 #   make test   set up, build, run the test suite
 #   make bench  speed figures (graph vs twin vs real time, trainer time)
 #   make reproduce-ch5  the seed's ch. 5 arm estimation study (spec 04 §13, 10 seeds, ~20 min)
+#   make lint   ament_flake8 + ament_pep257 of every package under colcon test (make test runs it)
+#   make test-jazzy-deps  the unit tests in a second venv with Ubuntu 24.04's numpy / scipy, no numba, no filterpy
 PYTHON ?= python3
 VENV   := .venv
 VPY    := $(VENV)/bin/python
@@ -12,14 +14,15 @@ BUILT  := $(WS)/install/.built
 SRC    := $(shell find src -name '*.py' -o -name '*.yaml' -o -name 'package.xml' -o -name 'setup.cfg' | sort)
 DEMO_ARGS ?= --iterations 10 --disturbances --overwrite
 
-.PHONY: all setup build test demo bench clean reproduce reproduce-ch3 reproduce-ch5
+.PHONY: all setup build test lint test-jazzy-deps demo bench clean reproduce reproduce-ch3 reproduce-ch5
 
 all: test
 
 setup: $(STAMP)
 $(STAMP): requirements.txt constraints.txt
 	@test -x $(VPY) || $(PYTHON) -m venv $(VENV)
-	$(VPY) -m pip install --disable-pip-version-check -q -r requirements.txt -c constraints.txt
+	@echo "installing the pinned dependencies into $(VENV) (a fresh machine downloads ~600 MB: minutes)"
+	$(VPY) -m pip install --disable-pip-version-check --progress-bar on -r requirements.txt -c constraints.txt
 	@touch $@
 
 build: $(BUILT)
@@ -28,8 +31,37 @@ $(BUILT): $(STAMP) $(SRC)
 		--event-handlers console_cohesion- 2>&1 | tail -n 3
 	@touch $@
 
+# lint and the suite both run; either failing fails the target (the suite's summary prints last)
 test: build
-	$(VPY) -m pytest -q
+	@rc=0; $(MAKE) --no-print-directory lint || rc=1; $(VPY) -m pytest -q || rc=1; exit $$rc
+
+lint: build
+	cd $(WS) && ../$(VENV)/bin/colcon --log-base log test --base-paths ../src --return-code-on-test-failure \
+		--event-handlers console_cohesion- > log/colcon-test.txt 2>&1 || { cat log/colcon-test.txt; \
+		../$(VENV)/bin/colcon test-result --verbose; exit 1; }
+	cd $(WS) && ../$(VENV)/bin/colcon test-result
+
+# Ubuntu 24.04 (Jazzy's Tier-1 platform) ships numpy 1.26.4 / scipy 1.11.4: a second venv with those
+# (requirements-jazzy.txt), every other pin from constraints.txt, without the optional numba and
+# filterpy. The Pinocchio wheels install --no-deps: cmeel-boost 1.90 declares numpy>=2 although its
+# bindings run on 1.26 (the FANUC and URDF tests check it), as Jazzy's apt pinocchio does.
+JVENV  := .venv-jazzy
+JPY    := $(JVENV)/bin/python
+JSTAMP := $(JVENV)/.installed
+JSKIP  := numpy|scipy|numba|llvmlite|filterpy
+JPIN   := pin|libpinocchio|eigenpy|coal|libcoal|cmeel|cmeel-[a-z0-9-]+
+$(JSTAMP): requirements.txt constraints.txt requirements-jazzy.txt
+	@test -x $(JPY) || $(PYTHON) -m venv $(JVENV)
+	grep -v -E '^($(JSKIP)|$(JPIN))==' requirements.txt > $(JVENV)/requirements.txt
+	grep -v -E '^($(JSKIP))==' constraints.txt | cat - requirements-jazzy.txt > $(JVENV)/constraints.txt
+	$(JPY) -m pip install --disable-pip-version-check --progress-bar on -r $(JVENV)/requirements.txt \
+		-r requirements-jazzy.txt -c $(JVENV)/constraints.txt
+	$(JPY) -m pip install --disable-pip-version-check --no-deps $$(grep -E '^($(JPIN))==' constraints.txt)
+	@touch $@
+
+test-jazzy-deps: $(JSTAMP)
+	$(JPY) -c 'import numpy, scipy, pinocchio; print("jazzy deps: numpy", numpy.__version__, "scipy", scipy.__version__, "pinocchio", pinocchio.__version__)'
+	$(JPY) -m pytest -q -p no:cacheprovider --ignore=test/graph $(JAZZY_ARGS)
 
 demo: build
 	. $(WS)/install/setup.sh && $(WS)/install/flexjoint_ilc/lib/flexjoint_ilc/campaign --name demo $(DEMO_ARGS)

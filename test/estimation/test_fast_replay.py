@@ -8,9 +8,13 @@ import pytest
 
 from _est_synth import chirp, simulate_linear_joint
 from _foreign_bag import write_foreign_bag
-from flexjoint_estimation import columnar
+from flexjoint_estimation import batch, columnar
 from flexjoint_estimation.bagreplay import read_columns, read_estimates_bag, replay_offline, typestore
 from flexjoint_estimation.pipeline import EstimatorSettings, ModelInfo
+
+# numba is an optional extra: without it the fast engine declines ("numba is not installed", tested in
+# test_optional_extras.py) and these tests of the fast engine itself have nothing to run
+needs_numba = pytest.mark.skipif(not batch.HAVE_NUMBA, reason="numba (optional extra) is not installed")
 
 R_A = 0.2
 MODEL = ModelInfo(N=80.0, R_a=R_A, Ts=1e-3,
@@ -143,6 +147,7 @@ def rewrite_mcap(f, **writer_kw):
         w.finish()
 
 
+@needs_numba
 def test_zstd_chunks_are_read_and_corrupt_chunks_refused(tmp_path, lin):
     """Rewrite a rosbags MCAP with zstd-compressed chunks; then flip one byte inside a chunk."""
     from mcap.reader import make_reader
@@ -166,6 +171,7 @@ def test_zstd_chunks_are_read_and_corrupt_chunks_refused(tmp_path, lin):
         replay_offline(bag, EstimatorSettings(filter="kkf_ag"), model=MODEL)
 
 
+@needs_numba
 def test_mcap_chunks_without_message_indexes(tmp_path, lin):
     """rosbags returns no messages from such a file; the columnar reader walks the chunks, and
     the exact engine refuses the bag instead of replaying nothing."""
@@ -211,6 +217,7 @@ def test_variable_layout_is_declined_not_guessed(tmp_path, lin):
 
 
 # ------------------------------------------------------------------ engines agree
+@needs_numba
 @pytest.mark.parametrize("kw", [dict(filter="kkf_ag"), dict(filter="kkf_a"), dict(filter="dkf_ag"),
                                 dict(filter="dkf_a"), dict(filter="torsion"),
                                 dict(filter="kkf_ag", steady_state_tol=1e-6),
@@ -227,6 +234,7 @@ def test_fast_engine_equals_the_per_sample_core(tmp_path, lin, kw, storage):
     assert e.mode == kw["filter"] and not e.coasted and e.R_diag == exact.estimates[-1].R_diag
 
 
+@needs_numba
 def test_outputs_of_both_engines_read_back_equal(tmp_path, lin):
     bag = write_foreign_bag(tmp_path / "b", lin, storage="mcap")
     s = EstimatorSettings(filter="dkf_ag")
@@ -281,6 +289,7 @@ def _restart(topic, k, f):
     return f
 
 
+@needs_numba
 @pytest.mark.parametrize("edit,kw,reason,event", [
     (_drop_imu2, {}, "stamps", "missing_sample"),
     (_nan_acc, {}, "non-finite", "nonfinite_sample"),
@@ -316,6 +325,7 @@ def test_exact_engine_items_from_columns_equal_rosbags_items(tmp_path, lin, edit
     assert ex.reader == "columnar"
 
 
+@needs_numba
 def test_plant_reset_inside_a_clean_record_is_left_to_the_core(tmp_path, lin):
     """A jump of the motor encoder (plant reset while time runs on) passes every grid check, so
     the compiled pass itself must notice the re-initialisation test firing."""
@@ -359,6 +369,7 @@ def test_both_readers_write_the_same_csv_for_repeated_stamps(tmp_path, lin):
     assert (tmp_path / "auto.csv").read_text() == (tmp_path / "rosbags.csv").read_text()
 
 
+@needs_numba
 def test_an_unused_odd_topic_does_not_decline_the_fast_engine(tmp_path, lin):
     def odd_cmd(topic, k, f):
         if topic == "/effort_command" and k % 7 == 0:
@@ -372,6 +383,7 @@ def test_an_unused_odd_topic_does_not_decline_the_fast_engine(tmp_path, lin):
     assert dk.engine == "exact" and ("layout" in dk.fast_reason or "length" in dk.fast_reason), dk.fast_reason
 
 
+@needs_numba
 def test_cli_offline_summary_files_and_plot(tmp_path, lin, capsys):
     from flexjoint_estimation.replay import main
     bag = write_foreign_bag(tmp_path / "b", cut(lin, 500), storage="mcap")

@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-from filterpy.kalman import KalmanFilter
 from scipy.linalg import solve_discrete_are
 
 from _est_synth import chirp, kinematic_motion, simulate_linear_joint
@@ -15,6 +14,7 @@ from flexjoint_estimation.kkf import KKF, KKFConfig
 
 def filterpy_reference(Ad, Bdu, Bdw, Cd, Q, R, x0, M0, Y, U):
     """Same discrete model in filterpy: update with y(k), record, then predict with u(k)."""
+    KalmanFilter = pytest.importorskip("filterpy.kalman", reason="filterpy is an optional dev extra").KalmanFilter
     n, m = Ad.shape[0], Cd.shape[0]
     kf = KalmanFilter(dim_x=n, dim_z=m, dim_u=1)
     kf.F, kf.B, kf.H = Ad.copy(), Bdu.reshape(n, 1).copy(), Cd.copy()

@@ -23,7 +23,7 @@ def lin():
 def test_rts_backward_equals_filterpy(lin):
     """filterpy's rts_smoother has no input term, so compare on the input-free shifted problem:
     x~ = x - d with d(k+1) = A d(k) + B u(k) (a deterministic shift commutes with KF and RTS)."""
-    from filterpy.kalman import KalmanFilter
+    KalmanFilter = pytest.importorskip("filterpy.kalman", reason="filterpy is an optional dev extra").KalmanFilter
     f = KKF(KKFConfig())
     f.reset(lin["theta_m_s"][0])
     kf = f.kf

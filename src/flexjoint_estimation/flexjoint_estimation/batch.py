@@ -21,6 +21,9 @@ tested against the core to 1e-12 for every filter).
 from __future__ import annotations
 
 import math
+import os
+import sys
+from pathlib import Path
 from typing import Optional
 
 import numpy as np
@@ -28,17 +31,30 @@ import numpy as np
 from .health import health_from_arrays
 from .pipeline import EstimatorSettings, ModelInfo, build_filter, deflection_noise, monitor_noise
 
+
+def numba_cache_dir() -> Path:
+    """Where the compiled kernels are kept: $NUMBA_CACHE_DIR when set, else the user's cache
+    ($XDG_CACHE_HOME or ~/.cache)/flexjoint/numba -- never beside this file, which a colcon
+    --symlink-install leaves in the source tree."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return Path(os.environ["NUMBA_CACHE_DIR"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "flexjoint" / "numba"
+
+
 try:                                      # numba compiles the loops; without it: per-sample path
     import numba
+    if not numba.config.CACHE_DIR:        # read by njit(cache=True) at decoration time
+        numba.config.CACHE_DIR = str(numba_cache_dir())
     _njit = numba.njit(cache=True, nogil=True)
     HAVE_NUMBA = True
-except ImportError:                       # pragma: no cover - numba is a pinned dependency
+except ImportError:                       # numba is an optional extra: the fast engine declines
     HAVE_NUMBA = False
 
     def _njit(f):
         return f
 
-__all__ = ["run_clean", "grid_reason", "ensure_compiled", "rts_pass", "no_full", "kkf_measurements", "HAVE_NUMBA", "kf_pass", "prefilter_pass"]
+__all__ = ["run_clean", "grid_reason", "ensure_compiled", "rts_pass", "no_full", "kkf_measurements", "HAVE_NUMBA",
+           "kf_pass", "prefilter_pass"]
 
 
 @_njit
@@ -233,20 +249,32 @@ def kkf_measurements(f, th, gyro=None) -> np.ndarray:
     return np.ascontiguousarray(np.column_stack([y0, gyro]) if gyro is not None else y0[:, None])
 
 
+def _cached_on_disk() -> bool:
+    """True when numba's index of kf_pass exists in the cache (it may still be stale)."""
+    return any(Path(numba.config.CACHE_DIR).rglob(f"{Path(__file__).stem}.kf_pass-*.nbi"))
+
+
 def ensure_compiled() -> float:
     """Load (or, on a fresh install, compile) the kernels now; returns the seconds it took
-    (0 when already loaded). numba caches the machine code on disk beside this file, so this is
-    a one-off per process (~0.1 s) rather than per replay."""
+    (0 when already loaded). numba caches the machine code on disk (numba_cache_dir()), so this
+    is a one-off per process (~0.1 s) rather than per replay; a compile is announced on stderr."""
     if not HAVE_NUMBA or (kf_pass.signatures and prefilter_pass.signatures):
         return 0.0
     import time
+    announced = not _cached_on_disk()
+    if announced:
+        print(f"compiling the replay kernels with numba (first run only; cached in "
+              f"{numba.config.CACHE_DIR}) ...", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     one = np.ones((1, 1))
     prefilter_pass(np.zeros(2), 0.5, 0.25, 0.25, 1.0)
     kf_pass(one, np.zeros(1), one, one, one, np.zeros(1), one, np.zeros((2, 1)), np.zeros(2), False, 0.0, 0,
             np.zeros(2), 0.0, np.empty((2, 1)), np.empty((2, 1)), *no_full(1), np.empty(0), np.empty((0, 1)))
     rts_pass(one, np.zeros((2, 1)), np.ones((2, 1, 1)), np.zeros((2, 1)), np.ones((2, 1, 1)))
-    return time.perf_counter() - t0
+    took = time.perf_counter() - t0
+    if announced or took > 2.0:           # a stale cache (changed sources) recompiles silently otherwise
+        print(f"numba kernels ready in {took:.1f} s (cache: {numba.config.CACHE_DIR})", file=sys.stderr, flush=True)
+    return took
 
 
 def no_full(n: int) -> tuple:
