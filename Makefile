@@ -21,7 +21,7 @@ all: test
 setup: $(STAMP)
 $(STAMP): requirements.txt constraints.txt
 	@test -x $(VPY) || $(PYTHON) -m venv $(VENV)
-	@echo "installing the pinned dependencies into $(VENV) (a fresh machine downloads ~600 MB: minutes)"
+	@echo "installing the pinned dependencies into $(VENV) (a fresh machine downloads every wheel: minutes)"
 	$(VPY) -m pip install --disable-pip-version-check --progress-bar on -r requirements.txt -c constraints.txt
 	@touch $@
 

@@ -15,6 +15,8 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>flexjoint_sim</exec_depend>
+  <!-- ROS package of the jazzy distribution (ros-jazzy-pinocchio): arm kinematics (arm/model.py) -->
+  <exec_depend>pinocchio</exec_depend>
   <!-- pip key; brings the mcap reader (columnar.py) and its zstd/lz4 codecs -->
   <exec_depend>mcap-ros2-support</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

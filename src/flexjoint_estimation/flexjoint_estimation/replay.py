@@ -395,8 +395,8 @@ def main(argv=None) -> int:
                            help="fanuc_m16ib: the seed ch. 5 arm estimator over joint_states + ee/imu "
                                 "(flexjoint_estimation.arm.replay; writes a CSV per setting)")
             p.add_argument("--modes", default=None, help="arm: settings to run, e.g. online,online_fix,offline")
-            p.add_argument("--covariances", default=None, help="arm: pre-tuned Q, R (JSON from an earlier "
-                                                                 "arm replay) for online / online_fix")
+            p.add_argument("--covariances", default=None,
+                           help="arm: pre-tuned Q, R (JSON from an earlier arm replay) for online / online_fix")
             p.add_argument("--reader", choices=("auto", "rosbags"), default="auto",
                            help="exact engine's bag reader: auto (columnar when the bag allows) or rosbags")
         else:

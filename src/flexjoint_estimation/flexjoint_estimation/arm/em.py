@@ -140,6 +140,7 @@ def floor_spd(P, floor: float):
 @dataclass
 class JointCov:
     """x1, P1, Q, R of one joint's filter (spec §7.1)."""
+
     x1: np.ndarray
     P1: np.ndarray
     Q: np.ndarray

@@ -32,6 +32,7 @@ SENSORS = ("motor", "accel", "gyro", "position", "imu")      # V0 .. V4
 @dataclass
 class ArmSettings:
     """Configuration keys of spec 04 §15 (defaults there)."""
+
     mode: str = "online_fix"
     sensor_config: str = "accel"
     dt: float = 1e-3
@@ -83,8 +84,9 @@ class ArmRecord:
     """One record on the sample grid (rows = samples). Motor quantities motor side (rad, N m):
     q_m, dq_m the encoders, tau_m the applied torque, ddq_m the motor acceleration used in (5.3)
     (the desired one, spec §3.2; optional: qdd_m_source='encoder' differentiates dq_m). tau_m[k] is
-    the torque applied over [t_{k-1}, t_k] (JointState.effort of sample k). f_a specific force and omega_g angular rate of the
-    tool IMU in its axes; p_e the measured TCP position (V3)."""
+    the torque applied over [t_{k-1}, t_k] (JointState.effort of sample k). f_a specific force and
+    omega_g angular rate of the tool IMU in its axes; p_e the measured TCP position (V3)."""
+
     q_m: np.ndarray
     dq_m: np.ndarray
     tau_m: np.ndarray
@@ -175,7 +177,8 @@ def _ddq_m(rec, s):
 
 def _finite(rec: ArmRecord, sc: str):
     """The batch path needs every sample it uses finite: refuse with the first bad samples named."""
-    need = ["q_m", "dq_m", "tau_m"] + (["f_a"] if sc in ("accel", "imu") else []) + (["omega_g"] if sc in ("gyro", "imu") else [])
+    need = ["q_m", "dq_m", "tau_m"] + (["f_a"] if sc in ("accel", "imu") else []) + \
+        (["omega_g"] if sc in ("gyro", "imu") else [])
     for k in need:
         v = getattr(rec, k)
         if v is None:

@@ -29,6 +29,7 @@ class StageANominal:
     the plant splits the LuGre friction F into (1 - r_l/N) F on the motor and r_l F on the load
     (spec 01 §3.4), so the exact-nominal case S0 uses that share of Table B.1's F_c and sigma_2
     (spec 04 §11.1 [Impl], here with the project's split)."""
+
     N: np.ndarray
     KJ: np.ndarray
     DJ: np.ndarray

@@ -74,8 +74,8 @@ def write_arm_csv(path, res) -> Path:
             ddq = np.where(np.isfinite(e.ddq), e.ddq, 0.0)
             P, V, A = kin.tcp_series(e.q, e.dq, ddq)
             for k in range(len(b.t_ns)):
-                w.writerow([int(b.t_ns[k]), mode] + [repr(float(x)) for x in
-                                                      np.r_[e.q[k], e.dq[k], e.ddq[k], e.var_q[k], P[k], V[k], A[k]]])
+                row = np.r_[e.q[k], e.dq[k], e.ddq[k], e.var_q[k], P[k], V[k], A[k]]
+                w.writerow([int(b.t_ns[k]), mode] + [repr(float(x)) for x in row])
     return path
 
 
@@ -99,7 +99,7 @@ def cmd_offline(a) -> int:
         print(f"  wrote {csv_path}")
     if "offline" in res["estimates"]:
         cov_path = (csv_path or bag.with_name(bag.name)).with_suffix(".covariances.json")
-        cov_path.write_text(json.dumps({"covariances": [{"Q": c.Q.tolist(), "R": c.R} for c in res["estimates"]["offline"].covs],
-                                        "source": str(bag)}, indent=1))
+        covs = [{"Q": c.Q.tolist(), "R": c.R} for c in res["estimates"]["offline"].covs]
+        cov_path.write_text(json.dumps({"covariances": covs, "source": str(bag)}, indent=1))
         print(f"  wrote {cov_path} (pre-tuned Q, R for --covariances)")
     return 0

@@ -302,9 +302,9 @@ def tables(st: dict) -> tuple[dict, dict]:
                         + [_mmm(r) if np.isfinite(r).all() else "–" for r in ratios]
                         + ([fmt(x) for x in seed] + [fmt(x) for x in sr] if seed else ["–"] * 6))
             d51[s] = {"values": vals, "ratios_to_motor": ratios}
-        tab[f"table51_{sc}"] = md_table(["setting", "pos (mm)", "vel (mm/s)", "acc (mm/s²)", "pos / Motor", "vel / Motor",
-                                         "acc / Motor", "seed pos", "seed vel", "seed acc", "seed pos / Motor",
-                                         "seed vel / Motor", "seed acc / Motor"], rows)
+        tab[f"table51_{sc}"] = md_table(["setting", "pos (mm)", "vel (mm/s)", "acc (mm/s²)", "pos / Motor",
+                                         "vel / Motor", "acc / Motor", "seed pos", "seed vel", "seed acc",
+                                         "seed pos / Motor", "seed vel / Motor", "seed acc / Motor"], rows)
         # M1 joint RMS
         for key, unit, scale in (("pos_rms", "mrad", 1e3), ("vel_rms", "rad/s", 1.0), ("acc_rms", "rad/s²", 1.0)):
             rows = []
@@ -325,7 +325,8 @@ def tables(st: dict) -> tuple[dict, dict]:
         for s in names:
             if "vibration_hz" in ms[0][s]:
                 rows.append([s, _mmm([m[s]["vibration_hz"] for m in ms]), _mmm([m[s]["vibration_rms_mm"] for m in ms])])
-        tab[f"vibration_{sc}"] = md_table(["setting", "dominant frequency after the stop (Hz)", "TCP amplitude RMS (mm)"], rows)
+        tab[f"vibration_{sc}"] = md_table(["setting", "dominant frequency after the stop (Hz)",
+                                           "TCP amplitude RMS (mm)"], rows)
         rows = []
         for v in ms[0]["_stage_a"]:
             arr = np.array([m["_stage_a"][v] for m in ms]) * 1e3
@@ -336,8 +337,8 @@ def tables(st: dict) -> tuple[dict, dict]:
         for name in ms[0]["_checks"]:
             vals = [m["_checks"][name][0] for m in ms]
             ok = [m["_checks"][name][1] for m in ms]
-            verdict = "report only" if ok[0] is None else ("holds for every seed" if all(ok)
-                                                            else f"fails for {len(ok) - sum(ok)} of {len(ok)} seeds")
+            verdict = "report only" if ok[0] is None else (
+                "holds for every seed" if all(ok) else f"fails for {len(ok) - sum(ok)} of {len(ok)} seeds")
             rows.append([name, _mmm(vals), verdict])
             dchk[name] = {"values": vals, "passed": ok}
         tab[f"checks_{sc}"] = md_table(["§13.4 item", "measured, median [min–max] over seeds", "verdict"], rows)
@@ -356,7 +357,8 @@ def tables(st: dict) -> tuple[dict, dict]:
         rows = []
         for s in names:
             if "online_min_eig_Q" in ms[0][s]:
-                rows.append([s, fmt(min(m[s]["online_min_eig_Q"] for m in ms)), fmt(min(m[s]["online_min_R"] for m in ms)),
+                rows.append([s, fmt(min(m[s]["online_min_eig_Q"] for m in ms)),
+                             fmt(min(m[s]["online_min_R"] for m in ms)),
                              all(m[s]["online_Q_symmetric"] for m in ms),
                              " / ".join(fmt(float(np.median([m[s]["R_final"][i] for m in ms]))) for i in range(6))])
         tab[f"online_{sc}"] = md_table(["setting", "min eigenvalue of Q_k (all k, joints, seeds)", "min R_k",
@@ -474,8 +476,8 @@ def main(argv=None) -> int:
     if bad or a.seeds < 1:
         ap.error(f"scenarios must be S0 and/or S0-U (got {sorted(bad)}); --seeds >= 1")
     seeds = list(range(a.first_seed, a.first_seed + a.seeds))
-    print(f"reproduce_arm: spec 04 §13, scenarios {', '.join(scen)}, {len(seeds)} seeds (closed loop + 2 records per seed)",
-          flush=True)
+    print(f"reproduce_arm: spec 04 §13, scenarios {', '.join(scen)}, {len(seeds)} seeds "
+          "(closed loop + 2 records per seed)", flush=True)
     t0 = time.perf_counter()
     st = study(seeds, scen, not a.no_extras, progress=lambda s: print(s, flush=True))
     data, tab = tables(st)

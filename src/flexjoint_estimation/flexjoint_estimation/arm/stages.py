@@ -20,8 +20,8 @@ from scipy import signal
 from ..batch import _njit
 from .model import ArmKinematics, StageANominal
 
-__all__ = ["rough_estimate", "encoder_acceleration", "RoughEstimator", "LowPass", "lowpass", "idk_accel", "idk_velocity",
-           "ik_position", "stage_b", "StageB", "DLS_SIGMA0", "DLS_LAMBDA_MAX"]
+__all__ = ["rough_estimate", "encoder_acceleration", "RoughEstimator", "LowPass", "lowpass", "idk_accel",
+           "idk_velocity", "ik_position", "stage_b", "StageB", "DLS_SIGMA0", "DLS_LAMBDA_MAX"]
 
 DLS_SIGMA0 = 0.05         # m/rad, spec §5.6 [Impl]
 DLS_LAMBDA_MAX = 0.05     # m/rad
