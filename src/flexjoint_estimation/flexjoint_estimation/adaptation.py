@@ -309,8 +309,9 @@ class DeflectionNoiseConfig:
     window_s: float = 10.0       # sliding data window (several correlation times and motions)
     max_lag_s: float = 1.0       # longest lag: beyond the closed-loop correlation time (~0.1-0.3 s)
     update_every: int = 250      # recompute every n samples (4 Hz at 1 kHz)
-    min_fill: float = 4.0        # lags up to (data in the window) / min_fill are used, so the
-                                 # estimate starts with the first motion and widens to max_lag_s
+    # lags up to (data in the window) / min_fill are used, so the estimate starts with the first
+    # motion and widens to max_lag_s
+    min_fill: float = 4.0
 
     def __post_init__(self):
         if not (self.window_s > 0 and self.max_lag_s > 0 and self.window_s >= 2 * self.max_lag_s):

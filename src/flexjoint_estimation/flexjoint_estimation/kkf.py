@@ -290,7 +290,7 @@ class KKF(FilterModel):
 
             last = [math.nan]
 
-            def upd(th_k, acc_k, gy_k, _it=iter(r11)):
+            def upd(th_k, acc_k, gy_k, _it=iter(r11)):  # noqa: F811 - the scheduled-R11 update replaces the plain one
                 v = next(_it)
                 if not self.initialised and math.isfinite(th_k):
                     self.reset(th_k)             # before R11 is set: reset restores R(1)

@@ -295,8 +295,9 @@ class ModelInfo:
     nominal: dict                       # J_m, J_l, k_j, d_j, d_m, d_l, N (DKF model, scaled)
     gyro_range: float = math.inf        # rad/s, sensors.gyro_range: a reading beyond is rejected
     accel_range: float = math.inf       # m/s^2 per accelerometer, sensors.accel_range
-    Ts_ref: float = math.nan            # the period the covariances are given at, when Ts is the
-                                        # data's measured period (``at_rate``); nan: Ts itself
+    # the period the covariances are given at, when Ts is the data's measured period (``at_rate``);
+    # nan: Ts itself
+    Ts_ref: float = math.nan
 
     def at_rate(self, Ts: float) -> "ModelInfo":
         """The same model run at the data's sample period: the KKF is kinematic and the DKF's

@@ -372,7 +372,8 @@ class IterationRecorder:
             self.summary = {"schema_version": SCHEMA_VERSION, "iteration_k": self.meta["iteration_k"], "N_s": self.N_s,
                             **st, "dropped_outside_window": sum(self.dropped.get("outside_window", {}).values()),
                             "complete": self.complete, "abort_reason": reason}
-            self._write(SUMMARY_TOPIC, self.t_end, serialize(string_msg(json.dumps(self.summary)), "std_msgs/msg/String"))
+            self._write(SUMMARY_TOPIC, self.t_end,
+                        serialize(string_msg(json.dumps(self.summary)), "std_msgs/msg/String"))
         finally:
             self.closed = True
             self.writer.close({"flexjoint.state": "closed", "flexjoint.complete": str(self.complete).lower()})
@@ -402,6 +403,7 @@ class IterationFields:
 @dataclass
 class IterationRecord(IterationFields):
     """Arrays of one iteration, aligned by sample index j (rows) and joint (columns, meta joint_names)."""
+
     path: Path
     meta: dict
     summary: dict
@@ -524,8 +526,8 @@ def read_iteration(path, streams=ifc.TRAINER_TOPICS, require_complete: bool = Tr
     if info.get("storage_identifier", "mcap") == "mcap":
         cut = [f.name for f in mcap_files(path) if f.is_file() and not has_footer(f)]
         if cut:
-            raise BagError(f"{path}: {', '.join(cut)} has no MCAP footer: the recording was cut off (recorder killed?); "
-                           f"run `recover {path}` to rebuild its index, then read it again")
+            raise BagError(f"{path}: {', '.join(cut)} has no MCAP footer: the recording was cut off "
+                           f"(recorder killed?); run `recover {path}` to rebuild its index, then read it again")
     wanted = list(dict.fromkeys(list(streams) + [ifc.ITERATION_META, ifc.PLAN, ifc.DESIRED, SUMMARY_TOPIC]))
     raw_msgs: dict[str, list] = {}
     types: dict[str, str] = {}
@@ -549,7 +551,8 @@ def read_iteration(path, streams=ifc.TRAINER_TOPICS, require_complete: bool = Tr
         try:
             return TYPESTORE.deserialize_cdr(item[1], item[0])
         except Exception as e:  # noqa: BLE001
-            raise BagError(f"{path}: a {topic} message does not decode as {item[0]} ({type(e).__name__}: {e})") from None
+            raise BagError(f"{path}: a {topic} message does not decode as {item[0]} "
+                           f"({type(e).__name__}: {e})") from None
 
     if ifc.ITERATION_META not in raw_msgs:
         topics = sorted(set(match.topics.values()) | set(match.extra))

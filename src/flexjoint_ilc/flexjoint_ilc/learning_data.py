@@ -35,6 +35,7 @@ class BadLearningData(BagError):
 @dataclass(frozen=True)
 class TrainingRecord(IterationFields):
     """One iteration as the trainer sees it: the bag's learnable content, read-only."""
+
     path: Path
     meta: dict
     summary: dict
@@ -71,6 +72,7 @@ class DataLimits:
     """Bounds of plausible learning data, at least 20x above what the seed's single-joint runs
     show (iteration 0, accurate and 15 % models, all disturbances; held by
     test_faults_trainer.py::test_data_limits_sit_far_above_clean_runs)."""
+
     max_error_rad: float = 0.1          # |angle - desired|
     max_error_rate: float = 2.0         # rad/s: change of (angle - desired) between two samples / Ts
     torque_rel_margin: float = 1e-6     # a command may exceed the actuator's torque limit by rounding only
@@ -113,13 +115,15 @@ def check_angle(name: str, y: np.ndarray, desired: np.ndarray, Ts: float, lim: D
     if np.any(jump > bound):
         j, i = _first_bad(jump > bound)
         raise BadLearningData(f"{name} jumps {jump[j, i]:.4g} rad between samples {j} and {j + 1} (joint {i}), "
-                              f"faster than {lim.max_error_rate} rad/s off the desired motion: a spike, not learning data")
+                              f"faster than {lim.max_error_rate} rad/s off the desired motion: "
+                              "a spike, not learning data")
 
 
 def check_learning_data(rec: TrainingRecord, cfg, torque_limit=None, limits: DataLimits | None = None) -> None:
     """Refuse (BadLearningData) a record the configured update must not learn from."""
     lim = limits or DataLimits()
-    for name, a in (("desired trajectory", rec.desired), ("plan", rec.plan), ("plan torque feedforward", rec.plan_effort)):
+    for name, a in (("desired trajectory", rec.desired), ("plan", rec.plan),
+                    ("plan torque feedforward", rec.plan_effort)):
         if not np.all(np.isfinite(a)):
             j, i = _first_bad(~np.isfinite(a))
             raise BadLearningData(f"{rec.path}: {name} is not finite at sample {j} (joint {i})")

@@ -94,7 +94,8 @@ def read_metadata_yaml(path: Path) -> dict:
 
 def _bag_info(files: list[dict], topics: list[dict], custom: dict) -> dict:
     starts = [f["starting_time"]["nanoseconds_since_epoch"] for f in files if f["message_count"]]
-    ends = [f["starting_time"]["nanoseconds_since_epoch"] + f["duration"]["nanoseconds"] for f in files if f["message_count"]]
+    ends = [f["starting_time"]["nanoseconds_since_epoch"] + f["duration"]["nanoseconds"]
+            for f in files if f["message_count"]]
     start = min(starts) if starts else 0
     return {
         "version": METADATA_VERSION,
@@ -225,7 +226,8 @@ class BagWriter:
         t0 = self.t_min or 0
         files = [{"path": self.file.name, "starting_time": {"nanoseconds_since_epoch": t0},
                   "duration": {"nanoseconds": (self.t_max - t0) if n else 0}, "message_count": n}]
-        topics = [_topic_entry(t["name"], t["type"], t["qos"], t["digest"], self.counts[c]) for c, t in self.topics.items()]
+        topics = [_topic_entry(t["name"], t["type"], t["qos"], t["digest"], self.counts[c])
+                  for c, t in self.topics.items()]
         return _bag_info(files, topics, self.custom_data)
 
     def write_metadata(self) -> None:
@@ -383,14 +385,16 @@ def recover_bag(path, typestore=None) -> dict:
                 digest = typestore.hash_rihs01(msgtype)
             key = (c.topic, msgtype)
             if key not in topics:
-                topics[key] = {"qos": _parse_qos(c.metadata.get("offered_qos_profiles", "")), "digest": digest, "count": 0}
+                topics[key] = {"qos": _parse_qos(c.metadata.get("offered_qos_profiles", "")), "digest": digest,
+                               "count": 0}
             topics[key]["count"] += counts.get(i, 0)
         report["files"].append(entry)
     custom = dict(old.get("custom_data") or {})
     if any(e["status"] == "recovered" for e in report["files"]):
         custom["flexjoint.recovered"] = "true"
-        custom["flexjoint.recovered_note"] = "; ".join(f"{e['file']}: {e['stopped']}, {e['dropped_tail_bytes']} bytes dropped"
-                                                      for e in report["files"] if e["status"] == "recovered")
+        custom["flexjoint.recovered_note"] = "; ".join(
+            f"{e['file']}: {e['stopped']}, {e['dropped_tail_bytes']} bytes dropped"
+            for e in report["files"] if e["status"] == "recovered")
     topic_entries = [_topic_entry(name, mt, v["qos"], v["digest"], v["count"]) for (name, mt), v in topics.items()]
     write_metadata_yaml(path, _bag_info(file_entries, topic_entries, custom))
     report["topics"] = {name: v["count"] for (name, _), v in topics.items()}

@@ -23,7 +23,6 @@ import functools
 import json
 import time
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -81,15 +80,18 @@ def guarded(handler: str):
 class RecorderNode(Node):
     def __init__(self):
         super().__init__("recorder")
-        self.stall_timeout = float(declare(self, "stop_timeout_s", 10.0, "close an iteration bag after this much wall time without new samples"))
+        self.stall_timeout = float(declare(self, "stop_timeout_s", 10.0,
+                                           "close an iteration bag after this much wall time without new samples"))
         self.extra_tail_ns = int(float(declare(self, "extra_tail_s", 0.05,
                                                "an as-they-come stream (meta extra_topics, e.g. vision) is complete "
                                                "once it delivered a stamp this close to the last sample")) * 1e9)
         self.extra_grace = float(declare(self, "extra_grace_s", 1.0,
-                                         "wall time to wait for as-they-come streams and followers after the 1 kHz streams complete"))
+                                         "wall time to wait for as-they-come streams and followers "
+                                         "after the 1 kHz streams complete"))
         chunk_kib = int(declare(self, "chunk_kib", 64, "MCAP chunk size (KiB): about what a SIGKILL can lose"))
         self.chunk_bytes = chunk_kib * 1024
-        self.flush_period = float(declare(self, "flush_period_s", 0.1, "hand buffered samples to the OS at least this often (wall s)"))
+        self.flush_period = float(declare(self, "flush_period_s", 0.1,
+                                          "hand buffered samples to the OS at least this often (wall s)"))
         for name, v in (("stop_timeout_s", self.stall_timeout), ("extra_grace_s", self.extra_grace),
                         ("chunk_kib", chunk_kib), ("flush_period_s", self.flush_period)):
             if not v > 0:
@@ -108,14 +110,16 @@ class RecorderNode(Node):
             self.stream_subs[topic] = self.create_subscription(cls, topic, lambda raw, t=topic: self.on_stream(t, raw),
                                                                qos_recorded(10000), raw=True)
         self._subscribed = set(stream_topics)
-        self.stream_subs[ifc.CLOCK] = self.create_subscription(Clock, ifc.CLOCK, lambda raw: self.on_stream(ifc.CLOCK, raw),
-                                                               qos_stream(1000), raw=True)
+        self.stream_subs[ifc.CLOCK] = self.create_subscription(
+            Clock, ifc.CLOCK, lambda raw: self.on_stream(ifc.CLOCK, raw), qos_stream(1000), raw=True)
         self.other_subs = {}
         for topic in (ifc.PLAN, ifc.DESIRED):
-            self.other_subs[topic] = self.create_subscription(JointTrajectory, topic, lambda raw, t=topic: self.on_latched(t, raw),
-                                                              qos_latched(), raw=True)
-        self.other_subs[ifc.DIAGNOSTICS] = self.create_subscription(DiagnosticArray, ifc.DIAGNOSTICS, self.on_diag, qos_stream(200), raw=True)
-        self.other_subs[ifc.ITERATION_META] = self.create_subscription(String, ifc.ITERATION_META, self.on_meta, qos_latched())
+            self.other_subs[topic] = self.create_subscription(
+                JointTrajectory, topic, lambda raw, t=topic: self.on_latched(t, raw), qos_latched(), raw=True)
+        self.other_subs[ifc.DIAGNOSTICS] = self.create_subscription(
+            DiagnosticArray, ifc.DIAGNOSTICS, self.on_diag, qos_stream(200), raw=True)
+        self.other_subs[ifc.ITERATION_META] = self.create_subscription(
+            String, ifc.ITERATION_META, self.on_meta, qos_latched())
         self.create_service(Trigger, ifc.RECORDER_STOP, self.on_stop)
         wall_timer(self, min(0.1, self.flush_period), self.on_timer)
         wall_timer(self, 1.0, self.on_diag_timer)
@@ -189,7 +193,8 @@ class RecorderNode(Node):
             self.rec.offer(topic, raw, t)
         self.last_progress = time.monotonic()
         self.diag.set("ok", f"recording iteration {meta['iteration_k']}", state="recording",
-                      iteration_k=meta["iteration_k"], bag=str(self.rec.path), complete="false", unmatched=self._unmatched())
+                      iteration_k=meta["iteration_k"], bag=str(self.rec.path), complete="false",
+                      unmatched=self._unmatched())
         self.diag.publish()
         self.get_logger().info(f"recording iteration {meta['iteration_k']} -> {self.rec.path}")
 
@@ -232,7 +237,8 @@ class RecorderNode(Node):
             self.diag.publish()
             return
         level = "ok" if s["complete"] else "warn"
-        msg = f"iteration {s['iteration_k']} closed: " + ("complete" if s["complete"] else f"INCOMPLETE ({reason}) {s['counts']}")
+        msg = f"iteration {s['iteration_k']} closed: " + \
+            ("complete" if s["complete"] else f"INCOMPLETE ({reason}) {s['counts']}")
         if s["complete"]:
             self.get_logger().info(msg)
         else:

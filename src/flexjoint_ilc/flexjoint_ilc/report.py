@@ -26,7 +26,8 @@ def write_report(folder: Path, summary: dict) -> None:
     for m in its:
         lines.append(f"| {m['k']} | {m.get('rms_truth', nan):.3e} | {m.get('max_truth', nan):.3e} | "
                      f"{m.get('rms_encoder', nan):.3e} | {m.get('rms_estimator', nan):.3e} | "
-                     f"{m.get('rms_motor', nan):.3e} | {_ratio(m.get('rms_estimator', nan), m.get('rms_motor', nan)):.2f} | "
+                     f"{m.get('rms_motor', nan):.3e} | "
+                     f"{_ratio(m.get('rms_estimator', nan), m.get('rms_motor', nan)):.2f} | "
                      f"{m.get('gamma_r', nan):.2f} | {m.get('gamma_u', nan):.2f} | {m.get('wall_s', nan):.2f} |")
     lines += ["", "Columns: the tracking errors are desired minus actual load angle (truth, and as the "
               "144 000-count load encoder sees it). **KKF RMS error** is the live load-side estimator's "

@@ -139,7 +139,8 @@ class Plan:
         msg = T["trajectory_msgs/msg/JointTrajectory"](header=hdr, joint_names=list(self.joint_names), points=pts)
         path = Path(path)
         w = BagWriter(path, TYPESTORE)          # rosbag2 conventions: absolute name, the latched QoS offered
-        c = w.add_topic(absolute_name(ifc.PLAN), ifc.TYPES[ifc.PLAN], [qos_entry(depth=1, durability="transient_local")])
+        c = w.add_topic(absolute_name(ifc.PLAN), ifc.TYPES[ifc.PLAN],
+                        [qos_entry(depth=1, durability="transient_local")])
         w.write(c, t0_ns, serialize(msg, ifc.TYPES[ifc.PLAN]))
         w.close()
         return path

@@ -98,7 +98,8 @@ def match_topics(bag_topics, wanted, namespace: str | None = None) -> TopicMatch
         else:
             best = max(len(s) for s in cover.values())
             cands = sorted((p for p, s in cover.items() if len(s) == best), key=lambda p: (p.count("/"), p))
-            # a longer prefix that covers exactly what a shorter one does is a sub-topic (load/joint_states), not a namespace
+            # a longer prefix that covers exactly what a shorter one does is a sub-topic
+            # (load/joint_states), not a namespace
             if len(cands) > 1 and cands[0].count("/") == cands[1].count("/"):
                 raise TopicNameError(f"bag topics fit several namespaces ({', '.join(cands)}), each with "
                                      f"{best} of the wanted topics; pass the namespace explicitly")
