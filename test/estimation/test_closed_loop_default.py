@@ -14,10 +14,9 @@ import numpy as np
 import pytest
 
 from _foreign_bag import write_foreign_bag
+from flexjoint_estimation import batch
 from flexjoint_estimation.bagreplay import replay_offline
 from flexjoint_estimation.pipeline import EstimatorSettings
-
-
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +46,8 @@ def test_default_beats_the_motor_encoder_on_a_foreign_closed_loop_bag(closed_loo
 def test_health_warning_fires_when_R11_is_pinned_at_its_floor(closed_loop):
     bag, d, motor_rms = closed_loop
     pinned = EstimatorSettings(R11_mode="fixed")             # Table 3.1: R11 = encoder quantisation
-    for engine in ("fast", "exact"):
+    # without numba (Jazzy apt deps) the fast engine declines; the exact one must still warn
+    for engine in (("fast", "exact") if batch.HAVE_NUMBA else ("exact",)):
         res = replay_offline(bag, pinned, engine=engine)
         assert _rms(res, d) / motor_rms > 0.9                # it follows theta_m/N ...
         assert res.health.follows_motor, res.health.text()   # ... and says so
@@ -55,8 +55,8 @@ def test_health_warning_fires_when_R11_is_pinned_at_its_floor(closed_loop):
     assert res.counts.get("follows_motor", 0) >= 1           # the exact engine's event (diagnostics)
     ok = replay_offline(bag, engine="exact")
     assert "follows_motor" not in ok.counts and not ok.health.follows_motor
-    # both engines report the same health numbers
+    # both engines report the same health numbers (auto is the fast one when numba is there)
     fast = replay_offline(bag)
-    assert fast.engine == "fast" and fast.health.r11_ratio == pytest.approx(ok.health.r11_ratio, rel=1e-9)
+    assert fast.engine == ("fast" if batch.HAVE_NUMBA else "exact") and fast.health.r11_ratio == pytest.approx(ok.health.r11_ratio, rel=1e-9)
     assert fast.health.nis == pytest.approx(ok.health.nis, rel=1e-9)
     assert all(math.isfinite(v) for v in fast.health.white)
