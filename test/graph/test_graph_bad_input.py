@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -32,6 +33,7 @@ def js(stamp_ns, pos, vel, eff=None, names=("joint1",)):
 
 def test_plant_rejects_bad_commands_and_never_hangs(tmp_path, probe):
     with Graph([NodeSpec("flexjoint_sim", "plant_node", {"lockstep_timeout_s": 0.5})], tmp_path) as g:
+        probe.listen(ifc.DIAGNOSTICS, DiagnosticArray)
         probe.listen(ifc.JOINT_STATES, JointState)
         probe.listen(ifc.GROUND_TRUTH, JointState)
         cmd = probe.publisher(ifc.COMMAND, JointState)
@@ -51,11 +53,25 @@ def test_plant_rejects_bad_commands_and_never_hangs(tmp_path, probe):
         assert "safe torque" in probe.diag["/plant"]["_message"] or probe.count("/plant", "lockstep_timeout") >= 1
         truth = [m.position[0] for m in probe.inbox[ifc.GROUND_TRUTH]]
         assert max(abs(x) for x in truth) < 1e-9                      # no motion from garbage
-        # a valid answer is accepted at once
+        # every diagnostic, the timeout's ERROR included, is stamped with sim time (not the wall
+        # clock: a wall stamp in a bag of sim-time samples makes the bag "last" 57 years)
         t_now = ns_from_stamp(probe.inbox[ifc.JOINT_STATES][-1].header.stamp)
-        n_before = len(probe.inbox[ifc.JOINT_STATES])
-        cmd.publish(js(t_now, [], [], [0.0]))
-        probe.wait(lambda: len(probe.inbox[ifc.JOINT_STATES]) > n_before, timeout=0.4, what="valid command accepted")
+        plant_stamps = [ns_from_stamp(a.header.stamp) for a in probe.inbox[ifc.DIAGNOSTICS]
+                        if any(st.name == "/plant" for st in a.status)]
+        assert plant_stamps and max(plant_stamps) <= t_now + 10**9, (plant_stamps[-3:], t_now)
+        # a valid answer is applied as sent (the next sample reports it as the applied torque),
+        # not replaced by the safe torque: no wall-time bound, the check holds under any load
+        # (a few tries: under load the answer may come after the 0.5 s timeout stepped on)
+        for _ in range(5):
+            n_before = len(probe.inbox[ifc.JOINT_STATES])
+            t_now = ns_from_stamp(probe.inbox[ifc.JOINT_STATES][-1].header.stamp)
+            cmd.publish(js(t_now, [], [], [1e-3]))
+            probe.wait(lambda: len(probe.inbox[ifc.JOINT_STATES]) > n_before, timeout=10, what="next sample")
+            nxt = probe.inbox[ifc.JOINT_STATES][n_before]
+            assert ns_from_stamp(nxt.header.stamp) == t_now + 1_000_000, nxt
+            if list(nxt.effort) == [1e-3]:
+                break
+        assert list(nxt.effort) == [1e-3], "a valid command was never applied"
         g.check_alive()
 
 

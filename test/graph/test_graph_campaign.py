@@ -1,5 +1,9 @@
 """The learning loop on the real ROS graph (plant, controller, estimator, recorder as processes)."""
 import dataclasses
+import json
+import os
+import signal
+import threading
 
 import numpy as np
 import pytest
@@ -7,7 +11,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader
 
 from flexjoint_ilc.bagio import TYPESTORE
-from flexjoint_ilc.campaign import CampaignConfig, run_graph_campaign, run_twin_campaign
+from flexjoint_ilc.campaign import CampaignConfig, Orchestrator, run_graph_campaign, run_twin_campaign
 from flexjoint_ilc.trainer import HYBRID, TrainerConfig
 from flexjoint_sim import interfaces as ifc
 
@@ -57,11 +61,47 @@ def test_reference_ilc_learns_on_the_graph(campaign):
 
 
 def test_graph_and_twin_agree(campaign):
+    """Lockstep is deterministic: the graph gives the twin's numbers to the bit, at any load."""
     cfg, s = campaign
     twin = run_twin_campaign(dataclasses.replace(cfg, name="learn_twin"), verbose=False, write=False)
-    g = np.array([m["rms_truth"] for m in s["iterations"]])
-    t = np.array([m["rms_truth"] for m in twin["iterations"]])
-    assert np.all(np.abs(g - t) <= 0.01 * t), (g, t)
+    g = [m["rms_truth"] for m in s["iterations"]]
+    t = [m["rms_truth"] for m in twin["iterations"]]
+    assert g == t, (g, t, s["refused_iterations"])
+
+
+def test_late_command_refuses_the_iteration(tmp_path, monkeypatch):
+    """A command that comes after the plant's lockstep timeout (the plant stepped on with the safe
+    torque) makes the record differ from what the plant did: the iteration is refused, not learned
+    from, and run again with the same plan; the campaign then still equals the twin to the bit."""
+    from rosgraph_msgs.msg import Clock
+
+    from flexjoint_sim.rosutil import ns_from_stamp
+    cfg = CampaignConfig(name="late", iterations=2, bags_dir=str(tmp_path), samples=1000, timeout_s=90,
+                         lockstep_timeout_s=0.3, trainer=TrainerConfig(setting="RefILC(L)"))
+    orig, frozen, t0 = Orchestrator.call, [], []
+
+    def freeze_in_motion(graph, msg):
+        # 0.4 s into the first run (the trajectory moves from 0.15 s on): stop the controller
+        # process for 1.5 s, five lockstep timeouts of the plant
+        if not frozen and t0 and ns_from_stamp(msg.clock) >= t0[0] + 400_000_000:
+            pid = next(p.pid for spec, p, _ in graph.procs if spec.executable == "controller_node")
+            os.kill(pid, signal.SIGSTOP)
+            frozen.append(pid)
+            threading.Timer(1.5, os.kill, (pid, signal.SIGCONT)).start()
+
+    def call(self, client, req, what, graph=None):
+        resp = orig(self, client, req, what, graph)
+        if what == "plant/reset" and not t0:
+            t0.append(json.loads(resp.message)["t_ns"])
+            self.node.create_subscription(Clock, ifc.CLOCK, lambda m: freeze_in_motion(graph, m), 10)
+        return resp
+    monkeypatch.setattr(Orchestrator, "call", call)
+    s = run_graph_campaign(cfg, verbose=False)
+    ref = s["refused_iterations"]
+    assert frozen and len(ref) == 1 and ref[0]["k"] == 0 and "lockstep timeout" in ref[0]["reason"], ref
+    assert (tmp_path / "late" / "iter_000.refused1").is_dir() and (tmp_path / "late" / "iter_000").is_dir()
+    twin = run_twin_campaign(dataclasses.replace(cfg, name="late_twin"), verbose=False, write=False)
+    assert [m["rms_truth"] for m in s["iterations"]] == [m["rms_truth"] for m in twin["iterations"]]
 
 
 def test_hybrid_two_stage_on_the_graph(tmp_path):

@@ -49,6 +49,10 @@ class CampaignConfig:
     samples: int | None = None          # truncate the desired trajectory (None: the whole 4 s record)
     disturbances: bool = False          # spec 06 §8.1: d_fm = 0.2 sin(2π(t-3)), one-sided load spring
     force: bool = False                 # run even if a beta peak is >= 1 (spec 06 §6)
+    refused_retries: int = 2            # re-runs of an iteration whose record is refused (graph only)
+    # plant wall-time wait for a command: long, so that a loaded machine stalls rather than steps on
+    # with the safe torque (an iteration where that happened is refused, see lockstep_problems)
+    lockstep_timeout_s: float = 10.0
 
     def plant_overrides(self) -> dict:
         if not self.disturbances:
@@ -151,6 +155,24 @@ class Orchestrator:
             raise RuntimeError(f"{what} failed: {resp.message}")
         return resp
 
+    # our graph: these nodes and, on the loop's topics, exactly one publisher each
+    OWN_NODES = {"/campaign", "/plant", "/controller", "/estimator", "/recorder"}
+    SOLE_PUBLISHERS = (ifc.COMMAND, ifc.JOINT_STATES, ifc.LOAD_ENCODER, ifc.PLAN, ifc.DESIRED, ifc.ITERATION_META)
+
+    def foreign(self) -> list[str]:
+        """Nodes and extra publishers on the campaign's domain that are not the campaign's graph: a
+        second graph there would answer our samples (seen: 'effort_command: 4000 of 4001')."""
+        n = self.node
+        out = sorted({f"{ns.rstrip('/')}/{name}" for name, ns in n.get_node_names_and_namespaces()} - self.OWN_NODES)
+        out += [f"{n.count_publishers(t)} publishers on {t}" for t in self.SOLE_PUBLISHERS if n.count_publishers(t) > 1]
+        return out
+
+    def check_isolation(self, domain_id) -> None:
+        bad = self.foreign()
+        if bad:
+            raise RuntimeError(f"foreign ROS nodes on this campaign's domain {domain_id}: {', '.join(bad)}; "
+                               f"another graph shares the domain: stop it or choose another --domain-id")
+
     def close(self):
         self.executor.shutdown()
         self.node.destroy_node()
@@ -173,6 +195,7 @@ def graph_nodes(cfg: CampaignConfig, N_s: int):
     sim_time = {"use_sim_time": True}
     return [
         NodeSpec("flexjoint_sim", "plant_node", {"mode": cfg.plant_mode, "noise_seed": cfg.base_seed, "run_steps": N_s,
+                                                 "lockstep_timeout_s": float(cfg.lockstep_timeout_s),
                                                  "config_overrides": json.dumps(cfg.plant_overrides())}),
         NodeSpec("flexjoint_control", "controller_node", {**sim_time, "feedforward": cfg.feedforward,
                                                           "nominal_scale": cfg.nominal_scale}),
@@ -206,28 +229,75 @@ def check_convergence(cfg: CampaignConfig) -> dict:
     return used
 
 
+class IterationRefused(BagError):
+    """The graph's record of an iteration is not what the plant did (a sample missing, or a command
+    that came after the lockstep timeout, so the plant applied the safe torque instead): the
+    iteration is not learned from; the campaign runs the same plan again."""
+
+
+def lockstep_problems(rec) -> str:
+    """'' if every torque the plant applied is the command the bag holds for that sample.
+
+    joint_states.effort at sample j+1 is the torque applied over period j; the bag's command for
+    sample j must equal it, or be its unsaturated value (same sign, larger magnitude). A lockstep
+    timeout shows as an applied 0 where the late command is recorded."""
+    try:
+        applied = rec.streams[ifc.JOINT_STATES]["effort"][1:]
+        cmd = rec.streams[ifc.COMMAND]["effort"][:-1]
+    except KeyError:
+        return f"{ifc.JOINT_STATES}.effort or {ifc.COMMAND}.effort missing: the applied torques cannot be checked"
+    if applied.shape != cmd.shape:
+        return f"applied torques {applied.shape} and commands {cmd.shape} differ in shape"
+    saturated = (np.abs(applied) < np.abs(cmd)) & (np.sign(applied) == np.sign(cmd))
+    bad = np.flatnonzero(np.any((applied != cmd) & ~saturated, axis=1))
+    if bad.size == 0:
+        return ""
+    j = int(bad[0])
+    return (f"the plant applied another torque than the recorded command at {bad.size} samples (first j={j}: "
+            f"applied {applied[j].tolist()}, recorded {cmd[j].tolist()} N·m): a command arrived after the "
+            f"lockstep timeout and the plant stepped on with the safe torque; not learned from")
+
+
 class GraphRunner:
     """Runs iterations on the ROS graph; each iteration is recorded to a bag and read back."""
 
     name = "graph"
 
-    def __init__(self, cfg: CampaignConfig, folder: Path, N_s: int, Ts: float):
-        from .launch import Graph
+    def __init__(self, cfg: CampaignConfig, folder: Path, N_s: int, Ts: float, verbose: bool = True):
+        from .launch import Graph, private_domain
         self.cfg, self.folder, self.N_s, self.Ts = cfg, folder, N_s, Ts
-        self.graph = Graph(graph_nodes(cfg, N_s), folder / "logs", cfg.domain_id).start()
+        self.logs = folder / "logs"
+        # a private domain unless one is given: another graph on the host never sees our samples
+        self.domain = cfg.domain_id if cfg.domain_id is not None else private_domain()
+        if verbose:
+            print(f"ROS domain {self.domain} ({'--domain-id' if cfg.domain_id is not None else 'private, free'}); "
+                  f"node logs in {self.logs}/", flush=True)
+        self.graph = Graph(graph_nodes(cfg, N_s), self.logs, self.domain).start()
         try:
-            self.orch = Orchestrator(cfg.timeout_s, cfg.domain_id)
+            self.orch = Orchestrator(cfg.timeout_s, self.domain)
             st = self.orch.status
             self.orch.spin_until(lambda: all(f"/{n}" in st for n in ("plant", "controller", "estimator", "recorder")),
                                  "all nodes to report on diagnostics", graph=self.graph)
-        except BaseException:
+        except BaseException as e:
             self.graph.stop()
+            if isinstance(e, (TimeoutError, RuntimeError)):
+                raise type(e)(f"{e}; node logs in {self.logs}/") from e
             raise
 
     def run_iteration(self, k: int, desired, plan, meta: dict):
+        try:
+            return self._run_iteration(k, desired, plan, meta)
+        except (TimeoutError, RuntimeError) as e:
+            probs = "; ".join(self.orch.problems[-5:]) or "none"
+            raise type(e)(f"iteration {k} failed: {e}; last diagnostics problems: {probs}; "
+                          f"node logs in {self.logs}/") from e
+
+    def _run_iteration(self, k: int, desired, plan, meta: dict):
         orch, g, st, N_s, Ts = self.orch, self.graph, self.orch.status, self.N_s, self.Ts
+        orch.check_isolation(self.domain)
         resp = orch.call(orch.cli_reset, orch.Trigger.Request(), "plant/reset", g)
         t0 = json.loads(resp.message)["t_ns"]
+        meta = dict(meta, plant_seed=json.loads(resp.message)["seed"])   # the seed the plant really used
         orch.call(orch.cli_est_reset, orch.Trigger.Request(), "estimator/reset", g)
         bag = self.folder / f"iter_{k:03d}"
         meta = dict(meta, t0_ns=t0, bag_path=str(bag.resolve()))
@@ -241,13 +311,22 @@ class GraphRunner:
                         and st["/recorder"].get("iteration_k") == str(k)
                         and st["/recorder"].get("unmatched") == "", "recorder to open the bag and match every stream",
                         graph=g)
+        orch.check_isolation(self.domain)
         orch.call(orch.cli_run, orch.SetBool.Request(data=True), "plant/run", g)
         orch.spin_until(lambda: st.get("/recorder", {}).get("state") == "closed"
                         and st["/recorder"].get("iteration_k") == str(k), f"iteration {k} bag to close", graph=g)
+        orch.check_isolation(self.domain)
         return bag
 
     def read(self, bag, streams):
-        return read_iteration(bag, streams=streams)
+        try:
+            rec = read_iteration(bag, streams=tuple(set(streams) | {ifc.JOINT_STATES, ifc.COMMAND}))
+        except BagError as e:
+            raise IterationRefused(f"{e}; node logs in {self.logs}/") from e
+        bad = lockstep_problems(rec)
+        if bad:
+            raise IterationRefused(f"{bag}: {bad}; node logs in {self.logs}/")
+        return rec
 
     def close(self):
         try:
@@ -301,8 +380,8 @@ def run_campaign(cfg: CampaignConfig, runner: str = "graph", verbose: bool = Tru
     since_best: list[float] = []          # learning-error RMS of the iterations after the best one
     rollbacks: dict[str, int] = {}        # best plan digest -> rejections that fell back to it
     stopped = ""
-    results, t_campaign = [], time.monotonic()
-    run = GraphRunner(cfg, folder, N_s, Ts) if runner == "graph" else TwinRunner(cfg)
+    results, refusals, t_campaign = [], [], time.monotonic()
+    run = GraphRunner(cfg, folder, N_s, Ts, verbose) if runner == "graph" else TwinRunner(cfg)
     streams = tuple(set(EVAL_STREAMS) | set(trainer_streams(cfg.trainer)))
     try:
         for k in range(cfg.iterations):
@@ -314,7 +393,20 @@ def run_campaign(cfg: CampaignConfig, runner: str = "graph", verbose: bool = Tru
                     "disturbances": cfg.plant_overrides(), "plant_seed": cfg.base_seed + k,
                     "trainer": cfg.trainer.to_dict(), "learner_state": plan.learner_state,
                     "plan_digest": plan.digest(), "plan_parent": plan.info.get("parent_bag", "")}
-            rec = run.read(run.run_iteration(k, desired, plan, meta), streams)
+            for attempt in range(cfg.refused_retries + 1):
+                bag = run.run_iteration(k, desired, plan, meta)
+                try:
+                    rec = run.read(bag, streams)
+                    break
+                except IterationRefused as e:
+                    # never learned from: the record is not what happened. Same plan once more; the
+                    # refused bag is kept beside for inspection.
+                    kept = bag.with_name(f"{bag.name}.refused{attempt + 1}")
+                    bag.rename(kept)
+                    print(f"iteration {k} REFUSED (attempt {attempt + 1}, bag kept as {kept}): {e}", flush=True)
+                    refusals.append({"k": k, "attempt": attempt + 1, "reason": str(e), "bag": str(kept)})
+                    if attempt == cfg.refused_retries:
+                        raise RuntimeError(f"iteration {k} refused {attempt + 1} times, last: {e}") from e
             m = iteration_metrics(rec)
             try:
                 nxt = train(rec, cfg.trainer)
@@ -359,6 +451,9 @@ def run_campaign(cfg: CampaignConfig, runner: str = "graph", verbose: bool = Tru
         if write or runner == "graph":
             best[1].save(folder / "best_plan.npz")
             summary["best_plan"]["file"] = str(folder / "best_plan.npz")
+    summary["refused_iterations"] = refusals
+    if runner == "graph":
+        summary["ros_domain_id"] = run.domain
     if write:
         from .report import write_report
         write_report(folder, summary)
@@ -416,7 +511,8 @@ def main(argv=None) -> int:
     ap.add_argument("--feedforward", default="exact", choices=["exact", "ch6"])
     ap.add_argument("--q-cutoff-hz", type=float, default=30.0)
     ap.add_argument("--signal", default="load_encoder", choices=sorted(SIGNALS))
-    ap.add_argument("--domain-id", type=int, default=None)
+    ap.add_argument("--domain-id", type=int, default=None,
+                    help="ROS domain of the campaign's graph (default: a free private one, probed)")
     ap.add_argument("--timeout", type=float, default=120.0)
     ap.add_argument("--overwrite", action="store_true")
     ap.add_argument("--twin", action="store_true", help="run the in-process twin instead of the ROS graph")

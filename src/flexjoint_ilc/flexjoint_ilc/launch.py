@@ -132,3 +132,47 @@ class Graph:
 
     def __exit__(self, *exc):
         self.stop()
+
+
+def domain_participants(domain_id: int, listen_s: float = 1.0) -> list[str]:
+    """Names of the ROS nodes another process runs on `domain_id` on this host (discovery limited
+    to localhost), as seen by a probe node that listens for `listen_s`."""
+    import rclpy
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    try:
+        node = rclpy.create_node("flexjoint_domain_probe", context=ctx)
+        ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        end = time.monotonic() + listen_s
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        names = sorted({f"{ns.rstrip('/')}/{n}" for n, ns in node.get_node_names_and_namespaces()}
+                       - {"/flexjoint_domain_probe"})
+        ex.shutdown()
+        node.destroy_node()
+        return names
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def private_domain(tries: int = 8, listen_s: float = 1.0, avoid=()) -> int:
+    """A ROS domain id in 1..101 on which no other node is running on this host.
+
+    Candidates are drawn at random (seeded by pid and time, so two campaigns started at once pick
+    different ones); each is probed for `listen_s`. 1..101 keeps the DDS ports (7400 + 250 d + ...)
+    below Linux's ephemeral range. Raises RuntimeError when every candidate is busy.
+    """
+    import random
+    rng = random.Random(os.getpid() * 1_000_003 + time.monotonic_ns())
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    busy = {}
+    env_domain = os.environ.get("ROS_DOMAIN_ID")
+    skip = set(avoid) | ({int(env_domain)} if env_domain and env_domain.isdigit() else set()) | {0}
+    for d in rng.sample([d for d in range(1, 102) if d not in skip], tries):
+        names = domain_participants(d, listen_s)
+        if not names:
+            return d
+        busy[d] = names
+    raise RuntimeError("no free ROS domain found; busy: " + "; ".join(f"{d}: {', '.join(n)}" for d, n in busy.items())
+                       + " (pass --domain-id)")

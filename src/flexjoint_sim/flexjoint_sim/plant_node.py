@@ -182,7 +182,7 @@ class PlantNode(Node):
         self.create_subscription(JointState, ifc.COMMAND, self.on_command, qos_stream(100))
         self.create_service(Trigger, ifc.PLANT_RESET, self.on_reset)
         self.create_service(SetBool, ifc.PLANT_RUN, self.on_run)
-        self.diag = Diagnostics(self)
+        self.diag = Diagnostics(self, stamp_fn=lambda: stamp_from_ns(self.t_ns))   # sim time, also for problem()
         wall_timer(self, 0.05, self.on_watchdog)
         wall_timer(self, 1.0, self._publish_diag)
         self._rt_thread = None

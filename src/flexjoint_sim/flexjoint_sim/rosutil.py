@@ -57,10 +57,15 @@ class Diagnostics:
 
     `problem()` logs the first occurrence of each kind at once and then at most once per
     `throttle_s` of wall time, so a flood of bad input never floods the log.
+
+    Stamps are sim time: `stamp_fn()` when given (the plant, which owns /clock and whose node
+    clock is the wall clock), else the node clock (sim time under use_sim_time). A wall-clock stamp
+    in a bag of sim-time samples would make the bag "last" 57 years.
     """
 
-    def __init__(self, node, hardware_id: str = "flexjoint", throttle_s: float = 2.0):
+    def __init__(self, node, hardware_id: str = "flexjoint", throttle_s: float = 2.0, stamp_fn=None):
         self.node = node
+        self.stamp_fn = stamp_fn
         self.name = node.get_fully_qualified_name()
         self.hardware_id = hardware_id
         self.pub = node.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS, qos_recorded(50))  # any reader QoS matches
@@ -98,7 +103,9 @@ class Diagnostics:
         vals.update({f"count.{k}": str(v) for k, v in self.counts.items()})
         st.values = [KeyValue(key=k, value=v) for k, v in sorted(vals.items())]
         arr = DiagnosticArray(status=[st])
-        arr.header.stamp = stamp if stamp is not None else self.node.get_clock().now().to_msg()
+        if stamp is None:
+            stamp = self.stamp_fn() if self.stamp_fn is not None else self.node.get_clock().now().to_msg()
+        arr.header.stamp = stamp
         self.pub.publish(arr)
 
 
