@@ -28,6 +28,7 @@ setup(
             'campaign = flexjoint_ilc.campaign:main',
             'beta = flexjoint_ilc.convergence:main',
             'experiments = flexjoint_ilc.experiments:main',
+            'reproduce_ch8 = flexjoint_ilc.reproduce:main',
         ],
     },
 )

@@ -53,6 +53,9 @@ class CampaignConfig:
     # plant wall-time wait for a command: long, so that a loaded machine stalls rather than steps on
     # with the safe torque (an iteration where that happened is refused, see lockstep_problems)
     lockstep_timeout_s: float = 10.0
+    # rounding probe (reproduce_ch8): the initial plan scaled by (1 + n eps), a last-bit change like
+    # another CPU's or BLAS's rounding; 0 in normal use
+    plan_perturbation_ulps: int = 0
 
     def plant_overrides(self) -> dict:
         if not self.disturbances:
@@ -375,7 +378,8 @@ def run_campaign(cfg: CampaignConfig, runner: str = "graph", verbose: bool = Tru
     desired = desired_trajectory(Ts, cfg.samples)
     N_s = desired.shape[0]
     folder = _prepare_folder(cfg) if (write or runner == "graph") else cfg.folder
-    plan = Plan(desired.copy(), np.zeros_like(desired), ["joint1"], Ts, {"source": "desired trajectory"})
+    plan0 = desired * (1.0 + cfg.plan_perturbation_ulps * np.finfo(float).eps)
+    plan = Plan(plan0, np.zeros_like(desired), ["joint1"], Ts, {"source": "desired trajectory"})
     best = (math.inf, plan)
     since_best: list[float] = []          # learning-error RMS of the iterations after the best one
     rollbacks: dict[str, int] = {}        # best plan digest -> rejections that fell back to it
@@ -410,7 +414,7 @@ def run_campaign(cfg: CampaignConfig, runner: str = "graph", verbose: bool = Tru
             m = iteration_metrics(rec)
             try:
                 nxt = train(rec, cfg.trainer)
-                for key in ("gamma_r", "gamma_u", "e_p_max", "train_time_s"):
+                for key in ("gamma_r", "gamma_u", "e_p_max", "ep2", "ep_settled", "train_time_s"):
                     if key in nxt.info:
                         m[key] = nxt.info[key]
                 if runner == "graph":

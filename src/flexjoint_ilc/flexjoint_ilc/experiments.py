@@ -16,6 +16,8 @@ import json
 import math
 from pathlib import Path
 
+from flexjoint_sim.results import fmt
+
 from .campaign import CampaignConfig, run_campaign
 from .laws import QFilterConfig
 from .trainer import HYBRID, TrainerConfig
@@ -41,28 +43,34 @@ def run(out: Path, iterations: int = 10, runner: str = "graph", settings=SETTING
     return results
 
 
+RESOLUTION = 2 * math.pi / 144000          # load encoder, rad
+
+
 def ordering_checks(res: dict) -> list[tuple[str, bool, str]]:
-    """Spec 06 §12.2 SJ-A and SJ-B2 orderings, measured."""
-    def rms(case, setting):
-        return [m["rms_truth"] for m in res[(case, setting)]["iterations"]]
-    checks = []
-    if ("15%", HYBRID) in res:
-        h, r, m = rms("15%", HYBRID), rms("15%", "RefILC(L)"), rms("15%", "RefILC(L)+TrqILC(M)")
+    """Spec 06 §12.2 SJ-A / SJ-B2 orderings, measured. res: {(case, setting): campaign summary or
+    [RMS per iteration]}."""
+    rms = {key: [m["rms_truth"] for m in v["iterations"]] if isinstance(v, dict) else list(v)
+           for key, v in res.items()}
+    out = []
+    if ("15%", HYBRID) in rms:
+        h, r, m = rms[("15%", HYBRID)], rms[("15%", "RefILC(L)")], rms[("15%", "RefILC(L)+TrqILC(M)")]
+        others = [v[-1] for (c, s), v in rms.items() if c == "15%" and s != HYBRID]
         inc = sum(b > a * 1.10 for a, b in zip(h, h[1:]))
-        others = [rms("15%", s)[-1] for s in SETTINGS if s != HYBRID and ("15%", s) in res]
-        checks += [("15%: hybrid lowest at the last iteration", h[-1] < min(others),
-                    f"{h[-1]:.3e} vs {min(others):.3e}"),
-                   ("15%: hybrid increases (>10 %) at most once", inc <= 1, f"{inc} increases"),
-                   ("15%: RefILC(L) non-monotonic", any(b > a for a, b in zip(r, r[1:])), ""),
-                   ("15%: order hybrid < RefILC(L) < RefILC(L)+TrqILC(M) at the end", h[-1] < r[-1] < m[-1],
-                    f"{h[-1]:.2e} < {r[-1]:.2e} < {m[-1]:.2e}"),
-                   ("15%: motor-side pairing worse than the initial run", m[-1] > m[0], f"{m[-1]:.2e} vs {m[0]:.2e}")]
-    if ("accurate", HYBRID) in res:
-        h = rms("accurate", HYBRID)
-        res_lim = 3 * 2 * math.pi / 144000
-        checks.append(("accurate: hybrid within 3x the load-encoder resolution", h[-1] <= res_lim,
-                       f"{h[-1]:.3e} <= {res_lim:.3e}"))
-    return checks
+        out += [("15 %: (iii) hybrid lowest at the last iteration", h[-1] < min(others),
+                 f"{fmt(h[-1])} vs {fmt(min(others))}"),
+                ("15 %: (iii) hybrid increases (> 10 %) at most once", inc <= 1, f"{inc} increases"),
+                ("15 %: (ii) RefILC(L) non-monotonic", any(b > a for a, b in zip(r, r[1:])), ""),
+                ("15 %: order hybrid < RefILC(L) < RefILC(L)+TrqILC(M) at the end", h[-1] < r[-1] < m[-1],
+                 f"{fmt(h[-1])} < {fmt(r[-1])} < {fmt(m[-1])}"),
+                ("15 %: (iv) RefILC(L)+TrqILC(M) worst of the three", m[-1] > max(h[-1], r[-1]),
+                 f"{fmt(m[-1])} vs {fmt(max(h[-1], r[-1]))}"),
+                ("15 %: (iv) RefILC(L)+TrqILC(M) worse than its initial run", m[-1] > m[0],
+                 f"{fmt(m[-1])} vs {fmt(m[0])}")]
+    if ("accurate", HYBRID) in rms:
+        h = rms[("accurate", HYBRID)]
+        out.append(("accurate: hybrid within 3x the load-encoder resolution", h[-1] <= 3 * RESOLUTION,
+                    f"{fmt(h[-1])} <= {fmt(3 * RESOLUTION)}"))
+    return out
 
 
 def write(out: Path, res: dict) -> None:

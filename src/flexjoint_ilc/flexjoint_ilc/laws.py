@@ -84,14 +84,37 @@ def ch8_gains(E_p: float, E_p1: float | None) -> tuple[float, float]:
     return g_u, 1.0 - 0.5 * g_u
 
 
+# (9.12a) stagnation latch: ||e_p|| this much above its best so far means the torque stage is at
+# its floor (see torque_stage_settled)
+EP_SETTLED_MARGIN = 0.25
+
+
+def torque_stage_settled(ep2: float, ep2_best: float | None, settled: bool,
+                         margin: float = EP_SETTLED_MARGIN) -> bool:
+    """True once ||e_p,k||_2 rose above (1 + margin) x its smallest value so far (and from then on).
+
+    Why a latch (docs/ilc.md, "Rounding"): e_p = P_u_hat mu - q integrates every torque the model
+    does not explain through the double integrator of P_u_hat, so once the torque stage has learned
+    the repeating part, ||e_p|| is set by the non-repeating part: encoder-count flips of the
+    feedback, which a last-bit change of the plan reorders. Measured on the demo: three-ulp
+    perturbations move ||e_p,6|| between 0.057 and 0.106, so the seed's rho_k = ||e_p,k||/||e_p,k-1||
+    is noise from there on and (9.12a) flips between 1 and 0.2 with the CPU's rounding. The first
+    rise above the best is robust (x2.07-2.10 over nine perturbations); after it the schedule
+    reads rho = 1, the seed's own 'e_p stagnating' case."""
+    if settled:
+        return True
+    return ep2_best is not None and ep2 > (1.0 + margin) * ep2_best
+
+
 def ch9_gains(ep2: float, ep2_prev: float | None, g_u_prev: float | None, e_inf: float,
-              e0_inf: float | None, eps: float = 1e-12) -> tuple[float, float]:
+              e0_inf: float | None, eps: float = 1e-12, settled: bool = False) -> tuple[float, float]:
     """Eq. (9.12) per joint (spec 06 §5.4): gamma_u from the change of ||e_p||_2, gamma_r throttled
-    by gamma_u and by how far the max error already fell below the initial run's."""
+    by gamma_u and by how far the max error already fell below the initial run's. `settled`
+    (torque_stage_settled) reads rho_k = 1: gamma_u at its floor 0.2."""
     if ep2_prev is None or g_u_prev is None:
         g_u = 1.0                                        # gamma_u,0 = 1
     else:
-        rho = 1.0 if ep2_prev < eps else ep2 / ep2_prev
+        rho = 1.0 if (settled or ep2_prev < eps) else ep2 / ep2_prev
         g_u = max(0.2, min(6.0 * g_u_prev * abs(rho - 1.0), 1.0))      # (9.12a)
     scale = 1.0 if not e0_inf else min(2.0 * e_inf / e0_inf, 1.0)
     return g_u, (1.0 - 0.8 * g_u) * scale                               # (9.12b)

@@ -38,7 +38,7 @@ from flexjoint_sim import interfaces as ifc
 from .bagio import BagError, IterationRecord, read_iteration
 from .learning_data import DataLimits, TrainingRecord, check_angle, check_learning_data
 from .laws import (QFilterConfig, apply_QL, ch8_gains, ch9_gains, ep_norm, f1_inverse, inverse_tf, motor_reference,
-                   plant_tf, q_filter, simulate_tf)
+                   plant_tf, q_filter, simulate_tf, torque_stage_settled)
 
 # learning signal -> the topic it is read from (None: computed from the bag's sensors)
 SIGNALS = {"load_encoder": ifc.LOAD_ENCODER, "estimate": ifc.LOAD_ESTIMATE, "smoother": None}
@@ -65,6 +65,7 @@ class TrainerConfig:
     setting: str = HYBRID
     learning_signal: str = "load_encoder"
     gain_law: str = "auto"             # auto: fixed gains for one stage, ch9_eq912 for two (see docs/ilc.md)
+    ep_settled_latch: bool = True      # (9.12a) reads rho = 1 once ||e_p|| rose above its best (laws.torque_stage_settled)
     gamma_r: float = 1.0               # fixed-gain values (single-stage settings)
     gamma_u: float = 1.0
     ch8_norm: str = "l1_of_l2"         # spec 06 §5.3 switch
@@ -299,8 +300,10 @@ def train(rec: IterationRecord | TrainingRecord, cfg: TrainerConfig) -> Plan:
         g_u, g_r = ch8_gains(info["E_p"], ls.get("E_p1"))
     elif law == "ch9_eq912":
         ep2, e_inf = float(np.linalg.norm(e_p)), float(np.max(np.abs(e)))
-        g_u, g_r = ch9_gains(ep2, ls.get("ep2_prev"), ls.get("gamma_u_prev"), e_inf, ls.get("e0_inf"))
-        info.update(ep2=ep2, e_inf=e_inf)
+        settled = cfg.ep_settled_latch and torque_stage_settled(ep2, ls.get("ep2_best"), bool(ls.get("ep_settled")))
+        g_u, g_r = ch9_gains(ep2, ls.get("ep2_prev"), ls.get("gamma_u_prev"), e_inf, ls.get("e0_inf"), settled=settled)
+        info.update(ep2=ep2, e_inf=e_inf, ep_settled=settled,
+                    ep2_best=min(ep2, ls["ep2_best"]) if ls.get("ep2_best") is not None else ep2)
     else:
         g_r = cfg.gamma_r if ref_side else 0.0
         g_u = cfg.gamma_u if trq_model else 0.0
@@ -335,7 +338,8 @@ def train(rec: IterationRecord | TrainingRecord, cfg: TrainerConfig) -> Plan:
     tau_next = np.clip(tau_next, -cfg.tau_nl_limit, cfg.tau_nl_limit)
     info["clipped_samples"] = clipped
     info["learner_state"] = {"E_p1": ls.get("E_p1", info.get("E_p")), "best_e_rms": min(e_rms, best) if best else e_rms,
-                             "gamma_u_prev": g_u, "ep2_prev": info.get("ep2"),
+                             "gamma_u_prev": g_u, "ep2_prev": info.get("ep2"), "ep2_best": info.get("ep2_best"),
+                             "ep_settled": info.get("ep_settled", False),
                              "e0_inf": ls.get("e0_inf", float(np.max(np.abs(e)))), "k": rec.k + 1}
     info["train_time_s"] = time.perf_counter() - t_start
     return Plan(rec.desired + rho_next, tau_next, list(rec.meta["joint_names"]), Ts, info)
