@@ -1,8 +1,10 @@
 # flexjoint: two commands do everything on a fresh machine (Debian 12, Python 3.11, no ROS).
 #   make demo   set up, build, run the hybrid two-stage ILC campaign (10 iterations) on the ROS graph, write a report
 #   make test   set up, build, run the test suite
-#   make bench  speed figures (graph vs twin vs real time, trainer time)
-#   make reproduce-ch5  the seed's ch. 5 arm estimation study (spec 04 §13, 10 seeds, ~20 min)
+#   make bench  speed figures (graph vs twin vs real time, trainer time) -> docs/results/bench_*
+#   make reproduce   every figure README and docs quote -> docs/results/, then the documents' tables
+#                    (per chapter: reproduce-ch2, -ch3, -ch5, -ch6, -ch8, -fanuc; then `make docs-sync`)
+#   make test-stress the graph tests under two busy-loop CPU hogs
 #   make lint   ament_flake8 + ament_pep257 of every package under colcon test (make test runs it)
 #   make test-jazzy-deps  the unit tests in a second venv with Ubuntu 24.04's numpy / scipy, no numba, no filterpy
 PYTHON ?= python3
@@ -14,7 +16,8 @@ BUILT  := $(WS)/install/.built
 SRC    := $(shell find src -name '*.py' -o -name '*.yaml' -o -name 'package.xml' -o -name 'setup.cfg' | sort)
 DEMO_ARGS ?= --iterations 10 --disturbances --overwrite
 
-.PHONY: all setup build test lint test-jazzy-deps demo bench clean reproduce reproduce-ch3 reproduce-ch5
+.PHONY: all setup build test test-stress lint test-jazzy-deps demo bench clean reproduce reproduce-ch2 \
+	reproduce-ch3 reproduce-ch5 reproduce-ch6 reproduce-ch8 reproduce-fanuc docs-sync
 
 all: test
 
@@ -63,15 +66,41 @@ test-jazzy-deps: $(JSTAMP)
 	$(JPY) -c 'import numpy, scipy, pinocchio; print("jazzy deps: numpy", numpy.__version__, "scipy", scipy.__version__, "pinocchio", pinocchio.__version__)'
 	$(JPY) -m pytest -q -p no:cacheprovider --ignore=test/graph $(JAZZY_ARGS)
 
+# the graph tests under load: two busy loops on this 2-core machine (issue 10)
+test-stress: build
+	sh test/stress.sh $(VPY) -m pytest -q -m graph test/graph
+
 demo: build
 	. $(WS)/install/setup.sh && $(WS)/install/flexjoint_ilc/lib/flexjoint_ilc/campaign --name demo $(DEMO_ARGS)
 
 bench: build
 	. $(WS)/install/setup.sh && for b in bench/bench_*.py; do $(VPY) $$b || exit 1; done
+	$(MAKE) docs-sync
 
-# Figures from commands: each slot rewrites its docs/results/<name>.json/.md; then
-# `python -m flexjoint_sim.results sync` regenerates the blocks in README/docs.
-reproduce: reproduce-ch3 reproduce-ch5
+# Figures from commands: each chapter's command writes docs/results/<name>.json/.md; docs-sync then
+# regenerates the marked tables in README.md and docs/*.md (test/test_result_tables.py holds them equal).
+# An idle 2-core machine: ch2 seconds, ch3 and ch5 (estimation) see their targets, ch6 ~10 min,
+# ch8 ~10 min (twin campaigns on two workers + the demo on the graph), fanuc ~3 min.
+RUN := . $(WS)/install/setup.sh && ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+LIB := $(WS)/install
+
+reproduce: reproduce-ch2 reproduce-ch3 reproduce-ch5 reproduce-ch6 reproduce-ch8 reproduce-fanuc
+	$(MAKE) docs-sync
+
+reproduce-ch2: build
+	$(RUN) $(VPY) -m flexjoint_sim.reproduce_models
+
+reproduce-ch6: build
+	$(RUN) nice -n 10 $(LIB)/flexjoint_control/lib/flexjoint_control/repro_ch6 --results --no-plots --out bags/reproduce/ch6
+
+reproduce-ch8: build
+	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch8
+
+reproduce-fanuc: build
+	$(RUN) nice -n 10 $(VPY) -m flexjoint_control.reproduce_fanuc
+
+docs-sync: build
+	$(RUN) $(VPY) -m flexjoint_sim.results sync
 
 reproduce-ch3: build
 	. $(WS)/install/setup.sh && nice -n 10 $(WS)/install/flexjoint_estimation/lib/flexjoint_estimation/reproduce \

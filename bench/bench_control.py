@@ -153,6 +153,16 @@ def main() -> None:
     for k, v in g.items():
         print(f"{k:46s} {v:6.2f}  " + " ".join(f"{x:.2f}" for x in ratios[k]))
     Path(__file__).with_name("results_control.json").write_text(json.dumps(res, indent=2))
+    from flexjoint_sim.results import md_table, write_result
+    lu = [costs[c]["load_update_us_median"] for c in COMPENSATORS if "load_update_us_median" in costs[c]]
+    rows = [["lockstep graph, plant + controller only: no compensation / hybrid friction comp.",
+             f"{g['none']:.2f}× / {g['hybrid (KKF-AG in controller)']:.2f}× "
+             f"({g['hybrid (load_estimate from estimator node)']:.2f}× with θ̂ℓ from the estimator node)"],
+            ["controller step: " + " / ".join(LABELS[c] for c in COMPENSATORS),
+             " / ".join(f"{costs[c]['step_us_median']:.1f}" for c in COMPENSATORS) + " µs"
+             + (f" (+{lu[0]:.1f} µs KKF after the command)" if lu else "")]]
+    write_result("bench_control", res, {"readme": md_table(["measure", "value"], rows)},
+                 command="python bench/bench_control.py", volatile=True)
 
 
 if __name__ == "__main__":

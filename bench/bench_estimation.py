@@ -217,6 +217,28 @@ def main() -> None:
               f"(same final state: {v['final_state_equal_1e-9']})")
     Path(__file__).with_name("results_estimation.json").write_text(json.dumps(out, indent=1))
     print("wrote bench/results_estimation.json")
+    from flexjoint_sim.results import md_table, write_result
+    f = out["filters_us_per_step"]
+    ra = [f["KKF-AG + R adaptation"], f["DKF-AG + R adaptation"]]
+    x = lambda kind, eng: rep[kind][eng]["x_realtime_read_and_estimate"]            # noqa: E731
+    rows = [["estimator filter step: KKF-AG / DKF-AG / with R adaptation / frozen steady-state gain",
+             f"{f['KKF-AG']:.1f} / {f['DKF-AG']:.1f} / {min(ra):.1f}–{max(ra):.1f} / "
+             f"{f['KKF-AG steady-state gain']:.1f} µs"],
+            ["estimator vs filterpy on the same data (same final state)",
+             f"{fp['KKF-AG']['speedup_vs_filterpy']:.1f}× (KKF-AG), {fp['DKF-AG']['speedup_vs_filterpy']:.1f}× (DKF-AG) "
+             "faster" + ("" if all(v["final_state_equal_1e-9"] for v in fp.values()) else " (**final states differ**)")],
+            ["offline bag replay into the estimator, read + estimate: fast engine / exact engine (columnar read) / "
+             "exact over rosbags",
+             f"{x('kkf_ag', 'fast'):.0f}× / {x('kkf_ag', 'exact'):.0f}× / {x('kkf_ag', 'exact_rosbags'):.1f}× real time, "
+             f"kkf_ag ({x('dkf_ag', 'fast'):.0f}× / {x('dkf_ag', 'exact'):.0f}× / {x('dkf_ag', 'exact_rosbags'):.1f}× "
+             "dkf_ag); goal ≥ 200×: " + ("met" if x("kkf_ag", "fast") >= 200 else "**not met**")],
+            ["offline replay with outputs (fast engine): + output bag / + bag and CSV",
+             f"{rep['kkf_ag']['fast']['x_realtime_with_bag_output']:.0f}× / "
+             f"{rep['kkf_ag']['fast']['x_realtime_with_bag_and_csv_output']:.0f}×"],
+            ["compiled whole-record Kalman pass (`batch`) vs Python step (KKF-AG)",
+             f"{f['KKF-AG compiled whole-record pass (batch)']:.2f} vs {f['KKF-AG']:.1f} µs per sample"]]
+    write_result("bench_estimation", out, {"readme": md_table(["measure", "value"], rows)},
+                 command="python bench/bench_estimation.py", volatile=True)
 
 
 if __name__ == "__main__":

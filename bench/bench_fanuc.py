@@ -162,6 +162,17 @@ def main() -> None:
           f"{out['ch5_square_tcp_error_max_mm']:.2f}")
     print(f"{'machine load average (1 min)':52s} {out['load_average_1min']:.1f}")
     Path(__file__).with_name("results_fanuc.json").write_text(json.dumps(out, indent=2))
+    from flexjoint_sim.results import md_table, write_result
+    rows = [["FANUC 6-DOF in-process plant at 1 kHz (wall best / CPU)",
+             f"{out['plant_x_realtime_best']:.1f}× / {out['plant_x_realtime_cpu_median']:.1f}× real time (goal ≥ 10×: "
+             + ("met" if out["plant_x_realtime_best"] >= 10 else "**not met**") + f"); {out['plant_step_us_best']:.0f} µs per step"],
+            ["FANUC in-process plant + controller core, wall / CPU",
+             f"{out['closed_loop_x_realtime_median']:.1f}× / {out['closed_loop_x_realtime_cpu_median']:.1f}×"],
+            ["FANUC lockstep graph, plant + controller / + recorder",
+             f"{out['graph_lockstep_x_realtime']:.2f}× / {out['graph_lockstep_with_recorder_x_realtime']:.2f}×"],
+            ["IK plan of the ch5 square (5001 samples)", f"{out['plan_ik_ch5_square_s']:.2f} s"]]
+    write_result("bench_fanuc", out, {"readme": md_table(["measure", "value"], rows)},
+                 command="python bench/bench_fanuc.py", volatile=True)
 
 
 if __name__ == "__main__":

@@ -79,6 +79,19 @@ def main() -> None:
         print(f"{'  update ' + k + ' (s)':44s} {v:.4f}")
     print(f"{'plant core sense+step (us)':44s} {out['plant_sense_step_us']:.1f}")
     Path(__file__).with_name("results_graph.json").write_text(json.dumps(out, indent=2))
+    from flexjoint_sim.results import fmt, md_table, write_result
+    ps = per_setting
+    rows = [["lockstep ROS graph, ILC campaign (plant, controller, estimator, recorder as processes)",
+             f"{out['graph_lockstep_x_realtime']:.2f}× real time"],
+            ["in-process twin, same campaign", f"{out['twin_x_realtime']:.1f}× real time "
+                                               f"({out['twin_over_graph']:.1f}× the graph)"],
+            ["trainer: bag k → plan k+1 (read 4001-sample bag + update)", f"{out['trainer_bag_to_plan_s']:.2f} s"],
+            ["trainer update alone: RefILC(L) / hybrid / RefILC(L)+TrqILC(M) / NormOpt(L) / hybrid with the smoother "
+             "signal", " / ".join(f"{v * 1e3:.1f}" for v in ps.values()) + " ms (goal ≤ 0.1 s: "
+             + ("met" if max(ps.values()) <= 0.1 else "**not met**") + ")"],
+            ["single-joint plant core, sense + step", f"{out['plant_sense_step_us']:.1f} µs"]]
+    write_result("bench_graph", out, {"readme": md_table(["measure", "value"], rows)},
+                 command="python bench/bench_graph.py", volatile=True)
 
 
 if __name__ == "__main__":

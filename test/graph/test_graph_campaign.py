@@ -42,6 +42,11 @@ def test_two_second_lockstep_run_records_a_complete_bag(tmp_path):
                   for c, _, raw in r.messages(connections=[conns[ifc.LOAD_ENCODER]])
                   for m in [r.deserialize(raw, c.msgtype)]]
     assert np.all(np.diff(stamps) == 1_000_000)
+    # every message, diagnostics included, is stamped with sim time: the bag spans the run, not
+    # the 57 years between sim time 0 and the wall clock
+    with AnyReader([bag], default_typestore=TYPESTORE) as r:
+        assert r.duration < 10 * 10**9 and r.end_time < 3600 * 10**9, (r.start_time, r.end_time)
+        assert any(c.topic == ifc.DIAGNOSTICS and c.msgcount > 0 for c in r.connections)
     assert (tmp_path / "short" / "report.md").is_file() and (tmp_path / "short" / "rms.png").is_file()
 
 

@@ -9,7 +9,7 @@ from flexjoint_control.baseline import PIDGains
 from flexjoint_control.nominal import nominal_for_robot
 from flexjoint_ilc.campaign import CampaignConfig, run_campaign
 from flexjoint_ilc.convergence import compute
-from flexjoint_ilc.laws import QFilterConfig, ch8_gains, ch9_gains, plant_tf, simulate_tf
+from flexjoint_ilc.laws import QFilterConfig, ch8_gains, ch9_gains, plant_tf, simulate_tf, torque_stage_settled
 from flexjoint_ilc.trainer import HYBRID, TrainerConfig
 
 UNIFORM = ("Jm", "Jl", "kj", "dj", "dm")
@@ -40,6 +40,48 @@ def test_gain_schedules():
     assert ch9_gains(1.0, None, None, 1.0, None) == (1.0, pytest.approx(0.2))    # (9.12) at k = 0
     g_u, g_r = ch9_gains(1.0, 1.0, 1.0, 0.1, 1.0)                                # stagnating, small error
     assert g_u == 0.2 and g_r == pytest.approx((1 - 0.16) * 0.2)
+
+
+def test_torque_stage_latch():
+    """(9.12a) with the stagnation latch: ||e_p|| falling keeps the seed's rho; the first rise of more
+    than 25 % over the best so far latches rho = 1 (gamma_u at its floor) for good."""
+    assert not torque_stage_settled(0.5, None, False)                  # first update: nothing to compare
+    assert not torque_stage_settled(0.5, 0.9, False)                   # still falling
+    assert not torque_stage_settled(1.2 * 0.4, 0.4, False)             # within the margin
+    assert torque_stage_settled(1.3 * 0.4, 0.4, False)                 # rose above it: latched
+    assert torque_stage_settled(0.01, 0.4, True)                       # and stays latched
+    g_u, g_r = ch9_gains(2.0, 1.0, 1.0, 0.5, 1.0, settled=True)        # rho read as 1
+    assert g_u == 0.2 and g_r == pytest.approx((1 - 0.16) * 1.0)
+    assert ch9_gains(2.0, 1.0, 1.0, 0.5, 1.0)[0] == 1.0                # the seed's reading: |rho - 1| = 1
+
+
+@pytest.fixture(scope="module")
+def rounding_probes():
+    """The demo's setting (hybrid, accurate, disturbances) from the unperturbed plan and from the
+    plan x (1 + n eps), with the latch and with the seed-literal (9.12a)."""
+    out = {}
+    for latch in (True, False):
+        for n in (0, 1, -1):
+            cfg = CampaignConfig(name="probe", iterations=10, disturbances=True, plan_perturbation_ulps=n,
+                                 trainer=TrainerConfig(setting=HYBRID, ep_settled_latch=latch,
+                                                       gain_law="ch9_eq912", reject_growth_factor=math.inf))
+            out[(latch, n)] = run_campaign(cfg, "twin", verbose=False, write=False)["iterations"]
+    return out
+
+
+def test_rounding_moves_neither_the_schedule_nor_the_outcome(rounding_probes):
+    """Issue 10: a last-bit change of the plan (another CPU's rounding) reorders encoder-count flips
+    and makes ||e_p|| noise; with the latch the gain schedule is the same in every probe and the
+    final RMS agrees to the loop's own sensitivity. Measured (docs/results/ch8_ilc.json, `rounding`):
+    latched gamma_u identical in every probe, final RMS spread < 2 %; bound 5 %. The seed-literal
+    reading gives a different gamma_u sequence between these probes (the flip this fixes)."""
+    seq = {k: [round(m["gamma_u"], 9) for m in v] for k, v in rounding_probes.items()}
+    fin = {k: v[-1]["rms_truth"] for k, v in rounding_probes.items()}
+    assert seq[(True, 0)] == seq[(True, 1)] == seq[(True, -1)], seq
+    lat = [fin[(True, n)] for n in (0, 1, -1)]
+    assert max(lat) / min(lat) - 1.0 < 0.05, lat
+    assert not (seq[(False, 0)] == seq[(False, 1)] == seq[(False, -1)]), seq    # the sensitivity is real
+    assert max(lat) < min(fin[(False, n)] for n in (0, 1, -1))                  # and the latch learns faster
 
 
 def test_nominal_models_consistent():

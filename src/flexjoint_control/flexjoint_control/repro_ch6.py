@@ -27,8 +27,15 @@ VARIANTS = (("S6-0", "none"), ("S6-1", "ff_coulomb"), ("S6-2", "fb_adaptive"), (
 
 
 def run_set(executions: int, literal: bool, load_angle: str, overrides: dict, trajectory: str,
-            comps=None, verbose=True, hybrid_sources=("kkf",)) -> dict[str, dict]:
-    """One result per variant label; the hybrid once per load-angle source ('Hybrid' = the first)."""
+            comps=None, verbose=True, hybrid_sources=("kkf",), seed: int = 0, probe_ulps: int = 0) -> dict[str, dict]:
+    """One result per variant label; the hybrid once per load-angle source ('Hybrid' = the first).
+    seed: the plant's noise seed (IMU noise: only the hybrid's KKF-AG sees it); probe_ulps: the plan
+    scaled by (1 + n eps), a last-bit change like another CPU's rounding (results mode)."""
+    from .ch6 import sj_trajectory
+    q_kw = {}
+    if probe_ulps:
+        x, n_ex = sj_trajectory(trajectory, 1e-3, executions)
+        q_kw = {"q_ld": x[0] * (1.0 + probe_ulps * np.finfo(float).eps), "execution_length_s": n_ex * 1e-3}
     res = {}
     for sid, comp in VARIANTS:
         if comps is not None and comp not in comps:
@@ -41,7 +48,7 @@ def run_set(executions: int, literal: bool, load_angle: str, overrides: dict, tr
         for i, src in enumerate(sources):
             t0 = time.monotonic()
             r = Ch6Runner(Ch6Setup(fc, executions=executions, load_angle_source=src, sim_overrides=overrides,
-                                   trajectory=trajectory)).run()
+                                   trajectory=trajectory, seed=seed, **q_kw)).run()
             label = r["label"] if (comp != "hybrid" or i == 0) else f"Hybrid[{src}]"
             r["scenario"], r["config"] = sid, fc.to_dict()
             res[label] = r
@@ -193,6 +200,133 @@ def report(res: dict[str, dict], title: str) -> list[str]:
     return lines
 
 
+# results mode: every figure of docs/friction.md over REALISATIONS runs, realisation i = noise seed
+# i and rounding probe PROBES[i] (the plan x (1 + n eps)): median (min-max)
+PROBES = (0, 1, -1, 3, -3)
+# the main table over every realisation; the side studies over the first `n` (cost: one 10-execution
+# set of six variants is ~1 min of CPU on an idle core)
+SETS = {"project": dict(literal=False, overrides={}, executions=10, n=5),
+        "literal": dict(literal=True, overrides={}, executions=10, n=1),
+        "lfv_load": dict(literal=False, overrides={"plant": {"load_friction_velocity": "load"}}, executions=10, n=1),
+        "te_off": dict(literal=False, overrides={"plant": {"Ate": 0.0}}, executions=6, n=1,
+                       comps=("none", "ff_adaptive", "hybrid"), sources=("truth",))}
+
+
+def _realisation(job) -> dict:
+    name, i = job
+    st = SETS[name]
+    res = run_set(st["executions"], st["literal"], "kkf", st["overrides"], "sj1", comps=st.get("comps"), verbose=False,
+                  hybrid_sources=st.get("sources", ("kkf", "truth")), seed=i, probe_ulps=PROBES[i])
+    if "Hybrid" in res and res["Hybrid"]["load_angle_source"] == "truth":     # 'Hybrid' names the KKF-AG one
+        res["Hybrid[truth]"] = res.pop("Hybrid")
+    imp = improvements(res)
+    conv = {}
+    for hyb in [n for n in res if n.startswith("Hybrid")]:
+        sub = {k: v for k, v in res.items() if not k.startswith("Hybrid") or k == hyb}
+        if hyb != "Hybrid":
+            sub["Hybrid"] = sub.pop(hyb)
+        src = res[hyb]["load_angle_source"]
+        conv[src] = {"orderings": [[o, t, bool(ok)] for o, t, ok in check_orderings(sub)],
+                     "convergence": convergence(sub), "states": res[hyb]["states"],
+                     "rho": [b["norm"] / a["norm"] if a["norm"] and b["norm"] else None   # Eq. (6.25)
+                             for a, b in zip(res[hyb]["supervisor"], res[hyb]["supervisor"][1:])]}
+    base = res["No-Comp"]["per_execution"][res["No-Comp"]["final"]]
+    summ = summarise(res)
+    return {"set": name, "realisation": i, "seed": i, "probe_ulps": PROBES[i], "improvements": imp,
+            "no_comp": base, "hybrid": conv,
+            "k_end": {n: v["k_end_of_execution"][-1] for n, v in summ["variants"].items()}}
+
+
+def results_mode(realisations: int, jobs: int, root=None, argv=None, cache: Path | None = None) -> Path:
+    """Run every set over the realisations (in worker processes) and write docs/results/ch6_friction.
+    cache: the raw runs are kept there (JSON) and reused when present (re-tabling without re-running)."""
+    import statistics
+    from concurrent.futures import ProcessPoolExecutor
+
+    from flexjoint_sim.results import fmt, md_table, write_result
+    todo = [(name, i) for name, st in SETS.items() for i in range(min(realisations, st["n"]))]
+    out: dict = {}
+    if cache is not None and cache.is_file():
+        out = json.loads(cache.read_text())
+        print(f"runs from {cache}", flush=True)
+    else:
+        t0 = time.monotonic()
+        with ProcessPoolExecutor(max(1, jobs)) as ex:
+            for n, r in enumerate(ex.map(_realisation, todo), 1):
+                out.setdefault(r["set"], []).append(r)
+                print(f"  [{n}/{len(todo)}] {r['set']} realisation {r['realisation']} (seed {r['seed']}, probe "
+                      f"{r['probe_ulps']:+d} ulp): " + ", ".join(f"{v} {d['l2']:.1f}" for v, d in
+                                                                 r["improvements"].items())
+                      + f" % ‖Θℓ‖₂ ({time.monotonic() - t0:.0f} s)", flush=True)
+        out = json.loads(json.dumps(out, default=float))
+        if cache is not None:
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            cache.write_text(json.dumps(out))
+
+    def cell(runs, var, k, ref=None):
+        v = [r["improvements"][var][k] for r in runs]
+        med = statistics.median(v)
+        txt = f"{med:.1f} ({min(v):.1f}–{max(v):.1f})"
+        if ref is not None:
+            txt += f" [{ref:.2f}]"
+            if abs(med - ref) > 10.0:
+                txt = f"**{txt}**"
+        return txt
+
+    tables = {}
+    names = {"project": ["FF-C", "FB-A", "FF-A", "Hybrid", "Hybrid[truth]"]}
+    for set_name, runs in out.items():
+        runs.sort(key=lambda r: r["realisation"])
+    heads = {"FF-C": "FF-C", "FB-A": "FB-A", "FF-A": "FF-A", "Hybrid": "Hybrid, θ̂ℓ = KKF-AG",
+             "Hybrid[truth]": "Hybrid, θ̂ℓ = true θℓ"}
+    for set_name, runs in out.items():
+        variants = [v for v in names["project"] if v in runs[0]["improvements"]]
+        rows = []
+        for k in INDICES:
+            rows.append([INDEX_NAMES[k]] + [cell(runs, v, k, TABLE_6_1.get(v.split("[")[0], {}).get(k)
+                                                  if set_name == "project" else None) for v in variants])
+        tables[set_name] = md_table(["index"] + [heads[v] for v in variants], rows)
+    nc = out["project"]
+    tables["no_comp"] = md_table(["index", "No-Comp, median (min–max) [rad]"],
+                                 [[INDEX_NAMES[k], f"{fmt(statistics.median(r['no_comp'][k] for r in nc))} "
+                                   f"({fmt(min(r['no_comp'][k] for r in nc))}–{fmt(max(r['no_comp'][k] for r in nc))})"]
+                                  for k in INDICES])
+    orows = []
+    for set_name in [n for n in ("project", "literal") if n in out]:
+        runs = out[set_name]
+        for idx, (oid, text, _) in enumerate(runs[0]["hybrid"]["truth"]["orderings"]):
+            cells = []
+            for src in ("truth", "kkf"):
+                n_ok = sum(r["hybrid"][src]["orderings"][idx][2] for r in runs)
+                cells.append(f"{n_ok}/{len(runs)}" + ("" if n_ok == len(runs) else " **fails**" if n_ok == 0 else ""))
+            orows.append([set_name, oid, text.split(" (")[0].split(": FB-A plateau")[0]] + cells)
+    tables["orderings"] = md_table(["laws", "#", "statement (spec 05 C.2)", "holds, θ̂ℓ = true θℓ",
+                                    "holds, θ̂ℓ = KKF-AG"], orows)
+    crows = []
+    for src in ("truth", "kkf"):
+        for r in out["project"]:
+            h, c = r["hybrid"][src], r["hybrid"][src]["convergence"]
+            crows.append([src, r["realisation"], "".join(str(x) for x in h["states"]),
+                          " ".join(f"{x:.3f}" for x in h["rho"] if x is not None), c.get("first_q1", -1) + 1,
+                          c.get("rl_over_N_final"), c.get("fba_plateau"), c.get("k1_fba_final"),
+                          fmt(r["k_end"]["FB-A"][0]), fmt(r["k_end"]["FF-A"][1])])
+    tables["convergence"] = md_table(["hybrid θ̂ℓ", "realisation", "supervisor state per execution",
+                                      "ρ per execution", "first q1 execution", "r̂ℓ/N at the end",
+                                      "FB-A plateau execution", "FB-A k̂1 at the end", "FB-A k̂0 at the end",
+                                      "FF-A k̂1 at the end"], crows)
+    p = nc
+    rr = [[f"Table 6.1 {INDEX_NAMES[k]} improvement vs No-Comp (FF-C / FB-A / FF-A / Hybrid)",
+           " / ".join(f"{TABLE_6_1[v][k]:.1f}" for v in ("FF-C", "FB-A", "FF-A", "Hybrid")) + " %",
+           " / ".join(f"{statistics.median(r['improvements'][v][k] for r in p):.1f}" for v in
+                      ("FF-C", "FB-A", "FF-A", "Hybrid")) + f" % (KKF-AG θ̂ℓ; median of {len(p)}); hybrid with true θℓ "
+           f"{statistics.median(r['improvements']['Hybrid[truth]'][k] for r in p):.1f} %", "`docs/friction.md`"]
+          for k in ("l2", "m2")]
+    tables["readme"] = md_table(["quantity", "seed / spec", "measured here", "where"], rr)
+    cmd = "repro_ch6" + (" " + " ".join(argv) if argv else "")
+    return write_result("ch6_friction", out, tables, command=cmd, seeds=list(range(realisations)),
+                        extra={"rounding_probes_ulps": list(PROBES[:realisations])}, root=root)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="repro_ch6", description=__doc__.split("\n\n")[0])
     ap.add_argument("--executions", type=int, default=10, help="back-to-back executions of the trajectory (K)")
@@ -205,7 +339,23 @@ def main(argv=None) -> int:
     ap.add_argument("--load-friction-velocity", default="", choices=["", "motor", "load"],
                     help="plant override of the load-friction velocity (default: the YAML's)")
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--results", action="store_true",
+                    help="write docs/results/ch6_friction (every docs/friction.md figure over --realisations runs: "
+                         "noise seed i, plan rounding probe i) instead of the single run")
+    ap.add_argument("--realisations", type=int, default=len(PROBES))
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--reuse-runs", action="store_true", help="results mode: keep the raw runs in --out/runs.json "
+                                                              "and table from them when present")
     a = ap.parse_args(argv)
+    if a.results:
+        if not 1 <= a.realisations <= len(PROBES):
+            print(f"repro_ch6: --realisations must be 1..{len(PROBES)}", file=sys.stderr)
+            return 2
+        t_all = time.monotonic()
+        path = results_mode(a.realisations, a.jobs, None, argv if argv is not None else sys.argv[1:],
+                            Path(a.out) / "runs.json" if a.reuse_runs else None)
+        print(f"done in {time.monotonic() - t_all:.0f} s: {path}")
+        return 0
     if a.executions < 2:
         print("repro_ch6: --executions must be >= 2", file=sys.stderr)
         return 2

@@ -39,6 +39,13 @@ def write_report(folder: Path, summary: dict) -> None:
               f"Load-encoder resolution 2π/144000 = {summary['load_encoder_resolution_rad']:.3e} rad.",
               f"Simulated {summary['simulated_s']:.1f} s in {summary['wall_s']:.1f} s wall "
               f"({summary['real_time_ratio']:.2f}× real time).", "", "![RMS per iteration](rms.png)", ""]
+    rerun = summary.get("refused_iterations") or []
+    if rerun:
+        lines += ["Iterations refused on the graph and run again with the same plan (never learned from):", ""]
+        lines += [f"- k={r['k']} attempt {r['attempt']}: {r['reason']} (bag kept as `{r['bag']}`)" for r in rerun]
+        lines.append("")
+    if summary.get("ros_domain_id") is not None:
+        lines += [f"ROS domain {summary['ros_domain_id']}; node logs in `logs/`.", ""]
     refused = [m for m in its if "trainer_refused" in m]
     if refused:
         lines += ["Trainer refusals:", ""] + [f"- k={m['k']}: {m['trainer_refused']}" for m in refused]

@@ -17,12 +17,14 @@ every probe. The noise seed enters the IMUs only (the estimator), not the learni
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import statistics
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 from flexjoint_sim.results import fmt, md_table, write_result
 
@@ -48,16 +50,21 @@ def _run(job: dict) -> dict:
     s = run_campaign(cfg, "twin", verbose=False, write=False)
     keep = ("k", "rms_truth", "max_truth", "rms_encoder", "rms_estimator", "gamma_r", "gamma_u", "ep2", "ep_settled",
             "trainer_refused")
-    return {**job, "iterations": [{k: m[k] for k in keep if k in m} for m in s["iterations"]]}
+    return {**job, "metrics": [{k: m[k] for k in keep if k in m} for m in s["iterations"]]}
 
 
 def _key(job):
-    return tuple(sorted((k, v) for k, v in job.items() if k != "iterations"))
+    return tuple(sorted((k, v) for k, v in job.items() if k != "metrics"))
 
 
-def run_jobs(jobs: list[dict], n_workers: int, verbose: bool = True) -> dict:
+def run_jobs(jobs: list[dict], n_workers: int, verbose: bool = True, cache: Path | None = None) -> dict:
+    """{job key: result}; with `cache`, finished campaigns are kept in that JSON file and reused
+    (re-tabling after a change of the tables without re-running)."""
     out, t0 = {}, time.monotonic()
-    todo = {_key(j): j for j in jobs}
+    if cache is not None and cache.is_file():
+        for r in json.loads(cache.read_text()):
+            out[_key({k: v for k, v in r.items()})] = r
+    todo = {_key(j): j for j in jobs if _key(j) not in out}
     if n_workers <= 1:
         results = map(_run, todo.values())
     else:
@@ -66,18 +73,21 @@ def run_jobs(jobs: list[dict], n_workers: int, verbose: bool = True) -> dict:
     for i, r in enumerate(results, 1):
         out[_key(r)] = r
         if verbose:
-            it = r["iterations"]
+            it = r["metrics"]
             print(f"  [{i}/{len(todo)}] {r.get('case', '')} {r['setting']} pert {r.get('pert', 0):+d} seed "
                   f"{r.get('seed', 0)} {r.get('gain_law', 'auto')}{'' if r.get('latch', True) else ' no-latch'} "
                   f"{r.get('signal', '')}: k={len(it) - 1} RMS {it[-1]['rms_truth']:.3e} rad "
                   f"({time.monotonic() - t0:.0f} s)", flush=True)
+        if cache is not None:
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            cache.write_text(json.dumps(list(out.values())))
     if n_workers > 1:
         ex.shutdown()
     return out
 
 
 def _rms(r):
-    return [m["rms_truth"] for m in r["iterations"]]
+    return [m["rms_truth"] for m in r["metrics"]]
 
 
 def spread(vals) -> str:
@@ -94,17 +104,25 @@ def main(argv=None) -> int:
     ap.add_argument("--no-graph", action="store_true", help="skip the demo campaign on the ROS graph")
     ap.add_argument("--jobs", type=int, default=int(os.environ.get("FLEXJOINT_JOBS", min(2, os.cpu_count() or 1))))
     ap.add_argument("--quick", action="store_true", help="2 iterations, hybrid only, 2 probes (a smoke run)")
+    ap.add_argument("--iterations", type=int, default=ITERATIONS, help=argparse.SUPPRESS)
+    ap.add_argument("--probes", type=int, default=len(PERTURBATIONS), help=argparse.SUPPRESS)
     ap.add_argument("--results", default=None, help="result folder (default docs/results)")
+    ap.add_argument("--reuse-runs", default=None, metavar="JSON",
+                    help="keep finished twin campaigns in this file and reuse them (re-tabling)")
     a = ap.parse_args(argv)
     t_all = time.monotonic()
-    its = 2 if a.quick else ITERATIONS
-    perts = PERTURBATIONS[:2] if a.quick else PERTURBATIONS
+    its = 2 if a.quick else a.iterations
+    perts = PERTURBATIONS[:2] if a.quick else PERTURBATIONS[:a.probes]
     seeds = NOISE_SEEDS[:2] if a.quick else NOISE_SEEDS
     settings = (HYBRID,) if a.quick else SETTINGS
     cases = {"accurate": ""} if a.quick else CASES
     jobs = experiments_jobs(its, perts, settings, cases)
     gl = [dict(case=c, scale=sc, setting=HYBRID, pert=p, iterations=its, gain_law=law, latch=latch)
           for c, sc in cases.items() for p in perts for law, latch in (("ch9_eq912", False), ("ch8_example", True))]
+    lm = "RefILC(L)+TrqILC(M)"
+    if lm in settings:                       # the motor-side pairing with the seed-literal (9.12a) too
+        gl += [dict(case=c, scale=sc, setting=lm, pert=p, iterations=its, gain_law="ch9_eq912", latch=False)
+               for c, sc in cases.items() for p in perts]
     demo = dict(case="accurate", scale="", setting=HYBRID, iterations=its, reject=2.0)
     seed_jobs = [dict(demo, seed=s, pert=0) for s in seeds]
     demo_probes = [dict(demo, seed=0, pert=p) for p in perts]
@@ -114,7 +132,7 @@ def main(argv=None) -> int:
     ref5 = dict(case="accurate", scale="", setting="RefILC(L)", iterations=min(its, 6), disturbances=False, pert=0)
     all_jobs = jobs + gl + seed_jobs + demo_probes + sig_jobs + [ref5]
     print(f"reproduce_ch8: {len(all_jobs)} twin campaigns on {a.jobs} worker(s)", flush=True)
-    res = run_jobs(all_jobs, a.jobs)
+    res = run_jobs(all_jobs, a.jobs, cache=Path(a.reuse_runs) if a.reuse_runs else None)
     get = lambda **kw: res[_key(kw)]                            # noqa: E731
 
     tables, data = {}, {}
@@ -128,14 +146,21 @@ def main(argv=None) -> int:
             rows.append([f"{c}, {s}", r0[0], r0[min(3, its - 1)], r0[-1], spread(ends)])
     tables["experiments"] = md_table(["case, setting", "k = 0", f"k = {min(3, its - 1)}", f"k = {its - 1}",
                                       f"k = {its - 1} over {len(perts)} rounding probes: median (min–max)"], rows)
-    per_probe = [ordering_checks({(c, s): _rms(get(**dict(case=c, scale=cases[c], setting=s, pert=p, iterations=its)))
-                                  for c in cases for s in settings}) for p in perts]
+    def run_of(c, s, p, literal=False):
+        base = dict(case=c, scale=cases[c], setting=s, pert=p, iterations=its)
+        if literal and s in (HYBRID, "RefILC(L)+TrqILC(M)"):       # the two-stage settings read (9.12)
+            base.update(gain_law="ch9_eq912", latch=False)
+        return _rms(get(**base))
+    per_probe = [ordering_checks({(c, s): run_of(c, s, p) for c in cases for s in settings}) for p in perts]
+    lit_probe = ([ordering_checks({(c, s): run_of(c, s, p, True) for c in cases for s in settings}) for p in perts]
+                 if "RefILC(L)+TrqILC(M)" in settings else None)
     orows = []
     for i, (name, ok, txt) in enumerate(per_probe[0]):
         n_ok = sum(chk[i][1] for chk in per_probe)
-        orows.append([name, "yes" if ok else "**no**", f"{n_ok}/{len(perts)}", txt])
+        lit = f"{sum(chk[i][1] for chk in lit_probe)}/{len(perts)}" if lit_probe else "–"
+        orows.append([name, "yes" if ok else "**no**", f"{n_ok}/{len(perts)}", lit, txt])
     tables["orderings"] = md_table(["ordering (spec 06 §12.2)", "holds", "holds in rounding probes",
-                                    "measured (unperturbed)"], orows)
+                                    "same, seed-literal (9.12a)", "measured (unperturbed)"], orows)
     data["experiments"] = exp_data
     data["orderings"] = [[n, ok, t] for n, ok, t in per_probe[0]]
 
@@ -150,7 +175,7 @@ def main(argv=None) -> int:
                                                     gain_law="ch8_example", latch=True), {})]
         for label, base, _ in variants:
             ends = [_rms(get(**dict(base, pert=p)))[-1] for p in perts]
-            g_u = [get(**dict(base, pert=p))["iterations"][-1].get("gamma_u") for p in perts]
+            g_u = [get(**dict(base, pert=p))["metrics"][-1].get("gamma_u") for p in perts]
             grows.append([f"{c}, {label}", ends[0], spread(ends), fmt(max(ends) / min(ends) - 1.0),
                           " ".join(f"{g:.2f}" for g in g_u)])
     tables["gain_laws"] = md_table(["case, hybrid gain law", f"k = {its - 1}", "over rounding probes: median (min–max)",
@@ -158,23 +183,26 @@ def main(argv=None) -> int:
 
     # the sensitivity itself: ||e_p|| and gamma_u per iteration, per probe, both (9.12) readings
     rrows = []
-    for label, extra in (("no latch (seed)", dict(gain_law="ch9_eq912", latch=False)), ("latch", {})):
-        for p in perts:
-            it = get(**dict(case="accurate", scale="", setting=HYBRID, iterations=its, pert=p, **extra))["iterations"]
-            first = next((m["k"] for m in it if m.get("ep_settled")), None)
-            rrows.append([label, f"{p:+d}", " ".join(fmt(m.get("ep2")) for m in it[max(0, its - 6):]),
-                          " ".join(f"{m.get('gamma_u', float('nan')):.2f}" for m in it),
-                          "–" if first is None else first, it[-1]["rms_truth"]])
-    tables["rounding"] = md_table(["(9.12a)", "probe [ulp]", f"‖e_p‖₂ at k = {max(0, its - 6)}…{its - 1}",
+    two_stage = [s for s in (HYBRID, "RefILC(L)+TrqILC(M)") if s in settings]
+    for c in cases:
+        for st in two_stage:
+            for label, extra in (("seed", dict(gain_law="ch9_eq912", latch=False)), ("latch", {})):
+                for p in perts:
+                    it = get(**dict(case=c, scale=cases[c], setting=st, iterations=its, pert=p, **extra))["metrics"]
+                    first = next((m["k"] for m in it if m.get("ep_settled")), None)
+                    rrows.append([f"{c}, {st}", label, f"{p:+d}", " ".join(fmt(m.get("ep2")) for m in it[max(0, its - 6):]),
+                                  " ".join(f"{m.get('gamma_u', float('nan')):.2f}" for m in it),
+                                  "–" if first is None else first, it[-1]["rms_truth"]])
+    tables["rounding"] = md_table(["case, setting", "(9.12a)", "probe [ulp]", f"‖e_p‖₂ at k = {max(0, its - 6)}…{its - 1}",
                                    "γ_u per update k = 0…", "latched at k", f"RMS at k = {its - 1} [rad]"], rrows)
 
     # the demo: hybrid, accurate, disturbances, rejection on (as make demo)
     d0 = get(**dict(demo, seed=0, pert=0))
-    drows = [[m["k"], m["rms_truth"], m["max_truth"], m.get("gamma_r"), m.get("gamma_u")] for m in d0["iterations"]]
+    drows = [[m["k"], m["rms_truth"], m["max_truth"], m.get("gamma_r"), m.get("gamma_u")] for m in d0["metrics"]]
     tables["demo"] = md_table(["k", "RMS load error (truth) [rad]", "max [rad]", "γ_r", "γ_u"], drows)
     srows = []
     for s in seeds:
-        it = get(**dict(demo, seed=s, pert=0))["iterations"]
+        it = get(**dict(demo, seed=s, pert=0))["metrics"]
         srows.append([s, it[-1]["rms_truth"], it[-1].get("rms_estimator")])
     fin = [r[1] for r in srows]
     kkf = [r[2] for r in srows]
@@ -183,7 +211,7 @@ def main(argv=None) -> int:
     srows.append([f"seed 0, {len(perts)} rounding probes", spread(probes), "–"])
     tables["demo_seeds"] = md_table(["noise seed", f"RMS load error at k = {its - 1} [rad]",
                                      f"KKF-AG RMS error at k = {its - 1} [rad]"], srows)
-    data["demo"] = {"iterations": d0["iterations"], "seeds": {str(s): r for s, r in zip(seeds, srows)},
+    data["demo"] = {"iterations": d0["metrics"], "seeds": {str(s): r for s, r in zip(seeds, srows)},
                     "rounding_probes": probes}
 
     # learning signals (no disturbances, 8 iterations) and the RefILC(L) README row
@@ -194,6 +222,9 @@ def main(argv=None) -> int:
                                  [[f"`{k}`", v[0], v[k_mid], v[-1]] for k, v in sg.items()])
     r5 = _rms(get(**ref5))
     data["signals"], data["refilc_no_disturbances"] = sg, r5
+
+    if not a.quick:
+        tables["smoother_r11"], data["smoother_r11"] = smoother_scan()
 
     # beta peaks (Figure 8.5)
     from .convergence import compute
@@ -214,7 +245,7 @@ def main(argv=None) -> int:
     # the demo on the ROS graph, against the twin
     if not a.no_graph:
         g = graph_demo(its)
-        t = d0["iterations"]
+        t = d0["metrics"]
         grows = [[m["k"], m["rms_truth"], n["rms_truth"], "yes" if m["rms_truth"] == n["rms_truth"] else "**no**"]
                  for m, n in zip(g["iterations"], t)]
         tables["graph_twin"] = md_table(["k", "graph RMS [rad]", "twin RMS [rad]", "bit-identical"], grows)
@@ -259,9 +290,12 @@ def main(argv=None) -> int:
                f"{fmt(bt['peaks']['beta_r_L'])}@{bt['peak_w']['beta_r_L']:.0f}, {fmt(bt['peaks']['beta_u_L'])}, "
                f"{fmt(bt['peaks']['beta_r_M'])}@{bt['peak_w']['beta_r_M']:.0f}", "`docs/ilc.md`"])
     if "graph" in data:
-        same = all(m["rms_truth"] == n["rms_truth"] for m, n in zip(data["graph"]["iterations"], d0["iterations"]))
+        same = all(m["rms_truth"] == n["rms_truth"] for m, n in zip(data["graph"]["iterations"], d0["metrics"]))
         rr.append(["graph vs twin, per-iteration RMS (demo campaign)", "equal",
                    "bit-identical every iteration" if same else "**differ**", "`docs/ilc.md`"])
+    rr.append(["KKF-AG beside the ILC loop (Table 3.1 covariances), demo's last iteration", "~1e-4 rad",
+               f"{spread(kkf)} rad over {len(seeds)} noise seeds (the KKF follows θ_m/N; `docs/estimation.md`)",
+               "`bags/demo/report.md`"])
     rr.append(["ILC without a load encoder: offline KKF + RTS smoother as learning signal (spec 06 §7 idea)", "–",
                f"{fmt(sg['smoother'][0])} → {fmt(sg['smoother'][-1])} rad in {sig_its - 1} iterations "
                f"(load encoder {fmt(sg['load_encoder'][-1])}; causal estimate {fmt(sg['estimate'][-1])})",
@@ -276,6 +310,51 @@ def main(argv=None) -> int:
                         root=a.results)
     print(f"done in {time.monotonic() - t_all:.0f} s: {path}")
     return 0
+
+
+SCAN_R11 = (8.2e-9, 1e-7, 1e-6, 1e-5, 3e-5, 1e-4, 1e-2)      # rad^2, the smoother's R11 (docs/ilc.md)
+
+
+def smoother_scan(em_iterations: int = 30) -> tuple[str, dict]:
+    """RMS error of the smoothed load angle against truth on one twin record (hybrid, iteration 0,
+    accurate model, no disturbances) by R11, beside the causal KKF-AG, the Torsion baseline, the
+    load encoder and EM on R. (Uses ground truth: it is an evaluation, not the default's source.)"""
+    import numpy as np
+
+    from flexjoint_control.baseline import PIDGains
+    from flexjoint_estimation.kkf import TABLE_3_1, combine_accelerometers
+    from flexjoint_estimation.pipeline import EstimatorSettings, model_from_settings
+    from flexjoint_estimation.smoother import kkf_smooth
+    from flexjoint_sim import interfaces as ifc
+    from flexjoint_sim.params import load_single_joint_config
+
+    from .campaign import desired_trajectory
+    from .trainer import smoothed_load_angle
+    from .twin import Twin, TwinSetup
+    sim = load_single_joint_config()
+    d = desired_trajectory(sim.Ts)
+    rec = Twin(TwinSetup(sim, {}, PIDGains())).run_iteration(0, 0, d, d, None, 0, {"joint_names": ["joint1"]})
+    truth = rec.streams[ifc.GROUND_TRUTH]["position"][:, 0]
+    rms = lambda x: float(np.sqrt(np.mean((np.asarray(x).ravel() - truth) ** 2)))   # noqa: E731
+    rows, data = [], {}
+    for r11 in SCAN_R11:
+        v = rms(smoothed_load_angle(rec, r11))
+        data[repr(r11)] = v
+        rows.append([f"smoother, R₁₁ = {fmt(r11)} rad²" + (" (default)" if r11 == 1e-5 else ""), v])
+    s = EstimatorSettings(filter="kkf_ag", R=f"{1e-5!r},{TABLE_3_1['n_vl']!r}")
+    model = model_from_settings(s)
+    js, i1, i2 = (rec.streams[t] for t in (ifc.JOINT_STATES, ifc.LOAD_IMU_1, ifc.LOAD_IMU_2))
+    acc = combine_accelerometers(i1["acc_x"][:, 0], i2["acc_x"][:, 0], model.R_a)
+    em = kkf_smooth(js["position"][:, 0] * model.N, acc, i1["gyro_z"][:, 0], s, model, em_R=em_iterations)
+    data["em"] = {"R11": float(em["R_diag"][0]), "rms": rms(em["theta_l"])}
+    rows.append([f"smoother, EM on R ({em_iterations} iterations max): R₁₁ → {fmt(em['R_diag'][0])} rad²",
+                 data["em"]["rms"]])
+    for label, x in (("causal KKF-AG (the estimator node, Table 3.1)", rec.streams[ifc.LOAD_ESTIMATE]["position"]),
+                     ("Torsion baseline θ_m/N", js["position"]),
+                     ("load encoder", rec.streams[ifc.LOAD_ENCODER]["position"])):
+        data[label] = rms(x)
+        rows.append([label, data[label]])
+    return md_table(["load-angle signal", "RMS error against truth [rad]"], rows), data
 
 
 def graph_demo(iterations: int) -> dict:
