@@ -58,10 +58,12 @@ def campaign(tmp_path_factory):
 
 
 def test_reference_ilc_learns_on_the_graph(campaign):
-    """Accurate nominal model: RMS load error (truth) after 5 iterations <= 1/3 of iteration 0."""
+    """Accurate nominal model, no disturbances: RMS load error (truth) after 5 iterations. Measured
+    2.19e-4 -> 1.20e-5 rad (x0.055, docs/results/ch8_ilc.json); bound x0.1, a 1.8x margin for the
+    loop's rounding sensitivity below the encoder resolution."""
     _, s = campaign
     rms = [m["rms_truth"] for m in s["iterations"]]
-    assert rms[5] <= rms[0] / 3, rms
+    assert rms[5] <= 0.1 * rms[0], rms
     assert all("trainer_refused" not in m for m in s["iterations"])
 
 
@@ -110,14 +112,16 @@ def test_late_command_refuses_the_iteration(tmp_path, monkeypatch):
 
 
 def test_hybrid_two_stage_on_the_graph(tmp_path):
-    """Seed ch. 8 hybrid, accurate model, all disturbances, 10 iterations on the graph: RMS load
-    error within 3x the load-encoder resolution (issue 6); the twin reproduces every iteration."""
+    """Seed ch. 8 hybrid (the demo), accurate model, all disturbances, 10 iterations on the graph.
+    Measured final RMS 3.70e-5 rad, 3.70e-5..3.77e-5 over five rounding probes
+    (docs/results/ch8_ilc.json); bound 4.5e-5 = 1.2x the probes' maximum (just above the
+    load-encoder resolution 4.36e-5). Graph and twin equal to the bit, every iteration."""
     cfg = CampaignConfig(name="hybrid", iterations=10, bags_dir=str(tmp_path), disturbances=True, timeout_s=120,
                          trainer=TrainerConfig(setting=HYBRID))
     s = run_graph_campaign(cfg, verbose=False)
-    rms = np.array([m["rms_truth"] for m in s["iterations"]])
-    assert rms[-1] <= 3 * 2 * np.pi / 144000, rms
+    rms = [m["rms_truth"] for m in s["iterations"]]
+    assert rms[-1] <= 4.5e-5, rms
     assert s["beta_peaks"] and max(s["beta_peaks"].values()) < 1.0
     twin = run_twin_campaign(dataclasses.replace(cfg, name="hybrid_twin"), verbose=False, write=False)
-    t = np.array([m["rms_truth"] for m in twin["iterations"]])
-    assert np.all(np.abs(rms - t) <= 0.01 * t), (rms, t)
+    t = [m["rms_truth"] for m in twin["iterations"]]
+    assert rms == t, (rms, t, s["refused_iterations"])
