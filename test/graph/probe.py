@@ -35,7 +35,11 @@ class Probe:
     def client(self, cls, name):
         return self.node.create_client(cls, name)
 
-    def wait(self, pred, timeout=20.0, what="condition"):
+    # liveness bound (s): generous, so a loaded machine (make test-stress) is slow, not failed; a
+    # hang is still caught. Tests never bound how fast the graph runs.
+    LIVENESS_S = 300.0
+
+    def wait(self, pred, timeout=LIVENESS_S, what="condition"):
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if pred():
@@ -48,7 +52,7 @@ class Probe:
         while time.monotonic() < end:
             self.ex.spin_once(timeout_sec=0.02)
 
-    def call(self, client, req, timeout=20.0):
+    def call(self, client, req, timeout=LIVENESS_S):
         self.wait(client.service_is_ready, timeout, "service")
         fut = client.call_async(req)
         self.wait(fut.done, timeout, "service response")

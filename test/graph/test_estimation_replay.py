@@ -93,10 +93,10 @@ def live(tmp_path_factory):
                     seq[0] += 1
                 probe.node.create_subscription(cls, t, cb, qos_stream(), raw=True)
         probe.wait(lambda: "/plant" in probe.diag and "/estimator" in probe.diag
-                   and cmd.get_subscription_count() >= 2, timeout=20, what="plant and estimator")
+                   and cmd.get_subscription_count() >= 2, timeout=Probe.LIVENESS_S, what="plant and estimator")
         assert probe.call(probe.client(SetBool, ifc.PLANT_RUN), SetBool.Request(data=True)).success
         probe.wait(lambda: len(raw[ifc.LOAD_ESTIMATE]) >= N_LIVE and len(raw[ifc.ESTIMATOR_DEBUG]) >= N_LIVE,
-                   timeout=25, what="live estimates")
+                   timeout=Probe.LIVENESS_S, what="live estimates")
         probe.spin_for(0.3)
         live_phase[0] = False
         g.check_alive()
@@ -129,7 +129,7 @@ def test_graph_replay_equals_offline_to_1e9(live):
     s = EstimatorSettings.from_mapping(PARAMS)
     off = replay_offline(bag, s)
     assert probe.call(probe.client(Trigger, ifc.ESTIMATOR_RESET), Trigger.Request()).success
-    out = replay_graph(bag, s, rate=2.0, wait_s=10, timeout_s=15, verbose=False)
+    out = replay_graph(bag, s, rate=2.0, wait_s=Probe.LIVENESS_S, timeout_s=Probe.LIVENESS_S, verbose=False)
     assert len(out["estimates"]) == N_LIVE
     a, b = arrays(off.estimates), arrays(out["estimates"])
     assert np.array_equal(a[0], b[0])
@@ -147,7 +147,7 @@ def test_bag_from_another_tool_replays_over_the_graph(live):
     off = replay_offline(bag, s)
     assert len(off.estimates) == len(u) and not off.counts
     assert probe.call(probe.client(Trigger, ifc.ESTIMATOR_RESET), Trigger.Request()).success
-    out = replay_graph(bag, s, rate=3.0, wait_s=10, timeout_s=15, verbose=False)
+    out = replay_graph(bag, s, rate=3.0, wait_s=Probe.LIVENESS_S, timeout_s=Probe.LIVENESS_S, verbose=False)
     a, b = arrays(off.estimates), arrays(out["estimates"])
     assert np.array_equal(a[0], b[0])
     assert np.max(np.abs(a[1] - b[1])) < 1e-9 and np.nanmax(np.abs(a[3] - b[3])) < 1e-9

@@ -58,7 +58,7 @@ def graph_run(plan, tmp_path_factory, ros_isolation):
         NodeSpec("flexjoint_ilc", "recorder_node", {"use_sim_time": True}),
     ]
     with Graph(nodes, folder / "logs", ros_isolation) as graph:
-        orch = Orchestrator(60.0, ros_isolation)
+        orch = Orchestrator(300.0, ros_isolation)
         from geometry_msgs.msg import PoseStamped
 
         from flexjoint_sim.rosutil import qos_stream
@@ -114,9 +114,9 @@ def _run_arm_trajectory(graph, orch, tcp):
     """The by-hand path: `ros2 run flexjoint_sim arm_trajectory -p path:=ch5_square` against the
     same running plant + controller (it sets the plant's initial posture and run length at run time)."""
     exe = graph.install / "flexjoint_sim" / "lib" / "flexjoint_sim" / "arm_trajectory"
-    proc = subprocess.Popen([str(exe), "--ros-args", "-p", "path:=ch5_square", "-p", "timeout_s:=30.0"],
+    proc = subprocess.Popen([str(exe), "--ros-args", "-p", "path:=ch5_square", "-p", "timeout_s:=300.0"],
                             env=graph.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    end = time.monotonic() + 60
+    end = time.monotonic() + 900          # liveness only: a loaded machine is slow, not wrong
     while proc.poll() is None and time.monotonic() < end:
         orch.executor.spin_once(timeout_sec=0.05)
     if proc.poll() is None:

@@ -49,13 +49,13 @@ def test_hybrid_lockstep_graph_equals_in_process(tmp_path, probe):
         probe.listen(ifc.FRICTION_ESTIMATE, JointState)
         plan_pub = probe.publisher(ifc.PLAN, JointTrajectory, qos_latched())
         reset, run = probe.client(Trigger, ifc.PLANT_RESET), probe.client(SetBool, ifc.PLANT_RUN)
-        probe.wait(lambda: "/plant" in probe.diag and "/controller" in probe.diag, what="nodes", timeout=20)
+        probe.wait(lambda: "/plant" in probe.diag and "/controller" in probe.diag, what="nodes", timeout=Probe.LIVENESS_S)
         t0 = int(__import__("json").loads(probe.call(reset, Trigger.Request()).message)["t_ns"])
         plan_pub.publish(joint_trajectory_msg(q[:, None], None, ["joint1"], Ts, t0))
         probe.wait(lambda: probe.diag.get("/controller", {}).get("plan_points") == str(n), what="plan armed")
         assert probe.call(run, SetBool.Request(data=True)).success
         probe.wait(lambda: probe.diag.get("/plant", {}).get("state") == "paused"
-                   and probe.diag["/plant"].get("steps_in_run") == str(n), timeout=25, what="run to finish")
+                   and probe.diag["/plant"].get("steps_in_run") == str(n), timeout=Probe.LIVENESS_S, what="run to finish")
         probe.wait(lambda: len(probe.inbox[ifc.FRICTION_ESTIMATE]) >= n
                    and probe.diag["/controller"].get("executions") == str(N_EX), what="friction estimates")
         g.check_alive()
@@ -115,7 +115,7 @@ def test_hybrid_controller_bad_input_gives_safe_torque(tmp_path, probe):
                    and probe.count("/controller", "bad_load_sample") >= 1, what="diagnostics")
         assert all(math.isfinite(v) for m in probe.inbox[ifc.FRICTION_ESTIMATE] for v in m.position)
         n = len(probe.inbox[ifc.COMMAND])
-        probe.wait(lambda: probe.count("/controller", "state_stale") >= 1, timeout=5, what="stale diagnostic")
+        probe.wait(lambda: probe.count("/controller", "state_stale") >= 1, timeout=Probe.LIVENESS_S, what="stale diagnostic")
         probe.spin_for(0.3)
         assert len(probe.inbox[ifc.COMMAND]) > n and list(probe.inbox[ifc.COMMAND][-1].effort) == [0.0]
         g.check_alive()

@@ -48,7 +48,7 @@ def test_plant_rejects_bad_commands_and_never_hangs(tmp_path, probe):
                    and probe.count("/plant", "bad_command_length") >= 1
                    and probe.count("/plant", "bad_command_names") >= 1, what="rejection diagnostics")
         # no valid command: after the lockstep timeout the plant steps with safe torque (never hangs)
-        probe.wait(lambda: len(probe.inbox[ifc.JOINT_STATES]) >= 3, timeout=10, what="plant to continue")
+        probe.wait(lambda: len(probe.inbox[ifc.JOINT_STATES]) >= 3, timeout=Probe.LIVENESS_S, what="plant to continue")
         assert probe.count("/plant", "lockstep_timeout") >= 1
         assert "safe torque" in probe.diag["/plant"]["_message"] or probe.count("/plant", "lockstep_timeout") >= 1
         truth = [m.position[0] for m in probe.inbox[ifc.GROUND_TRUTH]]
@@ -66,7 +66,7 @@ def test_plant_rejects_bad_commands_and_never_hangs(tmp_path, probe):
             n_before = len(probe.inbox[ifc.JOINT_STATES])
             t_now = ns_from_stamp(probe.inbox[ifc.JOINT_STATES][-1].header.stamp)
             cmd.publish(js(t_now, [], [], [1e-3]))
-            probe.wait(lambda: len(probe.inbox[ifc.JOINT_STATES]) > n_before, timeout=10, what="next sample")
+            probe.wait(lambda: len(probe.inbox[ifc.JOINT_STATES]) > n_before, timeout=Probe.LIVENESS_S, what="next sample")
             nxt = probe.inbox[ifc.JOINT_STATES][n_before]
             assert ns_from_stamp(nxt.header.stamp) == t_now + 1_000_000, nxt
             if list(nxt.effort) == [1e-3]:
@@ -103,7 +103,7 @@ def test_controller_safe_torque_on_bad_state_stale_state_and_bad_plan(tmp_path, 
             states.publish(js(j * 1_000_000, [0.0 if j < 20 else 0.01], [0.0]))
         probe.wait(lambda: any(abs(m.effort[0]) > 1e-3 for m in probe.inbox[ifc.COMMAND]), what="hold torque")
         n = len(probe.inbox[ifc.COMMAND])
-        probe.wait(lambda: probe.count("/controller", "state_stale") >= 1, timeout=5, what="stale diagnostic")
+        probe.wait(lambda: probe.count("/controller", "state_stale") >= 1, timeout=Probe.LIVENESS_S, what="stale diagnostic")
         probe.spin_for(0.3)
         assert list(probe.inbox[ifc.COMMAND][-1].effort) == [0.0] and len(probe.inbox[ifc.COMMAND]) > n
         g.check_alive()

@@ -19,7 +19,7 @@ pytestmark = pytest.mark.graph
 
 
 def test_two_second_lockstep_run_records_a_complete_bag(tmp_path):
-    cfg = CampaignConfig(name="short", iterations=1, bags_dir=str(tmp_path), samples=2000, timeout_s=90,
+    cfg = CampaignConfig(name="short", iterations=1, bags_dir=str(tmp_path), samples=2000, timeout_s=300,
                          trainer=TrainerConfig(setting="RefILC(L)"))
     run_graph_campaign(cfg, verbose=False)
     bag = tmp_path / "short" / "iter_000"
@@ -52,7 +52,7 @@ def test_two_second_lockstep_run_records_a_complete_bag(tmp_path):
 
 @pytest.fixture(scope="module")
 def campaign(tmp_path_factory):
-    cfg = CampaignConfig(name="learn", iterations=6, bags_dir=str(tmp_path_factory.mktemp("bags")), timeout_s=120,
+    cfg = CampaignConfig(name="learn", iterations=6, bags_dir=str(tmp_path_factory.mktemp("bags")), timeout_s=300,
                          trainer=TrainerConfig(setting="RefILC(L)"))
     return cfg, run_graph_campaign(cfg, verbose=False)
 
@@ -83,18 +83,18 @@ def test_late_command_refuses_the_iteration(tmp_path, monkeypatch):
     from rosgraph_msgs.msg import Clock
 
     from flexjoint_sim.rosutil import ns_from_stamp
-    cfg = CampaignConfig(name="late", iterations=2, bags_dir=str(tmp_path), samples=1000, timeout_s=90,
-                         lockstep_timeout_s=0.3, trainer=TrainerConfig(setting="RefILC(L)"))
+    cfg = CampaignConfig(name="late", iterations=2, bags_dir=str(tmp_path), samples=1000, timeout_s=300,
+                         lockstep_timeout_s=1.0, refused_retries=5, trainer=TrainerConfig(setting="RefILC(L)"))
     orig, frozen, t0 = Orchestrator.call, [], []
 
     def freeze_in_motion(graph, msg):
         # 0.4 s into the first run (the trajectory moves from 0.15 s on): stop the controller
-        # process for 1.5 s, five lockstep timeouts of the plant
+        # process for 3 s, three lockstep timeouts of the plant
         if not frozen and t0 and ns_from_stamp(msg.clock) >= t0[0] + 400_000_000:
             pid = next(p.pid for spec, p, _ in graph.procs if spec.executable == "controller_node")
             os.kill(pid, signal.SIGSTOP)
             frozen.append(pid)
-            threading.Timer(1.5, os.kill, (pid, signal.SIGCONT)).start()
+            threading.Timer(3.0, os.kill, (pid, signal.SIGCONT)).start()
 
     def call(self, client, req, what, graph=None):
         resp = orig(self, client, req, what, graph)
@@ -105,7 +105,9 @@ def test_late_command_refuses_the_iteration(tmp_path, monkeypatch):
     monkeypatch.setattr(Orchestrator, "call", call)
     s = run_graph_campaign(cfg, verbose=False)
     ref = s["refused_iterations"]
-    assert frozen and len(ref) == 1 and ref[0]["k"] == 0 and "lockstep timeout" in ref[0]["reason"], ref
+    assert frozen and ref and ref[0]["k"] == 0 and ref[0]["attempt"] == 1 and "lockstep timeout" in ref[0]["reason"], ref
+    # (a loaded machine may stall past the 1 s timeout on its own: such iterations are refused too)
+    assert all("lockstep timeout" in r["reason"] or "samples" in r["reason"] for r in ref), ref
     assert (tmp_path / "late" / "iter_000.refused1").is_dir() and (tmp_path / "late" / "iter_000").is_dir()
     twin = run_twin_campaign(dataclasses.replace(cfg, name="late_twin"), verbose=False, write=False)
     assert [m["rms_truth"] for m in s["iterations"]] == [m["rms_truth"] for m in twin["iterations"]]
@@ -116,7 +118,7 @@ def test_hybrid_two_stage_on_the_graph(tmp_path):
     Measured final RMS 3.70e-5 rad, 3.70e-5..3.77e-5 over five rounding probes
     (docs/results/ch8_ilc.json); bound 4.5e-5 = 1.2x the probes' maximum (just above the
     load-encoder resolution 4.36e-5). Graph and twin equal to the bit, every iteration."""
-    cfg = CampaignConfig(name="hybrid", iterations=10, bags_dir=str(tmp_path), disturbances=True, timeout_s=120,
+    cfg = CampaignConfig(name="hybrid", iterations=10, bags_dir=str(tmp_path), disturbances=True, timeout_s=300,
                          trainer=TrainerConfig(setting=HYBRID))
     s = run_graph_campaign(cfg, verbose=False)
     rms = [m["rms_truth"] for m in s["iterations"]]

@@ -61,9 +61,15 @@ def run_jobs(jobs: list[dict], n_workers: int, verbose: bool = True, cache: Path
     """{job key: result}; with `cache`, finished campaigns are kept in that JSON file and reused
     (re-tabling after a change of the tables without re-running)."""
     out, t0 = {}, time.monotonic()
+    code = _src_tree()          # runs are reused only by the code that made them
     if cache is not None and cache.is_file():
-        for r in json.loads(cache.read_text()):
-            out[_key({k: v for k, v in r.items()})] = r
+        doc = json.loads(cache.read_text())
+        if isinstance(doc, dict) and code is not None and doc.get("src_tree") == code:
+            for r in doc["runs"]:
+                out[_key(r)] = r
+            print(f"reusing {len(out)} campaigns from {cache}", flush=True)
+        else:
+            print(f"{cache} was written by other code (or src has uncommitted changes): not reused", flush=True)
     todo = {_key(j): j for j in jobs if _key(j) not in out}
     if n_workers <= 1:
         results = map(_run, todo.values())
@@ -80,10 +86,18 @@ def run_jobs(jobs: list[dict], n_workers: int, verbose: bool = True, cache: Path
                   f"({time.monotonic() - t0:.0f} s)", flush=True)
         if cache is not None:
             cache.parent.mkdir(parents=True, exist_ok=True)
-            cache.write_text(json.dumps(list(out.values())))
+            cache.write_text(json.dumps({"src_tree": code, "runs": list(out.values())}))
     if n_workers > 1:
         ex.shutdown()
     return out
+
+
+def _src_tree() -> str | None:
+    """git tree id of src/ at HEAD, None when src has uncommitted changes (or no git)."""
+    from flexjoint_sim.results import _git
+    if _git("status", "--porcelain", "--untracked-files=no", "--", "src"):
+        return None
+    return _git("rev-parse", "HEAD:src") or None
 
 
 def _rms(r):
