@@ -283,8 +283,8 @@ def results_mode(realisations: int, jobs: int, root=None, argv=None, cache: Path
         variants = [v for v in names["project"] if v in runs[0]["improvements"]]
         rows = []
         for k in INDICES:
-            rows.append([INDEX_NAMES[k]] + [cell(runs, v, k, TABLE_6_1.get(v.split("[")[0], {}).get(k)
-                                                  if set_name == "project" else None) for v in variants])
+            refs = [TABLE_6_1.get(v.split("[")[0], {}).get(k) if set_name == "project" else None for v in variants]
+            rows.append([INDEX_NAMES[k]] + [cell(runs, v, k, ref) for v, ref in zip(variants, refs)])
         tables[set_name] = md_table(["index"] + [heads[v] for v in variants], rows)
     nc = out["project"]
     tables["no_comp"] = md_table(["index", "No-Comp, median (min–max) [rad]"],

@@ -121,7 +121,8 @@ def main(argv=None) -> int:
     sq, t1 = d["ch5_square"], d["tcp1"]
     g2 = d["ch5_square_2s_graph_seed"]
     e = d["energy"]
-    rows = [["per-joint anti-resonance f_ar [Hz] (F5: 9, 10, 12, 15, 15, 20)", " / ".join(f"{x:.2f}" for x in d["f_ar_hz"])],
+    rows = [["per-joint anti-resonance f_ar [Hz] (F5: 9, 10, 12, 15, 15, 20)",
+             " / ".join(f"{x:.2f}" for x in d["f_ar_hz"])],
             ["per-joint resonance f_r [Hz]", " / ".join(f"{x:.2f}" for x in d["f_r_hz"])],
             ["energy, friction and damping off, 2 s: max |H − H₀|",
              f"{fmt(e['max_abs_J'])} J ({e['total_J']:.0f} J total, {e['exchanged_J']:.2f} J exchanged)"],
@@ -142,7 +143,8 @@ def main(argv=None) -> int:
             ["TCP-1 (spec 05 B.10), gravity / RNEA feedforward, TCP error RMS / max",
              f"{t1['gravity']['rms_mm']:.2f} / {t1['gravity']['max_mm']:.2f} mm; "
              f"{t1['rnea']['rms_mm']:.2f} / {t1['rnea']['max_mm']:.2f} mm"]]
-    tables = {"main": md_table(["measure (in-process; the graph equals it bit for bit, test_fanuc_graph)", "value"], rows),
+    tables = {"main": md_table(["measure (in-process; the graph equals it bit for bit, test_fanuc_graph)", "value"],
+                               rows),
               "readme": md_table(["quantity", "seed / spec", "measured here", "where"], [
                   ["FANUC per-joint anti-resonance (F5)", "9, 10, 12, 15, 15, 20 Hz",
                    f"{min(d['f_ar_hz']):.2f} … {max(d['f_ar_hz']):.2f} Hz; resonances {min(d['f_r_hz']):.1f} … "

@@ -160,6 +160,7 @@ def main(argv=None) -> int:
             rows.append([f"{c}, {s}", r0[0], r0[min(3, its - 1)], r0[-1], spread(ends)])
     tables["experiments"] = md_table(["case, setting", "k = 0", f"k = {min(3, its - 1)}", f"k = {its - 1}",
                                       f"k = {its - 1} over {len(perts)} rounding probes: median (min–max)"], rows)
+
     def run_of(c, s, p, literal=False):
         base = dict(case=c, scale=cases[c], setting=s, pert=p, iterations=its)
         if literal and s in (HYBRID, "RefILC(L)+TrqILC(M)"):       # the two-stage settings read (9.12)
@@ -181,8 +182,8 @@ def main(argv=None) -> int:
     # gain laws: the (9.12) latch against the seed-literal schedule and the ch. 8 example
     grows = []
     for c in cases:
-        variants = [("(9.12) with the e_p latch (default)", dict(case=c, scale=cases[c], setting=HYBRID, iterations=its),
-                     {}),
+        variants = [("(9.12) with the e_p latch (default)",
+                     dict(case=c, scale=cases[c], setting=HYBRID, iterations=its), {}),
                     ("(9.12) as in the seed (no latch)", dict(case=c, scale=cases[c], setting=HYBRID, iterations=its,
                                                               gain_law="ch9_eq912", latch=False), {}),
                     ("ch. 8 example schedule", dict(case=c, scale=cases[c], setting=HYBRID, iterations=its,
@@ -193,7 +194,7 @@ def main(argv=None) -> int:
             grows.append([f"{c}, {label}", ends[0], spread(ends), fmt(max(ends) / min(ends) - 1.0),
                           " ".join(f"{g:.2f}" for g in g_u)])
     tables["gain_laws"] = md_table(["case, hybrid gain law", f"k = {its - 1}", "over rounding probes: median (min–max)",
-                                    "spread (max/min − 1)", f"γ_u of the last update, per probe"], grows)
+                                    "spread (max/min − 1)", "γ_u of the last update, per probe"], grows)
 
     # the sensitivity itself: ||e_p|| and gamma_u per iteration, per probe, both (9.12) readings
     rrows = []
@@ -204,10 +205,12 @@ def main(argv=None) -> int:
                 for p in perts:
                     it = get(**dict(case=c, scale=cases[c], setting=st, iterations=its, pert=p, **extra))["metrics"]
                     first = next((m["k"] for m in it if m.get("ep_settled")), None)
-                    rrows.append([f"{c}, {st}", label, f"{p:+d}", " ".join(fmt(m.get("ep2")) for m in it[max(0, its - 6):]),
+                    ep = " ".join(fmt(m.get("ep2")) for m in it[max(0, its - 6):])
+                    rrows.append([f"{c}, {st}", label, f"{p:+d}", ep,
                                   " ".join(f"{m.get('gamma_u', float('nan')):.2f}" for m in it),
                                   "–" if first is None else first, it[-1]["rms_truth"]])
-    tables["rounding"] = md_table(["case, setting", "(9.12a)", "probe [ulp]", f"‖e_p‖₂ at k = {max(0, its - 6)}…{its - 1}",
+    tables["rounding"] = md_table(["case, setting", "(9.12a)", "probe [ulp]",
+                                   f"‖e_p‖₂ at k = {max(0, its - 6)}…{its - 1}",
                                    "γ_u per update k = 0…", "latched at k", f"RMS at k = {its - 1} [rad]"], rrows)
 
     # the demo: hybrid, accurate, disturbances, rejection on (as make demo)
@@ -250,8 +253,10 @@ def main(argv=None) -> int:
             scale = ",".join(f"{k}={f}" for k in ("Jm", "Jl", "kj", "dj", "dm"))
         b = compute(scale)
         p, w = b["peaks"], b["peak_w"]
+
         # an accurate model gives rounding-level peaks (~1e-16, CPU-dependent): printed as a bound
-        cell = lambda k: ("< 1e-9" if p[k] < 1e-9 else fmt(p[k])) + (f" at {w[k]:.0f} rad/s" if p[k] > 0.5 else "")  # noqa: E731
+        def cell(k, p=p, w=w):
+            return ("< 1e-9" if p[k] < 1e-9 else fmt(p[k])) + (f" at {w[k]:.0f} rad/s" if p[k] > 0.5 else "")
         brows.append([label, cell("beta_r_L"), cell("beta_u_L"), cell("beta_r_M")])
         data.setdefault("beta", {})[label] = {"peaks": p, "peak_w": w}
     tables["beta"] = md_table(["nominal model", "β_r(L)", "β_u(L)", "β_r = β_u (M)"], brows)
@@ -281,10 +286,13 @@ def main(argv=None) -> int:
 
     # README rows
     h = _rms(d0)
-    b2 = {s: exp_data[f"15%|{s}"]["rms"] for s in ("RefILC(L)", "RefILC(L)+TrqILC(M)", HYBRID)} if "15%" in cases else {}
+    b2 = ({s: exp_data[f"15%|{s}"]["rms"] for s in ("RefILC(L)", "RefILC(L)+TrqILC(M)", HYBRID)}
+          if "15%" in cases else {})
     rr = [["RefILC(L), accurate model, no disturbances", "“near the load-encoder resolution” (4.36e-5 rad)",
-           f"RMS {fmt(r5[0])} → {fmt(r5[-1])} rad in {len(r5) - 1} iterations", "`test/graph/test_graph_campaign.py`"],
-          ["hybrid ILC, accurate model, all disturbances (SJ-A, `make demo`)", "all settings about equal, near 4.4e-5 rad",
+           f"RMS {fmt(r5[0])} → {fmt(r5[-1])} rad in {len(r5) - 1} iterations",
+           "`test/graph/test_graph_campaign.py`"],
+          ["hybrid ILC, accurate model, all disturbances (SJ-A, `make demo`)",
+           "all settings about equal, near 4.4e-5 rad",
            f"{fmt(h[0])} → {fmt(h[-1])} rad (rounding probes: {spread(probes)}; {len(seeds)} noise seeds: "
            + ("identical" if len(set(fin)) == 1 else spread(fin)) + ")",
            "`docs/ilc.md`"]]
@@ -293,11 +301,15 @@ def main(argv=None) -> int:
         n_ok = {n: sum(c[i][1] for c in per_probe) for i, (n, _, _) in enumerate(per_probe[0])}
         order = "15 %: order hybrid < RefILC(L) < RefILC(L)+TrqILC(M) at the end"
         worse = "15 %: (iv) RefILC(L)+TrqILC(M) worse than its initial run"
-        rr.append(["15 % model error (SJ-B2)", "hybrid best and ~monotone; RefILC(L) non-monotonic; RefILC(L)+TrqILC(M) "
-                   "worst, worse than initial",
+        lit = ({n: sum(c[i][1] for c in lit_probe) for i, (n, _, _) in enumerate(lit_probe[0])}
+               if lit_probe else {})
+        lit_txt = (f"; with the seed-literal (9.12a): {lit[order]}/{len(perts)} and {lit[worse]}/{len(perts)}"
+                   if lit else "")
+        rr.append(["15 % model error (SJ-B2)",
+                   "hybrid best and ~monotone; RefILC(L) non-monotonic; RefILC(L)+TrqILC(M) worst, worse than initial",
                    f"{ok[order][1]}: order {'holds' if ok[order][0] else '**does not hold**'} "
                    f"({n_ok[order]}/{len(perts)} probes); (L)+(M) worse than initial: "
-                   f"{'yes' if ok[worse][0] else '**no**'} ({n_ok[worse]}/{len(perts)} probes)",
+                   f"{'yes' if ok[worse][0] else '**no**'} ({n_ok[worse]}/{len(perts)} probes){lit_txt}",
                    "`docs/ilc.md`, `test/ilc/test_ilc_schemes.py`"])
     bt = data["beta"]["Ĵ_ℓ ×1.15, k̂_j ×0.85 (SJ-B2)"]
     rr.append(["β peaks, SJ-B2 model (Figure 8.5, spec 06 §6)", "1.15@65 rad/s, 0.07, 1.84@58 rad/s",

@@ -65,7 +65,7 @@ class TrainerConfig:
     setting: str = HYBRID
     learning_signal: str = "load_encoder"
     gain_law: str = "auto"             # auto: fixed gains for one stage, ch9_eq912 for two (see docs/ilc.md)
-    ep_settled_latch: bool = True      # (9.12a) reads rho = 1 once ||e_p|| rose above its best (laws.torque_stage_settled)
+    ep_settled_latch: bool = True      # (9.12a): rho = 1 once ||e_p|| rose above its best (laws.torque_stage_settled)
     gamma_r: float = 1.0               # fixed-gain values (single-stage settings)
     gamma_u: float = 1.0
     ch8_norm: str = "l1_of_l2"         # spec 06 §5.3 switch

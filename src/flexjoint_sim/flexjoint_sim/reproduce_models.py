@@ -61,11 +61,13 @@ def main(argv=None) -> int:
             ["state space ≡ transfer functions (V5)", "1e-9",
              "< 1e-9" if d["ss_vs_tf_rel"] < 1e-9 else f"**{fmt(d['ss_vs_tf_rel'])}**", "same"],
             ["static friction F(1), F(30) (V11)", f"{SPEC_STATIC[1.0]:.6f}, {SPEC_STATIC[30.0]:.6f} N·m",
-             f"{st[1.0]:.6f}, {st[30.0]:.6f} N·m (" + ("equal to 1e-5" if dev < 1e-5 else f"**off by {fmt(dev)}**") + ")",
+             f"{st[1.0]:.6f}, {st[30.0]:.6f} N·m ("
+             + ("equal to 1e-5" if dev < 1e-5 else f"**off by {fmt(dev)}**") + ")",
              "`test/sim/test_lugre.py`"],
             ["energy, friction/damping/TE off, 2 s", "conserved",
              f"relative drift {fmt(d['energy_drift_2s'])} (RK4, 0.5 ms)", "`test/sim/test_single_joint.py`"]]
-    path = write_result("ch2_models", d, {"readme": md_table(["quantity", "seed / spec", "measured here", "where"], rows)},
+    table = md_table(["quantity", "seed / spec", "measured here", "where"], rows)
+    path = write_result("ch2_models", d, {"readme": table},
                         command="python -m flexjoint_sim.reproduce_models" + ("" if not argv else " " + " ".join(argv)),
                         root=a.results)
     print(f"wrote {path}")
