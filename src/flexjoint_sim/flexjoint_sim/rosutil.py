@@ -8,10 +8,12 @@ import time
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
 
 from . import interfaces as ifc
+from .paramspec import ConfigError, Spec
 
 NS_PER_S = 1_000_000_000
 
@@ -28,6 +30,37 @@ def qos_stream(depth: int = 5000) -> QoSProfile:
     """Reliable, deep history, volatile: every stream subscriber that is not the recorder."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
+def qos_sensor(depth: int = 5000) -> QoSProfile:
+    """Best effort, volatile: the default of every sensor input. DDS matches a best-effort reader
+    with reliable and best-effort writers alike (request/offered rule), so a driver publishing
+    with the sensor-data profile connects as well as our own reliable plant. Our own lockstep
+    graphs raise it back to reliable by parameter (flexjoint_ilc.launch.LOCKSTEP_QOS)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+
+
+# every subscription and publisher declares qos_overrides.<topic>.<subscription|publisher>.<policy>
+# (read-only parameters of rclpy's QoSOverridingOptions), e.g.
+#   -p qos_overrides./joint_states.subscription.reliability:=reliable
+OVERRIDABLE = QoSOverridingOptions((QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH, QoSPolicyKind.RELIABILITY,
+                                    QoSPolicyKind.DURABILITY))
+
+
+def _fresh(q: QoSProfile) -> QoSProfile:
+    # rclpy applies the overrides to the profile object itself: never share one between entities
+    return QoSProfile(history=q.history, depth=q.depth, reliability=q.reliability, durability=q.durability)
+
+
+def subscribe(node, msg_type, topic: str, callback, qos: QoSProfile, **kw):
+    """create_subscription with parameter-overridable QoS."""
+    return node.create_subscription(msg_type, topic, callback, _fresh(qos), qos_overriding_options=OVERRIDABLE, **kw)
+
+
+def advertise(node, msg_type, topic: str, qos: QoSProfile):
+    """create_publisher with parameter-overridable QoS."""
+    return node.create_publisher(msg_type, topic, _fresh(qos), qos_overriding_options=OVERRIDABLE)
 
 
 def qos_recorded(depth: int = 5000) -> QoSProfile:
@@ -63,7 +96,7 @@ class Diagnostics:
         self.node = node
         self.name = node.get_fully_qualified_name()
         self.hardware_id = hardware_id
-        self.pub = node.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS, qos_recorded(50))  # any reader QoS matches
+        self.pub = advertise(node, DiagnosticArray, ifc.DIAGNOSTICS, qos_recorded(50))  # any reader QoS matches
         self.counts: dict[str, int] = {}
         self.values: dict[str, str] = {}
         self.level = "ok"
@@ -108,6 +141,102 @@ def declare(node, name: str, default, description: str = ""):
     return node.get_parameter(name).value
 
 
+class Parameters:
+    """A node's parameters from ``paramspec.Spec`` schemas: declared with their range and
+    read_only flag, checked at start-up (ConfigError: exit 2 through run_node) and on every
+    run-time change. A change is passed to ``apply(changes)`` once every value passed its spec;
+    ``apply`` raises ValueError to refuse it, so a change is either applied or rejected with a
+    reason, never reported successful and ignored. Integers given for double parameters
+    (``-p kp:=50``, ``ros2 param set ... kp 50``) are taken as doubles.
+    """
+
+    def __init__(self, node):
+        self.node = node
+        self.specs: dict[str, Spec] = {}
+        self.apply = None
+        self.expand: dict[str, object] = {}     # name -> fn(value) -> {other parameter: value}
+
+    def declare(self, spec: Spec, default=None, uninitialised: bool = False):
+        """Declare ``spec`` (``default`` overrides spec.default, e.g. a robot-dependent value) and
+        return its checked value; ``uninitialised``: declared typed but without a value (None
+        unless given on the command line)."""
+        from rclpy.exceptions import ParameterException
+        from rclpy.parameter import Parameter
+        node, name = self.node, spec.name
+        value = spec.default if default is None else default
+        self.specs[name] = spec
+        d = ParameterDescriptor(description=spec.description + (f" [{spec.doc_range()}]" if spec.doc_range() else ""),
+                                read_only=spec.read_only)
+        if isinstance(spec.default, float) and (spec.lo is not None or spec.hi is not None):
+            d.floating_point_range = [FloatingPointRange(from_value=-1e300 if spec.lo is None else float(spec.lo),
+                                                         to_value=1e300 if spec.hi is None else float(spec.hi))]
+        elif isinstance(spec.default, int) and not isinstance(spec.default, bool) and \
+                (spec.lo is not None or spec.hi is not None):
+            d.integer_range = [IntegerRange(from_value=-2**62 if spec.lo is None else int(spec.lo),
+                                            to_value=2**62 if spec.hi is None else int(spec.hi), step=1)]
+        ov = getattr(node, "_parameter_overrides", {})
+        if isinstance(spec.default, float) and name in ov and ov[name].type_ == Parameter.Type.INTEGER:
+            ov[name] = Parameter(name, Parameter.Type.DOUBLE, float(ov[name].value))
+        if isinstance(spec.default, list) and spec.default and isinstance(spec.default[0], float) \
+                and name in ov and ov[name].type_ == Parameter.Type.INTEGER_ARRAY:
+            ov[name] = Parameter(name, Parameter.Type.DOUBLE_ARRAY, [float(x) for x in ov[name].value])
+        if name in ov:
+            spec.validate(ov[name].value)       # our one-line reason rather than rclpy's
+        try:
+            if uninitialised:
+                ptype = Parameter.Type.from_parameter_value(value)
+                node.declare_parameter(name, ptype, d)
+                if name not in ov:
+                    return None
+            else:
+                node.declare_parameter(name, value, d)
+        except ParameterException as e:
+            raise ConfigError(f"{name}: {e}") from None
+        return spec.validate(node.get_parameter(name).value)
+
+    def start(self, apply) -> None:
+        """Install the run-time checks (after every declaration); ``apply(changes)`` commits."""
+        self.apply = apply
+        missing = [n for n, s in self.specs.items() if not s.read_only and apply is None]
+        if missing:
+            raise RuntimeError(f"parameters {missing} are settable but nothing applies them")
+        self.node.add_pre_set_parameters_callback(self._pre_set)
+        self.node.add_on_set_parameters_callback(self._on_set)
+
+    def _pre_set(self, params):
+        from rclpy.parameter import Parameter
+        out, seen = [], {p.name for p in params}
+        for p in params:
+            spec = self.specs.get(p.name)
+            if spec is not None and isinstance(spec.default, float) and p.type_ == Parameter.Type.INTEGER:
+                p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            out.append(p)
+            fn = self.expand.get(p.name)
+            if fn is not None and p.value is not None:
+                for k, v in fn(p.value).items():
+                    if k not in seen:
+                        out.append(Parameter(k, value=v))
+        return out
+
+    def _on_set(self, params):
+        changes = {}
+        for p in params:
+            spec = self.specs.get(p.name)
+            if spec is None:
+                continue                 # use_sim_time, qos_overrides...: rclpy's own
+            try:
+                changes[p.name] = spec.validate(p.value)
+            except ConfigError as e:
+                return SetParametersResult(successful=False, reason=str(e))
+        if changes:
+            try:
+                self.apply(changes)
+            except ValueError as e:
+                return SetParametersResult(successful=False, reason=str(e))
+            self.node.get_logger().info("parameters set: " + ", ".join(f"{k}={v}" for k, v in changes.items()))
+        return SetParametersResult(successful=True)
+
+
 def wall_timer(node, period_s: float, callback):
     """A timer on the steady (wall) clock: watchdogs must fire even when sim time stands still."""
     from rclpy.clock import Clock, ClockType
@@ -141,13 +270,18 @@ def run_node(factory, label: str, args=None, executor: str | None = None) -> Non
     import sys
 
     import rclpy
+    import yaml
+    from rclpy.exceptions import ParameterException
+    from rclpy.qos_overriding_options import InvalidQosOverridesError
     rclpy.init(args=args)
     node = None
     try:
         try:
             node = factory()
-        except (ValueError, FileNotFoundError, KeyError) as e:
-            print(f"[{label}] configuration error: {e}", file=sys.stderr, flush=True)
+        except (ValueError, FileNotFoundError, KeyError, ParameterException, InvalidQosOverridesError,
+                yaml.YAMLError) as e:
+            text = " ".join(str(e).split())          # one line, whatever the exception's text
+            print(f"[{label}] configuration error: {text}", file=sys.stderr, flush=True)
             raise SystemExit(2)
         spin(node, executor)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
