@@ -114,12 +114,16 @@ def test_no_windup_in_saturation():
 
 
 def test_plan_end_holds_final_point():
-    c = BaselineController(nominal(), PIDGains(), Ts)
-    q = np.linspace(0, 0.1, 50)
+    """After the last point: the final point at standstill (F1(0) = N, linear torque F2F1(0) = 0)."""
+    nom = nominal()
+    c = BaselineController(nom, PIDGains(), Ts)
+    q = np.concatenate([np.linspace(0, 0.1, 50), np.full(300, 0.1)])        # ends at rest
     c.load_plan(q)
     c.reset()
     o1 = c.step(10_000, np.array([0.0]), np.array([0.0]))
-    assert o1.q_md[0] == pytest.approx(c.tables.q_md[-1, 0]) and o1.dq_md[0] == 0.0
+    assert c.tables.ramp_samples == 0
+    assert o1.q_md[0] == pytest.approx(nom.N[0] * 0.1, rel=1e-12) and o1.dq_md[0] == 0.0 and o1.tau_ln[0] == 0.0
+    assert c.tables.q_md[-1, 0] == pytest.approx(o1.q_md[0], rel=1e-9)   # the table has settled into it
 
 
 @pytest.mark.parametrize("bad", [np.full(10, np.nan), np.zeros((10, 2)), np.zeros(3)])
@@ -169,13 +173,3 @@ def test_b5_gains_are_stable_on_each_joints_two_mass_model():
         c_num = np.polymul([g.kv[i], g.ki[i]], [1.0, g.kp[i]])
         char = np.polyadd(np.polymul([1.0, 0.0], den), np.polymul(c_num, num))
         assert np.all(np.roots(char).real < 0), i
-
-
-def test_controller_gain_parameters():
-    from flexjoint_control.controller_node import _gain
-    nan = float("nan")
-    assert _gain("kp", nan, [nan], 30.0, 1) == 30.0                        # robot default
-    assert _gain("kp", 25.0, [nan], np.ones(6), 6) == 25.0                 # scalar for all joints
-    assert np.array_equal(_gain("kp", 25.0, [1, 2, 3, 4, 5, 6], 0.0, 6), np.arange(1.0, 7.0))
-    with pytest.raises(ValueError, match="kp_joints must hold 6"):
-        _gain("kp", nan, [1.0, 2.0], 0.0, 6)

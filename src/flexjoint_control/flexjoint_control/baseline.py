@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .friction import FrictionConfig, JointFriction
-from .lti import apply_rational
+from .lti import _EDGE, apply_rational
 from .twomass import delta, params
 
 
@@ -81,12 +81,17 @@ def feedforward_filters(nom: NominalJoints, i: int, mode: str):
 
 @dataclass
 class PlanTables:
-    """Per-sample reference and feedforward for one plan (rows = samples j, cols = joints)."""
+    """Per-sample reference and feedforward for one plan (rows = samples j, cols = joints), and the
+    standstill values held after the plan's last point."""
 
     q_md: np.ndarray      # motor reference (motor side, rad)
     dq_md: np.ndarray     # its rate
     tau_ln: np.ndarray    # linear feedforward F2 q_md (N·m, motor side)
     tau_nl: np.ndarray    # plan's extra per-sample torque (N·m)
+    hold_q_md: np.ndarray | None = None     # F1(0) q_ld(end): the final point at standstill
+    hold_tau_ln: np.ndarray | None = None   # F2F1(0) q_ld(end): linear standstill torque
+    hold_tau_nl: np.ndarray | None = None   # the plan's last torque row (gravity / friction hold)
+    ramp_samples: int = 0                   # samples appended to bring a moving plan to rest
 
     @property
     def n_samples(self) -> int:
@@ -97,9 +102,84 @@ class PlanError(ValueError):
     """A plan that cannot be executed (wrong shape, non-finite, wrong sample time)."""
 
 
+PLAN_END_MODES = ("ramp", "refuse")
+REST_WINDOW_S = 0.01    # at rest: |v_end| and REST_WINDOW_S·|a_end| within the tolerance
+
+
+def plan_end_motion(q_ld: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """(velocity, acceleration) per joint at the plan's last point, by backward differences."""
+    q = np.asarray(q_ld, dtype=float)
+    q = q[:, None] if q.ndim == 1 else q
+    v = (q[-1] - q[-2]) / Ts
+    a = (q[-1] - 2.0 * q[-2] + q[-3]) / Ts ** 2
+    return v, a
+
+
+def _end_derivatives(q: np.ndarray, Ts: float, m: int = 8) -> np.ndarray:
+    """(velocity, acceleration, jerk) per joint at the last point: a cubic fitted by least
+    squares to the last m samples (m = all if fewer), differentiated there."""
+    m = min(m, q.shape[0])
+    t = (np.arange(m) - (m - 1)) * Ts                          # 0 at the last point
+    deg = min(3, m - 1)
+    V = np.vander(t, deg + 1, increasing=True)                 # 1, t, t^2, t^3
+    c = np.linalg.lstsq(V, q[-m:], rcond=None)[0]
+    out = np.zeros((3, q.shape[1]))
+    for k in range(1, deg + 1):
+        out[k - 1] = c[k] * np.prod(np.arange(1, k + 1))
+    return out
+
+
+def ramp_to_rest(q_ld: np.ndarray, tau_nl: np.ndarray, Ts: float, duration_s: float):
+    """Append a smooth stop to a plan that ends moving (records end at rest: spec 06 §12.3).
+
+    Per joint a degree-7 polynomial continues the last point's position and its velocity,
+    acceleration and jerk (cubic fit over the last samples) and reaches zero velocity,
+    acceleration, jerk and snap after ``duration_s`` (F2 differentiates up to four times); the
+    torque feedforward holds its last row. Returns (q_ld, tau_nl, appended samples)."""
+    q = np.asarray(q_ld, dtype=float)
+    v0, a0, j0 = _end_derivatives(q, Ts)
+    n = int(np.ceil(duration_s / Ts))
+    T = n * Ts
+    # q(t) = q0 + v0 t + a0 t^2/2 + j0 t^3/6 + sum_k c_k t^k (k = 4..7); derivatives 1..4 zero at T
+    k = np.arange(4, 8)
+    M = np.array([[np.prod(np.arange(kk - d + 1, kk + 1)) * T ** (kk - d) for kk in k] for d in (1, 2, 3, 4)])
+    rhs = -np.vstack([v0 + a0 * T + j0 * T ** 2 / 2, a0 + j0 * T, j0, np.zeros_like(v0)])
+    c = np.linalg.solve(M, rhs)                                  # (4, joints)
+    t = (np.arange(1, n + 1) * Ts)[:, None]
+    ext = q[-1] + v0 * t + a0 * t ** 2 / 2 + j0 * t ** 3 / 6 + sum(c[i] * t ** kk for i, kk in enumerate(k))
+    return np.vstack([q, ext]), np.vstack([tau_nl, np.repeat(tau_nl[-1:], n, axis=0)]), n
+
+
+def _settle_samples(den: np.ndarray, Ts: float) -> int:
+    """Samples after which the causal part 1/den of a feedforward filter has settled (20 time
+    constants), plus the centred differences' reach: how far a plan's end hold is padded."""
+    roots = np.roots(den) if np.size(den) > 1 else np.array([])
+    re = np.abs(np.real(roots))
+    re = re[re > 0]
+    tau = float(1.0 / re.min()) if re.size else 0.0
+    return 2 * _EDGE + int(np.ceil(20.0 * tau / Ts))
+
+
+def _static_gain(num, den) -> float:
+    """L(0) of num/den: the filter's standstill value."""
+    num, den = np.atleast_1d(num), np.atleast_1d(den)
+    if den[-1] == 0.0:
+        raise PlanError("a feedforward filter with a pole at s = 0 has no standstill value")
+    return float(num[-1] / den[-1])
+
+
 def plan_tables(nom: NominalJoints, q_ld: np.ndarray, Ts: float, mode: str = "exact",
-                tau_nl: np.ndarray | None = None) -> PlanTables:
-    """Offline F1/F2 evaluation of a sampled load-side plan q_ld (shape (Ns, n))."""
+                tau_nl: np.ndarray | None = None, end: str = "ramp", rest_velocity: float = 1e-3,
+                ramp_s: float = 0.2) -> PlanTables:
+    """Offline F1/F2 evaluation of a sampled load-side plan q_ld (shape (Ns, n)).
+
+    The filters run over the plan continued by its final point held at rest until they have
+    settled, so its last rows carry no edge artefact (the improper parts' centred differences
+    would otherwise see an edge replicate of a causal state that is still moving). After the plan
+    the controller holds the standstill values F1(0) q_end and F2F1(0) q_end plus the plan's last
+    torque row. ``end``: a plan whose last point is not at rest (|v| or REST_WINDOW_S·|a| above
+    ``rest_velocity``, rad/s) is ramped to rest over ``ramp_s`` ('ramp') or refused ('refuse').
+    """
     q_ld = np.asarray(q_ld, dtype=float)
     if q_ld.ndim == 1:
         q_ld = q_ld[:, None]
@@ -109,20 +189,37 @@ def plan_tables(nom: NominalJoints, q_ld: np.ndarray, Ts: float, mode: str = "ex
         raise PlanError(f"plan has {q_ld.shape[0]} samples; at least 5 are needed")
     if not np.all(np.isfinite(q_ld)):
         raise PlanError("plan contains non-finite positions")
+    if end not in PLAN_END_MODES:
+        raise ValueError(f"plan end mode must be one of {PLAN_END_MODES}, got {end!r}")
     if tau_nl is None:
         tau_nl = np.zeros_like(q_ld)
     tau_nl = np.asarray(tau_nl, dtype=float).reshape(q_ld.shape)
     if not np.all(np.isfinite(tau_nl)):
         raise PlanError("plan contains non-finite torque feedforward")
+    v_end, a_end = plan_end_motion(q_ld, Ts)
+    moving = np.maximum(np.abs(v_end), REST_WINDOW_S * np.abs(a_end)) > rest_velocity
+    n_ramp = 0
+    if np.any(moving):
+        if end == "refuse":
+            i = int(np.argmax(moving))
+            raise PlanError(f"plan does not end at rest (joint {i}: {v_end[i]:.4g} rad/s, {a_end[i]:.4g} rad/s^2 "
+                            f"at its last point, tolerance {rest_velocity:g} rad/s); plan_end:=ramp would "
+                            "bring it to rest")
+        q_ld, tau_nl, n_ramp = ramp_to_rest(q_ld, tau_nl, Ts, ramp_s)
+    Ns = q_ld.shape[0]
     q_md = np.empty_like(q_ld)
     dq_md = np.empty_like(q_ld)
     tau_ln = np.empty_like(q_ld)
+    hold_q, hold_tau = np.empty(nom.n), np.empty(nom.n)
     for i in range(nom.n):
         (b1, a1), (b2, a2) = feedforward_filters(nom, i, mode)
-        q_md[:, i] = apply_rational(b1, a1, q_ld[:, i], Ts)
-        dq_md[:, i] = apply_rational(np.polymul(b1, [1.0, 0.0]), a1, q_ld[:, i], Ts)
-        tau_ln[:, i] = apply_rational(b2, a2, q_ld[:, i], Ts)
-    return PlanTables(q_md, dq_md, tau_ln, tau_nl)
+        x = np.concatenate([q_ld[:, i], np.full(max(_settle_samples(a1, Ts), _settle_samples(a2, Ts)), q_ld[-1, i])])
+        q_md[:, i] = apply_rational(b1, a1, x, Ts)[:Ns]
+        dq_md[:, i] = apply_rational(np.polymul(b1, [1.0, 0.0]), a1, x, Ts)[:Ns]
+        tau_ln[:, i] = apply_rational(b2, a2, x, Ts)[:Ns]
+        hold_q[i] = _static_gain(b1, a1) * q_ld[-1, i]
+        hold_tau[i] = _static_gain(b2, a2) * q_ld[-1, i]
+    return PlanTables(q_md, dq_md, tau_ln, tau_nl, hold_q, hold_tau, tau_nl[-1].copy(), n_ramp)
 
 
 @dataclass
@@ -154,6 +251,9 @@ class BaselineController:
     torque_limit: np.ndarray | float = 5.0
     feedforward: str = "exact"
     friction: FrictionConfig | None = None
+    plan_end: str = "ramp"            # a plan not ending at rest: ramp | refuse (plan_tables)
+    plan_rest_velocity: float = 1e-3  # rad/s load side: the at-rest tolerance
+    plan_ramp_s: float = 0.2          # s: duration of the ramp to rest
 
     def __post_init__(self):
         if self.feedforward not in FEEDFORWARD_MODES:
@@ -171,7 +271,8 @@ class BaselineController:
 
     # -- plan handling -------------------------------------------------------------------
     def load_plan(self, q_ld: np.ndarray, tau_nl: np.ndarray | None = None) -> PlanTables:
-        self.tables = plan_tables(self.nominal, q_ld, self.Ts, self.feedforward, tau_nl)
+        self.tables = plan_tables(self.nominal, q_ld, self.Ts, self.feedforward, tau_nl, self.plan_end,
+                                  self.plan_rest_velocity, self.plan_ramp_s)
         q = np.asarray(q_ld, dtype=float)
         self.q_ld = q[:, None].copy() if q.ndim == 1 else q.copy()
         if self.fr is not None:
@@ -197,7 +298,8 @@ class BaselineController:
 
     # -- real-time step ------------------------------------------------------------------
     def step(self, j: int | None, th_m: np.ndarray, dth_m: np.ndarray) -> ControlOutput:
-        """Torque for plan sample j (clamped to the plan's end); j=None holds the current position."""
+        """Torque for plan sample j; after the plan's last point the standstill values of its
+        final point (PlanTables.hold_*); j=None holds the current position."""
         n = self.nominal.n
         fr = self.fr
         in_plan = not (j is None or self.tables is None)
@@ -207,10 +309,11 @@ class BaselineController:
             q_md, dq_md, tau_ln, tau_nl = self._hold_q, np.zeros(n), np.zeros(n), np.zeros(n)
         else:
             tb = self.tables
-            jj = min(max(int(j), 0), tb.n_samples - 1)
-            q_md, dq_md, tau_ln, tau_nl = tb.q_md[jj], tb.dq_md[jj], tb.tau_ln[jj], tb.tau_nl[jj]
-            if jj == tb.n_samples - 1:
-                dq_md = np.zeros(n)  # hold the final point at rest
+            jj = max(int(j), 0)
+            if jj < tb.n_samples:
+                q_md, dq_md, tau_ln, tau_nl = tb.q_md[jj], tb.dq_md[jj], tb.tau_ln[jj], tb.tau_nl[jj]
+            else:                    # after the plan: its final point at standstill
+                q_md, dq_md, tau_ln, tau_nl = tb.hold_q_md, np.zeros(n), tb.hold_tau_ln, tb.hold_tau_nl
         F_hat = f_l = None
         if fr is not None:
             F_hat, f_l = np.zeros(n), np.zeros(n)
