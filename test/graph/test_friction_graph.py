@@ -94,13 +94,17 @@ def test_hybrid_controller_bad_input_gives_safe_torque(tmp_path, probe):
         probe.wait(lambda: probe.diag.get("/controller", {}).get("plan_points") == "50", what="plan armed")
 
         def sample(j, pos=0.0, acc=0.0):
+            """One sample, then wait for its answer: a driver's pace (the controller answers
+            only the newest state, so a burst would be answered in part)."""
             m = JointState(name=["joint1"], position=[pos], velocity=[0.0])
             a, b = Imu(), Imu()
             m.header.stamp = a.header.stamp = b.header.stamp = stamp_from_ns(j * 1_000_000)
             a.linear_acceleration.x, b.linear_acceleration.x = acc, 0.0
-            states.publish(m)
             imu1.publish(a)
             imu2.publish(b)
+            n = len(probe.inbox[ifc.COMMAND])
+            states.publish(m)
+            probe.wait(lambda: len(probe.inbox[ifc.COMMAND]) > n, what=f"answer to sample {j}")
 
         for j in range(5):
             sample(j)

@@ -83,7 +83,11 @@ def test_controller_safe_torque_on_bad_state_stale_state_and_bad_plan(tmp_path, 
         probe.wait(lambda: probe.count("/controller", "bad_state_length") >= 1, what="length diagnostic")
         # valid states: without a plan the controller holds the first position (pushes back when
         # the joint is moved away), then the states stop
-        for j in range(7, 57):
+        # (the controller answers only the newest state: the first one it holds is answered alone)
+        states.publish(js(7_000_000, [0.0], [0.0]))
+        probe.wait(lambda: any(ns_from_stamp(m.header.stamp) == 7_000_000 for m in probe.inbox[ifc.COMMAND]),
+                   what="first valid state answered")
+        for j in range(8, 57):
             states.publish(js(j * 1_000_000, [0.0 if j < 20 else 0.01], [0.0]))
         probe.wait(lambda: any(abs(m.effort[0]) > 1e-3 for m in probe.inbox[ifc.COMMAND]), what="hold torque")
         n = len(probe.inbox[ifc.COMMAND])

@@ -1,11 +1,18 @@
 """Controller node: the seed's F1/F2 + motor-side P-PI tracking controller with optional adaptive
 friction compensation (spec 05 Part A, seed ch. 6).
 
-Thin ROS shell around flexjoint_control.baseline (+ friction). Input: motor joint_states (load-side
-scale), a load-side plan (trajectory_msgs/JointTrajectory, one point per control period, optional
-per-point effort = torque feedforward). Output: effort_command answering each state sample with
-the same stamp. Bad or stale input -> safe torque and a diagnostic; a bad plan is rejected and
-the previous one kept.
+Thin ROS shell around flexjoint_control.baseline (+ friction). Input: joint_states from any driver
+(the joints of `joint_names` picked by name: a subset, any order, extra joints; load-side scale),
+a load-side plan (trajectory_msgs/JointTrajectory, one point per control period, optional
+per-point effort = torque feedforward). Output: effort_command (only the commanded joints'
+names) answering each fresh state sample once, with the same stamp. Only fresh states are
+answered (input depth 1; repeated or older stamps dropped, StateGate). Bad, missing or stale input
+-> safe torque and a diagnostic (stale: within state_timeout_s, stamped fresh); a bad plan is
+rejected and the previous one kept; states at another rate than the controller's own period ->
+the plan is refused and safe torque commanded. After a plan's last point the final point is held
+at standstill (baseline.PlanTables.hold_*); a plan that does not end at rest is ramped to rest or
+refused (plan_end). Every parameter is declared with its range; run-time changes are applied at
+the next sample (gains, limits, timeouts) or the next plan, or refused with a reason.
 
 friction_compensation (none | ff_coulomb | fb_adaptive | ff_adaptive | hybrid) selects the
 compensator; its estimates go out on controller/friction_estimate. The hybrid's load-angle
@@ -24,33 +31,28 @@ from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from flexjoint_sim import interfaces as ifc
-from flexjoint_sim.rosutil import (qos_recorded, Diagnostics, declare, ns_from_stamp, qos_latched, qos_stream,
-                                   stamp_from_ns, run_node, wall_timer)
+from flexjoint_sim.jointmap import JointMapCache
+from flexjoint_sim.paramspec import ConfigError, Spec
+from flexjoint_sim.rosutil import (Diagnostics, Parameters, advertise, ns_from_stamp, qos_latched, qos_recorded,
+                                   qos_sensor, run_node, stamp_from_ns, subscribe, wall_timer)
 
-from .baseline import BaselineController, PIDGains, PlanError
-from .friction import COMPENSATORS, SNAPSHOT_FIELDS, FrictionConfig
-from .nominal import nominal_for_robot
+from .baseline import FEEDFORWARD_MODES, PLAN_END_MODES, BaselineController, PIDGains, PlanError
+from .friction import COMPENSATORS, HYBRID_RULES, MOTOR_STAGES, SNAPSHOT_FIELDS, FrictionConfig
+from .nominal import ROBOTS, check_scale, nominal_for_robot, parse_scale
+from .stategate import DUPLICATE, RESTART, STALE, StateGate
 
 LOAD_SOURCES = ("kkf", "load_estimate", "ground_truth")
-
-
-def parse_scale(text: str) -> dict[str, float]:
-    """'Jl=1.15, kj=0.85' -> {'Jl': 1.15, 'kj': 0.85} (nominal-model perturbation factors)."""
-    out = {}
-    for part in filter(None, (p.strip() for p in text.split(","))):
-        key, _, val = part.partition("=")
-        if not _:
-            raise ValueError(f"nominal_scale entry '{part}' is not key=value")
-        out[key.strip()] = float(val)
-    return out
+GAIN_KEYS = ("kp", "kv", "ki")
 
 
 def plan_arrays(msg: JointTrajectory, joint_names: list[str], Ts: float):
-    """JointTrajectory -> (positions (Ns, n), effort (Ns, n) or None); raises PlanError."""
-    if list(msg.joint_names) != joint_names:
-        raise PlanError(f"plan joint names {list(msg.joint_names)} != controller joints {joint_names}")
+    """JointTrajectory -> (positions (Ns, n), effort (Ns, n) or None) of the controller's joints,
+    picked by name (any order, extra joints); raises PlanError."""
+    jm = JointMapCache(joint_names).get(msg.joint_names)
+    if not jm.ok:
+        raise PlanError(f"plan joint names {list(msg.joint_names)} do not fit controller joints {joint_names}: "
+                        f"{jm.problem()}")
     pts = msg.points
-    n = len(joint_names)
     if len(pts) < 5:
         raise PlanError(f"plan has {len(pts)} points; at least 5 are needed")
     for j in (1, len(pts) // 2, len(pts) - 1):
@@ -59,19 +61,15 @@ def plan_arrays(msg: JointTrajectory, joint_names: list[str], Ts: float):
             raise PlanError(f"plan point {j} at {tfs:.6f} s; one point per control period "
                             f"({Ts * 1e3:.3f} ms) is required")
     try:
-        pos = np.array([p.positions for p in pts], dtype=float)
+        pos = np.array([jm.take(p.positions) for p in pts])
     except ValueError as e:
         raise PlanError(f"plan points have inconsistent position lengths ({e})") from None
-    if pos.shape != (len(pts), n):
-        raise PlanError(f"plan positions have shape {pos.shape}, expected ({len(pts)}, {n})")
     eff = None
     if any(len(p.effort) for p in pts):
         try:
-            eff = np.array([p.effort for p in pts], dtype=float)
+            eff = np.array([jm.take(p.effort) for p in pts])
         except ValueError:
             raise PlanError("plan points have inconsistent effort lengths") from None
-        if eff.shape != pos.shape:
-            raise PlanError(f"plan effort has shape {eff.shape}, expected {pos.shape}")
     return pos, eff
 
 
@@ -99,6 +97,9 @@ FRICTION_PARAMS = (
     ("injection_filter_hz", "injection_filter_hz", "reference-injection filter (Hz; 0 = unfiltered)"),
     ("injection_ramp_s", "injection_ramp_s", "engagement ramp of the injection (s; 0 = step)"),
 )
+_FRICTION_CHOICES = {"hybrid_rule": HYBRID_RULES, "motor_stage": MOTOR_STAGES}
+_FRICTION_LENGTHS = {"k_init": 3, "gamma": 5, "k_bounds": 6}
+_FIXED = " (fixed at start-up: the compensator is built from it)"
 
 
 def _to_ros(v):
@@ -109,77 +110,114 @@ def _to_ros(v):
     return v
 
 
-def friction_config_from_params(node, compensation: str, N: float) -> FrictionConfig:
-    d = FrictionConfig()
-    kw = {"compensation": compensation}
-    for pname, field_, desc in FRICTION_PARAMS:
-        v = declare(node, pname, _to_ros(getattr(d, field_)), desc)
-        if field_ == "k_bounds":
-            v = list(v)
-            if len(v) != 6:
-                raise ValueError("k_bounds needs 6 numbers [k0_lo, k0_hi, k1_lo, k1_hi, k2_lo, k2_hi]")
-            v = tuple((float(v[2 * i]), float(v[2 * i + 1])) for i in range(3))
-        elif isinstance(v, (list, tuple)):
-            v = tuple(float(x) for x in v)
-        kw[field_] = v
-    kw["rl_init"] = float(declare(node, "rl_init", 1.0 * N, "r_l_hat(0) (default 1.0·N), A.8"))
-    rb = list(declare(node, "rl_bounds", [0.0, float(N)], "r_l_hat clip [lo, hi] (default [0, N])"))
-    if len(rb) != 2:
-        raise ValueError("rl_bounds needs 2 numbers")
-    kw["rl_bounds"] = (float(rb[0]), float(rb[1]))
-    return FrictionConfig(**kw)
+def _check_scale(text: str) -> str:
+    try:
+        check_scale(parse_scale(text))
+    except ValueError as e:
+        return str(e)
+    return ""
 
 
-def _gain(name, scalar, per_joint, default, n):
-    """Per-joint array > scalar > the robot's default gains (nominal_for_robot)."""
-    if len(per_joint) and not all(np.isnan(per_joint)):
-        if len(per_joint) != n or not all(np.isfinite(per_joint)):
-            raise ValueError(f"{name}_joints must hold {n} finite values, got {per_joint}")
-        return np.asarray(per_joint, float)
-    if np.isfinite(scalar):
-        return float(scalar)
-    return default
+def _check_names(names) -> str:
+    if not names:
+        return "needs at least one joint"
+    if len(set(names)) != len(names):
+        return f"{list(names)} repeat a name"
+    return ""
+
+
+# the controller's schema; robot-dependent defaults (joint_names, gains, limits) are filled in at
+# declaration. Ranges: gains >= 0 (a negative gain turns the feedback loop positive).
+SPECS = {s.name: s for s in (
+    Spec("robot", "single_joint", "nominal model", choices=ROBOTS, read_only=True),
+    Spec("config_file", "", "nominal model YAML (empty: packaged default)", read_only=True),
+    Spec("nominal_scale", "", "nominal-model factors, e.g. 'Jl=1.15,kj=0.85' (finite, > 0)", read_only=True,
+         check=_check_scale),
+    Spec("feedforward", "exact", "exact (Eq. 8.3: F1 = P_mu/P_lu, F2 = 1/P_mu) | ch6 (Eqs. 6.7-6.8, damping neglected)",
+         choices=FEEDFORWARD_MODES, read_only=True),
+    Spec("friction_compensation", "none", "friction compensator (seed ch. 6)", choices=COMPENSATORS, read_only=True),
+    Spec("joint_names", ["joint1"], "controlled joints, picked by name from joint_states (default: the robot's)",
+         read_only=True, check=_check_names),
+    Spec("kp", 0.0, "position-loop gain for all joints (1/s), Eq. (6.9)/(7.14); unset: gains.<joint>.kp", lo=0.0, hi=1e6),
+    Spec("kv", 0.0, "velocity-loop gain for all joints (N·m·s/rad); unset: gains.<joint>.kv", lo=0.0, hi=1e6),
+    Spec("ki", 0.0, "velocity-loop integral gain for all joints (N·m/rad); unset: gains.<joint>.ki", lo=0.0, hi=1e6),
+    Spec("integrator_limit", 1.0, "PI integrator clamp (N·m)", lo=0.0, hi=1e6),
+    Spec("torque_limit", 0.0, "command saturation (N·m, motor side; 0: the model YAML's limits, never above them)",
+         lo=0.0, hi=1e6),
+    Spec("safe_torque", 0.0, "torque commanded on bad, missing or stale input (N·m, finite, |.| <= the torque limit)"),
+    Spec("state_timeout_s", 0.01, "time without a valid state -> safe torque (s; sim time under use_sim_time, "
+         "else wall time; checked every state_timeout_s/4)", lo=0.001, hi=10.0),
+    Spec("rate_tolerance", 0.2, "states whose median period differs from the controller's Ts by more than this "
+         "fraction: plan refused, safe torque", lo=0.01, hi=0.9),
+    Spec("plan_end", "ramp", "a plan not ending at rest: ramp (smooth stop over plan_ramp_s) | refuse",
+         choices=PLAN_END_MODES),
+    Spec("plan_rest_velocity", 1e-6, "at-rest tolerance of a plan's last point (rad/s load side; also 10 ms "
+         "times its acceleration)", lo=0.0, hi=1e3),
+    Spec("plan_ramp_s", 0.2, "duration of the ramp to rest (s)", lo=0.001, hi=60.0),
+    Spec("friction_publish_every", 1, "publish controller/friction_estimate every n-th sample" + _FIXED,
+         lo=1, hi=1_000_000, read_only=True),
+    Spec("load_angle_source", "kkf", "hybrid theta_l_hat: kkf (KKF-AG in this node on load/imu_*) | load_estimate "
+         "(estimator node, asynchronous) | ground_truth (simulation only)", choices=LOAD_SOURCES, read_only=True),
+    Spec("kkf_beta", 1.0, "KKF pre-filter factor (spec 02 §4.2)" + _FIXED, lo=0.0, lo_open=True, hi=1e6,
+         read_only=True),
+    Spec("rl_init", 0.0, "r_l_hat(0) (default 1.0·N), A.8" + _FIXED, read_only=True),
+    Spec("rl_bounds", [0.0, 1.0], "r_l_hat clip [lo, hi] (default [0, N])" + _FIXED, length=2, read_only=True),
+    *(Spec(pname, _to_ros(getattr(FrictionConfig(), field_)), desc + _FIXED, read_only=True,
+           choices=_FRICTION_CHOICES.get(pname, ()), length=_FRICTION_LENGTHS.get(pname))
+      for pname, field_, desc in FRICTION_PARAMS),
+)}
+GAIN_SPECS = {"kp": ("position-loop gain (1/s)", 1e6), "kv": ("velocity-loop gain (N·m·s/rad)", 1e6),
+              "ki": ("velocity-loop integral gain (N·m/rad)", 1e6)}
+
+
+def gain_spec(joint: str, key: str) -> Spec:
+    what, hi = GAIN_SPECS[key]
+    return Spec(f"gains.{joint}.{key}", 0.0, f"{what} of joint {joint}", lo=0.0, hi=hi)
 
 
 class ControllerNode(Node):
-    def __init__(self):
-        super().__init__("controller")
-        robot = declare(self, "robot", "single_joint", "nominal model: single_joint | fanuc_m16ib")
-        config_file = declare(self, "config_file", "", "nominal model YAML (empty: packaged default)")
-        scale = parse_scale(declare(self, "nominal_scale", "", "nominal-model factors, e.g. 'Jl=1.15,kj=0.85'"))
-        nan = float("nan")
-        gain_params = {k: (declare(self, k, nan, f"{what}; all joints (NaN: the robot's default)"),
-                           list(declare(self, f"{k}_joints", [nan], f"{what} per joint (overrides {k})")))
-                       for k, what in (("kp", "position-loop gain (1/s), Eq. (6.9)/(7.14)"),
-                                       ("kv", "velocity-loop gain (N·m·s/rad)"),
-                                       ("ki", "velocity-loop integral gain (N·m/rad)"))}
-        integrator_limit = declare(self, "integrator_limit", 1.0, "PI integrator clamp (N·m)")
-        torque_limit = declare(self, "torque_limit", 0.0,
-                               "command saturation (N·m, motor side; 0: the model YAML's limits)")
-        ff = declare(self, "feedforward", "exact",
-                     "exact (Eq. 8.3: F1 = P_mu/P_lu, F2 = 1/P_mu) | ch6 (Eqs. 6.7-6.8, damping neglected)")
-        self.state_timeout = declare(self, "state_timeout_s", 0.1, "wall time without valid state -> safe torque")
-        self.safe_value = float(declare(self, "safe_torque", 0.0, "torque commanded on bad/stale input"))
-        comp = declare(self, "friction_compensation", "none",
-                       "none | ff_coulomb | fb_adaptive | ff_adaptive | hybrid (seed ch. 6)")
-        if comp not in COMPENSATORS:
-            raise ValueError(f"friction_compensation must be one of {COMPENSATORS}, got {comp!r}")
-
-        rn = nominal_for_robot(robot, config_file or None, scale)
-        self.joint_names = list(declare(self, "joint_names", list(rn.joint_names), "controlled joints"))
+    def __init__(self, **node_kw):
+        super().__init__("controller", **node_kw)
+        P = self.params = Parameters(self)
+        robot = P.declare(SPECS["robot"])
+        config_file = P.declare(SPECS["config_file"])
+        scale_text = P.declare(SPECS["nominal_scale"])
+        ff = P.declare(SPECS["feedforward"])
+        comp = P.declare(SPECS["friction_compensation"])
+        rn = nominal_for_robot(robot, config_file or None, parse_scale(scale_text))
+        nom = rn.nominal
+        self.joint_names = P.declare(SPECS["joint_names"], default=list(rn.joint_names))
+        if nom.n != len(self.joint_names):
+            raise ConfigError(f"joint_names: {len(self.joint_names)} names for a {nom.n}-joint model")
+        self.jidx = {jn: i for i, jn in enumerate(self.joint_names)}
         self.Ts = rn.Ts
         self.Ts_ns = int(round(self.Ts * 1e9))
-        nom = rn.nominal
-        if nom.n != len(self.joint_names):
-            raise ValueError(f"{len(self.joint_names)} joint names for a {nom.n}-joint model")
-        torque_limit = torque_limit if torque_limit > 0 else rn.torque_limit
-        gains = PIDGains(**{k: _gain(k, scalar, per_joint, getattr(rn.gains, k), nom.n)
-                            for k, (scalar, per_joint) in gain_params.items()}, integrator_limit=integrator_limit)
         self.N = nom.N
-        fcfg = friction_config_from_params(self, comp, float(nom.N[0])) if comp != "none" else None
-        self.ctrl = BaselineController(nom, gains, self.Ts, torque_limit, ff, fcfg)
+        self.model_limit = np.asarray(rn.torque_limit, float)
+        # gains: gains.<joint>.<k> (default: -p <k>:=... for all joints, else the robot's rule)
+        self.gain = {}
+        for k in GAIN_KEYS:
+            every = P.declare(SPECS[k], uninitialised=True)
+            robot_default = np.broadcast_to(np.asarray(getattr(rn.gains, k), float), (nom.n,))
+            self.gain[k] = np.array([P.declare(gain_spec(jn, k), default=float(robot_default[i] if every is None else every))
+                                     for i, jn in enumerate(self.joint_names)])
+            P.expand[k] = lambda v, k=k: {f"gains.{jn}.{k}": float(v) for jn in self.joint_names}
+        self.integrator_limit = P.declare(SPECS["integrator_limit"])
+        self.torque_limit_param = P.declare(SPECS["torque_limit"])
+        self.safe_value = P.declare(SPECS["safe_torque"])
+        limit = self._torque_limit(self.torque_limit_param)
+        self._check_safe(self.safe_value, limit)
+        self.state_timeout = P.declare(SPECS["state_timeout_s"])
+        self.gate = StateGate(self.Ts_ns, P.declare(SPECS["rate_tolerance"]))
+        plan_end = P.declare(SPECS["plan_end"])
+        rest_v = P.declare(SPECS["plan_rest_velocity"])
+        ramp_s = P.declare(SPECS["plan_ramp_s"])
+        fcfg = self._friction_config(comp, float(nom.N[0])) if comp != "none" else None
+        self.ctrl = BaselineController(nom, self._pid_gains(self.gain, self.integrator_limit), self.Ts, limit, ff,
+                                       fcfg, plan_end, rest_v, ramp_s)
         self.comp = comp
         self.hybrid = comp == "hybrid"
+        self.jmap = JointMapCache(self.joint_names)
         self.plan_t0_ns: int | None = None
         self.plan_id = ""
         self.plan_started = False
@@ -187,21 +225,94 @@ class ControllerNode(Node):
         self.last_stamp_ns = 0
         self.last_j = -1
         self.stale = False
+        self.rate_refused = False
 
-        self.pub_cmd = self.create_publisher(JointState, ifc.COMMAND, qos_recorded())
-        self.pub_ref = self.create_publisher(JointState, ifc.CONTROLLER_REFERENCE, qos_recorded())
-        self.create_subscription(JointState, ifc.JOINT_STATES, self.on_state, qos_stream(100))
-        self.create_subscription(JointTrajectory, ifc.PLAN, self.on_plan, qos_latched())
+        self.pub_cmd = advertise(self, JointState, ifc.COMMAND, qos_recorded())
+        self.pub_ref = advertise(self, JointState, ifc.CONTROLLER_REFERENCE, qos_recorded())
+        # depth 1: only the newest state waits, never a queue of stale ones (issue 12 §4)
+        subscribe(self, JointState, ifc.JOINT_STATES, self.on_state, qos_sensor(1))
+        subscribe(self, JointTrajectory, ifc.PLAN, self.on_plan, qos_latched())
         self.diag = Diagnostics(self)
         self.diag.set("ok", "waiting for plan", state="hold", plan_t0_ns="", plan_points=0, plan_id="",
-                      friction_compensation=comp)
+                      friction_compensation=comp, state_period_ms="")
         self._init_friction_io(config_file)
-        wall_timer(self, 0.02, self.on_watchdog)
+        self._watchdog = None
+        self._set_watchdog()
         wall_timer(self, 1.0, self.diag.publish)
+        P.start(self._apply_params)
+        g = self.ctrl.gains
         self.get_logger().info(f"controller ready: joints={self.joint_names}, feedforward={ff}, "
-                               f"kp={gains.kp} kv={gains.kv} ki={gains.ki}, nominal scale={scale or 'none'}, "
-                               f"friction_compensation={comp}"
+                               f"kp={g.kp.tolist()} kv={g.kv.tolist()} ki={g.ki.tolist()}, "
+                               f"nominal scale={scale_text or 'none'}, friction_compensation={comp}, "
+                               f"state timeout {self.state_timeout * 1e3:.1f} ms, plan_end={plan_end}"
                                + (f" (load angle from {self.load_source})" if self.hybrid else ""))
+
+    # -- parameters ------------------------------------------------------------------------
+    @staticmethod
+    def _pid_gains(gain: dict, integrator_limit: float) -> PIDGains:
+        return PIDGains(kp=gain["kp"].copy(), kv=gain["kv"].copy(), ki=gain["ki"].copy(),
+                        integrator_limit=integrator_limit)
+
+    def _torque_limit(self, value: float) -> np.ndarray:
+        if value <= 0:
+            return self.model_limit.copy()
+        if np.any(value > self.model_limit * (1 + 1e-12)):
+            raise ConfigError(f"torque_limit {value:g} N·m exceeds the model's limit {self.model_limit.tolist()} N·m")
+        return np.full(len(self.joint_names), float(value))
+
+    @staticmethod
+    def _check_safe(safe: float, limit: np.ndarray) -> None:
+        if np.any(abs(safe) > limit):
+            raise ConfigError(f"safe_torque {safe:g} N·m exceeds the torque limit {limit.tolist()} N·m")
+
+    def _friction_config(self, compensation: str, N: float) -> FrictionConfig:
+        P = self.params
+        kw = {"compensation": compensation}
+        for pname, field_, _ in FRICTION_PARAMS:
+            v = P.declare(SPECS[pname])
+            if field_ == "k_bounds":
+                v = tuple((float(v[2 * i]), float(v[2 * i + 1])) for i in range(3))
+            elif isinstance(v, list):
+                v = tuple(float(x) for x in v)
+            kw[field_] = v
+        kw["rl_init"] = P.declare(SPECS["rl_init"], default=1.0 * N)
+        rb = P.declare(SPECS["rl_bounds"], default=[0.0, float(N)])
+        kw["rl_bounds"] = (rb[0], rb[1])
+        return FrictionConfig(**kw)
+
+    def _apply_params(self, ch: dict) -> None:
+        """Run-time changes (each value already passed its Spec): checked together, then applied
+        from the next sample (gains, limits, timeouts, rate tolerance) or the next plan."""
+        gain = {k: v.copy() for k, v in self.gain.items()}
+        for name, v in ch.items():
+            if name.startswith("gains."):
+                _, jn, k = name.rsplit(".", 2)
+                gain[k][self.jidx[jn]] = v
+        ilim = ch.get("integrator_limit", self.integrator_limit)
+        tl_param = ch.get("torque_limit", self.torque_limit_param)
+        limit = self._torque_limit(tl_param)
+        safe = ch.get("safe_torque", self.safe_value)
+        self._check_safe(safe, limit)
+        # commit (nothing above raised)
+        self.gain, self.integrator_limit, self.torque_limit_param, self.safe_value = gain, ilim, tl_param, safe
+        self.ctrl.gains = self._pid_gains(gain, ilim)
+        self.ctrl.torque_limit = limit
+        if "state_timeout_s" in ch:
+            self.state_timeout = ch["state_timeout_s"]
+            self._set_watchdog()
+        if "rate_tolerance" in ch:
+            self.gate.tolerance = ch["rate_tolerance"]
+        for name, attr in (("plan_end", "plan_end"), ("plan_rest_velocity", "plan_rest_velocity"),
+                           ("plan_ramp_s", "plan_ramp_s")):
+            if name in ch:
+                setattr(self.ctrl, attr, ch[name])      # used by the next plan
+
+    def _set_watchdog(self):
+        """A wall timer four times finer than the state timeout: safe torque at most
+        1.25 state_timeout_s after the last valid state (plus scheduling)."""
+        if self._watchdog is not None:
+            self.destroy_timer(self._watchdog)
+        self._watchdog = wall_timer(self, self.state_timeout / 4.0, self.on_watchdog)
 
     # -- friction compensation I/O ---------------------------------------------------------
     def _init_friction_io(self, config_file: str):
@@ -209,38 +320,32 @@ class ControllerNode(Node):
         self.load_source = ""
         if self.comp == "none":
             return
-        self.fric_every = max(1, int(declare(self, "friction_publish_every", 1,
-                                             "publish controller/friction_estimate every n-th sample")))
-        self.pub_fric = self.create_publisher(JointState, ifc.FRICTION_ESTIMATE, qos_recorded())
+        P = self.params
+        self.fric_every = P.declare(SPECS["friction_publish_every"])
+        self.pub_fric = advertise(self, JointState, ifc.FRICTION_ESTIMATE, qos_recorded())
         self.m_fric = JointState(name=[f"{jn}/{f}" for jn in self.joint_names for f in SNAPSHOT_FIELDS])
         if not self.hybrid:
             return
-        self.load_source = declare(self, "load_angle_source", "kkf",
-                                   "hybrid theta_l_hat: kkf (KKF-AG in this node on load/imu_*) | "
-                                   "load_estimate (estimator node, asynchronous) | ground_truth (simulation only)")
-        if self.load_source not in LOAD_SOURCES:
-            raise ValueError(f"load_angle_source must be one of {LOAD_SOURCES}, got {self.load_source!r}")
+        self.load_source = P.declare(SPECS["load_angle_source"])
         if len(self.joint_names) != 1:
-            raise ValueError("the hybrid compensator's load-angle input is single-joint (seed ch. 6)")
+            raise ConfigError("the hybrid compensator's load-angle input is single-joint (seed ch. 6)")
         self.pending: dict[int, dict] = {}
         self.last_load_ns = -1
-        q = qos_stream()
+        q = qos_sensor()
         if self.load_source == "kkf":
             from flexjoint_sim.params import load_single_joint_config
 
             from .load_observer import LoadAngleObserver
             cfg = load_single_joint_config(config_file or None)
             self.N_enc = cfg.plant.N        # the estimator node's conversion (plant gear ratio)
-            self.obs = LoadAngleObserver(cfg.plant.N, cfg.sensors.R_a, cfg.Ts,
-                                         float(declare(self, "kkf_beta", 1.0, "KKF pre-filter factor (spec 02 §4.2)")))
-            self.create_subscription(Imu, ifc.LOAD_IMU_1, lambda m: self.on_load_part(
-                "imu1", ns_from_stamp(m.header.stamp),
-                (float(m.angular_velocity.z), float(m.linear_acceleration.x))), q)
-            self.create_subscription(Imu, ifc.LOAD_IMU_2, lambda m: self.on_load_part(
+            self.obs = LoadAngleObserver(cfg.plant.N, cfg.sensors.R_a, cfg.Ts, P.declare(SPECS["kkf_beta"]))
+            subscribe(self, Imu, ifc.LOAD_IMU_1, lambda m: self.on_load_part(
+                "imu1", ns_from_stamp(m.header.stamp), (float(m.angular_velocity.z), float(m.linear_acceleration.x))), q)
+            subscribe(self, Imu, ifc.LOAD_IMU_2, lambda m: self.on_load_part(
                 "imu2", ns_from_stamp(m.header.stamp), float(m.linear_acceleration.x)), q)
         else:
             topic = ifc.LOAD_ESTIMATE if self.load_source == "load_estimate" else ifc.GROUND_TRUTH
-            self.create_subscription(JointState, topic, self.on_load_angle, q)
+            subscribe(self, JointState, topic, self.on_load_angle, q)
         self.load_updates = 0
 
     def _j_of(self, t_ns: int) -> int | None:
@@ -259,10 +364,16 @@ class ControllerNode(Node):
 
     def on_load_angle(self, msg: JointState):
         """load_estimate / ground_truth: applied to its own sample whenever it arrives."""
-        if len(msg.position) != 1 or not math.isfinite(msg.position[0]):
-            self.diag.problem("bad_load_angle", f"{self.load_source} sample without one finite position: ignored")
+        m = self.jmap.get(msg.name)
+        try:
+            th = m.take(msg.position)
+        except ValueError as e:
+            self.diag.problem("bad_load_angle", f"{self.load_source} sample unusable ({e}): ignored")
             return
-        self._apply_load(ns_from_stamp(msg.header.stamp), float(msg.position[0]))
+        if not math.isfinite(th[0]):
+            self.diag.problem("bad_load_angle", f"{self.load_source} sample with a non-finite position: ignored")
+            return
+        self._apply_load(ns_from_stamp(msg.header.stamp), float(th[0]))
 
     def on_load_part(self, kind: str, t: int, vals):
         """Pair joint_states / imu_1 / imu_2 by stamp, then one KKF-AG step and the r_l law."""
@@ -310,46 +421,69 @@ class ControllerNode(Node):
     def on_plan(self, msg: JointTrajectory):
         try:
             pos, eff = plan_arrays(msg, self.joint_names, self.Ts)
-            self.ctrl.load_plan(pos, eff)
+            tables = self.ctrl.load_plan(pos, eff)
         except PlanError as e:
             self.diag.problem("bad_plan", f"rejected plan: {e}; keeping the previous plan", level="error")
             return
         self.plan_t0_ns = ns_from_stamp(msg.header.stamp)
         self.plan_started = False
         self.plan_id = hashlib.sha1(pos.tobytes() + (eff.tobytes() if eff is not None else b"")).hexdigest()[:12]
-        self.diag.set("ok", f"plan {self.plan_id} loaded: {len(pos)} points from t={self.plan_t0_ns * 1e-9:.3f} s",
-                      plan_t0_ns=self.plan_t0_ns, plan_points=len(pos), plan_id=self.plan_id, state="armed")
+        ramp = f", ramped to rest over {tables.ramp_samples} more samples" if tables.ramp_samples else ""
+        self.diag.set("ok", f"plan {self.plan_id} loaded: {len(pos)} points from t={self.plan_t0_ns * 1e-9:.3f} s{ramp}",
+                      plan_t0_ns=self.plan_t0_ns, plan_points=len(pos), plan_ramp_points=tables.ramp_samples,
+                      plan_id=self.plan_id, state="armed")
         self.diag.publish()
-        self.get_logger().info(f"plan {self.plan_id}: {len(pos)} points, start t={self.plan_t0_ns * 1e-9:.3f} s")
+        self.get_logger().info(f"plan {self.plan_id}: {len(pos)} points, start t={self.plan_t0_ns * 1e-9:.3f} s{ramp}")
+        if tables.ramp_samples:
+            self.diag.problem("plan_ramped", f"plan {self.plan_id} does not end at rest: ramped to rest "
+                                             f"over {tables.ramp_samples * self.Ts:.3f} s")
 
     def _publish_cmd(self, stamp, u):
         cmd = JointState(name=self.joint_names, effort=[float(v) for v in u])
         cmd.header.stamp = stamp
         self.pub_cmd.publish(cmd)
 
+    def _safe(self, stamp):
+        self._publish_cmd(stamp, np.full(len(self.joint_names), self.safe_value))
+
     def on_state(self, msg: JointState):
-        n = len(self.joint_names)
+        m = self.jmap.get(msg.name)
         bad = None
-        if list(msg.name) != self.joint_names:
-            bad = ("bad_state_names", f"joint_states names {list(msg.name)} != {self.joint_names}")
-        elif len(msg.position) != n or len(msg.velocity) != n:
-            bad = ("bad_state_length", f"joint_states with {len(msg.position)} positions / "
-                                       f"{len(msg.velocity)} velocities for {n} joints")
+        if not m.ok:
+            bad = ("missing_joint" if m.missing else "bad_state_names", f"joint_states unusable: {m.problem()}")
         else:
-            th = np.asarray(msg.position, dtype=float) * self.N   # load-side scale -> motor side
-            dth = np.asarray(msg.velocity, dtype=float) * self.N
-            if not (np.all(np.isfinite(th)) and np.all(np.isfinite(dth))):
-                bad = ("bad_state_nonfinite", "joint_states with non-finite values")
+            try:
+                pos = m.take(msg.position)
+                vel = m.take(msg.velocity)
+            except ValueError as e:
+                bad = ("bad_state_length", f"joint_states with {len(msg.position)} positions / {len(msg.velocity)} "
+                                           f"velocities for {len(msg.name)} names ({e})")
+            else:
+                th, dth = pos * self.N, vel * self.N          # load-side scale -> motor side
+                if not (np.all(np.isfinite(th)) and np.all(np.isfinite(dth))):
+                    bad = ("bad_state_nonfinite", "joint_states with non-finite values")
         if bad is not None:
             self.diag.problem(bad[0], f"{bad[1]}: commanding safe torque", level="error")
-            self._publish_cmd(msg.header.stamp, np.full(n, self.safe_value))
+            self._safe(msg.header.stamp)
             return
         t_ns = ns_from_stamp(msg.header.stamp)
+        verdict = self.gate.admit(t_ns)
+        if verdict == DUPLICATE:           # answered already: a second answer would step the PI twice
+            self.diag.problem("duplicate_state", f"state stamped {t_ns} ns again: answered once, repeat dropped")
+            return
+        if verdict == STALE:
+            self.diag.problem("stale_state", f"state stamped {t_ns} ns is older than the newest "
+                                             f"({self.gate.last_ns} ns): dropped")
+            return
+        if verdict == RESTART:
+            self.diag.problem("time_backwards", f"state stamps went back to {t_ns * 1e-9:.3f} s: source restarted")
         self.last_state_wall = time.monotonic()
         self.last_stamp_ns = t_ns
         if self.stale:
             self.stale = False
             self.diag.set("ok", "state input back")
+        if not self._rate_ok(msg.header.stamp):
+            return
         j = None
         if self.plan_t0_ns is not None and t_ns >= self.plan_t0_ns:
             j = int(round((t_ns - self.plan_t0_ns) / self.Ts_ns))
@@ -376,8 +510,31 @@ class ControllerNode(Node):
                 self._publish_friction(msg.header.stamp, j)
             if self.hybrid:
                 if self.load_source == "kkf":       # after the command: off the real-time path
-                    self.on_load_part("js", t_ns, float(msg.position[0]))
+                    self.on_load_part("js", t_ns, float(pos[0]))
                 self._supervisor_diag()
+
+    def _rate_ok(self, stamp) -> bool:
+        """States at another rate than the controller's period: no plan runs, safe torque."""
+        ok = self.gate.rate_ok()
+        p = self.gate.period_ns
+        if p is not None and str(round(p * 1e-6, 3)) != self.diag.values.get("state_period_ms"):
+            self.diag.set(self.diag.level, None, state_period_ms=round(p * 1e-6, 3))
+        if ok is not False:
+            if self.rate_refused:
+                self.rate_refused = False
+                self.diag.set("ok", f"state period {p * 1e-6:.3f} ms matches Ts again: holding", state="hold")
+            return True
+        dropped = ""
+        if not self.rate_refused:
+            self.rate_refused = True
+            if self.plan_t0_ns is not None:
+                dropped = f"; plan {self.plan_id} refused"
+            self.plan_t0_ns, self.plan_started = None, False
+            self.diag.set("error", None, state="refused", plan_t0_ns="", plan_points=0)
+        self.diag.problem("rate_mismatch", f"joint_states arrive every {p * 1e-6:.3f} ms (median), the controller "
+                          f"runs at Ts = {self.Ts * 1e3:.3f} ms{dropped}: commanding safe torque", level="error")
+        self._safe(stamp)
+        return False
 
     def _supervisor_diag(self):
         c = self.ctrl.fr[0]
@@ -392,16 +549,30 @@ class ControllerNode(Node):
                           last_motor_norm=norm, r_l=f"{c.load.r:.5g}", load_updates=self.load_updates)
             self.diag.publish()
 
+    def state_age_s(self) -> float | None:
+        """Time since the last valid state: sim time while /clock drives this node (a lockstep
+        plant that waits is not a lost input), else wall time."""
+        if self.last_state_wall is None:
+            return None
+        clk = self.get_clock()
+        if getattr(clk, "ros_time_is_active", False):
+            return (clk.now().nanoseconds - self.last_stamp_ns) * 1e-9
+        return time.monotonic() - self.last_state_wall
+
     def on_watchdog(self):
-        if self.last_state_wall is None or self.stale:
+        if self.stale:
             return
-        if time.monotonic() - self.last_state_wall > self.state_timeout:
-            self.stale = True
-            self.diag.problem("state_stale", f"no valid joint_states for {self.state_timeout:.3f} s: "
-                                             f"commanding safe torque {self.safe_value}")
-            # stamped like the last answered sample: a lockstep plant has consumed that stamp and
-            # ignores it, a wall-clock plant or a driver that holds its last command gets 0 torque
-            self._publish_cmd(stamp_from_ns(self.last_stamp_ns), np.full(len(self.joint_names), self.safe_value))
+        age = self.state_age_s()
+        if age is None or age <= self.state_timeout:
+            return
+        self.stale = True
+        self.diag.problem("state_stale", f"no valid joint_states for {age * 1e3:.1f} ms (timeout "
+                                         f"{self.state_timeout * 1e3:.1f} ms): commanding safe torque {self.safe_value}",
+                          level="error")
+        # its own stamp, newer than every answered state (a driver that drops repeated stamps takes
+        # it) and, in sim time, never equal to a sample a lockstep plant still waits for
+        now = self.get_clock().now().nanoseconds
+        self._safe(stamp_from_ns(max(now, self.last_stamp_ns + 1)))
 
 
 def main(args=None):

@@ -34,10 +34,18 @@ def b5_gains(nom: NominalJoints) -> PIDGains:
     return PIDGains(kp=w_v / 6.0, kv=kv, ki=kv * w_v / 50.0)
 
 
-def _scaled(nom: NominalJoints, scale: dict) -> NominalJoints:
+def check_scale(scale: dict) -> None:
+    """Known keys, factors finite and > 0 (N=0 divides by zero, nan/inf poison every table)."""
     bad = set(scale) - set(FIELDS)
     if bad:
         raise ValueError(f"nominal_scale keys {sorted(bad)} unknown; allowed {FIELDS}")
+    for k, v in scale.items():
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"nominal_scale {k}={v:g}: a model factor must be finite and > 0")
+
+
+def _scaled(nom: NominalJoints, scale: dict) -> NominalJoints:
+    check_scale(scale)
     return NominalJoints(**{k: np.asarray(getattr(nom, k), float) * scale.get(k, 1.0) for k in FIELDS})
 
 
@@ -67,5 +75,8 @@ def parse_scale(text: str) -> dict[str, float]:
         key, eq, val = part.partition("=")
         if not eq:
             raise ValueError(f"nominal_scale entry '{part}' is not key=value")
-        out[key.strip()] = float(val)
+        try:
+            out[key.strip()] = float(val)
+        except ValueError:
+            raise ValueError(f"nominal_scale entry '{part}': '{val.strip()}' is not a number") from None
     return out

@@ -25,7 +25,8 @@ from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
 from flexjoint_sim import interfaces as ifc
-from flexjoint_sim.rosutil import qos_recorded, Diagnostics, qos_stream, run_node, stamp_from_ns, wall_timer
+from flexjoint_sim.rosutil import (Diagnostics, advertise, qos_recorded, qos_sensor, run_node, stamp_from_ns,
+                                   subscribe, wall_timer)
 
 from .pipeline import DEBUG_FIELDS, PARAM_DOC, PARAM_RANGES, EstimatorCore, EstimatorSettings
 
@@ -66,26 +67,26 @@ class EstimatorNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.joint_names = list(s.joint_names)
         self.debug_every = int(s.debug_every)
-        q = qos_stream()
+        q = qos_sensor()    # matches reliable and best-effort (sensor-data) publishers
         qr = qos_recorded()   # recorded streams: a late recorder still gets the first samples
-        self.pub_est = self.create_publisher(JointState, ifc.LOAD_ESTIMATE, qr)
-        self.pub_bias = self.create_publisher(Imu, ifc.ESTIMATOR_BIAS, qr)
-        self.pub_dbg = self.create_publisher(JointState, ifc.ESTIMATOR_DEBUG, qr)
+        self.pub_est = advertise(self, JointState, ifc.LOAD_ESTIMATE, qr)
+        self.pub_bias = advertise(self, Imu, ifc.ESTIMATOR_BIAS, qr)
+        self.pub_dbg = advertise(self, JointState, ifc.ESTIMATOR_DEBUG, qr)
         push = self._push
         # every input is subscribed whatever the filter, so `filter` can change at run time (the
         # core ignores the streams its filter does not use)
-        self.create_subscription(JointState, ifc.JOINT_STATES,
-                                 lambda m: push("js", m, (m.name, m.position, m.velocity)), q)
-        self.create_subscription(Imu, ifc.LOAD_IMU_1, lambda m: push(
+        subscribe(self, JointState, ifc.JOINT_STATES,
+                  lambda m: push("js", m, (m.name, m.position, m.velocity)), q)
+        subscribe(self, Imu, ifc.LOAD_IMU_1, lambda m: push(
             "imu1", m, (m.angular_velocity.z, m.angular_velocity_covariance[0] != -1.0,
                         m.linear_acceleration.x)), q)
-        self.create_subscription(Imu, ifc.LOAD_IMU_2,
-                                 lambda m: push("imu2", m, m.linear_acceleration.x), q)
+        subscribe(self, Imu, ifc.LOAD_IMU_2,
+                  lambda m: push("imu2", m, m.linear_acceleration.x), q)
         if s.gyro_topic:
-            self.create_subscription(Imu, s.gyro_topic,
-                                     lambda m: push("gyro", m, m.angular_velocity.z), q)
-        self.create_subscription(JointState, ifc.COMMAND,
-                                 lambda m: push("cmd", m, (m.name, m.effort)), q)
+            subscribe(self, Imu, s.gyro_topic,
+                      lambda m: push("gyro", m, m.angular_velocity.z), q)
+        subscribe(self, JointState, ifc.COMMAND,
+                  lambda m: push("cmd", m, (m.name, m.effort)), q)
         self.create_service(Trigger, ifc.ESTIMATOR_RESET, self.on_reset)
         # messages built once, refilled per sample
         self.m_est = JointState(name=self.joint_names)

@@ -3,6 +3,14 @@
 Each node is the installed executable `<install>/<pkg>/lib/<pkg>/<node>`, exactly what
 `ros2 run <pkg> <node> --ros-args -p name:=value` starts on a ROS machine. Every process gets its
 own log file and is killed (process group) when the graph stops, also on errors.
+
+Sensor inputs of the nodes default to best-effort QoS, which matches real drivers but may drop a
+sample under load. A graph started here (campaigns, tests, benches) must be reproducible and
+lose nothing (DESIGN §3: the lockstep plant waits for the answer to every sample; the estimator
+and recorder beside the loop must see every sample), so unless told otherwise it sets
+`lockstep_qos()`: reliable delivery on every input, and for the recorder transient-local history
+(a recorder matched late still gets a run's first samples). On a ROS machine the same overrides
+go into a parameter file (README: "QoS").
 """
 from __future__ import annotations
 
@@ -13,7 +21,23 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from flexjoint_sim import interfaces as ifc
+
 PACKAGES = ("flexjoint_sim", "flexjoint_estimation", "flexjoint_control", "flexjoint_ilc")
+
+# every stream a node of ours subscribes to (absolute names: the graph runs without a namespace)
+_STREAMS = (*ifc.SAMPLE_TOPICS, ifc.ESTIMATOR_BIAS, *ifc.ARM_SAMPLE_TOPICS, *ifc.ARM_EXTRA_TOPICS, ifc.PSD_MARKERS)
+
+
+def lockstep_qos(executable: str) -> dict:
+    """rclpy QoSOverridingOptions parameters that make a node's inputs reliable (and the
+    recorder's stream inputs transient-local); overrides of topics a node does not use are unused."""
+    topics = sorted(set(_STREAMS) | {ifc.DIAGNOSTICS})
+    out = {f"qos_overrides./{t.lstrip('/')}.subscription.reliability": "reliable" for t in topics}
+    if executable == "recorder_node":
+        out.update({f"qos_overrides./{t.lstrip('/')}.subscription.durability": "transient_local"
+                    for t in sorted(set(_STREAMS))})
+    return out
 
 
 def find_install() -> Path:
@@ -63,6 +87,8 @@ class NodeSpec:
     executable: str
     params: dict = field(default_factory=dict)
     name: str | None = None
+    lockstep_qos: bool = True      # False: the nodes' own QoS defaults (e.g. to test them)
+    namespace: str | None = None   # -r __ns:=... (lockstep_qos() names topics without a namespace)
 
 
 class Graph:
@@ -87,14 +113,20 @@ class Graph:
         cmd = [str(exe), "--ros-args"]
         if spec.name:
             cmd += ["-r", f"__node:={spec.name}"]
-        for k, v in spec.params.items():
+        if spec.namespace:
+            cmd += ["-r", f"__ns:={spec.namespace}"]
+        params = {**(lockstep_qos(spec.executable) if spec.lockstep_qos else {}), **spec.params}
+        for k, v in params.items():
             cmd += ["-p", f"{k}:={ros_value(v)}"]
         return cmd
 
     def start(self) -> "Graph":
         self.log_dir.mkdir(parents=True, exist_ok=True)
         for spec in self.nodes:
-            log = self.log_dir / f"{spec.name or spec.executable}.log"
+            stem = spec.name or spec.executable
+            if spec.namespace:
+                stem = spec.namespace.strip("/").replace("/", "_") + "_" + stem
+            log = self.log_dir / f"{stem}.log"
             fh = open(log, "w")
             p = subprocess.Popen(self.command(spec), stdout=fh, stderr=subprocess.STDOUT, env=self.env,
                                  start_new_session=True)

@@ -32,7 +32,8 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from flexjoint_sim import interfaces as ifc
-from flexjoint_sim.rosutil import qos_recorded, Diagnostics, declare, qos_latched, qos_stream, run_node, wall_timer
+from flexjoint_sim.rosutil import (Diagnostics, declare, qos_latched, qos_sensor, qos_stream, run_node, subscribe,
+                                   wall_timer)
 from flexjoint_sim.topic_names import absolute_name
 
 from .bagio import SUMMARY_TOPIC, BagError, IterationRecorder, valid_stamp_ns, validate_meta
@@ -107,19 +108,19 @@ class RecorderNode(Node):
         self.stream_subs = {}
         for topic in stream_topics:
             cls = MSG_CLASSES[ifc.TYPES[topic]]
-            self.stream_subs[topic] = self.create_subscription(cls, topic, lambda raw, t=topic: self.on_stream(t, raw),
-                                                               qos_recorded(10000), raw=True)
+            self.stream_subs[topic] = subscribe(self, cls, topic, lambda raw, t=topic: self.on_stream(t, raw),
+                                                qos_sensor(10000), raw=True)
         self._subscribed = set(stream_topics)
-        self.stream_subs[ifc.CLOCK] = self.create_subscription(
-            Clock, ifc.CLOCK, lambda raw: self.on_stream(ifc.CLOCK, raw), qos_stream(1000), raw=True)
+        self.stream_subs[ifc.CLOCK] = subscribe(
+            self, Clock, ifc.CLOCK, lambda raw: self.on_stream(ifc.CLOCK, raw), qos_stream(1000), raw=True)
         self.other_subs = {}
         for topic in (ifc.PLAN, ifc.DESIRED):
-            self.other_subs[topic] = self.create_subscription(
-                JointTrajectory, topic, lambda raw, t=topic: self.on_latched(t, raw), qos_latched(), raw=True)
-        self.other_subs[ifc.DIAGNOSTICS] = self.create_subscription(
-            DiagnosticArray, ifc.DIAGNOSTICS, self.on_diag, qos_stream(200), raw=True)
-        self.other_subs[ifc.ITERATION_META] = self.create_subscription(
-            String, ifc.ITERATION_META, self.on_meta, qos_latched())
+            self.other_subs[topic] = subscribe(
+                self, JointTrajectory, topic, lambda raw, t=topic: self.on_latched(t, raw), qos_latched(), raw=True)
+        self.other_subs[ifc.DIAGNOSTICS] = subscribe(
+            self, DiagnosticArray, ifc.DIAGNOSTICS, self.on_diag, qos_sensor(200), raw=True)
+        self.other_subs[ifc.ITERATION_META] = subscribe(
+            self, String, ifc.ITERATION_META, self.on_meta, qos_latched())
         self.create_service(Trigger, ifc.RECORDER_STOP, self.on_stop)
         wall_timer(self, min(0.1, self.flush_period), self.on_timer)
         wall_timer(self, 1.0, self.on_diag_timer)
@@ -175,8 +176,8 @@ class RecorderNode(Node):
                     self.diag.problem("cannot_subscribe", f"extra topic {topic}: no message class for {mtype} ({e}); "
                                       "recording without it", level="error")
                     continue
-                self.stream_subs[topic] = self.create_subscription(
-                    cls, topic, lambda raw, t=topic: self.on_stream(t, raw), qos_recorded(10000), raw=True)
+                self.stream_subs[topic] = subscribe(
+                    self, cls, topic, lambda raw, t=topic: self.on_stream(t, raw), qos_sensor(10000), raw=True)
                 self._subscribed.add(topic)
         names = self._bag_names()
         try:

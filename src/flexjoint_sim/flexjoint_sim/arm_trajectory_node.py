@@ -26,12 +26,12 @@ from trajectory_msgs.msg import JointTrajectory
 
 from . import cartesian
 from . import interfaces as ifc
-from .rosutil import declare, qos_latched, qos_stream
+from .rosutil import advertise, declare, qos_latched, qos_sensor, subscribe
 
 
 class ArmTrajectory(Node):
-    def __init__(self):
-        super().__init__("arm_trajectory")
+    def __init__(self, **node_kw):
+        super().__init__("arm_trajectory", **node_kw)
         self.path_name = declare(self, "path", "ch5_square", f"TCP path: {' | '.join(cartesian.PATHS)}")
         self.ff = declare(self, "feedforward", "gravity", "none | gravity | rnea (rigid-body remainder)")
         self.friction = bool(declare(self, "friction", False, "add Coulomb/Stribeck friction feedforward"))
@@ -48,11 +48,12 @@ class ArmTrajectory(Node):
         self.cli_par = self.create_client(SetParameters, f"{self.plant}/set_parameters")
         self.cli_reset = self.create_client(Trigger, ifc.PLANT_RESET)
         self.cli_run = self.create_client(SetBool, ifc.PLANT_RUN)
-        self.pub_plan = self.create_publisher(JointTrajectory, ifc.PLAN, qos_latched())
-        self.pub_desired = self.create_publisher(JointTrajectory, ifc.DESIRED, qos_latched())
-        self.pub_meta = self.create_publisher(String, ifc.ITERATION_META, qos_latched())
+        self.pub_plan = advertise(self, JointTrajectory, ifc.PLAN, qos_latched())
+        self.pub_desired = advertise(self, JointTrajectory, ifc.DESIRED, qos_latched())
+        self.pub_meta = advertise(self, String, ifc.ITERATION_META, qos_latched())
         self.status: dict[str, dict] = {}
-        self.create_subscription(DiagnosticArray, ifc.DIAGNOSTICS, self._on_diag, qos_stream(500))
+        # status is re-sent every second, so a best-effort driver's diagnostics are good enough
+        subscribe(self, DiagnosticArray, ifc.DIAGNOSTICS, self._on_diag, qos_sensor(500))
 
     def _on_diag(self, msg):
         for st in msg.status:

@@ -1,7 +1,7 @@
 """Topic, service and message-type names shared by every flexjoint node, recorder and bag reader.
 
 ROS-free constants (the one place a topic name is spelled). All names are relative so that a
-namespace or remapping moves the whole graph; only /clock is absolute (ROS convention).
+namespace or remapping moves the whole graph; only /clock and /diagnostics are absolute (ROS convention).
 Conventions (DESIGN.md §6): motor encoders are reported in load-side scale (motor angle / N),
 as a robot driver does; torques are motor-side N·m in JointState.effort.
 """
@@ -24,10 +24,11 @@ ESTIMATOR_BIAS = "load_estimate/bias"
 PLAN = "plan"
 DESIRED = "ilc/desired"                        # JointTrajectory (latched): the desired load trajectory of the campaign
 ITERATION_META = "ilc/iteration_meta"          # std_msgs/String JSON (latched): what the recorder needs to open a bag
-DIAGNOSTICS = "diagnostics"                    # diagnostic_msgs/DiagnosticArray from every node
+DIAGNOSTICS = "/diagnostics"                   # diagnostic_msgs/DiagnosticArray from every node (absolute, ROS convention: one aggregate under any namespace)
 
 PLANT_RESET = "plant/reset"                    # std_srvs/Trigger: back to the initial state (clock keeps running)
-PLANT_RUN = "plant/run"                        # std_srvs/SetBool: start / pause stepping
+PLANT_RUN = "plant/run"                        # std_srvs/SetBool: start / pause stepping (idempotent)
+PLANT_REARM = "plant/rearm"                    # std_srvs/Trigger: clear a latched realtime fault
 ESTIMATOR_RESET = "estimator/reset"            # std_srvs/Trigger
 RECORDER_STOP = "recorder/stop"                # std_srvs/Trigger: close the bag once every stream is complete
 

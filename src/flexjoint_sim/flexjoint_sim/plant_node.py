@@ -8,8 +8,13 @@ and ground_truth/joint_states (load angle, velocity, effort = joint spring torqu
 is stamped with its acquisition time in sim time. Two modes:
   lockstep : advance one period only when the command answering the current sample arrived
              (timeout -> ERROR diagnostic, safe torque, continue: never a silent hang);
-  realtime : wall-clock paced; the latest fresh command is applied, a stale one gives zero torque.
-The simulated clock never goes backwards; ~/reset only restores the physical state.
+  realtime : wall-clock paced; the latest fresh command is applied, a stale one gives zero torque,
+             and `fault_after_periods` consecutive periods without a fresh command latch a fault
+             (zero torque, brakes on the arm, ERROR diagnostic) until plant/rearm.
+Commands are matched to the plant's joints by name (any order, extra joints ignored). plant/run
+is idempotent (one stepping thread, whatever the call sequence). The simulated clock never goes
+backwards; plant/reset only restores the physical state. Parameters are declared with ranges;
+run-time changes apply from the next period / reset or are refused with a reason.
 """
 from __future__ import annotations
 
@@ -19,22 +24,67 @@ import threading
 import time
 
 import numpy as np
-import rclpy
 import yaml
 from geometry_msgs.msg import Pose, PoseArray, PointStamped, PoseStamped, TwistStamped
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import SetBool, Trigger
 
 from . import interfaces as ifc
+from .jointmap import JointMapCache
+from .paramspec import ConfigError, Spec
 from .params import load_single_joint_config
-from .rosutil import qos_recorded, Diagnostics, declare, ns_from_stamp, qos_stream, run_node, stamp_from_ns, wall_timer
+from .rosutil import (Diagnostics, Parameters, advertise, ns_from_stamp, qos_recorded, qos_stream, run_node,
+                      stamp_from_ns, subscribe, wall_timer)
 from .single_joint import SingleJointPlant
 
 
 ROBOTS = ("single_joint", "fanuc_m16ib")
+
+
+def parse_overrides(text: str) -> dict:
+    """config_overrides: a YAML/JSON mapping; malformed or tagged YAML is a config error."""
+    try:
+        d = yaml.safe_load(text) if text.strip() else {}
+    except yaml.YAMLError as e:
+        raise ConfigError("not a plain YAML mapping: " + " ".join(str(e).split())) from None
+    d = {} if d is None else d
+    if not isinstance(d, dict):
+        raise ConfigError(f"must be a mapping, got {d!r}")
+    return d
+
+
+def _check_overrides(text: str) -> str:
+    try:
+        parse_overrides(text)
+    except ConfigError as e:
+        return str(e)
+    return ""
+
+
+SPECS = {s.name: s for s in (
+    Spec("robot", "single_joint", "robot model", choices=ROBOTS, read_only=True),
+    Spec("config_file", "", "model YAML (empty: packaged default)", read_only=True),
+    Spec("config_overrides", "", "YAML/JSON mapping merged over the model YAML, e.g. "
+         "'{disturbances: {spring_enabled: true}}'", read_only=True, check=_check_overrides),
+    Spec("mode", "lockstep", "stepping mode", choices=("lockstep", "realtime"), read_only=True),
+    Spec("noise_seed", 0, "base RNG seed; reset r uses noise_seed + r (applies from the next reset)",
+         lo=0, hi=2**31 - 1),
+    Spec("run_steps", 0, "pause after this many steps per run (0: never; applies to the running run)",
+         lo=0, hi=2**62),
+    Spec("autostart", False, "start stepping at launch", read_only=True),
+    Spec("lockstep_timeout_s", 2.0, "wall time to wait for a command before stepping with zero torque",
+         lo=0.001, hi=3600.0),
+    Spec("command_timeout_s", 0.01, "realtime: a command older than this is stale -> zero torque",
+         lo=1e-4, hi=10.0),
+    Spec("fault_after_periods", 20, "realtime: this many consecutive periods without a fresh command latch a fault "
+         "(zero torque, brakes on the arm) until plant/rearm; 0: never", lo=0, hi=1_000_000),
+    Spec("publish_ground_truth", True, "publish simulator truth"),
+    Spec("joint_names", ["joint1"], "joint names (default: the robot's)", read_only=True),
+    Spec("initial_positions", [0.0], "arm: load-side joint angles at reset (rad, seed DH convention; default q_h; "
+         "applies from the next reset)"),
+)}
 
 
 class SingleJointAdapter:
@@ -62,6 +112,9 @@ class SingleJointAdapter:
 
     def zero_effort(self):
         return 0.0
+
+    def hold(self, on: bool) -> None:
+        """Fault latch: the single joint has no brake (zero torque only)."""
 
     @property
     def tripped(self) -> bool:
@@ -116,45 +169,48 @@ class FanucAdapter:
     def zero_effort(self):
         return np.zeros(self.n)
 
+    def hold(self, on: bool) -> None:
+        """Fault latch: motor brakes on (the arm would fall under gravity at zero torque)."""
+        if on:
+            self.arm.set_brakes(np.ones(self.n, dtype=bool))
+        elif not self.arm.tripped:
+            self.arm.set_brakes(np.zeros(self.n, dtype=bool))
+
     @property
     def tripped(self) -> bool:
         return self.arm.tripped
 
 
 class PlantNode(Node):
-    def __init__(self):
-        super().__init__("plant")
-        self.robot = declare(self, "robot", "single_joint", "robot model: single_joint | fanuc_m16ib")
-        config_file = declare(self, "config_file", "", "model YAML (empty: packaged default)")
-        overrides = yaml.safe_load(declare(self, "config_overrides", "",
-                                           "YAML/JSON mapping merged over the model YAML, "
-                                           "e.g. '{disturbances: {spring_enabled: true}}'") or "{}")
-        if not isinstance(overrides, dict):
-            raise ValueError(f"config_overrides must be a mapping, got {overrides!r}")
-        self.mode = declare(self, "mode", "lockstep", "lockstep | realtime")
-        self.noise_seed = int(declare(self, "noise_seed", 0, "base RNG seed; reset r uses noise_seed + r"))
-        self.run_steps = int(declare(self, "run_steps", 0, "pause after this many steps per run (0: never)"))
-        autostart = bool(declare(self, "autostart", False, "start stepping at launch"))
-        self.lockstep_timeout = float(declare(self, "lockstep_timeout_s", 2.0, "wall time to wait for a command"))
-        self.command_timeout = float(declare(self, "command_timeout_s", 0.01,
-                                             "realtime: command older than this -> 0 torque"))
-        self.publish_truth = bool(declare(self, "publish_ground_truth", True, "publish simulator truth"))
-        if self.robot not in ROBOTS:
-            raise ValueError(f"robot must be one of {ROBOTS}, got {self.robot!r}")
-        if self.mode not in ("lockstep", "realtime"):
-            raise ValueError(f"mode must be lockstep or realtime, got {self.mode!r}")
+    def __init__(self, **node_kw):
+        super().__init__("plant", **node_kw)
+        P = self.params = Parameters(self)
+        self.robot = P.declare(SPECS["robot"])
+        config_file = P.declare(SPECS["config_file"])
+        overrides = parse_overrides(P.declare(SPECS["config_overrides"]))
+        self.mode = P.declare(SPECS["mode"])
+        self.noise_seed = P.declare(SPECS["noise_seed"])
+        self.run_steps = P.declare(SPECS["run_steps"])
+        autostart = P.declare(SPECS["autostart"])
+        self.lockstep_timeout = P.declare(SPECS["lockstep_timeout_s"])
+        self.command_timeout = P.declare(SPECS["command_timeout_s"])
+        self.fault_after = P.declare(SPECS["fault_after_periods"])
+        self.publish_truth = P.declare(SPECS["publish_ground_truth"])
 
         self.arm = self.robot == "fanuc_m16ib"
         if self.arm:
             self.sim = FanucAdapter(config_file, self.noise_seed, overrides)
-            q0 = declare(self, "initial_positions", self.sim.q0.tolist(),
-                         "load-side joint angles at reset (rad, seed DH convention; default q_h)")
-            self.sim.set_initial_positions(q0, self.noise_seed)
+            q0 = P.declare(SPECS["initial_positions"], default=self.sim.q0.tolist())
+            try:
+                self.sim.set_initial_positions(q0, self.noise_seed)
+            except ValueError as e:
+                raise ConfigError(str(e)) from None
         else:
             self.sim = SingleJointAdapter(config_file, self.noise_seed, overrides)
-        self.joint_names = list(declare(self, "joint_names", list(self.sim.joint_names), "joint names"))
-        if len(self.joint_names) != self.sim.n:
-            raise ValueError(f"joint_names has {len(self.joint_names)} entries, robot has {self.sim.n} joints")
+        self.joint_names = P.declare(SPECS["joint_names"], default=list(self.sim.joint_names))
+        if len(self.joint_names) != self.sim.n or len(set(self.joint_names)) != self.sim.n:
+            raise ConfigError(f"joint_names {self.joint_names}: needs {self.sim.n} distinct names for this robot")
+        self.jmap = JointMapCache(self.joint_names)
         self.Ts_ns = int(round(self.sim.Ts * 1e9))
         self.step_count = 0          # global step counter -> sim time (never reset)
         self.steps_in_run = 0
@@ -163,25 +219,30 @@ class PlantNode(Node):
         self.awaiting_since = None   # wall time the current sample was published (lockstep)
         self.lock = threading.RLock()
         self.last_cmd = None         # (stamp_ns, u, wall) of the latest valid command
+        self.fault = False           # realtime: latched until plant/rearm
+        self.stale_periods = 0
+        self._run_gen = 0            # the realtime thread of an older run exits at its next period
 
         q = qos_recorded()   # recorded streams: a late recorder still gets the first samples
-        self.pub_clock = self.create_publisher(Clock, ifc.CLOCK, 10)
-        self.pub_js = self.create_publisher(JointState, ifc.JOINT_STATES, q)
+        self.pub_clock = advertise(self, Clock, ifc.CLOCK, qos_stream(10))
+        self.pub_js = advertise(self, JointState, ifc.JOINT_STATES, q)
         if self.arm:
-            self.pub_ee_imu = self.create_publisher(Imu, ifc.EE_IMU, q)
-            self.pub_vision = self.create_publisher(PointStamped, ifc.VISION, q)
-            self.pub_gt_tcp = self.create_publisher(PoseStamped, ifc.GROUND_TRUTH_TCP, q)
-            self.pub_gt_twist = self.create_publisher(TwistStamped, ifc.GROUND_TRUTH_TCP_TWIST, q)
+            self.pub_ee_imu = advertise(self, Imu, ifc.EE_IMU, q)
+            self.pub_vision = advertise(self, PointStamped, ifc.VISION, q)
+            self.pub_gt_tcp = advertise(self, PoseStamped, ifc.GROUND_TRUTH_TCP, q)
+            self.pub_gt_twist = advertise(self, TwistStamped, ifc.GROUND_TRUTH_TCP_TWIST, q)
             psd = self.sim.cfg.sensors.psd
-            self.pub_psd = self.create_publisher(PoseArray, ifc.PSD_MARKERS, q) if psd.enabled else None
+            self.pub_psd = advertise(self, PoseArray, ifc.PSD_MARKERS, q) if psd.enabled else None
         else:
-            self.pub_imu1 = self.create_publisher(Imu, ifc.LOAD_IMU_1, q)
-            self.pub_imu2 = self.create_publisher(Imu, ifc.LOAD_IMU_2, q)
-            self.pub_lenc = self.create_publisher(JointState, ifc.LOAD_ENCODER, q)
-        self.pub_gt = self.create_publisher(JointState, ifc.GROUND_TRUTH, q)
-        self.create_subscription(JointState, ifc.COMMAND, self.on_command, qos_stream(100))
+            self.pub_imu1 = advertise(self, Imu, ifc.LOAD_IMU_1, q)
+            self.pub_imu2 = advertise(self, Imu, ifc.LOAD_IMU_2, q)
+            self.pub_lenc = advertise(self, JointState, ifc.LOAD_ENCODER, q)
+        self.pub_gt = advertise(self, JointState, ifc.GROUND_TRUTH, q)
+        # commands stay reliable (a lost command costs a lockstep period its timeout)
+        subscribe(self, JointState, ifc.COMMAND, self.on_command, qos_stream(100))
         self.create_service(Trigger, ifc.PLANT_RESET, self.on_reset)
         self.create_service(SetBool, ifc.PLANT_RUN, self.on_run)
+        self.create_service(Trigger, ifc.PLANT_REARM, self.on_rearm)
         self.diag = Diagnostics(self)
         wall_timer(self, 0.05, self.on_watchdog)
         wall_timer(self, 1.0, self._publish_diag)
@@ -193,36 +254,30 @@ class PlantNode(Node):
             self._init_arm_messages()
         else:
             self._init_messages()
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        P.start(self._apply_params)
         self._set_status("paused")
         self.get_logger().info(
             f"plant '{self.robot}' ready: mode={self.mode}, Ts={self.sim.Ts * 1e3:.3f} ms, joints={self.joint_names}")
         if autostart:
             self._start()
 
-    def _on_set_parameters(self, params):
-        """run_steps and (6-DOF arm) initial_positions may change at run time; the new initial
-        posture takes effect at the next plant/reset. Everything else is fixed at start-up."""
-        for p in params:
-            if p.name == "run_steps":
-                if not isinstance(p.value, int) or p.value < 0:
-                    return SetParametersResult(successful=False, reason="run_steps must be an integer >= 0")
-            elif p.name == "initial_positions" and self.arm:
-                try:
-                    with self.lock:
-                        self.sim.check_initial_positions(p.value)
-                except (ValueError, TypeError) as e:
-                    return SetParametersResult(successful=False, reason=str(e))
-            else:
-                return SetParametersResult(successful=False, reason=f"parameter '{p.name}' is read-only at run time")
+    def _apply_params(self, ch: dict) -> None:
+        """Run-time changes: run_steps (the running run), timeouts and the fault threshold (next
+        period), publish_ground_truth (next sample), noise_seed and the arm's initial_positions
+        (next plant/reset)."""
         with self.lock:
-            for p in params:
-                if p.name == "run_steps":
-                    self.run_steps = int(p.value)
-                else:
-                    self.sim.q0 = self.sim.check_initial_positions(p.value)
-        self.get_logger().info("parameters set: " + ", ".join(f"{p.name}={p.value}" for p in params))
-        return SetParametersResult(successful=True)
+            if "initial_positions" in ch:
+                if not self.arm:
+                    raise ConfigError("initial_positions applies to the arm (robot:=fanuc_m16ib) only")
+                q0 = self.sim.check_initial_positions(ch["initial_positions"])
+            self.run_steps = ch.get("run_steps", self.run_steps)
+            self.noise_seed = ch.get("noise_seed", self.noise_seed)
+            self.lockstep_timeout = ch.get("lockstep_timeout_s", self.lockstep_timeout)
+            self.command_timeout = ch.get("command_timeout_s", self.command_timeout)
+            self.fault_after = ch.get("fault_after_periods", self.fault_after)
+            self.publish_truth = ch.get("publish_ground_truth", self.publish_truth)
+            if "initial_positions" in ch:
+                self.sim.q0 = q0
 
     # -- helpers ------------------------------------------------------------------------
     @property
@@ -374,34 +429,42 @@ class PlantNode(Node):
         return True
 
     def _validate(self, msg: JointState) -> np.ndarray | None:
-        n = self.sim.n
-        if msg.name and list(msg.name) != self.joint_names:
-            self.diag.problem("bad_command_names",
-                              f"rejected command: joint names {list(msg.name)} != {self.joint_names}")
+        m = self.jmap.get(msg.name)
+        if not m.ok:
+            self.diag.problem("bad_command_names", f"rejected command: {m.problem()} (plant joints {self.joint_names})")
             return None
-        if len(msg.effort) != n:
-            self.diag.problem("bad_command_length", f"rejected command: {len(msg.effort)} efforts for {n} joints")
+        if len(msg.effort) != len(msg.name):
+            self.diag.problem("bad_command_length", f"rejected command: {len(msg.effort)} efforts for "
+                                                    f"{len(msg.name)} joint names")
             return None
-        u = np.asarray(msg.effort, dtype=float)
+        u = m.take(msg.effort)
         if not np.all(np.isfinite(u)):
             self.diag.problem("bad_command_nonfinite", "rejected command: non-finite effort")
             return None
         return u
 
     # -- lockstep -----------------------------------------------------------------------
-    def _start(self):
+    def _start(self) -> str:
+        """Start stepping; '' or why not. Idempotent: a running plant keeps its one stepping
+        thread, and a thread of an earlier run (paused, not yet woken) exits at its next period."""
         with self.lock:
+            if self.fault:
+                return "fault latched: call plant/rearm first"
             if self.running:
-                return
+                return ""
             self.running = True
             self.steps_in_run = 0
+            self._run_gen += 1
             self._set_status("running")
             if self.mode == "lockstep":
                 self._publish_sample()
                 self.awaiting_since = time.monotonic()
             else:
-                self._rt_thread = threading.Thread(target=self._realtime_loop, daemon=True)
+                self.stale_periods = 0
+                self._rt_thread = threading.Thread(target=self._realtime_loop, args=(self._run_gen,),
+                                                   name="plant-realtime", daemon=True)
                 self._rt_thread.start()
+            return ""
 
     def on_command(self, msg: JointState):
         stamp = ns_from_stamp(msg.header.stamp)
@@ -435,12 +498,12 @@ class PlantNode(Node):
                         self.awaiting_since = time.monotonic()
 
     # -- realtime -----------------------------------------------------------------------
-    def _realtime_loop(self):
+    def _realtime_loop(self, gen: int):
         Ts = self.sim.Ts
         next_t = time.monotonic()
         with self.lock:
             self._publish_sample()
-        while rclpy.ok():
+        while self.context.ok():
             next_t += Ts
             delay = next_t - time.monotonic()
             if delay > 0:
@@ -448,22 +511,39 @@ class PlantNode(Node):
             elif delay < -0.1:
                 next_t = time.monotonic()  # fell far behind: do not try to catch up
             with self.lock:
-                if not self.running:
+                if not self.running or gen != self._run_gen:
                     return
-                u = np.zeros(self.sim.n)
-                if self.last_cmd is not None and time.monotonic() - self.last_cmd[2] <= self.command_timeout:
-                    u = self.last_cmd[1]
-                else:
-                    self.diag.problem("command_stale", "realtime: no fresh command; applying safe torque 0")
-                if not self._advance(u):
+                if not self._advance(self._realtime_command()):
                     return
                 self._publish_sample()
+
+    def _realtime_command(self) -> np.ndarray:
+        """The latest fresh command; zero torque when stale; a latched fault after
+        fault_after_periods stale periods in a row."""
+        if self.fault:
+            return np.zeros(self.sim.n)
+        if self.last_cmd is not None and time.monotonic() - self.last_cmd[2] <= self.command_timeout:
+            self.stale_periods = 0
+            return self.last_cmd[1]
+        self.stale_periods += 1
+        if self.fault_after and self.stale_periods >= self.fault_after:
+            self.fault = True
+            self.sim.hold(True)
+            self.diag.set("error", None, fault="latched")
+            self.diag.problem("fault_latched", f"realtime: {self.stale_periods} consecutive periods without a fresh "
+                              f"command at t={self.t_ns * 1e-9:.3f} s: fault latched, zero torque"
+                              + (", brakes on" if self.arm else "") + "; call plant/rearm to resume", level="error")
+        else:
+            self.diag.problem("command_stale", "realtime: no fresh command; applying safe torque 0")
+        return np.zeros(self.sim.n)
 
     # -- services -----------------------------------------------------------------------
     def on_reset(self, req, resp):
         with self.lock:
             seed = self.noise_seed + self.reset_count
             self.sim.reset(seed)
+            if self.fault:
+                self.sim.hold(True)          # a reset restores the state, not a latched fault
             self._u_applied = self.sim.zero_effort()
             self._trip_reported = False
             self.reset_count += 1
@@ -479,15 +559,31 @@ class PlantNode(Node):
         return resp
 
     def on_run(self, req, resp):
+        why = ""
         if req.data:
-            self._start()
+            why = self._start()
         else:
             with self.lock:
                 self.running = False
                 self.awaiting_since = None
                 self._set_status("paused")
+        resp.success = not why
+        resp.message = why or json.dumps({"t_ns": self.t_ns, "step": self.step_count, "running": self.running})
+        return resp
+
+    def on_rearm(self, req, resp):
+        """Clear a latched realtime fault (brakes released); stepping resumes with plant/run."""
+        with self.lock:
+            was = self.fault
+            self.fault = False
+            self.stale_periods = 0
+            self.last_cmd = None
+            self.sim.hold(False)
+            self.diag.set("ok", "fault cleared" if was else "no fault latched", fault="")
+            self.diag.publish(stamp_from_ns(self.t_ns))
         resp.success = True
-        resp.message = json.dumps({"t_ns": self.t_ns, "step": self.step_count, "running": self.running})
+        resp.message = "fault cleared" if was else "no fault latched"
+        self.get_logger().info(f"plant/rearm: {resp.message}")
         return resp
 
 
