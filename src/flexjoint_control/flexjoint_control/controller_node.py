@@ -34,7 +34,8 @@ from flexjoint_sim import interfaces as ifc
 from flexjoint_sim.jointmap import JointMapCache
 from flexjoint_sim.paramspec import ConfigError, Spec
 from flexjoint_sim.rosutil import (Diagnostics, Parameters, advertise, ns_from_stamp, qos_latched, qos_recorded,
-                                   qos_sensor, run_node, stamp_from_ns, subscribe, wall_timer)
+                                   qos_sensor, run_node, set_realtime_priority, stamp_from_ns, subscribe,
+                                   wall_timer)
 
 from .baseline import FEEDFORWARD_MODES, PLAN_END_MODES, BaselineController, PIDGains, PlanError
 from .friction import COMPENSATORS, HYBRID_RULES, MOTOR_STAGES, SNAPSHOT_FIELDS, FrictionConfig
@@ -147,6 +148,8 @@ SPECS = {s.name: s for s in (
     Spec("safe_torque", 0.0, "torque commanded on bad, missing or stale input (N·m, finite, |.| <= the torque limit)"),
     Spec("state_timeout_s", 0.01, "time without a valid state -> safe torque (s; sim time under use_sim_time, "
          "else wall time; checked every state_timeout_s/4)", lo=0.001, hi=10.0),
+    Spec("realtime_priority", 0, "SCHED_FIFO priority of the node's threads (1-99; 0: normal scheduling; needs "
+         "CAP_SYS_NICE, else a warning)", lo=0, hi=99, read_only=True),
     Spec("rate_tolerance", 0.2, "states whose median period differs from the controller's Ts by more than this "
          "fraction: plan refused, safe torque", lo=0.01, hi=0.9),
     Spec("plan_end", "ramp", "a plan not ending at rest: ramp (smooth stop over plan_ramp_s) | refuse",
@@ -240,6 +243,10 @@ class ControllerNode(Node):
         self._set_watchdog()
         wall_timer(self, 1.0, self.diag.publish)
         P.start(self._apply_params)
+        prio = P.declare(SPECS["realtime_priority"])
+        why = set_realtime_priority(prio) if prio else ""
+        if why:
+            self.get_logger().warning(why)
         g = self.ctrl.gains
         self.get_logger().info(f"controller ready: joints={self.joint_names}, feedforward={ff}, "
                                f"kp={g.kp.tolist()} kv={g.kv.tolist()} ki={g.ki.tolist()}, "

@@ -237,6 +237,20 @@ class Parameters:
         return SetParametersResult(successful=True)
 
 
+def set_realtime_priority(priority: int) -> str:
+    """SCHED_FIFO at `priority` (1-99) for every thread of this process (DDS threads included;
+    threads started later inherit it), as ros2_control's `thread_priority`; 0 restores normal
+    scheduling. Returns '' or why not (unprivileged: the caller warns)."""
+    import os
+    policy = os.SCHED_FIFO if priority > 0 else os.SCHED_OTHER
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            os.sched_setscheduler(int(tid), policy, os.sched_param(max(0, int(priority))))
+    except (OSError, AttributeError) as e:
+        return f"realtime priority {priority} not granted ({e}); running with normal scheduling"
+    return ""
+
+
 def wall_timer(node, period_s: float, callback):
     """A timer on the steady (wall) clock: watchdogs must fire even when sim time stands still."""
     from rclpy.clock import Clock, ClockType
