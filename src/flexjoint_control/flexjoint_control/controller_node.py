@@ -229,6 +229,7 @@ class ControllerNode(Node):
         self.last_j = -1
         self.stale = False
         self.rate_refused = False
+        self._shown_period = None
 
         self.pub_cmd = advertise(self, JointState, ifc.COMMAND, qos_recorded())
         self.pub_ref = advertise(self, JointState, ifc.CONTROLLER_REFERENCE, qos_recorded())
@@ -242,8 +243,8 @@ class ControllerNode(Node):
         self._watchdog = None
         self._set_watchdog()
         wall_timer(self, 1.0, self.diag.publish)
-        P.start(self._apply_params)
         prio = P.declare(SPECS["realtime_priority"])
+        P.start(self._apply_params)
         why = set_realtime_priority(prio) if prio else ""
         if why:
             self.get_logger().warning(why)
@@ -522,10 +523,11 @@ class ControllerNode(Node):
 
     def _rate_ok(self, stamp) -> bool:
         """States at another rate than the controller's period: no plan runs, safe torque."""
-        ok = self.gate.rate_ok()
         p = self.gate.period_ns
-        if p is not None and str(round(p * 1e-6, 3)) != self.diag.values.get("state_period_ms"):
-            self.diag.set(self.diag.level, None, state_period_ms=round(p * 1e-6, 3))
+        if p != self._shown_period:
+            self._shown_period = p
+            self.diag.set(self.diag.level, None, state_period_ms="" if p is None else round(p * 1e-6, 3))
+        ok = None if p is None else abs(p - self.Ts_ns) <= self.gate.tolerance * self.Ts_ns
         if ok is not False:
             if self.rate_refused:
                 self.rate_refused = False

@@ -35,10 +35,12 @@ class StateGate:
         self.min_intervals = int(min_intervals)
         self._dt: deque[int] = deque(maxlen=int(window))
         self.last_ns: int | None = None
+        self._median: int | None = None       # cached: one sort per fresh state, not per query
 
     def reset(self) -> None:
         self._dt.clear()
         self.last_ns = None
+        self._median = None
 
     def admit(self, t_ns: int) -> str:
         """Classify one state stamp; FRESH and RESTART are to be answered, the others dropped."""
@@ -54,16 +56,16 @@ class StateGate:
                 self.last_ns = t_ns
                 return RESTART
             return STALE
-        self._dt.append(t_ns - last)
+        dt = self._dt
+        dt.append(t_ns - last)
         self.last_ns = t_ns
+        self._median = sorted(dt)[len(dt) // 2] if len(dt) >= self.min_intervals else None
         return FRESH
 
     @property
     def period_ns(self) -> int | None:
         """Median interval of the recent fresh states (None until min_intervals were seen)."""
-        if len(self._dt) < self.min_intervals:
-            return None
-        return sorted(self._dt)[len(self._dt) // 2]
+        return self._median
 
     def rate_ok(self) -> bool | None:
         """True/False once the period is known: within ``tolerance`` of Ts_ns or not."""
