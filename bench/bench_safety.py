@@ -7,15 +7,14 @@ controller_node process and listens to its effort_command:
     a queue of stale states), idle and under two CPU hogs (`python3 -c 'while 1: pass'` x2);
   * time from the last good state to the safe torque (the driver stops), median / max over 20
     tries, default state_timeout_s and the old 0.1 s, idle and under the two hogs.
-Writes bench/results_safety.json and bench/results_safety.md; `--docs` also refreshes the
-generated table in docs/faults.md (test/faults/test_fault_catalogue.py holds them equal).
+Writes docs/results/bench_safety.json/.md (flexjoint_sim.results: provenance, load averages);
+docs/faults.md embeds the table (`python -m flexjoint_sim.results sync`; test_result_tables holds
+them equal).
 """
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import random
 import statistics
 import subprocess
@@ -28,8 +27,6 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-DOC = HERE.parent / "docs" / "faults.md"
-BEGIN, END = "<!-- bench_safety:begin -->", "<!-- bench_safety:end -->"
 SAFE = 0.05          # a safe torque that no hold command equals
 OLD_INPUT = {"qos_overrides./joint_states.subscription.reliability": "reliable",
              "qos_overrides./joint_states.subscription.depth": 100}
@@ -151,30 +148,7 @@ class Hogs:
             p.wait()
 
 
-def _meta() -> dict:
-    def git(*a):
-        try:
-            return subprocess.run(["git", *a], cwd=HERE, capture_output=True, text=True).stdout.strip()
-        except OSError:
-            return ""
-    cpu = ""
-    try:
-        cpu = next(ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    try:
-        blas = np.__config__.CONFIG["Build Dependencies"]["blas"]["name"]
-    except (AttributeError, KeyError, TypeError):
-        blas = "unknown"
-    return {"command": "python bench/bench_safety.py" + (" " + " ".join(sys.argv[1:]) if sys.argv[1:] else ""),
-            "commit": git("rev-parse", "--short", "HEAD") + ("+dirty" if git("status", "--porcelain", "--", "src") else ""),
-            "cpu": cpu, "cores": os.cpu_count(), "blas": blas, "python": platform.python_version(),
-            "load_avg_at_start": os.getloadavg()[0], "seeds": "none (no random numbers)",
-            "rmw": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)")}
-
-
 def render(res: dict) -> str:
-    m = res["meta"]
     rows = ["| measure | condition (1-min load average) | median | p99 | max | answered |", "|---|---|---|---|---|---|"]
     labels = {"latency_default": "state→command latency, default input (depth 1, best effort)",
               "latency_default_rt": "same, `realtime_priority:=50` (SCHED_FIFO)",
@@ -193,41 +167,24 @@ def render(res: dict) -> str:
                 rows.append(f"| {label} ({res[key]['timeout_s'] * 1e3:g} ms) | {c} | {r['median_ms']:.1f} ms "
                             f"(received {r['received_median_ms']:.1f}) | – | {r['max_ms']:.1f} ms "
                             f"(received {r['received_max_ms']:.1f}) | {r['tries']} tries |")
-    rows.append("")
-    rows.append(f"`{m['command']}`, commit {m['commit']}, {m['cpu']} ({m['cores']} cores), BLAS {m['blas']}, "
-                f"{m['seeds']}; driver {m['driver_scheduling']}. \"idle\" is without our hogs; the load average shows what "
-                "else the machine ran. \"sent\": the safe command's own stamp; \"received\": back at the driver.")
     return "\n".join(rows) + "\n"
 
 
-def refresh_docs(res: dict) -> None:
-    text = DOC.read_text()
-    i, j = text.index(BEGIN) + len(BEGIN), text.index(END)
-    DOC.write_text(text[:i] + "\n" + render(res) + text[j:])
-
-
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--docs", action="store_true", help="also refresh the generated table in docs/faults.md")
-    ap.add_argument("--render", action="store_true", help="only re-render results_safety.json into the docs")
-    a = ap.parse_args()
-    out = HERE / "results_safety.json"
-    if a.render:
-        refresh_docs(json.loads(out.read_text()))
-        return
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
     from flexjoint_control.controller_node import SPECS
+    from flexjoint_sim.results import write_result
+    from flexjoint_sim.rosutil import set_realtime_priority
     timeout = SPECS["state_timeout_s"].default
     domain = random.Random(os.getpid()).randint(100, 200)
-    res = {"meta": _meta()}
-    from flexjoint_sim.rosutil import set_realtime_priority
-    res["meta"]["driver_scheduling"] = "SCHED_FIFO 60"
+    res, driver_sched = {}, "SCHED_FIFO 60"
     rt = {"realtime_priority": 50}
     configs = {"latency_default": ({}, latency), "latency_default_rt": (rt, latency),
                "latency_old_queue": (OLD_INPUT, latency), "safe_default": ({}, safe_delay),
                "safe_default_rt": (rt, safe_delay), "safe_old_timeout": ({"state_timeout_s": 0.1}, safe_delay)}
     with tempfile.TemporaryDirectory() as tmp:
         for key, (params, fn) in configs.items():
-            res[key] = {}
+            res[key] = {"controller_params": params}
             if key.startswith("safe"):
                 res[key]["timeout_s"] = params.get("state_timeout_s", timeout)
             with _controller(params, Path(tmp), domain) as g:
@@ -235,7 +192,7 @@ def main() -> None:
                 # started, so it does not inherit it), so its own stalls do not enter the figures
                 why = set_realtime_priority(60)
                 if why:
-                    res["meta"]["driver_scheduling"] = "normal: " + why
+                    driver_sched = "normal: " + why
                 drv = Driver(domain)
                 try:
                     if not drv.spin_until(lambda: drv.pub.get_subscription_count() >= 1, 30):
@@ -250,11 +207,13 @@ def main() -> None:
                 finally:
                     drv.close()
                     set_realtime_priority(0)
-    out.write_text(json.dumps(res, indent=2))
-    (HERE / "results_safety.md").write_text(render(res))
-    print(render(res))
-    if a.docs:
-        refresh_docs(res)
+    table = render(res) + (f"\nDriver {driver_sched}. \"idle\": without our hogs (the load average shows what else "
+                           "the machine ran); \"sent\": the safe command's own stamp, \"received\": back at the "
+                           "driver.\n")
+    path = write_result("bench_safety", res, {"timing": table}, command="python bench/bench_safety.py",
+                        seeds=(), volatile=True, extra={"driver_scheduling": driver_sched})
+    print(table)
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":
