@@ -59,13 +59,22 @@ def test_state_gate():
     g = StateGate(MS)
     assert [g.admit(t) for t in (5 * MS, 5 * MS, 4 * MS, 6 * MS)] == [FRESH, DUPLICATE, STALE, FRESH]
     assert g.admit(6 * MS - 600 * MS) == RESTART          # a source restarted 0.6 s back
-    for k in range(1, 40):                                 # 2 % lost cycles: still 1 kHz
-        g.admit(k * (2 * MS if k % 50 == 0 else MS))
+    t = 0
+    for k in range(1, 200):                                # 2 % lost cycles: still 1 kHz
+        t += 2 * MS if k % 50 == 0 else MS
+        g.admit(t)
     assert g.rate_ok() is True
     g.reset()
-    for k in range(6):
-        g.admit(k * 4 * MS)
-    assert g.period_ns == 4 * MS and g.rate_ok() is False
+    t = 0
+    for k in range(200):                                   # an overloaded controller took 1 in 3-5 ...
+        t += (3 + k % 3) * MS if k % 20 else MS            # ... with a consecutive pair now and then
+        g.admit(t)
+    assert g.rate_ok() is True and g.period_ns == MS
+    for slow in (4 * MS, MS // 2):                         # 250 Hz, 2 kHz
+        g.reset()
+        for k in range(40):
+            g.admit(k * slow)
+        assert g.period_ns == slow and g.rate_ok() is False
 
 
 def test_driver_at_250_hz_refuses_the_plan():
@@ -77,11 +86,11 @@ def test_driver_at_250_hz_refuses_the_plan():
                                             time_from_start=Duration(sec=0, nanosec=j * MS)) for j in range(1000)]
         n.on_plan(plan)
         assert n.plan_t0_ns == 0
-        for k in range(12):
+        for k in range(40):
             n.on_state(state(k * 4 * MS))                 # 250 Hz
         assert n.plan_t0_ns is None and n.diag.values["state"] == "refused"
         assert n.diag.counts.get("rate_mismatch", 0) >= 1
-        assert sent[-1] == (11 * 4 * MS, [0.0])          # safe torque answering the state
+        assert sent[-1] == (39 * 4 * MS, [0.0])          # safe torque answering the state
         assert n.diag.values["state_period_ms"] == "4.0"
 
 

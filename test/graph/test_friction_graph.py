@@ -13,7 +13,7 @@ from flexjoint_control.friction import SNAPSHOT_FIELDS, FrictionConfig
 from flexjoint_ilc.campaign import joint_trajectory_msg
 from flexjoint_ilc.launch import Graph, NodeSpec
 from flexjoint_sim import interfaces as ifc
-from flexjoint_sim.rosutil import ns_from_stamp, qos_latched, stamp_from_ns
+from flexjoint_sim.rosutil import ns_from_stamp, qos_latched, qos_recorded, stamp_from_ns
 
 from probe import Probe
 
@@ -85,8 +85,9 @@ def test_hybrid_controller_bad_input_gives_safe_torque(tmp_path, probe):
     with Graph([NodeSpec("flexjoint_control", "controller_node", params)], tmp_path) as g:
         probe.listen(ifc.COMMAND, JointState)
         probe.listen(ifc.FRICTION_ESTIMATE, JointState)
-        states = probe.publisher(ifc.JOINT_STATES, JointState)
-        imu1, imu2 = probe.publisher(ifc.LOAD_IMU_1, Imu), probe.publisher(ifc.LOAD_IMU_2, Imu)
+        q = qos_recorded()      # transient-local, as the plant's writers (launch.lockstep_qos)
+        states = probe.publisher(ifc.JOINT_STATES, JointState, q)
+        imu1, imu2 = probe.publisher(ifc.LOAD_IMU_1, Imu, q), probe.publisher(ifc.LOAD_IMU_2, Imu, q)
         plan = probe.publisher(ifc.PLAN, JointTrajectory, qos_latched())
         probe.wait(lambda: "/controller" in probe.diag and states.get_subscription_count() > 0
                    and imu1.get_subscription_count() > 0, what="controller")

@@ -10,7 +10,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from flexjoint_ilc.launch import Graph, NodeSpec
 from flexjoint_sim import interfaces as ifc
-from flexjoint_sim.rosutil import ns_from_stamp, qos_latched, stamp_from_ns
+from flexjoint_sim.rosutil import ns_from_stamp, qos_latched, qos_recorded, stamp_from_ns
 
 from probe import Probe
 
@@ -62,7 +62,7 @@ def test_plant_rejects_bad_commands_and_never_hangs(tmp_path, probe):
 def test_controller_safe_torque_on_bad_state_stale_state_and_bad_plan(tmp_path, probe):
     with Graph([NodeSpec("flexjoint_control", "controller_node", {"state_timeout_s": 0.2})], tmp_path) as g:
         probe.listen(ifc.COMMAND, JointState)
-        states = probe.publisher(ifc.JOINT_STATES, JointState)
+        states = probe.publisher(ifc.JOINT_STATES, JointState, qos_recorded())   # transient-local, as the plant's (launch.lockstep_qos)
         plan = probe.publisher(ifc.PLAN, JointTrajectory, qos_latched())
         probe.wait(lambda: "/controller" in probe.diag and states.get_subscription_count() > 0, what="controller")
         # a plan for another robot is rejected, nothing is armed

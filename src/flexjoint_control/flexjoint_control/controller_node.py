@@ -150,8 +150,8 @@ SPECS = {s.name: s for s in (
          "else wall time; checked every state_timeout_s/4)", lo=0.001, hi=10.0),
     Spec("realtime_priority", 0, "SCHED_FIFO priority of the node's threads (1-99; 0: normal scheduling; needs "
          "CAP_SYS_NICE, else a warning)", lo=0, hi=99, read_only=True),
-    Spec("rate_tolerance", 0.2, "states whose median period differs from the controller's Ts by more than this "
-         "fraction: plan refused, safe torque", lo=0.01, hi=0.9),
+    Spec("rate_tolerance", 0.2, "states at a period off the controller's Ts by more than this fraction (faster: "
+         "median interval; slower: no interval near Ts in the last 32): plan refused, safe torque", lo=0.01, hi=0.9),
     Spec("plan_end", "ramp", "a plan not ending at rest: ramp (smooth stop over plan_ramp_s) | refuse",
          choices=PLAN_END_MODES),
     Spec("plan_rest_velocity", 1e-6, "at-rest tolerance of a plan's last point (rad/s load side; also 10 ms "
@@ -527,7 +527,7 @@ class ControllerNode(Node):
         if p != self._shown_period:
             self._shown_period = p
             self.diag.set(self.diag.level, None, state_period_ms="" if p is None else round(p * 1e-6, 3))
-        ok = None if p is None else abs(p - self.Ts_ns) <= self.gate.tolerance * self.Ts_ns
+        ok = self.gate.rate_ok()
         if ok is not False:
             if self.rate_refused:
                 self.rate_refused = False
@@ -540,7 +540,7 @@ class ControllerNode(Node):
                 dropped = f"; plan {self.plan_id} refused"
             self.plan_t0_ns, self.plan_started = None, False
             self.diag.set("error", None, state="refused", plan_t0_ns="", plan_points=0)
-        self.diag.problem("rate_mismatch", f"joint_states arrive every {p * 1e-6:.3f} ms (median), the controller "
+        self.diag.problem("rate_mismatch", f"joint_states come every {p * 1e-6:.3f} ms (shortest recent interval), the controller "
                           f"runs at Ts = {self.Ts * 1e3:.3f} ms{dropped}: commanding safe torque", level="error")
         self._safe(stamp)
         return False

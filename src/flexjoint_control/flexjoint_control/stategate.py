@@ -4,8 +4,11 @@ Stamps are integer nanoseconds (header stamps). A controller answers each fresh 
   * a repeated stamp is a duplicate (answering it again would step the PI integrator twice);
   * a stamp older than the newest answered one is stale (a queue or a late copy) and dropped,
     unless it lies more than ``restart_ns`` back: then the source restarted and the gate follows;
-  * the sample period is the median of the last intervals between fresh states, so a lost cycle
-    does not count as a rate change, while a driver at another rate does (issue 12 §3).
+  * the rate: a lost cycle, or a state the controller dropped because a newer one came in (input
+    depth 1), only lengthens an interval. So the driver is slower than Ts only if not one interval
+    of the last ``window`` is near Ts (the shortest one is > (1 + tolerance) Ts: then the
+    controller does run at that slower rate), and faster if the median is < (1 - tolerance) Ts
+    (issue 12 §3: a driver at 250 Hz is refused, 2 % lost cycles are not).
 """
 from __future__ import annotations
 
@@ -24,11 +27,11 @@ class StateGate:
     restart_ns : int
         A stamp this far behind the newest one is a restart of the source, not a stale copy.
     window, min_intervals : int
-        Intervals kept for the median, and needed before the rate is judged.
+        Intervals kept, and needed before the rate is judged too fast (too slow: a full window).
     """
 
     def __init__(self, Ts_ns: int, tolerance: float = 0.2, restart_ns: int = 500_000_000,
-                 window: int = 16, min_intervals: int = 4):
+                 window: int = 32, min_intervals: int = 8):
         self.Ts_ns = int(Ts_ns)
         self.tolerance = float(tolerance)
         self.restart_ns = int(restart_ns)
@@ -36,11 +39,12 @@ class StateGate:
         self._dt: deque[int] = deque(maxlen=int(window))
         self.last_ns: int | None = None
         self._median: int | None = None       # cached: one sort per fresh state, not per query
+        self._shortest: int | None = None
 
     def reset(self) -> None:
         self._dt.clear()
         self.last_ns = None
-        self._median = None
+        self._median = self._shortest = None
 
     def admit(self, t_ns: int) -> str:
         """Classify one state stamp; FRESH and RESTART are to be answered, the others dropped."""
@@ -59,17 +63,24 @@ class StateGate:
         dt = self._dt
         dt.append(t_ns - last)
         self.last_ns = t_ns
-        self._median = sorted(dt)[len(dt) // 2] if len(dt) >= self.min_intervals else None
+        if len(dt) >= self.min_intervals:
+            srt = sorted(dt)
+            self._shortest, self._median = srt[0], srt[len(srt) // 2]
         return FRESH
 
     @property
     def period_ns(self) -> int | None:
-        """Median interval of the recent fresh states (None until min_intervals were seen)."""
-        return self._median
+        """The driver's period as seen: the shortest recent interval (None until min_intervals)."""
+        return self._shortest
 
     def rate_ok(self) -> bool | None:
-        """True/False once the period is known: within ``tolerance`` of Ts_ns or not."""
-        p = self.period_ns
-        if p is None:
+        """None until judged; False for a driver faster (median) or slower (shortest interval of
+        a full window) than Ts_ns by more than ``tolerance``."""
+        if self._median is None:
             return None
-        return abs(p - self.Ts_ns) <= self.tolerance * self.Ts_ns
+        tol = self.tolerance * self.Ts_ns
+        if self._median < self.Ts_ns - tol:
+            return False
+        if len(self._dt) == self._dt.maxlen and self._shortest > self.Ts_ns + tol:
+            return False
+        return True

@@ -41,6 +41,7 @@ class JointMap:
         self.ambiguous = tuple(n for n in self.wanted if n in dup)
         self.ok = not self.missing and not self.ambiguous
         self.index = np.array([pos[n] for n in self.wanted], dtype=int) if self.ok else None
+        self.identity = self.ok and self.incoming == self.wanted     # the common case: no reindexing
 
     def problem(self) -> str:
         """A one-line reason why this message cannot be used ('' if it can)."""
@@ -55,10 +56,10 @@ class JointMap:
 
         Raises ValueError when the field does not hold one value per incoming name (a
         JointState field is either empty or as long as ``name``)."""
-        if not self.ok:
-            raise ValueError(self.problem())
-        if len(values) != len(self.incoming):
-            raise ValueError(f"{len(values)} values for {len(self.incoming)} joint names")
+        if len(values) != len(self.incoming) or not self.ok:
+            raise ValueError(self.problem() or f"{len(values)} values for {len(self.incoming)} joint names")
+        if self.identity:
+            return np.array(values, dtype=float)
         return np.asarray(values, dtype=float)[self.index]
 
 
