@@ -447,7 +447,7 @@ class ControllerNode(Node):
                                              f"over {tables.ramp_samples * self.Ts:.3f} s")
 
     def _publish_cmd(self, stamp, u):
-        cmd = JointState(name=self.joint_names, effort=[float(v) for v in u])
+        cmd = JointState(name=self.joint_names, effort=np.asarray(u, dtype=float).tolist())
         cmd.header.stamp = stamp
         self.pub_cmd.publish(cmd)
 
@@ -506,8 +506,8 @@ class ControllerNode(Node):
                 self.diag.set("ok", f"tracking plan {self.plan_id}", state="tracking")
         out = self.ctrl.step(j, th, dth)
         self._publish_cmd(msg.header.stamp, out.u)
-        ref = JointState(name=self.joint_names, position=list(out.q_md / self.N), velocity=list(out.dq_md / self.N),
-                         effort=list(out.tau_ln))
+        ref = JointState(name=self.joint_names, position=(out.q_md / self.N).tolist(),
+                         velocity=(out.dq_md / self.N).tolist(), effort=np.asarray(out.tau_ln, dtype=float).tolist())
         ref.header.stamp = msg.header.stamp
         self.pub_ref.publish(ref)
         if np.any(out.saturated):
