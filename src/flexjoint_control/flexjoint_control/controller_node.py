@@ -139,7 +139,8 @@ SPECS = {s.name: s for s in (
     Spec("friction_compensation", "none", "friction compensator (seed ch. 6)", choices=COMPENSATORS, read_only=True),
     Spec("joint_names", ["joint1"], "controlled joints, picked by name from joint_states (default: the robot's)",
          read_only=True, check=_check_names),
-    Spec("kp", 0.0, "position-loop gain for all joints (1/s), Eq. (6.9)/(7.14); unset: gains.<joint>.kp", lo=0.0, hi=1e6),
+    Spec("kp", 0.0, "position-loop gain for all joints (1/s), Eq. (6.9)/(7.14); unset: gains.<joint>.kp",
+         lo=0.0, hi=1e6),
     Spec("kv", 0.0, "velocity-loop gain for all joints (N·m·s/rad); unset: gains.<joint>.kv", lo=0.0, hi=1e6),
     Spec("ki", 0.0, "velocity-loop integral gain for all joints (N·m/rad); unset: gains.<joint>.ki", lo=0.0, hi=1e6),
     Spec("integrator_limit", 1.0, "PI integrator clamp (N·m)", lo=0.0, hi=1e6),
@@ -202,7 +203,8 @@ class ControllerNode(Node):
         for k in GAIN_KEYS:
             every = P.declare(SPECS[k], uninitialised=True)
             robot_default = np.broadcast_to(np.asarray(getattr(rn.gains, k), float), (nom.n,))
-            self.gain[k] = np.array([P.declare(gain_spec(jn, k), default=float(robot_default[i] if every is None else every))
+            self.gain[k] = np.array([P.declare(gain_spec(jn, k),
+                                               default=float(robot_default[i] if every is None else every))
                                      for i, jn in enumerate(self.joint_names)])
             P.expand[k] = lambda v, k=k: {f"gains.{jn}.{k}": float(v) for jn in self.joint_names}
         self.integrator_limit = P.declare(SPECS["integrator_limit"])
@@ -348,7 +350,8 @@ class ControllerNode(Node):
             self.N_enc = cfg.plant.N        # the estimator node's conversion (plant gear ratio)
             self.obs = LoadAngleObserver(cfg.plant.N, cfg.sensors.R_a, cfg.Ts, P.declare(SPECS["kkf_beta"]))
             subscribe(self, Imu, ifc.LOAD_IMU_1, lambda m: self.on_load_part(
-                "imu1", ns_from_stamp(m.header.stamp), (float(m.angular_velocity.z), float(m.linear_acceleration.x))), q)
+                "imu1", ns_from_stamp(m.header.stamp),
+                (float(m.angular_velocity.z), float(m.linear_acceleration.x))), q)
             subscribe(self, Imu, ifc.LOAD_IMU_2, lambda m: self.on_load_part(
                 "imu2", ns_from_stamp(m.header.stamp), float(m.linear_acceleration.x)), q)
         else:
@@ -437,7 +440,8 @@ class ControllerNode(Node):
         self.plan_started = False
         self.plan_id = hashlib.sha1(pos.tobytes() + (eff.tobytes() if eff is not None else b"")).hexdigest()[:12]
         ramp = f", ramped to rest over {tables.ramp_samples} more samples" if tables.ramp_samples else ""
-        self.diag.set("ok", f"plan {self.plan_id} loaded: {len(pos)} points from t={self.plan_t0_ns * 1e-9:.3f} s{ramp}",
+        self.diag.set("ok", f"plan {self.plan_id} loaded: {len(pos)} points from "
+                            f"t={self.plan_t0_ns * 1e-9:.3f} s{ramp}",
                       plan_t0_ns=self.plan_t0_ns, plan_points=len(pos), plan_ramp_points=tables.ramp_samples,
                       plan_id=self.plan_id, state="armed")
         self.diag.publish()
@@ -540,8 +544,9 @@ class ControllerNode(Node):
                 dropped = f"; plan {self.plan_id} refused"
             self.plan_t0_ns, self.plan_started = None, False
             self.diag.set("error", None, state="refused", plan_t0_ns="", plan_points=0)
-        self.diag.problem("rate_mismatch", f"joint_states come every {p * 1e-6:.3f} ms (shortest recent interval), the controller "
-                          f"runs at Ts = {self.Ts * 1e3:.3f} ms{dropped}: commanding safe torque", level="error")
+        self.diag.problem("rate_mismatch", f"joint_states come every {p * 1e-6:.3f} ms (shortest recent interval), "
+                          f"the controller runs at Ts = {self.Ts * 1e3:.3f} ms{dropped}: commanding safe torque",
+                          level="error")
         self._safe(stamp)
         return False
 
@@ -576,8 +581,8 @@ class ControllerNode(Node):
             return
         self.stale = True
         self.diag.problem("state_stale", f"no valid joint_states for {age * 1e3:.1f} ms (timeout "
-                                         f"{self.state_timeout * 1e3:.1f} ms): commanding safe torque {self.safe_value}",
-                          level="error")
+                                         f"{self.state_timeout * 1e3:.1f} ms): commanding safe torque "
+                                         f"{self.safe_value}", level="error")
         # its own stamp, newer than every answered state (a driver that drops repeated stamps takes
         # it) and, in sim time, never equal to a sample a lockstep plant still waits for
         now = self.get_clock().now().nanoseconds

@@ -24,7 +24,8 @@ ESTIMATOR_BIAS = "load_estimate/bias"
 PLAN = "plan"
 DESIRED = "ilc/desired"                        # JointTrajectory (latched): the desired load trajectory of the campaign
 ITERATION_META = "ilc/iteration_meta"          # std_msgs/String JSON (latched): what the recorder needs to open a bag
-DIAGNOSTICS = "/diagnostics"                   # diagnostic_msgs/DiagnosticArray from every node (absolute, ROS convention: one aggregate under any namespace)
+# diagnostic_msgs/DiagnosticArray from every node (absolute, ROS convention: one aggregate under any namespace)
+DIAGNOSTICS = "/diagnostics"
 
 PLANT_RESET = "plant/reset"                    # std_srvs/Trigger: back to the initial state (clock keeps running)
 PLANT_RUN = "plant/run"                        # std_srvs/SetBool: start / pause stepping (idempotent)

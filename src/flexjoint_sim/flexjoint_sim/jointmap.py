@@ -25,6 +25,7 @@ class JointMap:
         The joints the node works on, in the node's own order (unique names).
     incoming : sequence of str
         The names of one message (any order, extra joints allowed).
+
     """
 
     def __init__(self, wanted, incoming):

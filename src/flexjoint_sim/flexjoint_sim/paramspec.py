@@ -25,6 +25,7 @@ class Spec:
     string. ``check`` is an extra per-value test returning an error text or ''. ``read_only``:
     the value is used only at start-up, so a run-time change is refused rather than ignored.
     """
+
     name: str
     default: Any
     description: str
