@@ -11,7 +11,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from flexjoint_ilc.launch import Graph, NodeSpec
 from flexjoint_sim import interfaces as ifc
-from flexjoint_sim.rosutil import ns_from_stamp, qos_latched, stamp_from_ns
+from flexjoint_sim.rosutil import ns_from_stamp, qos_latched, qos_recorded, stamp_from_ns
 
 from probe import Probe
 
@@ -78,7 +78,7 @@ def test_plant_rejects_bad_commands_and_never_hangs(tmp_path, probe):
 def test_controller_safe_torque_on_bad_state_stale_state_and_bad_plan(tmp_path, probe):
     with Graph([NodeSpec("flexjoint_control", "controller_node", {"state_timeout_s": 0.2})], tmp_path) as g:
         probe.listen(ifc.COMMAND, JointState)
-        states = probe.publisher(ifc.JOINT_STATES, JointState)
+        states = probe.publisher(ifc.JOINT_STATES, JointState, qos_recorded())   # transient-local, as the plant's (launch.lockstep_qos)
         plan = probe.publisher(ifc.PLAN, JointTrajectory, qos_latched())
         probe.wait(lambda: "/controller" in probe.diag and states.get_subscription_count() > 0, what="controller")
         # a plan for another robot is rejected, nothing is armed
@@ -99,7 +99,11 @@ def test_controller_safe_torque_on_bad_state_stale_state_and_bad_plan(tmp_path, 
         probe.wait(lambda: probe.count("/controller", "bad_state_length") >= 1, what="length diagnostic")
         # valid states: without a plan the controller holds the first position (pushes back when
         # the joint is moved away), then the states stop
-        for j in range(7, 57):
+        # (the controller answers only the newest state: the first one it holds is answered alone)
+        states.publish(js(7_000_000, [0.0], [0.0]))
+        probe.wait(lambda: any(ns_from_stamp(m.header.stamp) == 7_000_000 for m in probe.inbox[ifc.COMMAND]),
+                   what="first valid state answered")
+        for j in range(8, 57):
             states.publish(js(j * 1_000_000, [0.0 if j < 20 else 0.01], [0.0]))
         probe.wait(lambda: any(abs(m.effort[0]) > 1e-3 for m in probe.inbox[ifc.COMMAND]), what="hold torque")
         n = len(probe.inbox[ifc.COMMAND])
