@@ -19,6 +19,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from flexjoint_ilc.launch import Graph, NodeSpec
 from flexjoint_sim import interfaces as ifc
+from flexjoint_sim.topic_names import absolute_name
 from flexjoint_sim.rosutil import ns_from_stamp, qos_latched, stamp_from_ns
 
 from probe import Probe
@@ -138,7 +139,7 @@ def test_recorder_takes_best_effort_streams(graph, tmp_path):
     assert p.diag["/recorder"]["complete"] == "true", p.diag["/recorder"]
     with AnyReader([bag]) as r:
         counts = {c.topic: c.msgcount for c in r.connections}
-    assert all(counts[t] == 20 for t in topics), counts
+    assert all(counts.get(absolute_name(t)) == 20 for t in topics), counts   # bags hold absolute names
 
 
 def test_plant_commands_reliable_by_default_overridable_to_best_effort(graph):

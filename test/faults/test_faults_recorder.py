@@ -106,8 +106,8 @@ def test_negative_stamps_never_overflow_and_close_succeeds(tmp_path):
     assert s["dropped"]["bad_stamp_relogged"] == {ifc.DIAGNOSTICS: 1}
     for read in (rosbags_messages, mcap_messages):                   # the bag is whole for both readers
         got = read(bag)
-        assert len(got["/" + ifc.ESTIMATOR_BIAS]) == 50 and len(got["/" + ifc.DIAGNOSTICS]) == 1
-        assert min(t for t, _ in got["/" + ifc.DIAGNOSTICS]) >= T0
+        assert len(got["/" + ifc.ESTIMATOR_BIAS]) == 50 and len(got[ifc.DIAGNOSTICS]) == 1
+        assert min(t for t, _ in got[ifc.DIAGNOSTICS]) >= T0
 
 
 

@@ -90,7 +90,9 @@ def test_recovered_incomplete_bag_refused_with_reason(rec, tmp_path, capsys):
 # --- row: ILC with beta = 1.84 and --force: rollback repeats the divergence every 5 iterations, exit 0
 def test_divergent_update_is_not_retried(tmp_path, capsys):
     rc = campaign_main(["--twin", "--name", "diverge", "--bags-dir", str(tmp_path), "--setting", "RefILC(M)+TrqILC(M)",
-                        "--nominal-scale", "Jl=1.15,kj=0.85", "--force", "--disturbances", "--iterations", "12"])
+                        "--nominal-scale", "Jl=1.15,kj=0.85", "--force", "--disturbances", "--iterations", "12",
+                        "--gain-law", "fixed"])   # fixed gamma = 1: the (9.12) schedule's e_p latch
+    # (issue 10) holds this setting back from diverging within 12 iterations
     out = capsys.readouterr()
     assert rc == 3, out.err
     assert "the update diverges" in out.err and "best_plan.npz" in out.err

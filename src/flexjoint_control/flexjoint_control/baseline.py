@@ -103,6 +103,9 @@ class PlanError(ValueError):
 
 
 PLAN_END_MODES = ("ramp", "refuse")
+# one default for the node and the in-process twin (they must agree to the bit): ILC plans end at
+# ~1e-4 rad/s, which is rest; a plan cut mid-motion is far above it
+PLAN_REST_VELOCITY = 1e-3   # rad/s load side
 REST_WINDOW_S = 0.01    # at rest: |v_end| and REST_WINDOW_S·|a_end| within the tolerance
 
 
@@ -169,7 +172,7 @@ def _static_gain(num, den) -> float:
 
 
 def plan_tables(nom: NominalJoints, q_ld: np.ndarray, Ts: float, mode: str = "exact",
-                tau_nl: np.ndarray | None = None, end: str = "ramp", rest_velocity: float = 1e-3,
+                tau_nl: np.ndarray | None = None, end: str = "ramp", rest_velocity: float = PLAN_REST_VELOCITY,
                 ramp_s: float = 0.2) -> PlanTables:
     """Offline F1/F2 evaluation of a sampled load-side plan q_ld (shape (Ns, n)).
 
@@ -252,7 +255,7 @@ class BaselineController:
     feedforward: str = "exact"
     friction: FrictionConfig | None = None
     plan_end: str = "ramp"            # a plan not ending at rest: ramp | refuse (plan_tables)
-    plan_rest_velocity: float = 1e-3  # rad/s load side: the at-rest tolerance
+    plan_rest_velocity: float = PLAN_REST_VELOCITY  # rad/s load side: the at-rest tolerance
     plan_ramp_s: float = 0.2          # s: duration of the ramp to rest
 
     def __post_init__(self):

@@ -37,7 +37,7 @@ from flexjoint_sim.rosutil import (Diagnostics, Parameters, advertise, ns_from_s
                                    qos_sensor, run_node, set_realtime_priority, stamp_from_ns, subscribe,
                                    wall_timer)
 
-from .baseline import FEEDFORWARD_MODES, PLAN_END_MODES, BaselineController, PIDGains, PlanError
+from .baseline import FEEDFORWARD_MODES, PLAN_END_MODES, PLAN_REST_VELOCITY, BaselineController, PIDGains, PlanError
 from .friction import COMPENSATORS, HYBRID_RULES, MOTOR_STAGES, SNAPSHOT_FIELDS, FrictionConfig
 from .nominal import ROBOTS, check_scale, nominal_for_robot, parse_scale
 from .stategate import DUPLICATE, RESTART, STALE, StateGate
@@ -155,7 +155,7 @@ SPECS = {s.name: s for s in (
          "median interval; slower: no interval near Ts in the last 32): plan refused, safe torque", lo=0.01, hi=0.9),
     Spec("plan_end", "ramp", "a plan not ending at rest: ramp (smooth stop over plan_ramp_s) | refuse",
          choices=PLAN_END_MODES),
-    Spec("plan_rest_velocity", 1e-6, "at-rest tolerance of a plan's last point (rad/s load side; also 10 ms "
+    Spec("plan_rest_velocity", PLAN_REST_VELOCITY, "at-rest tolerance of a plan's last point (rad/s load side; also 10 ms "
          "times its acceleration)", lo=0.0, hi=1e3),
     Spec("plan_ramp_s", 0.2, "duration of the ramp to rest (s)", lo=0.001, hi=60.0),
     Spec("friction_publish_every", 1, "publish controller/friction_estimate every n-th sample" + _FIXED,

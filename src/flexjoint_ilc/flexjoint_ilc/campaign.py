@@ -298,6 +298,7 @@ class GraphRunner:
     def _run_iteration(self, k: int, desired, plan, meta: dict):
         orch, g, st, N_s, Ts = self.orch, self.graph, self.orch.status, self.N_s, self.Ts
         orch.check_isolation(self.domain)
+        self._timeouts_before = self._lockstep_timeouts()
         resp = orch.call(orch.cli_reset, orch.Trigger.Request(), "plant/reset", g)
         t0 = json.loads(resp.message)["t_ns"]
         meta = dict(meta, plant_seed=json.loads(resp.message)["seed"])   # the seed the plant really used
@@ -321,11 +322,23 @@ class GraphRunner:
         orch.check_isolation(self.domain)
         return bag
 
+    def _lockstep_timeouts(self) -> int:
+        """The plant's lockstep-timeout count as its last diagnostics reported it."""
+        try:
+            return int(self.orch.status.get("/plant", {}).get("count.lockstep_timeout", 0))
+        except ValueError:
+            return 0
+
     def read(self, bag, streams):
         try:
             rec = read_iteration(bag, streams=tuple(set(streams) | {ifc.JOINT_STATES, ifc.COMMAND}))
         except BagError as e:
-            raise IterationRefused(f"{e}; node logs in {self.logs}/") from e
+            # a stalled controller answers only the newest state when it resumes (fresh states
+            # only), so its missed commands show as a gap: name the plant's timeouts as the cause
+            n = self._lockstep_timeouts() - getattr(self, "_timeouts_before", 0)
+            why = (f"; the plant reported {n} lockstep timeout(s) in this iteration (a node stalled past "
+                   f"lockstep_timeout_s)") if n > 0 else ""
+            raise IterationRefused(f"{e}{why}; node logs in {self.logs}/") from e
         bad = lockstep_problems(rec)
         if bad:
             raise IterationRefused(f"{bag}: {bad}; node logs in {self.logs}/")
