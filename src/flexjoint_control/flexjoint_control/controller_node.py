@@ -156,7 +156,8 @@ SPECS = {s.name: s for s in (
     Spec("plan_end", "ramp", "a plan not ending at rest: ramp (smooth stop over plan_ramp_s) | refuse",
          choices=PLAN_END_MODES),
     Spec("plan_rest_velocity", PLAN_REST_VELOCITY,
-         "at-rest tolerance of a plan's last point (rad/s load side; also 10 ms times its acceleration)", lo=0.0, hi=1e3),
+         "at-rest tolerance of a plan's last point (rad/s load side; also 10 ms times its "
+         "acceleration)", lo=0.0, hi=1e3),
     Spec("plan_ramp_s", 0.2, "duration of the ramp to rest (s)", lo=0.001, hi=60.0),
     Spec("friction_publish_every", 1, "publish controller/friction_estimate every n-th sample" + _FIXED,
          lo=1, hi=1_000_000, read_only=True),
