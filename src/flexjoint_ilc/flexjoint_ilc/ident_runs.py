@@ -1,0 +1,224 @@
+"""Identification runs: an excitation plan (flexjoint_sim.ident) executed by the controller core on
+the in-process twin (single joint) or the arm plant, recorded as an iteration bag like any other.
+
+    excite --robot single_joint --out bags/ident            # every plan of spec 01 §8 on the twin
+    excite --robot fanuc_m16ib --joints joint1 joint5 --kinds frf --out bags/ident_arm
+
+On a real robot the same plans run through the graph (campaign's GraphRunner does it for the
+single joint); the bag layout is the same. The controller's nominal model may be wrong on purpose
+(``--nominal-scale``): the identification must not lean on it. sigma_0 plans need F_s from a
+static fit first (``--fs`` or ``--from`` an identified YAML).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from flexjoint_sim import interfaces as ifc
+from flexjoint_sim.ident.excitation import ExcitationPlan
+
+from .bagio import SCHEMA_VERSION, TYPESTORE, IterationRecord, IterationRecorder, serialize
+
+__all__ = ["run_single_joint", "run_arm", "write_bag", "run_plan", "record_meta", "BAG_TOPICS", "T0_NS"]
+
+BAG_TOPICS = (ifc.JOINT_STATES, ifc.COMMAND)        # what the identify command reads
+T0_NS = 1_000_000_000
+
+
+def record_meta(plan: ExcitationPlan, robot: str, torque_limit, source: str, **extra) -> dict:
+    return {"schema_version": SCHEMA_VERSION, "iteration_k": 0, "t0_ns": T0_NS, "Ts": plan.Ts,
+            "N_s": plan.n_samples, "joint_names": list(plan.joint_names), "robot": robot, "source": source,
+            "identification": plan.meta(), "torque_limit": [float(v) for v in np.atleast_1d(torque_limit)],
+            "sample_topics": list(BAG_TOPICS), **extra}
+
+
+def _gains_for(plan: ExcitationPlan, gains):
+    """The holding gains, with the excited joint's feedback off for an open-loop plan (§8.5)."""
+    from flexjoint_control.baseline import PIDGains
+    if not plan.info.get("open_loop"):
+        return gains
+    n = len(plan.joint_names)
+    arr = {k: np.broadcast_to(np.asarray(getattr(gains, k), float), (n,)).copy() for k in ("kp", "kv", "ki")}
+    for k in ("kv", "ki"):
+        arr[k][plan.index] = 0.0           # tau_fb = -(k_v s + x_I) = 0 on that joint
+    return PIDGains(kp=arr["kp"], kv=arr["kv"], ki=arr["ki"], integrator_limit=gains.integrator_limit)
+
+
+def run_single_joint(plan: ExcitationPlan, seed: int = 0, nominal_scale: str = "", config_file=None,
+                     overrides: dict | None = None) -> IterationRecord:
+    """The plan on the single-joint twin (flexjoint_ilc.twin: plant + controller core, as the graph)."""
+    from flexjoint_control.baseline import PIDGains
+    from flexjoint_control.nominal import parse_scale
+    from flexjoint_sim.params import load_single_joint_config
+
+    from .twin import Twin, TwinSetup
+    sim = load_single_joint_config(config_file, overrides)
+    if abs(sim.Ts - plan.Ts) > 1e-12:
+        raise ValueError(f"plan Ts {plan.Ts} != robot Ts {sim.Ts}")
+    tw = Twin(TwinSetup(sim, parse_scale(nominal_scale), _gains_for(plan, PIDGains()), "exact", nominal_scale,
+                        joint_names=tuple(plan.joint_names)))
+    meta = record_meta(plan, "single_joint", sim.plant.torque_limit, "twin", nominal_scale=nominal_scale)
+    rec = tw.run_iteration(0, seed, plan.positions, plan.positions, plan.effort, T0_NS, meta)
+    rec.meta.update(meta)
+    return rec
+
+
+def run_arm(plan: ExcitationPlan, seed: int = 0, nominal_scale: str = "", config_file=None) -> IterationRecord:
+    """The plan on the FANUC arm plant with the controller node's core (BaselineController, B.5 gains)."""
+    from flexjoint_control.baseline import BaselineController
+    from flexjoint_control.nominal import nominal_for_robot, parse_scale
+    from flexjoint_sim import fanuc
+    cfg = fanuc.load_config(config_file)
+    rn = nominal_for_robot("fanuc_m16ib", config_file, parse_scale(nominal_scale))
+    if tuple(rn.joint_names) != tuple(plan.joint_names):
+        raise ValueError(f"plan joints {plan.joint_names} != robot joints {rn.joint_names}")
+    ctrl = BaselineController(rn.nominal, _gains_for(plan, rn.gains), rn.Ts, rn.torque_limit, "exact")
+    ctrl.load_plan(plan.positions, plan.effort)
+    ctrl.reset()
+    arm = fanuc.FlexibleArm(cfg, seed=seed)
+    m = arm.reset(q_l=plan.positions[0], seed=seed)
+    Ns, n = plan.positions.shape
+    qm, u, ql = np.zeros((Ns, n)), np.zeros((Ns, n)), np.zeros((Ns, n))
+    for k in range(Ns):
+        out = ctrl.step(k, m.q_m, m.dq_m)
+        qm[k], u[k], ql[k] = m.q_m_load, out.u, m.truth.q_l
+        m = arm.step(out.u)
+        if arm.tripped:
+            raise RuntimeError(f"arm over-speed trip at sample {k} while running the {plan.kind} plan of {plan.joint}")
+    meta = record_meta(plan, "fanuc_m16ib", cfg.limits.tau_max, "arm_twin", nominal_scale=nominal_scale)
+    streams = {ifc.JOINT_STATES: {"position": qm}, ifc.COMMAND: {"effort": u}, ifc.GROUND_TRUTH: {"position": ql}}
+    return IterationRecord(Path(f"arm/{plan.kind}_{plan.joint}"), meta, {"complete": True}, plan.positions,
+                           plan.positions, plan.effort, streams)
+
+
+def run_plan(plan: ExcitationPlan, robot: str, seed: int = 0, nominal_scale: str = "", config_file=None):
+    if robot == "single_joint":
+        return run_single_joint(plan, seed, nominal_scale, config_file)
+    if robot == "fanuc_m16ib":
+        return run_arm(plan, seed, nominal_scale, config_file)
+    raise ValueError(f"unknown robot {robot!r}")
+
+
+def _traj(T, names, pos, eff, t0):
+    P, D = T["trajectory_msgs/msg/JointTrajectoryPoint"], T["builtin_interfaces/msg/Duration"]
+    Ts_ns = 1_000_000
+    pts = [P(positions=pos[j], velocities=np.zeros(0), accelerations=np.zeros(0), effort=eff[j],
+             time_from_start=D(sec=(j * Ts_ns) // 10**9, nanosec=(j * Ts_ns) % 10**9)) for j in range(pos.shape[0])]
+    return T["trajectory_msgs/msg/JointTrajectory"](header=_header(T, t0), joint_names=list(names), points=pts)
+
+
+def _header(T, ns):
+    return T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9),
+                                    frame_id="")
+
+
+def write_bag(rec: IterationRecord, path) -> Path:
+    """The record as our recorder writes it (recorder core, JointState messages by joint name)."""
+    T = TYPESTORE.types
+    path = Path(path)
+    meta = dict(rec.meta, bag_path=str(path), t0_ns=int(rec.meta.get("t0_ns", T0_NS)))
+    t0, Ts_ns = meta["t0_ns"], round(float(meta["Ts"]) * 1e9)
+    if round(float(meta["Ts"]) * 1e9) != 1_000_000:
+        raise ValueError("write_bag writes 1 kHz plans")
+    names = list(meta["joint_names"])
+    r = IterationRecorder(meta)
+    r.offer(ifc.PLAN, serialize(_traj(T, names, rec.plan, rec.plan_effort, t0), ifc.TYPES[ifc.PLAN]))
+    r.offer(ifc.DESIRED, serialize(_traj(T, names, rec.desired, np.zeros((rec.N_s, 0)), t0), ifc.TYPES[ifc.DESIRED]))
+    js = T["sensor_msgs/msg/JointState"]
+    empty = np.zeros(0)
+    pos = rec.streams[ifc.JOINT_STATES]["position"]
+    eff = rec.streams[ifc.COMMAND]["effort"]
+    for j in range(rec.N_s):
+        h = _header(T, t0 + j * Ts_ns)
+        r.offer(ifc.JOINT_STATES, serialize(js(header=h, name=names, position=pos[j], velocity=empty, effort=empty),
+                                            ifc.TYPES[ifc.JOINT_STATES]))
+        r.offer(ifc.COMMAND, serialize(js(header=h, name=names, position=empty, velocity=empty, effort=eff[j]),
+                                       ifc.TYPES[ifc.COMMAND]))
+    summary = r.close()
+    if not summary.get("complete"):
+        raise RuntimeError(f"bag {path} is incomplete: {json.dumps(summary)[:300]}")
+    return path
+
+
+def _fs_from_yaml(robot: str, path, joint: str) -> float:
+    if robot == "single_joint":
+        from flexjoint_sim.params import load_single_joint_config
+        return float(load_single_joint_config(path).plant.friction.Fs)
+    from flexjoint_sim.fanuc import load_config
+    cfg = load_config(path)
+    return float(cfg.friction.Fs[list(cfg.joint_names).index(joint)])
+
+
+def build_plans(robot: str, joints=None, kinds=("frf", "friction_sweep"), *, config_file=None, duration=None,
+                speeds_count: int = 15, Fs: dict | None = None, fs_yaml=None) -> list:
+    """The plans of spec 01 §8 for the chosen joints (default: all) and kinds."""
+    from flexjoint_sim.ident import procedure as P
+    rs = P.robot_setup(robot, config_file)
+    plans = []
+    for joint in joints or rs.joint_names:
+        for kind in kinds:
+            if kind == "frf":
+                plans.append(P.frf_plan(rs, joint, **({"duration": duration} if duration else {})))
+            elif kind == "friction_sweep":
+                plans.append(P.sweep_plan(rs, joint, count=speeds_count))
+            elif kind == "sigma0":
+                if joint not in rs.open_loop_joints:
+                    print(f"{joint}: no sigma_0 run (gravity forbids the open loop, spec 01 §8.5)", flush=True)
+                    continue
+                fs = (Fs or {}).get(joint)
+                if fs is None:
+                    if fs_yaml is None:
+                        raise ValueError("sigma0 plans need F_s: pass --fs JOINT=VALUE or --from an identified YAML")
+                    fs = _fs_from_yaml(robot, fs_yaml, joint)
+                plans.append(P.small_motion_plan(rs, joint, fs))
+            else:
+                raise ValueError(f"unknown kind {kind!r}")
+    return plans
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="excite", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--robot", default="single_joint", choices=["single_joint", "fanuc_m16ib"])
+    ap.add_argument("--out", default="bags/ident", help="folder for the bags (one per plan)")
+    ap.add_argument("--joints", nargs="*", help="joint names (default: all)")
+    ap.add_argument("--kinds", nargs="*", default=["frf", "friction_sweep"], choices=["frf", "friction_sweep", "sigma0"])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--nominal-scale", default="", help="the controller's nominal model error, e.g. Jl=1.3,kj=0.7")
+    ap.add_argument("--config", help="the simulated robot's YAML (default: packaged)")
+    ap.add_argument("--duration", type=float, help="chirp length (s); default 50 (spec 01 §8.2 a)")
+    ap.add_argument("--speeds", type=int, default=15, help="speeds per direction (spec 01 §8.4: 15)")
+    ap.add_argument("--fs", nargs="*", help="JOINT=F_s for the sigma_0 plans (N m)")
+    ap.add_argument("--from", dest="fs_yaml", help="identified YAML to take F_s from for the sigma_0 plans")
+    ap.add_argument("--overwrite", action="store_true")
+    a = ap.parse_args(argv)
+    try:
+        fs = {k: float(v) for k, _, v in (s.partition("=") for s in (a.fs or []))}
+        plans = build_plans(a.robot, a.joints, a.kinds, config_file=a.config, duration=a.duration,
+                            speeds_count=a.speeds, Fs=fs, fs_yaml=a.fs_yaml)
+    except ValueError as e:
+        print(f"excite: {e}", file=sys.stderr)
+        return 1
+    out = Path(a.out)
+    for k, plan in enumerate(plans):
+        bag = out / f"{plan.kind}_{plan.joint}"
+        if bag.exists():
+            if not a.overwrite:
+                print(f"excite: {bag} exists; pass --overwrite", file=sys.stderr)
+                return 1
+            import shutil
+            shutil.rmtree(bag)
+        t = time.monotonic()
+        print(f"[{k + 1}/{len(plans)}] {plan.kind} {plan.joint}: {plan.n_samples * plan.Ts:.1f} s of plan ...", flush=True)
+        rec = run_plan(plan, a.robot, a.seed, a.nominal_scale, a.config)
+        write_bag(rec, bag)
+        print(f"    -> {bag} ({time.monotonic() - t:.1f} s)", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,104 @@
+"""Which plans identify a robot, per joint, with the defaults of spec 01 §8 (Appendix B).
+
+Single joint (§8.6): the seed's 0.2 N m quadratic chirp 0.5 -> 50 Hz over 50 s (on a 15 rad/s
+motor drift, see excitation.py), 15 speeds per direction from 0.5 to 30 rad/s (Fig. B.5 span), then
+the sigma_0 ramp and step. FANUC M-16iB (§8.1-§8.5): each joint at its F26 posture, the others held
+by their controllers; chirp amplitude 10 % of the joint's torque limit; speeds up to the load-scale
+0.5 rad/s of Figs. B.3-B.4; gravity pairing (B.10) for J2, J3; sigma_0 only where the joint can
+run open loop (J1, J4, J5, J6, §8.5).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .excitation import FANUC_ID_POSTURES, chirp_plan, friction_sweep_plan, log_speeds, sigma0_plan
+
+__all__ = ["RobotSetup", "robot_setup", "frf_plan", "sweep_plan", "small_motion_plan", "ROBOTS"]
+
+ROBOTS = ("single_joint", "fanuc_m16ib")
+
+
+@dataclass(frozen=True)
+class RobotSetup:
+    """What the plans need to know about a robot: names, ratios, limits, postures, gravity."""
+    robot: str
+    joint_names: tuple
+    N: np.ndarray
+    torque_limit: np.ndarray
+    Ts: float
+    encoder_resolution: float          # motor side, rad per count
+    postures: dict                     # joint name -> load-side posture (n,)
+    gravity_joints: tuple              # joints whose motion gravity acts on (B.8-B.10 pairing)
+    open_loop_joints: tuple            # joints the sigma_0 tests may run open loop on
+    chirp_amplitude: np.ndarray        # N m per joint
+    bias_load_speed: np.ndarray        # rad/s (load side) of the drift under the chirp
+    travel: float | None               # load rad between drift reversals (None: no reversal)
+    speed_range_motor: np.ndarray      # (n, 2) motor rad/s
+    hold_torque: object = None         # q -> (n,) gravity hold torque for the plan effort, or None
+
+    def index(self, joint: str) -> int:
+        try:
+            return list(self.joint_names).index(joint)
+        except ValueError:
+            raise ValueError(f"joint {joint!r} is not one of {list(self.joint_names)}") from None
+
+
+def robot_setup(robot: str, config_file=None) -> RobotSetup:
+    """Defaults for a robot from its YAML (the one parameter source)."""
+    if robot == "single_joint":
+        from ..params import load_single_joint_config
+        cfg = load_single_joint_config(config_file)
+        p = cfg.plant
+        return RobotSetup("single_joint", ("joint1",), np.array([p.N]), np.array([p.torque_limit]), cfg.Ts,
+                          2 * np.pi / cfg.sensors.motor_counts_per_rev, {"joint1": np.zeros(1)}, (), ("joint1",),
+                          np.array([0.2]), np.array([15.0 / p.N]), None, np.array([[0.5, 30.0]]))
+    if robot == "fanuc_m16ib":
+        from ..fanuc import FanucRobot, load_config
+        cfg = load_config(config_file)
+        names = tuple(cfg.joint_names)
+        if len(names) != 6:
+            raise ValueError(f"the FANUC identification postures (F26) are for 6 joints, the config has {len(names)}")
+        N = np.array(cfg.drive.N, float)
+        lim = np.array(cfg.limits.tau_max, float)
+        rob = FanucRobot(cfg)
+        postures = {n: np.array(FANUC_ID_POSTURES[f"joint{i + 1}"]) for i, n in enumerate(names)}
+        hold = lambda q: rob.G(q) / N          # noqa: E731  gravity feedforward G(q)/N (spec 01 §5.2)
+        v_max = 0.5 * N                        # load-scale 0.5 rad/s (Figs. B.3-B.4)
+        return RobotSetup("fanuc_m16ib", names, N, lim, float(cfg.sim.dt), cfg.sensors.encoder.resolution, postures,
+                          (names[1], names[2]), (names[0], names[3], names[4], names[5]), 0.1 * lim,
+                          np.full(6, 0.05), 0.3, np.column_stack([v_max / 25.0, v_max]), hold)
+    raise ValueError(f"robot must be one of {ROBOTS}, got {robot!r}")
+
+
+def frf_plan(rs: RobotSetup, joint: str, **kw):
+    """Chirp about the joint's posture (spec 01 §8.2(a), §8.3); keyword overrides go to chirp_plan."""
+    i = rs.index(joint)
+    args = dict(amplitude=float(rs.chirp_amplitude[i]), bias_velocity=float(rs.bias_load_speed[i] * rs.N[i]),
+                travel=rs.travel, hold_torque=rs.hold_torque)
+    args.update(kw)
+    return chirp_plan(joint, rs.joint_names, rs.postures[joint], float(rs.N[i]), rs.Ts, **args)
+
+
+def sweep_plan(rs: RobotSetup, joint: str, count: int = 15, speeds=None, **kw):
+    """Constant-velocity legs both ways (spec 01 §8.4), ``count`` log-spaced speeds by default."""
+    i = rs.index(joint)
+    if speeds is None:
+        speeds = log_speeds(*rs.speed_range_motor[i], count)
+    return friction_sweep_plan(joint, rs.joint_names, rs.postures[joint], float(rs.N[i]), speeds, rs.Ts,
+                               gravity=joint in rs.gravity_joints, hold_torque=rs.hold_torque, **kw)
+
+
+def small_motion_plan(rs: RobotSetup, joint: str, Fs: float, **kw):
+    """Open-loop ramp and step below breakaway (spec 01 §8.5); refuses joints that cannot run open loop."""
+    if joint not in rs.open_loop_joints:
+        raise ValueError(f"{joint}: sigma_0 needs an open-loop run, which gravity forbids on this joint "
+                         f"(spec 01 §8.5: only {list(rs.open_loop_joints)})")
+    i = rs.index(joint)
+    return sigma0_plan(joint, rs.joint_names, rs.postures[joint], float(rs.N[i]), Fs, rs.Ts,
+                       hold_torque=rs.hold_torque, **kw)
+
+
+def with_overrides(rs: RobotSetup, **kw) -> RobotSetup:
+    return replace(rs, **kw)
