@@ -68,8 +68,10 @@ def run_single_joint(plan: ExcitationPlan, seed: int = 0, nominal_scale: str = "
     return rec
 
 
-def run_arm(plan: ExcitationPlan, seed: int = 0, nominal_scale: str = "", config_file=None) -> IterationRecord:
-    """The plan on the FANUC arm plant with the controller node's core (BaselineController, B.5 gains)."""
+def run_arm(plan: ExcitationPlan, seed: int = 0, nominal_scale: str = "", config_file=None,
+            brakes: bool = False) -> IterationRecord:
+    """The plan on the FANUC arm plant with the controller node's core (BaselineController, B.5 gains).
+    ``brakes``: the other joints' motor shafts locked (spec 01 §8.1) instead of held by their loops."""
     from flexjoint_control.baseline import BaselineController
     from flexjoint_control.nominal import nominal_for_robot, parse_scale
     from flexjoint_sim import fanuc
@@ -83,6 +85,10 @@ def run_arm(plan: ExcitationPlan, seed: int = 0, nominal_scale: str = "", config
     arm = fanuc.FlexibleArm(cfg, seed=seed)
     m = arm.reset(q_l=plan.positions[0], seed=seed)
     Ns, n = plan.positions.shape
+    if brakes:
+        mask = np.ones(n, bool)
+        mask[plan.index] = False
+        arm.set_brakes(mask)
     qm, u, ql = np.zeros((Ns, n)), np.zeros((Ns, n)), np.zeros((Ns, n))
     for k in range(Ns):
         out = ctrl.step(k, m.q_m, m.dq_m)

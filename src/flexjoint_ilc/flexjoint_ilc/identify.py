@@ -86,7 +86,7 @@ def analyse_record(rec, rs, *, residual: str = "dB", Jm=None, sigma2=None, npers
         band = tuple(ident.get("band_hz", (0.5, 50.0)))
         segs = ident.get("segments") or [[j0, j1]]
         L = max(int(b) - int(a) for a, b in segs)
-        nps = nperseg or int(min(4096, 2 ** np.floor(np.log2(max(L, 16)))))
+        nps = nperseg or int(min(8192, 2 ** np.floor(np.log2(max(L, 16)))))
         frf = estimate_frf(d.r, d.u, d.q_m, d.Ts, segs, band, nps)
         checks.require_coherence(frf.f, frf.coherence, band, d.joint)
         fit = fit_two_mass(frf, d.N, Jm=Jm, dm=sigma2, fix_dm=sigma2 is not None, residual=residual)

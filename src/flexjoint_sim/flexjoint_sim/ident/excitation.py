@@ -121,15 +121,17 @@ def chirp_plan(joint: str, joint_names, posture, N: float, Ts: float = 1e-3, *, 
                f0: float = 0.5, f1: float = 50.0, duration: float = 50.0, method: str = "quadratic",
                bias_velocity: float = 15.0, travel: float | None = None, accel_s: float = 1.0,
                reverse_s: float = 0.5, settle_s: float = 0.3, taper_s: float = 0.5,
-               hold_torque=None) -> ExcitationPlan:
+               start_offset: float = 0.0, hold_torque=None) -> ExcitationPlan:
     """Torque chirp r(t) on one joint about a posture (spec 01 §8.2(a), §8.3), the others held.
 
     amplitude (N m), f0 -> f1 (Hz) over duration (s), ``method`` as scipy.signal.chirp: defaults
     are the seed's 0.2 N m quadratic chirp 0.5 -> 50 Hz in 50 s. ``bias_velocity`` (motor rad/s)
     is a constant drift under the chirp (0: pure hold); ``travel`` (load rad) bounds it: the drift
     reverses every ``travel`` so the joint stays within posture +- travel/2 (arm joints), None =
-    one direction throughout (the balanced single joint). The FRF is computed over the windows of
-    constant drift (``info['segments']``), ``settle_s`` after each change of drift.
+    one direction throughout. The FRF is computed over the windows of constant drift
+    (``info['segments']``), ``settle_s`` after each change of drift. ``start_offset`` (load rad)
+    shifts the moving joint's start from the posture so that the drift passes it mid-run (the
+    inertia about a joint's own axis does not depend on its own angle).
     """
     from scipy.signal import chirp
     if amplitude <= 0 or duration <= 0 or not 0 < f0 < f1 < 0.5 / Ts:
@@ -179,7 +181,9 @@ def chirp_plan(joint: str, joint_names, posture, N: float, Ts: float = 1e-3, *, 
     info = {"signal": "chirp", "amplitude": amplitude, "f0": f0, "f1": f1, "duration": duration, "method": method,
             "bias_velocity": bias_velocity, "travel": travel, "window": [c0, c1], "segments": segments,
             "band_hz": [f0, f1], "open_loop": False}
-    return _assemble("frf", joint, joint_names, Ts, posture, N, v, tau, hold_torque, info)
+    q0 = np.array(posture, float)
+    q0[list(joint_names).index(joint)] += start_offset
+    return _assemble("frf", joint, joint_names, Ts, q0, N, v, tau, hold_torque, info)
 
 
 def log_speeds(v_min: float, v_max: float, count: int) -> list:

@@ -37,6 +37,7 @@ class RobotSetup:
     travel: float | None               # load rad between drift reversals (None: no reversal)
     speed_range_motor: np.ndarray      # (n, 2) motor rad/s
     hold_torque: object = None         # q -> (n,) gravity hold torque for the plan effort, or None
+    q_limits: np.ndarray | None = None # (n, 2) load rad, for placing the drift of the chirp plan
 
     def index(self, joint: str) -> int:
         try:
@@ -68,7 +69,8 @@ def robot_setup(robot: str, config_file=None) -> RobotSetup:
         v_max = 0.5 * N                        # load-scale 0.5 rad/s (Figs. B.3-B.4)
         return RobotSetup("fanuc_m16ib", names, N, lim, float(cfg.sim.dt), cfg.sensors.encoder.resolution, postures,
                           (names[1], names[2]), (names[0], names[3], names[4], names[5]), 0.1 * lim,
-                          np.full(6, 0.05), 0.3, np.column_stack([v_max / 25.0, v_max]), hold)
+                          np.full(6, 0.04), None, np.column_stack([v_max / 25.0, v_max]), hold,
+                          np.column_stack([cfg.limits.q_min, cfg.limits.q_max]))
     raise ValueError(f"robot must be one of {ROBOTS}, got {robot!r}")
 
 
@@ -78,6 +80,13 @@ def frf_plan(rs: RobotSetup, joint: str, **kw):
     args = dict(amplitude=float(rs.chirp_amplitude[i]), bias_velocity=float(rs.bias_load_speed[i] * rs.N[i]),
                 travel=rs.travel, hold_torque=rs.hold_torque)
     args.update(kw)
+    if args.get("bias_velocity") and args.get("travel") is None and rs.q_limits is not None:
+        # one-way drift over the whole run, centred on the posture, shifted inside the joint limits
+        span = abs(args["bias_velocity"]) / rs.N[i] * (args.get("duration", 50.0) + 3.0)
+        q = rs.postures[joint][i]
+        lo, hi = rs.q_limits[i] + np.array([0.05, -0.05])
+        start = float(np.clip(q - span / 2, lo, max(hi - span, lo)))
+        args.setdefault("start_offset", start - q)
     return chirp_plan(joint, rs.joint_names, rs.postures[joint], float(rs.N[i]), rs.Ts, **args)
 
 

@@ -50,16 +50,22 @@ class TwoMassFit:
                 "picks": self.picks, "w_ar_211": w_ar, "w_r_211": w_r, "roots": self.roots}
 
 
-def _pick(frf: FRF, use):
+def _pick(frf: FRF, use, min_coherence: float = MIN_COHERENCE):
     """Notch and peak of w |G| (flat 1/J asymptotes on both sides) over the usable bins."""
     f, mag = frf.f[use], np.abs(frf.G[use]) * 2 * np.pi * frf.f[use]
-    ia = int(np.argmin(mag))
-    if ia >= mag.size - 2:
-        raise IdentRefused(f"no anti-resonance inside the band {frf.band_hz[0]:g}-{frf.band_hz[1]:g} Hz "
-                           f"(w|G| falls to the band edge): widen the band")
-    ip = ia + int(np.argmax(mag[ia:]))
-    if ip <= ia or ip >= mag.size - 1:
-        raise IdentRefused(f"no resonance above the anti-resonance ({f[ia]:.2f} Hz) inside the band: widen the band")
+    if mag.size < 8:
+        raise IdentRefused(f"only {mag.size} bins with coherence >= {min_coherence} in the band")
+    # the resonance is the global peak of w|G|; the notch is the minimum below it, within a factor
+    # 5 in frequency (w_ar / w_r = (1 + J_l / (N^2 J_m))^-1/2: inertia ratios up to 24); the
+    # low band, where a position hold leaves little of r in u, is not searched for the notch
+    ip = int(np.argmax(mag))
+    if ip >= mag.size - 1:
+        raise IdentRefused(f"no resonance inside the band {frf.band_hz[0]:g}-{frf.band_hz[1]:g} Hz "
+                           f"(w|G| peaks at the upper band edge): widen the band")
+    cand = np.flatnonzero((f >= f[ip] / 5) & (f < f[ip]))
+    if cand.size < 2 or cand[0] == 0 and f[0] > f[ip] / 5:
+        raise IdentRefused(f"no anti-resonance below the resonance ({f[ip]:.2f} Hz) inside the band: start it lower")
+    ia = int(cand[np.argmin(mag[cand])])
 
     def refine(i):               # parabola through log-magnitudes of the neighbours
         if 0 < i < mag.size - 1:
@@ -76,7 +82,7 @@ def initial_guess(frf: FRF, N: float, Jm: float | None = None, dm: float | None 
                   zeta_j: float = 0.05, min_coherence: float = MIN_COHERENCE) -> tuple[TwoMass, dict]:
     """Steps (c)-(d) of spec 01 §8.2: (B.1) from the picked notch and peak."""
     use = frf.coherence >= min_coherence
-    f_ar, f_r = _pick(frf, use)
+    f_ar, f_r = _pick(frf, use, min_coherence)
     w_ar, w_r = 2 * np.pi * f_ar, 2 * np.pi * f_r
     low = use & (frf.f <= 0.4 * f_ar)
     if not np.any(low):
