@@ -192,7 +192,8 @@ def main(argv=None) -> int:
     ap.add_argument("--robot", default="single_joint", choices=["single_joint", "fanuc_m16ib"])
     ap.add_argument("--out", default="bags/ident", help="folder for the bags (one per plan)")
     ap.add_argument("--joints", nargs="*", help="joint names (default: all)")
-    ap.add_argument("--kinds", nargs="*", default=["frf", "friction_sweep"], choices=["frf", "friction_sweep", "sigma0"])
+    ap.add_argument("--kinds", nargs="*", default=["frf", "friction_sweep"],
+                    choices=["frf", "friction_sweep", "sigma0"])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--nominal-scale", default="", help="the controller's nominal model error, e.g. Jl=1.3,kj=0.7")
     ap.add_argument("--config", help="the simulated robot's YAML (default: packaged)")
@@ -219,7 +220,8 @@ def main(argv=None) -> int:
             import shutil
             shutil.rmtree(bag)
         t = time.monotonic()
-        print(f"[{k + 1}/{len(plans)}] {plan.kind} {plan.joint}: {plan.n_samples * plan.Ts:.1f} s of plan ...", flush=True)
+        print(f"[{k + 1}/{len(plans)}] {plan.kind} {plan.joint}: {plan.n_samples * plan.Ts:.1f} s of plan ...",
+              flush=True)
         rec = run_plan(plan, a.robot, a.seed, a.nominal_scale, a.config)
         write_bag(rec, bag)
         print(f"    -> {bag} ({time.monotonic() - t:.1f} s)", flush=True)

@@ -86,7 +86,8 @@ def analyse_record(rec, rs, *, residual: str = "dB", Jm=None, sigma2=None, npers
         band = tuple(ident.get("band_hz", (0.5, 50.0)))
         segs = ident.get("segments") or [[j0, j1]]
         L = max(int(b) - int(a) for a, b in segs)
-        nps = nperseg or int(min(8192, 2 ** np.floor(np.log2(max(L, 16)))))
+        checks.require_length(L, checks.welch_length(L), d.Ts, band, d.joint)
+        nps = nperseg or checks.welch_length(L)
         frf = estimate_frf(d.r, d.u, d.q_m, d.Ts, segs, band, nps)
         checks.require_coherence(frf.f, frf.coherence, band, d.joint)
         fit = fit_two_mass(frf, d.N, Jm=Jm, dm=sigma2, fix_dm=sigma2 is not None, residual=residual)
@@ -108,7 +109,7 @@ def analyse_record(rec, rs, *, residual: str = "dB", Jm=None, sigma2=None, npers
         if not 0 <= a < b <= n:
             raise IdentRefused(f"sigma0 {key} window [{a}, {b}) lies outside the record of {n} samples")
         checks.require_finite(f"{d.joint} effort_command", d.u, a, b)
-        checks.require_unclipped(d.u, a, b, d.joint, d.limit)
+        checks.require_unclipped(d.u, a, b, d.joint, d.limit, plateau=False)   # open loop: u = r, constant
     est = sigma0_tests(d.u, d.q_m, d.Ts, ident["ramp"], ident["step"], float(ident["Fs_used"]), rs.encoder_resolution)
     return {"kind": kind, "joint": d.joint, "sigma0": est}
 
@@ -152,7 +153,8 @@ def identify(bags, robot: str | None = None, base=None, out=None, report=None, r
         res["bag"] = str(rec.path)
         j[kind] = res
         if verbose:
-            print(f"[{k + 1}/{len(recs)}] {kind:14s} {joint}: {_one_line(res)} ({time.monotonic() - t:.1f} s)", flush=True)
+            print(f"[{k + 1}/{len(recs)}] {kind:14s} {joint}: {_one_line(res)} ({time.monotonic() - t:.1f} s)",
+                  flush=True)
     result = summarise(robot, rs, joints)
     result["wall_s"] = time.monotonic() - t_start
     if out is not None:
@@ -242,7 +244,8 @@ def main(argv=None) -> int:
     if a.report:
         Path(a.report).mkdir(parents=True, exist_ok=True)
         (Path(a.report) / "identification.json").write_text(json.dumps(_jsonable(res), indent=1) + "\n")
-    print(f"done in {res['wall_s']:.1f} s" + (f": {a.out}" if a.out else "") + (f", report {a.report}/report.md" if a.report else ""))
+    print(f"done in {res['wall_s']:.1f} s" + (f": {a.out}" if a.out else "")
+          + (f", report {a.report}/report.md" if a.report else ""))
     return 0
 
 

@@ -8,9 +8,17 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["IdentRefused", "require_excitation", "require_unclipped", "require_coherence", "require_finite",
-           "MIN_COHERENCE"]
+           "require_length", "welch_length", "MIN_COHERENCE", "MIN_AVERAGES"]
 
 MIN_COHERENCE = 0.5
+MIN_AVERAGES = 4          # Welch segments (50 % overlap): fewer and the coherence estimate is meaningless
+MAX_NPERSEG = 8192
+
+
+def welch_length(L: int) -> int:
+    """The largest power-of-two segment giving MIN_AVERAGES half-overlapping segments in L samples."""
+    cap = 2 * L // (MIN_AVERAGES + 1)
+    return int(min(MAX_NPERSEG, 2 ** np.floor(np.log2(max(cap, 16)))))
 
 
 class IdentRefused(ValueError):
@@ -22,6 +30,17 @@ def require_finite(name: str, x, j0: int, j1: int) -> None:
     bad = np.flatnonzero(~np.isfinite(seg))
     if bad.size:
         raise IdentRefused(f"{name}: {bad.size} non-finite samples in the analysis window (first at j={j0 + bad[0]})")
+
+
+def require_length(L: int, nperseg: int, Ts: float, band_hz, joint: str) -> None:
+    """Refuse a window too short for the band: its Welch bins must resolve the band's lower edge
+    (1 / (nperseg Ts) <= f0) with MIN_AVERAGES segments averaged."""
+    f0 = float(band_hz[0])
+    need = int(2 ** np.ceil(np.log2(1.0 / (f0 * Ts)))) * (MIN_AVERAGES + 1) // 2
+    if L < need:
+        raise IdentRefused(f"run too short: {joint}'s longest analysis window is {L * Ts:.2f} s; resolving "
+                           f"{f0:g} Hz with {MIN_AVERAGES} Welch averages needs {need * Ts:.2f} s "
+                           f"(record a longer chirp or start the band higher)")
 
 
 def require_excitation(r, j0: int, j1: int, joint: str, response=None, resolution: float = 0.0) -> None:
@@ -41,9 +60,11 @@ def require_excitation(r, j0: int, j1: int, joint: str, response=None, resolutio
                                f"within two encoder counts ({resolution:.2e} rad each)")
 
 
-def require_unclipped(u, j0: int, j1: int, joint: str, limit: float | None = None) -> None:
+def require_unclipped(u, j0: int, j1: int, joint: str, limit: float | None = None, plateau: bool = True) -> None:
     """Refuse torque commands that hit the actuator limit (the plant saw less than the record says).
-    Without a known limit, a plateau (>= 0.5 % of the window at exactly the extreme value) counts."""
+    ``plateau``: also refuse a run of samples at exactly the extreme value (>= 0.5 % of the window),
+    a saturation whose limit we do not know; off for a plan whose command is a constant on purpose
+    (the open-loop step of spec 01 §8.5)."""
     seg = np.asarray(u, float)[j0:j1]
     if not seg.size:
         return
@@ -52,6 +73,8 @@ def require_unclipped(u, j0: int, j1: int, joint: str, limit: float | None = Non
         if n:
             raise IdentRefused(f"clipped torques: {n} of {seg.size} commands of {joint} at the +-{limit:g} N m limit "
                                f"in the analysis window; lower the excitation amplitude")
+    if not plateau:
+        return
     peak = float(np.max(np.abs(seg)))
     n_at = int(np.count_nonzero(np.abs(np.abs(seg) - peak) <= 1e-12 * max(peak, 1.0)))
     if peak > 0 and n_at >= max(5, 0.005 * seg.size):

@@ -38,6 +38,7 @@ FANUC_ID_POSTURES = {
 @dataclass
 class ExcitationPlan:
     """One identification run: plan arrays (rows = samples, columns = joints) and its recipe."""
+
     kind: str                       # one of KINDS
     joint: str                      # excited joint, by name
     joint_names: tuple

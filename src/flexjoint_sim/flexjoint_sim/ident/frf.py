@@ -34,7 +34,8 @@ class FRF:
         return np.minimum(self.coh_ry, self.coh_ru)
 
     def to_dict(self) -> dict:
-        return {"f_hz": self.f.tolist(), "mag": np.abs(self.G).tolist(), "phase_deg": np.degrees(np.angle(self.G)).tolist(),
+        return {"f_hz": self.f.tolist(), "mag": np.abs(self.G).tolist(),
+                "phase_deg": np.degrees(np.angle(self.G)).tolist(),
                 "coherence": self.coherence.tolist(), "n_averages": self.n_averages, "nperseg": self.nperseg,
                 "band_hz": list(self.band_hz)}
 
@@ -78,4 +79,5 @@ def estimate_frf(r, u, q_m, Ts: float, segments, band_hz, nperseg: int = 4096) -
         G = 1j * w * S["rq"] / S["ru"] * np.exp(0.5j * w * Ts)
         coh_ry = np.abs(S["rq"]) ** 2 / (S["rr"] * S["qq"])
         coh_ru = np.abs(S["ru"]) ** 2 / (S["rr"] * S["uu"])
-    return FRF(f, G, np.nan_to_num(coh_ry), np.nan_to_num(coh_ru), n_avg, nperseg, (float(band_hz[0]), float(band_hz[1])))
+    band = (float(band_hz[0]), float(band_hz[1]))
+    return FRF(f, G, np.nan_to_num(coh_ry), np.nan_to_num(coh_ru), n_avg, nperseg, band)

@@ -21,6 +21,7 @@ TWO_MASS_FIELDS = ("Jm", "Jl", "dm", "dl", "dj", "kj")      # p of Eq. (B.2), N 
 @dataclass(frozen=True)
 class TwoMass:
     """Linear two-mass joint (2.13), motor-side units; duck-types SingleJointParams for linear_model."""
+
     N: float
     Jm: float
     Jl: float

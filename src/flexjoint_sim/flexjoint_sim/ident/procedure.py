@@ -23,6 +23,7 @@ ROBOTS = ("single_joint", "fanuc_m16ib")
 @dataclass(frozen=True)
 class RobotSetup:
     """What the plans need to know about a robot: names, ratios, limits, postures, gravity."""
+
     robot: str
     joint_names: tuple
     N: np.ndarray
@@ -37,7 +38,7 @@ class RobotSetup:
     travel: float | None               # load rad between drift reversals (None: no reversal)
     speed_range_motor: np.ndarray      # (n, 2) motor rad/s
     hold_torque: object = None         # q -> (n,) gravity hold torque for the plan effort, or None
-    q_limits: np.ndarray | None = None # (n, 2) load rad, for placing the drift of the chirp plan
+    q_limits: np.ndarray | None = None  # (n, 2) load rad, for placing the drift of the chirp plan
 
     def index(self, joint: str) -> int:
         try:

@@ -115,7 +115,8 @@ def write_report(folder: Path, result: dict, joints: dict, rs, true_models: dict
             lines += ["", f"![friction {name}]({png})", ""]
         if "sigma0" in j:
             s = j["sigma0"]["sigma0"]
-            lines += [f"sigma_0 from `{j['sigma0']['bag']}`: ramp {s.ramp:.4g} (closed form B.13: {s.ramp_closed:.4g}), "
+            lines += [f"sigma_0 from `{j['sigma0']['bag']}`: ramp {s.ramp:.4g} "
+                      f"(closed form B.13: {s.ramp_closed:.4g}), "
                       f"step {s.step:.4g}, value (mean) {s.value:.4g} N m/rad; displacements ramp "
                       f"{s.ramp_displacement:.3g} rad, step {s.step_displacement:.3g} rad.", ""]
     if result.get("changes"):

@@ -87,6 +87,6 @@ def write_identified_yaml(path, robot: str, joints: dict, base_file=None, header
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     lines = [f"# {line}" if line else "#" for line in header.splitlines()]
-    path.write_text("\n".join(lines) + ("\n" if lines else "") + yaml.safe_dump(d, sort_keys=False,
-                                                                                   default_flow_style=None))
+    body = yaml.safe_dump(d, sort_keys=False, default_flow_style=None)
+    path.write_text("\n".join(lines) + ("\n" if lines else "") + body)
     return changes

@@ -1,0 +1,263 @@
+"""reproduce_ident: issue 20's acceptance on the simulator, into docs/results/ident.json/.md.
+
+    reproduce_ident [--seeds 0 1 2] [--arm-joints joint1 ...] [--arm-seeds 0] [--iterations 8]
+                    [--quick] [--results DIR] [--work DIR]
+
+Per noise seed, the seed's procedure exactly as a user runs it (spec 01 §8): ``excite`` plans
+(chirp, constant-velocity legs) recorded to bags, ``identify`` from those bags alone, then the
+sigma_0 plan with the identified F_s, and ``identify`` again over all three bags -> a robot YAML.
+Reported per parameter against the simulated robot's values (Table 2.1 / B.2): identified value
+and relative error, median and min-max over the seeds, beside the issue's bound.
+
+Round trip: twin ILC campaigns (spec 06, hybrid setting) whose controller and trainer nominal model
+is the identified YAML, against the same campaigns with the true model and with the 15 % wrong
+model of spec 06 §8.2 (for scale): final RMS tracking error on truth and the ratio identified/true.
+
+FANUC (``--arm-joints``): the chirp plan per joint at its §8.1 posture on the arm plant, anti-
+resonance and resonance against (2.11) with J_l = [M_l(q)]_ii of the posture.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from flexjoint_sim.results import fmt, md_table, write_result
+
+SEEDS = (0, 1, 2)
+# the issue-20 acceptance bounds (relative)
+BOUNDS = {"Jm": 0.05, "Jl": 0.05, "kj": 0.05, "f_ar": 0.02, "f_r": 0.02, "Fc": 0.10, "Fs": 0.10, "sigma2": 0.15}
+ARM_BOUND = 0.03
+ROUND_TRIP_BOUND = 1.5
+PARAMS = ("Jm", "Jl", "kj", "dj", "dm", "f_ar", "f_r", "Fc", "Fs", "vs", "sigma2", "sigma0")
+WRONG_MODEL = "Jl=1.15,kj=0.85"          # spec 06 §8.2's mismatched nominal model
+
+
+def true_values(config_file=None) -> dict:
+    """The simulated single joint's parameters (its YAML: Table 2.1 / B.2) and (2.11) frequencies."""
+    from flexjoint_sim.ident.models import TwoMass
+    from flexjoint_sim.params import load_single_joint_config
+    p = load_single_joint_config(config_file).plant
+    tm = TwoMass(N=p.N, Jm=p.Jm, Jl=p.Jl, kj=p.kj, dj=p.dj, dm=p.dm, dl=p.dl)
+    w_ar, w_r = tm.frequencies_undamped()
+    out = {k: float(getattr(p, k)) for k in ("Jm", "Jl", "kj", "dj", "dm")}
+    out.update({k: float(getattr(p.friction, k)) for k in ("Fc", "Fs", "vs", "sigma0", "sigma2")})
+    out.update(f_ar=w_ar / (2 * np.pi), f_r=w_r / (2 * np.pi))
+    return out
+
+
+def identified_values(res: dict, joint: str = "joint1") -> dict:
+    j = res["joints"][joint]
+    out = {k: float(j["two_mass"]["params"][k]) for k in ("Jm", "Jl", "kj", "dj", "dm")}
+    out.update(f_ar=j["two_mass"]["w_ar_211"] / (2 * np.pi), f_r=j["two_mass"]["w_r_211"] / (2 * np.pi))
+    out.update({k: float(j["friction"][k]) for k in ("Fc", "Fs", "vs", "sigma2")})
+    if "sigma0" in j:
+        out["sigma0"] = float(j["sigma0"]["value"])
+    return out
+
+
+def excite_and_identify(seed: int, work: Path, *, speeds: int = 15, duration=None, verbose=True) -> dict:
+    """excite -> bags -> identify -> sigma_0 excite -> identify: the user's sequence, in process."""
+    from .ident_runs import build_plans, run_plan, write_bag
+    from .identify import identify
+    work.mkdir(parents=True, exist_ok=True)
+    bags = []
+
+    def record(plans):
+        for p in plans:
+            t = time.monotonic()
+            bag = work / f"{p.kind}_{p.joint}"
+            write_bag(run_plan(p, "single_joint", seed), bag)
+            bags.append(bag)
+            if verbose:
+                print(f"  seed {seed}: {p.kind} {p.joint} {p.n_samples * p.Ts:.0f} s -> {bag} "
+                      f"({time.monotonic() - t:.0f} s)", flush=True)
+    record(build_plans("single_joint", kinds=("frf", "friction_sweep"), duration=duration, speeds_count=speeds))
+    first = identify(bags, verbose=False)
+    fs = first["yaml_values"]["joint1"]["friction"]["Fs"]
+    record(build_plans("single_joint", kinds=("sigma0",), Fs={"joint1": fs}))
+    yaml_path = work / "identified.yaml"
+    res = identify(bags, out=yaml_path, verbose=False)
+    return {"seed": seed, "values": identified_values(res), "yaml": yaml_path, "result": res}
+
+
+def nominal_scale_for(yaml_path, robot: str = "single_joint") -> str:
+    """The identified YAML as factors on the packaged model (the campaign's nominal_scale form):
+    nominal_for_robot(robot, yaml) == nominal_for_robot(robot, None, factors), checked here."""
+    from flexjoint_control.nominal import FIELDS, nominal_for_robot, parse_scale
+    ident = nominal_for_robot(robot, str(yaml_path)).nominal
+    base = nominal_for_robot(robot).nominal
+    parts = []
+    for k in FIELDS:
+        a, b = float(np.asarray(getattr(ident, k)).ravel()[0]), float(np.asarray(getattr(base, k)).ravel()[0])
+        if b == 0.0:
+            if a != 0.0:
+                raise ValueError(f"{k}: identified {a:g} where the packaged model has 0 (no factor expresses it)")
+            continue
+        if a != b:
+            parts.append(f"{k}={a / b!r}")
+    text = ",".join(parts)
+    back = nominal_for_robot(robot, None, parse_scale(text)).nominal
+    for k in FIELDS:
+        if not np.allclose(getattr(back, k), getattr(ident, k), rtol=1e-12, atol=0):
+            raise AssertionError(f"nominal_scale {text!r} does not reproduce the identified {k}")
+    return text
+
+
+def campaign_final(scale: str, seed: int, iterations: int) -> dict:
+    from .campaign import CampaignConfig, run_campaign
+    cfg = CampaignConfig(name="ident_round_trip", iterations=iterations, nominal_scale=scale, base_seed=seed,
+                         force=True)
+    s = run_campaign(cfg, "twin", verbose=False, write=False)
+    its = s["iterations"]
+    return {"rms_first": its[0]["rms_truth"], "rms_final": its[-1]["rms_truth"],
+            "rms_best": min(m["rms_truth"] for m in its), "beta_peaks": s["beta_peaks"]}
+
+
+def arm_joint(joint: str, seed: int, duration=None) -> dict:
+    """One arm joint's chirp at its §8.1 posture -> f_ar, f_r against (2.11) with [M_l(q)]_ii."""
+    from flexjoint_sim.fanuc import FanucRobot, load_config
+    from flexjoint_sim.ident import procedure as P
+    from flexjoint_sim.ident.models import TwoMass
+
+    from .ident_runs import run_arm
+    from .identify import identify
+    rs = P.robot_setup("fanuc_m16ib")
+    cfg = load_config()
+    i = rs.index(joint)
+    plan = P.frf_plan(rs, joint, **({"duration": duration} if duration else {}))
+    res = identify([], robot="fanuc_m16ib", records=[run_arm(plan, seed)], verbose=False)
+    tm = res["joints"][joint]["two_mass"]
+    Jl = float(FanucRobot(cfg).M_l(rs.postures[joint])[i, i])
+    true = TwoMass(N=float(cfg.drive.N[i]), Jm=float(cfg.drive.Mm[i]), Jl=Jl,
+                   kj=float(cfg.drive.KJ[i]), dj=0.0, dm=0.0, dl=0.0)
+    w_ar, w_r = true.frequencies_undamped()
+    f_ar, f_r = tm["w_ar_211"] / (2 * np.pi), tm["w_r_211"] / (2 * np.pi)
+    return {"joint": joint, "seed": seed, "f_ar": f_ar, "f_r": f_r, "f_ar_true": w_ar / (2 * np.pi),
+            "f_r_true": w_r / (2 * np.pi), "err_f_ar": f_ar / (w_ar / (2 * np.pi)) - 1,
+            "err_f_r": f_r / (w_r / (2 * np.pi)) - 1, "Jl_posture": Jl}
+
+
+def _stats(xs):
+    xs = [x for x in xs if x is not None]
+    return (statistics.median(xs), min(xs), max(xs)) if xs else (None, None, None)
+
+
+def _mmm(xs, digits=3, pct=False):
+    med, lo, hi = _stats(xs)
+    if med is None:
+        return "–"
+    k = 100.0 if pct else 1.0
+    return f"{fmt(k * med, digits)} ({fmt(k * lo, digits)} – {fmt(k * hi, digits)})"
+
+
+def _single_table(truth, runs) -> str:
+    rows = []
+    for k in PARAMS:
+        vals = [r["values"].get(k) for r in runs]
+        errs = [(v / truth[k] - 1) if v is not None else None for v in vals]
+        worst = max(abs(e) for e in errs if e is not None) if any(e is not None for e in errs) else None
+        b = BOUNDS.get(k)
+        ok = "–" if b is None or worst is None else ("yes" if worst <= b else "**no**")
+        rows.append([k, fmt(truth[k], 4), _mmm(vals, 4), _mmm(errs, 2, pct=True),
+                     f"{fmt(100 * b, 2)} %" if b else "–", ok])
+    return md_table(["parameter", "simulated (Table 2.1 / B.2)", "identified: median (min – max)",
+                     "error %: median (min – max)", "bound", "within"], rows)
+
+
+def tables(data: dict) -> dict:
+    t = {}
+    if "single_joint" in data:
+        t["single_joint"] = _single_table(data["truth"], data["single_joint"])
+    rt = data.get("round_trip")
+    if rt:
+        rr = []
+        for name, key in (("true model", "true"), ("identified YAML", "identified"),
+                          (f"15 % wrong ({WRONG_MODEL})", "wrong")):
+            xs = [c[key]["rms_final"] for c in rt["campaigns"] if key in c]
+            if xs:
+                rr.append([name, str(len(xs)), _mmm([x * 1e6 for x in xs], 3)])
+        ratios = [c["identified"]["rms_final"] / c["true"]["rms_final"] for c in rt["campaigns"]]
+        rr.append(["ratio identified / true", str(len(ratios)), _mmm(ratios, 3)])
+        t["round_trip"] = md_table(["nominal model of controller + trainer", "seeds",
+                                    f"final RMS on truth after {rt['iterations']} iterations (µrad): "
+                                    f"median (min – max)"], rr)
+    arm = data.get("arm")
+    if arm:
+        ar = []
+        for joint in dict.fromkeys(a["joint"] for a in arm):
+            js = [a for a in arm if a["joint"] == joint]
+            worst = max(max(abs(a["err_f_ar"]), abs(a["err_f_r"])) for a in js)
+            ar.append([joint, fmt(js[0]["Jl_posture"], 4), fmt(js[0]["f_ar_true"], 4), _mmm([a["f_ar"] for a in js], 4),
+                       _mmm([a["err_f_ar"] for a in js], 2, pct=True), fmt(js[0]["f_r_true"], 4),
+                       _mmm([a["f_r"] for a in js], 4), _mmm([a["err_f_r"] for a in js], 2, pct=True),
+                       "yes" if worst <= ARM_BOUND else "**no**"])
+        t["arm"] = md_table(["joint", "[M_l(q)]_ii", "f_ar (2.11) Hz", "f_ar identified", "error %", "f_r (2.11) Hz",
+                             "f_r identified", "error %", f"within {fmt(100 * ARM_BOUND, 2)} %"], ar)
+    return t
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="reproduce_ident", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
+    ap.add_argument("--iterations", type=int, default=8, help="ILC iterations of each round-trip campaign")
+    ap.add_argument("--arm", action="store_true", help="the FANUC joints instead (writes ident_arm)")
+    ap.add_argument("--arm-joints", nargs="*", help="FANUC joints (default: all six)")
+    ap.add_argument("--quick", action="store_true", help="short chirp, 5 speeds (a smoke run, not the figures)")
+    ap.add_argument("--results", type=Path, default=None, help="result folder (default docs/results)")
+    ap.add_argument("--work", type=Path, default=None, help="folder for the bags (default: a temporary one)")
+    a = ap.parse_args(argv)
+    t_all = time.monotonic()
+    cmd = ("reproduce_ident " + " ".join(sys.argv[1:] if argv is None else argv)).strip()
+    if a.arm:
+        from flexjoint_sim.fanuc import load_config
+        joints = a.arm_joints or list(load_config().joint_names)
+        data = {"arm": [], "bound": ARM_BOUND, "quick": a.quick, "seeds_planned": list(a.seeds)}
+        done = []
+        for seed in a.seeds:
+            for joint in joints:
+                t = time.monotonic()
+                r = arm_joint(joint, seed, 20.0 if a.quick else None)
+                data["arm"].append(r)
+                print(f"arm {joint} seed {seed}: f_ar {r['f_ar']:.3f} ({100 * r['err_f_ar']:+.2f} %), f_r "
+                      f"{r['f_r']:.3f} ({100 * r['err_f_r']:+.2f} %) ({time.monotonic() - t:.0f} s)", flush=True)
+            done.append(seed)         # written after every seed: a stopped run keeps the seeds it finished
+            data["complete"] = done == list(a.seeds)
+            path = write_result("ident_arm", data, tables(data), command=cmd, seeds=done, root=a.results)
+        print(f"done in {time.monotonic() - t_all:.0f} s: {path}")
+        return 0
+    tmp = tempfile.TemporaryDirectory(prefix="ident_") if a.work is None else None
+    work = Path(tmp.name) if tmp else a.work
+    kw = {"speeds": 5, "duration": 20.0} if a.quick else {}
+    data = {"truth": true_values(), "single_joint": [], "bounds": BOUNDS, "quick": a.quick}
+    rt = {"iterations": a.iterations, "campaigns": []}
+    try:
+        for seed in a.seeds:
+            print(f"single joint, seed {seed}:", flush=True)
+            r = excite_and_identify(seed, work / f"seed{seed}", **kw)
+            scale = nominal_scale_for(r["yaml"])
+            data["single_joint"].append({"seed": seed, "values": r["values"], "nominal_scale": scale})
+            print(f"  identified: {', '.join(f'{k} {v:.4g}' for k, v in r['values'].items())}", flush=True)
+            c = {"seed": seed, "true": campaign_final("", seed, a.iterations),
+                 "identified": campaign_final(scale, seed, a.iterations)}
+            if seed == a.seeds[0]:
+                c["wrong"] = campaign_final(WRONG_MODEL, seed, a.iterations)
+            rt["campaigns"].append(c)
+            print(f"  round trip: final RMS true {c['true']['rms_final']:.3e}, identified "
+                  f"{c['identified']['rms_final']:.3e} rad", flush=True)
+        data["round_trip"] = rt
+    finally:
+        if tmp:
+            tmp.cleanup()
+    path = write_result("ident", data, tables(data), command=cmd, seeds=list(a.seeds), root=a.results)
+    print(f"done in {time.monotonic() - t_all:.0f} s: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
