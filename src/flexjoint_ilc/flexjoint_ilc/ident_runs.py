@@ -4,8 +4,11 @@ the in-process twin (single joint) or the arm plant, recorded as an iteration ba
     excite --robot single_joint --out bags/ident            # every plan of spec 01 §8 on the twin
     excite --robot fanuc_m16ib --joints joint1 joint5 --kinds frf --out bags/ident_arm
 
-On a real robot the same plans run through the graph (campaign's GraphRunner does it for the
-single joint); the bag layout is the same. The controller's nominal model may be wrong on purpose
+    excite --graph --out bags/ident_graph                   # the same plans through the ROS graph
+
+``--graph`` runs each plan through the plant, controller, estimator and recorder nodes (campaign's
+GraphRunner, a private ROS domain, lockstep) and keeps the recorder node's bag: the path a real
+robot's plans take; the bag layout is the same as the twin's. The controller's nominal model may be wrong on purpose
 (``--nominal-scale``): the identification must not lean on it. sigma_0 plans need F_s from a
 static fit first (``--fs`` or ``--from`` an identified YAML).
 """
@@ -24,7 +27,7 @@ from flexjoint_sim.ident.excitation import ExcitationPlan
 
 from .bagio import SCHEMA_VERSION, TYPESTORE, IterationRecord, IterationRecorder, serialize
 
-__all__ = ["run_single_joint", "run_arm", "write_bag", "run_plan", "record_meta", "BAG_TOPICS", "T0_NS"]
+__all__ = ["run_single_joint", "run_arm", "run_graph", "write_bag", "run_plan", "record_meta", "BAG_TOPICS", "T0_NS"]
 
 BAG_TOPICS = (ifc.JOINT_STATES, ifc.COMMAND)        # what the identify command reads
 T0_NS = 1_000_000_000
@@ -69,7 +72,7 @@ def run_single_joint(plan: ExcitationPlan, seed: int = 0, nominal_scale: str = "
 
 
 def run_arm(plan: ExcitationPlan, seed: int = 0, nominal_scale: str = "", config_file=None,
-            brakes: bool = False) -> IterationRecord:
+            brakes: bool = True) -> IterationRecord:
     """The plan on the FANUC arm plant with the controller node's core (BaselineController, B.5 gains).
     ``brakes``: the other joints' motor shafts locked (spec 01 §8.1) instead of held by their loops."""
     from flexjoint_control.baseline import BaselineController
@@ -96,10 +99,48 @@ def run_arm(plan: ExcitationPlan, seed: int = 0, nominal_scale: str = "", config
         m = arm.step(out.u)
         if arm.tripped:
             raise RuntimeError(f"arm over-speed trip at sample {k} while running the {plan.kind} plan of {plan.joint}")
-    meta = record_meta(plan, "fanuc_m16ib", cfg.limits.tau_max, "arm_twin", nominal_scale=nominal_scale)
+    meta = record_meta(plan, "fanuc_m16ib", cfg.limits.tau_max, "arm_twin", nominal_scale=nominal_scale,
+                       brakes=[n for k, n in enumerate(plan.joint_names) if brakes and k != plan.index])
     streams = {ifc.JOINT_STATES: {"position": qm}, ifc.COMMAND: {"effort": u}, ifc.GROUND_TRUTH: {"position": ql}}
     return IterationRecord(Path(f"arm/{plan.kind}_{plan.joint}"), meta, {"complete": True}, plan.positions,
                            plan.positions, plan.effort, streams)
+
+
+def run_graph(plan: ExcitationPlan, bag, seed: int = 0, nominal_scale: str = "", timeout_s: float = 120.0,
+              domain_id: int | None = None, verbose: bool = True) -> IterationRecord:
+    """The plan on the ROS graph (plant, controller, estimator and recorder nodes in lockstep, a
+    private domain), recorded by the recorder node into ``bag``, read back and lockstep-checked.
+    Single joint, closed-loop plans: the graph's controller has no per-plan switch of its gains, so
+    the open-loop sigma_0 plan runs on the twin (or on the robot with its feedback off by hand)."""
+    import shutil
+
+    from .campaign import CampaignConfig, GraphRunner
+    if plan.info.get("open_loop"):
+        raise ValueError(f"the {plan.kind} plan is open loop (spec 01 §8.5): not on the graph, whose controller "
+                         f"keeps its feedback; run it on the twin")
+    if tuple(plan.joint_names) != ("joint1",):
+        raise ValueError(f"the graph runner drives the single joint; plan joints {list(plan.joint_names)}")
+    bag = Path(bag)
+    if bag.exists():
+        raise FileExistsError(f"{bag} exists")
+    folder = bag.parent / f".{bag.name}.graph"
+    folder.mkdir(parents=True, exist_ok=True)
+    cfg = CampaignConfig(name=bag.name, base_seed=seed, nominal_scale=nominal_scale, timeout_s=timeout_s,
+                         domain_id=domain_id)
+    from flexjoint_sim.params import load_single_joint_config
+    meta = record_meta(plan, "single_joint", load_single_joint_config().plant.torque_limit, "graph",
+                       nominal_scale=nominal_scale)
+    run = GraphRunner(cfg, folder, plan.n_samples, plan.Ts, verbose)
+    try:
+        raw = run.run_iteration(0, plan.positions, plan, meta)
+        rec = run.read(raw, BAG_TOPICS)
+    finally:
+        run.close()
+    shutil.move(str(raw), str(bag))
+    shutil.move(str(folder / "logs"), str(bag / "logs"))
+    shutil.rmtree(folder, ignore_errors=True)
+    rec.path = bag
+    return rec
 
 
 def run_plan(plan: ExcitationPlan, robot: str, seed: int = 0, nominal_scale: str = "", config_file=None):
@@ -123,11 +164,12 @@ def _header(T, ns):
                                     frame_id="")
 
 
-def write_bag(rec: IterationRecord, path) -> Path:
-    """The record as our recorder writes it (recorder core, JointState messages by joint name)."""
+def write_bag(rec: IterationRecord, path, topics=BAG_TOPICS) -> Path:
+    """The record as our recorder writes it (recorder core, JointState messages by joint name);
+    ``topics``: the sample topics written (a subset makes the bag of a recorder set up without one)."""
     T = TYPESTORE.types
     path = Path(path)
-    meta = dict(rec.meta, bag_path=str(path), t0_ns=int(rec.meta.get("t0_ns", T0_NS)))
+    meta = dict(rec.meta, bag_path=str(path), t0_ns=int(rec.meta.get("t0_ns", T0_NS)), sample_topics=list(topics))
     t0, Ts_ns = meta["t0_ns"], round(float(meta["Ts"]) * 1e9)
     if round(float(meta["Ts"]) * 1e9) != 1_000_000:
         raise ValueError("write_bag writes 1 kHz plans")
@@ -141,10 +183,12 @@ def write_bag(rec: IterationRecord, path) -> Path:
     eff = rec.streams[ifc.COMMAND]["effort"]
     for j in range(rec.N_s):
         h = _header(T, t0 + j * Ts_ns)
-        r.offer(ifc.JOINT_STATES, serialize(js(header=h, name=names, position=pos[j], velocity=empty, effort=empty),
-                                            ifc.TYPES[ifc.JOINT_STATES]))
-        r.offer(ifc.COMMAND, serialize(js(header=h, name=names, position=empty, velocity=empty, effort=eff[j]),
-                                       ifc.TYPES[ifc.COMMAND]))
+        if ifc.JOINT_STATES in topics:
+            r.offer(ifc.JOINT_STATES, serialize(js(header=h, name=names, position=pos[j], velocity=empty,
+                                                   effort=empty), ifc.TYPES[ifc.JOINT_STATES]))
+        if ifc.COMMAND in topics:
+            r.offer(ifc.COMMAND, serialize(js(header=h, name=names, position=empty, velocity=empty, effort=eff[j]),
+                                           ifc.TYPES[ifc.COMMAND]))
     summary = r.close()
     if not summary.get("complete"):
         raise RuntimeError(f"bag {path} is incomplete: {json.dumps(summary)[:300]}")
@@ -202,7 +246,14 @@ def main(argv=None) -> int:
     ap.add_argument("--fs", nargs="*", help="JOINT=F_s for the sigma_0 plans (N m)")
     ap.add_argument("--from", dest="fs_yaml", help="identified YAML to take F_s from for the sigma_0 plans")
     ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--graph", action="store_true",
+                    help="run the plans on the ROS graph (plant, controller, recorder nodes; single joint, "
+                         "closed-loop plans) instead of the in-process twin")
+    ap.add_argument("--domain-id", type=int, default=None, help="ROS domain for --graph (default: a free private one)")
     a = ap.parse_args(argv)
+    if a.graph and a.robot != "single_joint":
+        print("excite: --graph drives the single joint only", file=sys.stderr)
+        return 1
     try:
         fs = {k: float(v) for k, _, v in (s.partition("=") for s in (a.fs or []))}
         plans = build_plans(a.robot, a.joints, a.kinds, config_file=a.config, duration=a.duration,
@@ -222,8 +273,14 @@ def main(argv=None) -> int:
         t = time.monotonic()
         print(f"[{k + 1}/{len(plans)}] {plan.kind} {plan.joint}: {plan.n_samples * plan.Ts:.1f} s of plan ...",
               flush=True)
-        rec = run_plan(plan, a.robot, a.seed, a.nominal_scale, a.config)
-        write_bag(rec, bag)
+        if a.graph:
+            try:
+                run_graph(plan, bag, a.seed, a.nominal_scale, domain_id=a.domain_id)
+            except ValueError as e:
+                print(f"excite: {e}", file=sys.stderr)
+                return 1
+        else:
+            write_bag(run_plan(plan, a.robot, a.seed, a.nominal_scale, a.config), bag)
         print(f"    -> {bag} ({time.monotonic() - t:.1f} s)", flush=True)
     return 0
 

@@ -13,8 +13,11 @@ Round trip: twin ILC campaigns (spec 06, hybrid setting) whose controller and tr
 is the identified YAML, against the same campaigns with the true model and with the 15 % wrong
 model of spec 06 §8.2 (for scale): final RMS tracking error on truth and the ratio identified/true.
 
-FANUC (``--arm-joints``): the chirp plan per joint at its §8.1 posture on the arm plant, anti-
-resonance and resonance against (2.11) with J_l = [M_l(q)]_ii of the posture.
+FANUC (``--arm``, writes ident_arm): the chirp plan per joint at its §8.1 posture on the arm plant,
+the other motors braked; anti-resonance and resonance against the arm's own at that posture (its
+braked linearised response, notch and peak read by the same rule), with (2.11) for J_l =
+[M_l(q)]_ii beside it (the two-inertia expectation: where they differ, the coupling to the other
+links is not small at that posture).
 """
 from __future__ import annotations
 
@@ -119,28 +122,46 @@ def campaign_final(scale: str, seed: int, iterations: int) -> dict:
             "rms_best": min(m["rms_truth"] for m in its), "beta_peaks": s["beta_peaks"]}
 
 
-def arm_joint(joint: str, seed: int, duration=None) -> dict:
-    """One arm joint's chirp at its §8.1 posture -> f_ar, f_r against (2.11) with [M_l(q)]_ii."""
+def arm_reference(joint: str) -> dict:
+    """What the arm itself has at the §8.1 posture: notch and peak of its braked linearised response
+    (procedure.braked_arm_response) read by the same rule as a measured FRF, and (2.11) with
+    J_l = [M_l(q)]_ii, the two-inertia expectation of spec 01 §8.1."""
     from flexjoint_sim.fanuc import FanucRobot, load_config
     from flexjoint_sim.ident import procedure as P
+    from flexjoint_sim.ident.frf import FRF
     from flexjoint_sim.ident.models import TwoMass
+    from flexjoint_sim.ident.twomass_fit import pick_notch_peak
+    cfg = load_config()
+    rs = P.robot_setup("fanuc_m16ib")
+    i = rs.index(joint)
+    f = np.linspace(0.5, 50.0, 19801)                       # 2.5 mHz grid over the chirp band
+    G = P.braked_arm_response(None, joint, f)
+    one = np.ones(f.size)
+    f_ar, f_r = pick_notch_peak(FRF(f, G, one, one, 1, f.size, (0.5, 50.0)))
+    Jl = float(FanucRobot(cfg).M_l(rs.postures[joint])[i, i])
+    w_ar, w_r = TwoMass(N=float(cfg.drive.N[i]), Jm=float(cfg.drive.Mm[i]), Jl=Jl, kj=float(cfg.drive.KJ[i]),
+                        dj=0.0, dm=0.0, dl=0.0).frequencies_undamped()
+    return {"f_ar_true": f_ar, "f_r_true": f_r, "Jl_posture": Jl, "f_ar_211": w_ar / (2 * np.pi),
+            "f_r_211": w_r / (2 * np.pi)}
+
+
+def arm_joint(joint: str, seed: int, duration=None) -> dict:
+    """One arm joint's chirp at its §8.1 posture, the other motors braked, identified from the
+    record -> f_ar, f_r against the arm's own (arm_reference)."""
+    from flexjoint_sim.ident import procedure as P
 
     from .ident_runs import run_arm
     from .identify import identify
     rs = P.robot_setup("fanuc_m16ib")
-    cfg = load_config()
-    i = rs.index(joint)
     plan = P.frf_plan(rs, joint, **({"duration": duration} if duration else {}))
-    res = identify([], robot="fanuc_m16ib", records=[run_arm(plan, seed)], verbose=False)
+    res = identify([], robot="fanuc_m16ib", records=[run_arm(plan, seed, brakes=True)], verbose=False)
     tm = res["joints"][joint]["two_mass"]
-    Jl = float(FanucRobot(cfg).M_l(rs.postures[joint])[i, i])
-    true = TwoMass(N=float(cfg.drive.N[i]), Jm=float(cfg.drive.Mm[i]), Jl=Jl,
-                   kj=float(cfg.drive.KJ[i]), dj=0.0, dm=0.0, dl=0.0)
-    w_ar, w_r = true.frequencies_undamped()
+    ref = arm_reference(joint)
     f_ar, f_r = tm["w_ar_211"] / (2 * np.pi), tm["w_r_211"] / (2 * np.pi)
-    return {"joint": joint, "seed": seed, "f_ar": f_ar, "f_r": f_r, "f_ar_true": w_ar / (2 * np.pi),
-            "f_r_true": w_r / (2 * np.pi), "err_f_ar": f_ar / (w_ar / (2 * np.pi)) - 1,
-            "err_f_r": f_r / (w_r / (2 * np.pi)) - 1, "Jl_posture": Jl}
+    return {"joint": joint, "seed": seed, "f_ar": f_ar, "f_r": f_r, **ref,
+            "err_f_ar": f_ar / ref["f_ar_true"] - 1, "err_f_r": f_r / ref["f_r_true"] - 1,
+            "Jl": tm["params"]["Jl"], "kj": tm["params"]["kj"], "Jm": tm["params"]["Jm"],
+            "median_coherence": float(np.median(res["joints"][joint]["frf"]["coherence"]))}
 
 
 def _stats(xs):
@@ -193,12 +214,14 @@ def tables(data: dict) -> dict:
         for joint in dict.fromkeys(a["joint"] for a in arm):
             js = [a for a in arm if a["joint"] == joint]
             worst = max(max(abs(a["err_f_ar"]), abs(a["err_f_r"])) for a in js)
-            ar.append([joint, fmt(js[0]["Jl_posture"], 4), fmt(js[0]["f_ar_true"], 4), _mmm([a["f_ar"] for a in js], 4),
+            ar.append([joint, fmt(js[0]["Jl_posture"], 4), f"{fmt(js[0]['f_ar_211'], 4)} / {fmt(js[0]['f_r_211'], 4)}",
+                       fmt(js[0]["f_ar_true"], 4), _mmm([a["f_ar"] for a in js], 4),
                        _mmm([a["err_f_ar"] for a in js], 2, pct=True), fmt(js[0]["f_r_true"], 4),
                        _mmm([a["f_r"] for a in js], 4), _mmm([a["err_f_r"] for a in js], 2, pct=True),
                        "yes" if worst <= ARM_BOUND else "**no**"])
-        t["arm"] = md_table(["joint", "[M_l(q)]_ii", "f_ar (2.11) Hz", "f_ar identified", "error %", "f_r (2.11) Hz",
-                             "f_r identified", "error %", f"within {fmt(100 * ARM_BOUND, 2)} %"], ar)
+        t["arm"] = md_table(["joint", "[M_l(q)]_ii", "(2.11) with [M_l]_ii: f_ar / f_r Hz", "arm f_ar Hz",
+                             "f_ar identified", "error %", "arm f_r Hz", "f_r identified", "error %",
+                             f"within {fmt(100 * ARM_BOUND, 2)} %"], ar)
     return t
 
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from .excitation import FANUC_ID_POSTURES, chirp_plan, friction_sweep_plan, log_speeds, sigma0_plan
 
-__all__ = ["RobotSetup", "robot_setup", "frf_plan", "sweep_plan", "small_motion_plan", "ROBOTS"]
+__all__ = ["RobotSetup", "robot_setup", "frf_plan", "sweep_plan", "small_motion_plan", "braked_arm_response", "ROBOTS"]
 
 ROBOTS = ("single_joint", "fanuc_m16ib")
 
@@ -112,3 +112,46 @@ def small_motion_plan(rs: RobotSetup, joint: str, Fs: float, **kw):
 
 def with_overrides(rs: RobotSetup, **kw) -> RobotSetup:
     return replace(rs, **kw)
+
+
+def braked_arm_response(config_file, joint: str, f_hz, posture=None) -> np.ndarray:
+    """The arm's own torque -> motor velocity response of one joint at its §8.1 posture, the other
+    motors braked: the reference an identified FANUC joint is checked against.
+
+    Linearised at the posture: loads M_l(q) q_l'' + D_J (q_l' - th') + K_J (q_l - th) + K_g q_l = 0
+    with K_g = dG/dq, th the load-scale motor angles (zero for braked motors), and for the excited
+    motor N^2 J_m th'' + N^2 d_m th' + d_j (th' - q_li') + k_j (th - q_li) = N u. Unlike (2.11) with
+    [M_l(q)]_ii it keeps the coupling to the other links, which the two-inertia model of (2.13) drops
+    (spec 01 §8.1: the posture is chosen to make it small; §8.2 outputs: J_l is cross-checked).
+    """
+    from ..fanuc import FanucRobot, load_config
+    cfg = load_config(config_file)
+    rob = FanucRobot(cfg)
+    names = list(cfg.joint_names)
+    i = names.index(joint)
+    q = np.asarray(FANUC_ID_POSTURES[f"joint{i + 1}"] if posture is None else posture, float)
+    n = len(names)
+    N, Jm, KJ, DJ, Dm, Dl = (np.asarray(getattr(cfg.drive, k), float) for k in ("N", "Mm", "KJ", "DJ", "Dm", "Dl"))
+    Kg = np.zeros((n, n))
+    h = 1e-6
+    for k in range(n):
+        dq = np.zeros(n)
+        dq[k] = h
+        Kg[:, k] = (rob.G(q + dq) - rob.G(q - dq)) / (2 * h)
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = rob.M_l(q)
+    M[n, n] = N[i] ** 2 * Jm[i]
+    K = np.zeros((n + 1, n + 1))
+    D = np.zeros((n + 1, n + 1))
+    for A, v, extra_l, extra_m in ((K, KJ, Kg, 0.0), (D, DJ, np.diag(Dl), N[i] ** 2 * Dm[i])):
+        A[:n, :n] = np.diag(v) + extra_l
+        A[i, n] = A[n, i] = -v[i]
+        A[n, n] = v[i] + extra_m
+    B = np.zeros(n + 1)
+    B[n] = N[i]
+    w = 2 * np.pi * np.asarray(f_hz, float)
+    out = np.empty(w.size, complex)
+    for k, wk in enumerate(w):
+        x = np.linalg.solve(K - wk ** 2 * M + 1j * wk * D, B)
+        out[k] = 1j * wk * N[i] * x[n]           # motor-side velocity per N m
+    return out

@@ -18,7 +18,7 @@ from .checks import MIN_COHERENCE, IdentRefused
 from .frf import FRF
 from .models import TWO_MASS_FIELDS, TwoMass, gm_response, two_mass_roots
 
-__all__ = ["TwoMassFit", "initial_guess", "fit_two_mass", "RESIDUALS"]
+__all__ = ["TwoMassFit", "initial_guess", "fit_two_mass", "pick_notch_peak", "RESIDUALS"]
 
 RESIDUALS = ("linear", "dB")
 Z95 = 1.959963984540054
@@ -76,6 +76,11 @@ def _pick(frf: FRF, use, min_coherence: float = MIN_COHERENCE):
                 return float(f[i] + d * (f[i + 1] - f[i - 1]) / 2)
         return float(f[i])
     return refine(ia), refine(ip)
+
+
+def pick_notch_peak(frf: FRF, min_coherence: float = MIN_COHERENCE) -> tuple[float, float]:
+    """(f_ar, f_r) in Hz read off |G| by the rule of step (c), over the bins with enough coherence."""
+    return _pick(frf, frf.coherence >= min_coherence, min_coherence)
 
 
 def initial_guess(frf: FRF, N: float, Jm: float | None = None, dm: float | None = None,
