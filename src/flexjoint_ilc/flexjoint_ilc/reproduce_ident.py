@@ -123,9 +123,10 @@ def campaign_final(scale: str, seed: int, iterations: int) -> dict:
 
 
 def arm_reference(joint: str) -> dict:
-    """What the arm itself has at the §8.1 posture: notch and peak of its braked linearised response
-    (procedure.braked_arm_response) read by the same rule as a measured FRF, and (2.11) with
-    J_l = [M_l(q)]_ii, the two-inertia expectation of spec 01 §8.1."""
+    """What the arm itself has at the §8.1 posture: the undamped anti-resonance and resonance of its
+    braked linearised response (procedure.braked_arm_modes) that dominate it, i.e. the modes nearest
+    to the notch and peak its damped response shows by the rule a measured FRF is read with; and
+    (2.11) with J_l = [M_l(q)]_ii, the two-inertia expectation of spec 01 §8.1."""
     from flexjoint_sim.fanuc import FanucRobot, load_config
     from flexjoint_sim.ident import procedure as P
     from flexjoint_sim.ident.frf import FRF
@@ -137,11 +138,13 @@ def arm_reference(joint: str) -> dict:
     f = np.linspace(0.5, 50.0, 19801)                       # 2.5 mHz grid over the chirp band
     G = P.braked_arm_response(None, joint, f)
     one = np.ones(f.size)
-    f_ar, f_r = pick_notch_peak(FRF(f, G, one, one, 1, f.size, (0.5, 50.0)))
+    notch, peak = pick_notch_peak(FRF(f, G, one, one, 1, f.size, (0.5, 50.0)))
+    zeros, poles = P.braked_arm_modes(None, joint)
+    f_ar, f_r = float(zeros[np.argmin(np.abs(zeros - notch))]), float(poles[np.argmin(np.abs(poles - peak))])
     Jl = float(FanucRobot(cfg).M_l(rs.postures[joint])[i, i])
     w_ar, w_r = TwoMass(N=float(cfg.drive.N[i]), Jm=float(cfg.drive.Mm[i]), Jl=Jl, kj=float(cfg.drive.KJ[i]),
                         dj=0.0, dm=0.0, dl=0.0).frequencies_undamped()
-    return {"f_ar_true": f_ar, "f_r_true": f_r, "Jl_posture": Jl, "f_ar_211": w_ar / (2 * np.pi),
+    return {"f_ar_true": f_ar, "f_r_true": f_r, "notch_damped": notch, "peak_damped": peak, "Jl_posture": Jl, "f_ar_211": w_ar / (2 * np.pi),
             "f_r_211": w_r / (2 * np.pi)}
 
 

@@ -15,7 +15,8 @@ import numpy as np
 
 from .excitation import FANUC_ID_POSTURES, chirp_plan, friction_sweep_plan, log_speeds, sigma0_plan
 
-__all__ = ["RobotSetup", "robot_setup", "frf_plan", "sweep_plan", "small_motion_plan", "braked_arm_response", "ROBOTS"]
+__all__ = ["RobotSetup", "robot_setup", "frf_plan", "sweep_plan", "small_motion_plan", "braked_arm_response", "braked_arm_modes",
+           "ROBOTS"]
 
 ROBOTS = ("single_joint", "fanuc_m16ib")
 
@@ -114,16 +115,8 @@ def with_overrides(rs: RobotSetup, **kw) -> RobotSetup:
     return replace(rs, **kw)
 
 
-def braked_arm_response(config_file, joint: str, f_hz, posture=None) -> np.ndarray:
-    """The arm's own torque -> motor velocity response of one joint at its §8.1 posture, the other
-    motors braked: the reference an identified FANUC joint is checked against.
-
-    Linearised at the posture: loads M_l(q) q_l'' + D_J (q_l' - th') + K_J (q_l - th) + K_g q_l = 0
-    with K_g = dG/dq, th the load-scale motor angles (zero for braked motors), and for the excited
-    motor N^2 J_m th'' + N^2 d_m th' + d_j (th' - q_li') + k_j (th - q_li) = N u. Unlike (2.11) with
-    [M_l(q)]_ii it keeps the coupling to the other links, which the two-inertia model of (2.13) drops
-    (spec 01 §8.1: the posture is chosen to make it small; §8.2 outputs: J_l is cross-checked).
-    """
+def _braked_arm_matrices(config_file, joint: str, posture=None, damped: bool = True):
+    """(M, D, K, B, N_i) of the linearised braked arm, coordinates [q_l (n), th_i] (see below)."""
     from ..fanuc import FanucRobot, load_config
     cfg = load_config(config_file)
     rob = FanucRobot(cfg)
@@ -132,6 +125,8 @@ def braked_arm_response(config_file, joint: str, f_hz, posture=None) -> np.ndarr
     q = np.asarray(FANUC_ID_POSTURES[f"joint{i + 1}"] if posture is None else posture, float)
     n = len(names)
     N, Jm, KJ, DJ, Dm, Dl = (np.asarray(getattr(cfg.drive, k), float) for k in ("N", "Mm", "KJ", "DJ", "Dm", "Dl"))
+    if not damped:
+        DJ, Dm, Dl = np.zeros(n), np.zeros(n), np.zeros(n)
     Kg = np.zeros((n, n))
     h = 1e-6
     for k in range(n):
@@ -149,9 +144,38 @@ def braked_arm_response(config_file, joint: str, f_hz, posture=None) -> np.ndarr
         A[n, n] = v[i] + extra_m
     B = np.zeros(n + 1)
     B[n] = N[i]
+    return M, D, K, B, float(N[i])
+
+
+def braked_arm_modes(config_file, joint: str, posture=None) -> tuple[np.ndarray, np.ndarray]:
+    """Undamped (zeros, poles) in Hz of the braked arm's response of ``joint``: the modes with its
+    motor locked as well (anti-resonances) and free (resonances), without the rigid-body 0 and
+    without the modes the joint does not move (a zero and a pole at one frequency cancel)."""
+    import scipy.linalg as sl
+    M, _, K, _, _ = _braked_arm_matrices(config_file, joint, posture, damped=False)
+    n = M.shape[0] - 1
+    zeros = np.sqrt(np.abs(sl.eigh(K[:n, :n], M[:n, :n], eigvals_only=True))) / (2 * np.pi)
+    poles = np.sqrt(np.abs(sl.eigh(K, M, eigvals_only=True))) / (2 * np.pi)
+    poles = poles[poles > 1e-3 * poles.max()]
+    near = np.abs(zeros[:, None] - poles[None, :]) <= 1e-6 * poles[None, :]
+    return zeros[~near.any(axis=1)], poles[~near.any(axis=0)]
+
+
+def braked_arm_response(config_file, joint: str, f_hz, posture=None, damped: bool = True) -> np.ndarray:
+    """The arm's own torque -> motor velocity response of one joint at its §8.1 posture, the other
+    motors braked: the reference an identified FANUC joint is checked against.
+
+    Linearised at the posture: loads M_l(q) q_l'' + D_J (q_l' - th') + K_J (q_l - th) + K_g q_l = 0
+    with K_g = dG/dq, th the load-scale motor angles (zero for braked motors), and for the excited
+    motor N^2 J_m th'' + N^2 d_m th' + d_j (th' - q_li') + k_j (th - q_li) = N u. Unlike (2.11) with
+    [M_l(q)]_ii it keeps the coupling to the other links, which the two-inertia model of (2.13) drops
+    (spec 01 §8.1: the posture is chosen to make it small; §8.2 outputs: J_l is cross-checked).
+    """
+    M, D, K, B, Ni = _braked_arm_matrices(config_file, joint, posture, damped)
+    n = M.shape[0] - 1
     w = 2 * np.pi * np.asarray(f_hz, float)
     out = np.empty(w.size, complex)
     for k, wk in enumerate(w):
         x = np.linalg.solve(K - wk ** 2 * M + 1j * wk * D, B)
-        out[k] = 1j * wk * N[i] * x[n]           # motor-side velocity per N m
+        out[k] = 1j * wk * Ni * x[n]             # motor-side velocity per N m
     return out

@@ -1,0 +1,38 @@
+"""The FANUC reference the identified joints are checked against, and the arm plans' own refusals."""
+import numpy as np
+import pytest
+
+from flexjoint_sim.ident import procedure as P
+
+
+@pytest.mark.parametrize("joint", ["joint1", "joint2", "joint5"])
+def test_braked_modes_are_the_zeros_and_poles_of_the_response(joint):
+    """The modes (scipy's generalized eigenproblem) and the response (a linear solve per frequency)
+    are two computations of one model: undamped, |G| vanishes at every anti-resonance and blows up at
+    every resonance (a collocated input: zeros and poles interlace)."""
+    zeros, poles = P.braked_arm_modes(None, joint)
+    assert 2 <= zeros.size == poles.size <= 6          # interlaced; modes the joint does not move are left out
+    assert np.all(np.sort(zeros) < np.sort(poles))
+    f_ref = np.array([1.0, 3.0, 45.0])
+    g_ref = np.abs(P.braked_arm_response(None, joint, f_ref, damped=False))
+    with np.errstate(all="ignore"):
+        g_zero = np.abs(P.braked_arm_response(None, joint, zeros, damped=False))
+        g_pole = np.abs(P.braked_arm_response(None, joint, poles * (1 + 1e-9), damped=False))
+    assert np.all(g_zero < 1e-6 * g_ref.min())
+    assert np.all(g_pole > 1e5 * g_ref.max())
+
+
+def test_arm_reference_is_the_dominant_pair():
+    from flexjoint_ilc.reproduce_ident import arm_reference
+    ref = arm_reference("joint1")
+    zeros, poles = P.braked_arm_modes(None, "joint1")
+    assert ref["f_ar_true"] in zeros and ref["f_r_true"] in poles
+    assert ref["f_ar_true"] == pytest.approx(ref["notch_damped"], rel=0.01)
+    assert ref["f_r_true"] == pytest.approx(ref["peak_damped"], rel=0.01)
+    assert ref["f_r_true"] > ref["f_ar_true"]
+
+
+def test_sigma0_refused_on_gravity_joints():
+    rs = P.robot_setup("fanuc_m16ib")
+    with pytest.raises(ValueError, match="gravity forbids"):
+        P.small_motion_plan(rs, "joint2", 0.5)
