@@ -112,10 +112,10 @@ def nominal_scale_for(yaml_path, robot: str = "single_joint") -> str:
     return text
 
 
-def campaign_final(scale: str, seed: int, iterations: int) -> dict:
+def campaign_final(scale: str, seed: int, iterations: int, ulps: int = 0) -> dict:
     from .campaign import CampaignConfig, run_campaign
     cfg = CampaignConfig(name="ident_round_trip", iterations=iterations, nominal_scale=scale, base_seed=seed,
-                         force=True)
+                         force=True, plan_perturbation_ulps=ulps)
     s = run_campaign(cfg, "twin", verbose=False, write=False)
     its = s["iterations"]
     return {"rms_first": its[0]["rms_truth"], "rms_final": its[-1]["rms_truth"],
@@ -228,6 +228,38 @@ def tables(data: dict) -> dict:
     return t
 
 
+PROBES = (0, 1, -1, 3, -3)      # ulps on the initial plan, as reproduce_ch8's rounding probes
+
+
+def round_trip_probes(scale: str, iterations: int, probes=PROBES, verbose: bool = True) -> dict:
+    """The round trip with the identified model against the true one, each campaign also run from
+    the initial plan scaled by (1 + n eps) ("rounding probes", reproduce_ch8): the quantised loop
+    makes a last-bit change a different realisation, so one pair of campaigns is one sample of it."""
+    out = {"iterations": iterations, "probes": list(probes), "nominal_scale": scale, "campaigns": []}
+    for n in probes:
+        c = {"ulps": n, "true": campaign_final("", 0, iterations, n),
+             "identified": campaign_final(scale, 0, iterations, n), "wrong": campaign_final(WRONG_MODEL, 0, iterations, n)}
+        out["campaigns"].append(c)
+        if verbose:
+            print(f"  probe {n:+d} ulps: final RMS true {c['true']['rms_final']:.3e}, identified "
+                  f"{c['identified']['rms_final']:.3e}, 15 % wrong {c['wrong']['rms_final']:.3e} rad", flush=True)
+    return out
+
+
+def probes_table(rt: dict) -> str:
+    rows = []
+    for name, key in (("true model", "true"), ("identified YAML", "identified"),
+                      (f"15 % wrong ({WRONG_MODEL})", "wrong")):
+        xs = [c[key]["rms_final"] * 1e6 for c in rt["campaigns"]]
+        rows.append([name, fmt(xs[0], 3), _mmm(xs, 3)])
+    r = [c["identified"]["rms_final"] / c["true"]["rms_final"] for c in rt["campaigns"]]
+    rows.append(["ratio identified / true", fmt(r[0], 3), _mmm(r, 3)])
+    rw = [c["wrong"]["rms_final"] / c["true"]["rms_final"] for c in rt["campaigns"]]
+    rows.append(["ratio 15 % wrong / true", fmt(rw[0], 3), _mmm(rw, 3)])
+    return md_table(["nominal model of controller + trainer", "final RMS on truth (µrad), unperturbed plan",
+                     f"median (min – max) over {len(rt['campaigns'])} rounding probes {rt['probes']}"], rows)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="reproduce_ident", description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
@@ -235,11 +267,27 @@ def main(argv=None) -> int:
     ap.add_argument("--arm", action="store_true", help="the FANUC joints instead (writes ident_arm)")
     ap.add_argument("--arm-joints", nargs="*", help="FANUC joints (default: all six)")
     ap.add_argument("--quick", action="store_true", help="short chirp, 5 speeds (a smoke run, not the figures)")
+    ap.add_argument("--round-trip-probes", action="store_true",
+                    help="the round trip over rounding probes with the identified model of docs/results/ident.json "
+                         "(writes ident_round_trip)")
+    ap.add_argument("--probes", type=int, default=len(PROBES), help="how many rounding probes of (0, 1, -1, 3, -3)")
     ap.add_argument("--results", type=Path, default=None, help="result folder (default docs/results)")
     ap.add_argument("--work", type=Path, default=None, help="folder for the bags (default: a temporary one)")
     a = ap.parse_args(argv)
     t_all = time.monotonic()
     cmd = ("reproduce_ident " + " ".join(sys.argv[1:] if argv is None else argv)).strip()
+    if a.round_trip_probes:
+        from flexjoint_sim.results import load_result
+        src = load_result("ident", a.results)
+        scale = src["data"]["single_joint"][0]["nominal_scale"]
+        print(f"round trip with the identified model of ident.json (commit {src['provenance']['commit']}): "
+              f"nominal_scale {scale}", flush=True)
+        rt = round_trip_probes(scale, a.iterations, PROBES[:2] if a.quick else PROBES[:a.probes])
+        rt["identified_in"] = {"result": "ident", "commit": src["provenance"]["commit"]}
+        path = write_result("ident_round_trip", rt, {"probes": probes_table(rt)}, command=cmd, seeds=[0],
+                            extra={"rounding_perturbations_ulps": rt["probes"]}, root=a.results)
+        print(f"done in {time.monotonic() - t_all:.0f} s: {path}")
+        return 0
     if a.arm:
         from flexjoint_sim.fanuc import load_config
         joints = a.arm_joints or list(load_config().joint_names)
