@@ -144,7 +144,8 @@ def arm_reference(joint: str) -> dict:
     Jl = float(FanucRobot(cfg).M_l(rs.postures[joint])[i, i])
     w_ar, w_r = TwoMass(N=float(cfg.drive.N[i]), Jm=float(cfg.drive.Mm[i]), Jl=Jl, kj=float(cfg.drive.KJ[i]),
                         dj=0.0, dm=0.0, dl=0.0).frequencies_undamped()
-    return {"f_ar_true": f_ar, "f_r_true": f_r, "notch_damped": notch, "peak_damped": peak, "Jl_posture": Jl, "f_ar_211": w_ar / (2 * np.pi),
+    return {"f_ar_true": f_ar, "f_r_true": f_r, "notch_damped": notch, "peak_damped": peak, "Jl_posture": Jl,
+            "f_ar_211": w_ar / (2 * np.pi),
             "f_r_211": w_r / (2 * np.pi)}
 
 
@@ -238,7 +239,8 @@ def round_trip_probes(scale: str, iterations: int, probes=PROBES, verbose: bool 
     out = {"iterations": iterations, "probes": list(probes), "nominal_scale": scale, "campaigns": []}
     for n in probes:
         c = {"ulps": n, "true": campaign_final("", 0, iterations, n),
-             "identified": campaign_final(scale, 0, iterations, n), "wrong": campaign_final(WRONG_MODEL, 0, iterations, n)}
+             "identified": campaign_final(scale, 0, iterations, n),
+             "wrong": campaign_final(WRONG_MODEL, 0, iterations, n)}
         out["campaigns"].append(c)
         if verbose:
             print(f"  probe {n:+d} ulps: final RMS true {c['true']['rms_final']:.3e}, identified "
