@@ -102,6 +102,7 @@ reproduce-fanuc: build
 # seed App. B (spec 01 §8, issue 20): identification on the simulator -> docs/results/ident{,_arm}.{json,md}
 reproduce-ident: build
 	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ident
+	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ident --round-trip-probes
 	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ident --arm
 
 docs-sync: build

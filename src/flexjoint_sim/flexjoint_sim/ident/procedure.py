@@ -15,8 +15,8 @@ import numpy as np
 
 from .excitation import FANUC_ID_POSTURES, chirp_plan, friction_sweep_plan, log_speeds, sigma0_plan
 
-__all__ = ["RobotSetup", "robot_setup", "frf_plan", "sweep_plan", "small_motion_plan", "braked_arm_response", "braked_arm_modes",
-           "ROBOTS"]
+__all__ = ["RobotSetup", "robot_setup", "frf_plan", "sweep_plan", "small_motion_plan", "braked_arm_response",
+           "braked_arm_modes", "ROBOTS"]
 
 ROBOTS = ("single_joint", "fanuc_m16ib")
 
