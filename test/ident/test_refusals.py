@@ -150,3 +150,13 @@ def test_cli_refusal_exit_2_names_reason(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("identify refused: ") and "no metadata.yaml" in err
     assert not (tmp_path / "x.yaml").exists()
+
+
+def test_two_mass_fit_that_misses_the_frf_refused():
+    """A fitted resonance away from the FRF's peak (several comparable modes) or outside the band."""
+    from flexjoint_sim.ident.checks import require_two_mass
+    require_two_mass(10.7, 18.6, 10.75, 18.61, (0.5, 50.0), "joint1")          # consistent: passes
+    with pytest.raises(IdentRefused, match=r"fitted resonance 13.69 Hz vs 15.72 Hz .* \(-12.9 %"):
+        require_two_mass(8.0, 13.69, 7.8, 15.72, (0.5, 50.0), "joint3")
+    with pytest.raises(IdentRefused, match="fitted resonance 74.77 Hz lies outside the band 0.5-50 Hz"):
+        require_two_mass(12.5, 74.77, 12.6, 15.9, (0.5, 50.0), "joint4")

@@ -91,6 +91,9 @@ def analyse_record(rec, rs, *, residual: str = "dB", Jm=None, sigma2=None, npers
         frf = estimate_frf(d.r, d.u, d.q_m, d.Ts, segs, band, nps)
         checks.require_coherence(frf.f, frf.coherence, band, d.joint)
         fit = fit_two_mass(frf, d.N, Jm=Jm, dm=sigma2, fix_dm=sigma2 is not None, residual=residual)
+        w_ar, w_r = fit.model.frequencies_undamped()
+        checks.require_two_mass(w_ar / (2 * np.pi), w_r / (2 * np.pi), fit.picks["f_ar_hz"], fit.picks["f_r_hz"],
+                                band, d.joint)
         return {"kind": kind, "joint": d.joint, "frf": frf, "fit": fit}
     if kind == "friction_sweep":
         segs = ident["segments"]

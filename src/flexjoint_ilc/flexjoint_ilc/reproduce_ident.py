@@ -154,13 +154,18 @@ def arm_joint(joint: str, seed: int, duration=None) -> dict:
     record -> f_ar, f_r against the arm's own (arm_reference)."""
     from flexjoint_sim.ident import procedure as P
 
+    from flexjoint_sim.ident.checks import IdentRefused
+
     from .ident_runs import run_arm
     from .identify import identify
     rs = P.robot_setup("fanuc_m16ib")
     plan = P.frf_plan(rs, joint, **({"duration": duration} if duration else {}))
-    res = identify([], robot="fanuc_m16ib", records=[run_arm(plan, seed, brakes=True)], verbose=False)
-    tm = res["joints"][joint]["two_mass"]
     ref = arm_reference(joint)
+    try:
+        res = identify([], robot="fanuc_m16ib", records=[run_arm(plan, seed, brakes=True)], verbose=False)
+    except IdentRefused as e:
+        return {"joint": joint, "seed": seed, **ref, "refused": str(e)}
+    tm = res["joints"][joint]["two_mass"]
     f_ar, f_r = tm["w_ar_211"] / (2 * np.pi), tm["w_r_211"] / (2 * np.pi)
     return {"joint": joint, "seed": seed, "f_ar": f_ar, "f_r": f_r, **ref,
             "err_f_ar": f_ar / ref["f_ar_true"] - 1, "err_f_r": f_r / ref["f_r_true"] - 1,
@@ -217,6 +222,13 @@ def tables(data: dict) -> dict:
         ar = []
         for joint in dict.fromkeys(a["joint"] for a in arm):
             js = [a for a in arm if a["joint"] == joint]
+            refused = [a["refused"] for a in js if "refused" in a]
+            if refused:
+                ar.append([joint, fmt(js[0]["Jl_posture"], 4),
+                           f"{fmt(js[0]['f_ar_211'], 4)} / {fmt(js[0]['f_r_211'], 4)}", fmt(js[0]["f_ar_true"], 4),
+                           f"refused ({len(refused)} of {len(js)} seeds): " + refused[0].replace("|", "/"), "–",
+                           fmt(js[0]["f_r_true"], 4), "–", "–", "**no** (refused)"])
+                continue
             worst = max(max(abs(a["err_f_ar"]), abs(a["err_f_r"])) for a in js)
             ar.append([joint, fmt(js[0]["Jl_posture"], 4), f"{fmt(js[0]['f_ar_211'], 4)} / {fmt(js[0]['f_r_211'], 4)}",
                        fmt(js[0]["f_ar_true"], 4), _mmm([a["f_ar"] for a in js], 4),
@@ -300,6 +312,9 @@ def main(argv=None) -> int:
                 t = time.monotonic()
                 r = arm_joint(joint, seed, 20.0 if a.quick else None)
                 data["arm"].append(r)
+                if "refused" in r:
+                    print(f"arm {joint} seed {seed}: refused: {r['refused']}", flush=True)
+                    continue
                 print(f"arm {joint} seed {seed}: f_ar {r['f_ar']:.3f} ({100 * r['err_f_ar']:+.2f} %), f_r "
                       f"{r['f_r']:.3f} ({100 * r['err_f_r']:+.2f} %) ({time.monotonic() - t:.0f} s)", flush=True)
             done.append(seed)         # written after every seed: a stopped run keeps the seeds it finished

@@ -8,11 +8,12 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["IdentRefused", "require_excitation", "require_unclipped", "require_coherence", "require_finite",
-           "require_length", "welch_length", "MIN_COHERENCE", "MIN_AVERAGES"]
+           "require_length", "require_two_mass", "welch_length", "MIN_COHERENCE", "MIN_AVERAGES", "MAX_PICK_MISMATCH"]
 
 MIN_COHERENCE = 0.5
 MIN_AVERAGES = 4          # Welch segments (50 % overlap): fewer and the coherence estimate is meaningless
 MAX_NPERSEG = 8192
+MAX_PICK_MISMATCH = 0.10  # fitted (2.11) frequencies against the notch / peak read off the FRF
 
 
 def welch_length(L: int) -> int:
@@ -93,3 +94,20 @@ def require_coherence(f, coherence, band_hz, joint: str, minimum: float = MIN_CO
         raise IdentRefused(f"coherence {med:.2f} < {minimum} over the band {band_hz[0]:g}-{band_hz[1]:g} Hz "
                            f"({joint}; median over {c.size} bins, {100 * frac:.0f} % of bins >= {minimum}): "
                            f"the torque does not explain the motor motion (too little excitation or too much noise)")
+
+
+def require_two_mass(f_ar_fit: float, f_r_fit: float, f_ar_pick: float, f_r_pick: float, band_hz, joint: str,
+                     tolerance: float = MAX_PICK_MISMATCH) -> None:
+    """Refuse a fit that the two-mass model (2.13) does not explain: its anti-resonance or resonance
+    outside the band, or more than ``tolerance`` from the notch / peak the FRF shows (a joint whose
+    response has several comparable modes, e.g. strong coupling to other links at that posture)."""
+    lo, hi = float(band_hz[0]), float(band_hz[1])
+    for name, fit, pick in (("anti-resonance", f_ar_fit, f_ar_pick), ("resonance", f_r_fit, f_r_pick)):
+        if not lo <= fit <= hi:
+            raise IdentRefused(f"two-mass model does not fit {joint}: its fitted {name} {fit:.2f} Hz lies outside the "
+                               f"band {lo:g}-{hi:g} Hz (the FRF shows it at {pick:.2f} Hz); more than one mode? "
+                               f"try another posture (spec 01 §8.1)")
+        if abs(fit / pick - 1) > tolerance:
+            raise IdentRefused(f"two-mass model does not fit {joint}: fitted {name} {fit:.2f} Hz vs {pick:.2f} Hz read "
+                               f"off the FRF ({100 * (fit / pick - 1):+.1f} %, more than {100 * tolerance:g} %); "
+                               f"more than one mode? try another posture (spec 01 §8.1)")
