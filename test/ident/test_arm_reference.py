@@ -40,27 +40,27 @@ def test_sigma0_refused_on_gravity_joints():
 
 @pytest.mark.slow
 def test_arm_joint_identified_into_a_yaml_the_arm_loads(tmp_path):
-    """One wrist joint's short chirp (others braked) -> identify -> YAML: the arm plant's loader and
+    """One joint's short chirp (others braked) -> identify -> YAML: the arm plant's loader and
     the controller's nominal model take the identified drive values; the others keep the base's."""
     from flexjoint_control.nominal import nominal_for_robot
     from flexjoint_ilc.ident_runs import run_arm
     from flexjoint_ilc.identify import identify
     from flexjoint_sim.fanuc import FlexibleArm, load_config
     rs = P.robot_setup("fanuc_m16ib")
-    rec = run_arm(P.frf_plan(rs, "joint5", duration=8.0), seed=2)
-    assert rec.meta["brakes"] == ["joint1", "joint2", "joint3", "joint4", "joint6"]
+    rec = run_arm(P.frf_plan(rs, "joint1", duration=8.0), seed=2)
+    assert rec.meta["brakes"] == ["joint2", "joint3", "joint4", "joint5", "joint6"]
     y = tmp_path / "arm_id.yaml"
     res = identify([], robot="fanuc_m16ib", records=[rec], out=y, verbose=False)
-    tm = res["yaml_values"]["joint5"]["two_mass"]
+    tm = res["yaml_values"]["joint1"]["two_mass"]
     cfg, base = load_config(str(y)), load_config()
-    assert cfg.drive.KJ[4] == tm["kj"] and cfg.drive.Mm[4] == tm["Jm"] and cfg.drive.DJ[4] == tm["dj"]
-    assert cfg.drive.KJ[4] != base.drive.KJ[4]
-    assert np.array_equal(np.delete(cfg.drive.KJ, 4), np.delete(base.drive.KJ, 4))
+    assert cfg.drive.KJ[0] == tm["kj"] and cfg.drive.Mm[0] == tm["Jm"] and cfg.drive.DJ[0] == tm["dj"]
+    assert cfg.drive.KJ[0] != base.drive.KJ[0]
+    assert np.array_equal(np.delete(cfg.drive.KJ, 0), np.delete(base.drive.KJ, 0))
     assert np.array_equal(cfg.drive.N, base.drive.N)
     nom = nominal_for_robot("fanuc_m16ib", str(y)).nominal
-    assert float(nom.kj[4]) == tm["kj"]
+    assert float(nom.kj[0]) == tm["kj"]
     arm = FlexibleArm(cfg, seed=0)
-    m = arm.reset(q_l=rs.postures["joint5"], seed=0)
+    m = arm.reset(q_l=rs.postures["joint1"], seed=0)
     for _ in range(20):
         m = arm.step(np.zeros(6))
     assert np.all(np.isfinite(m.q_m))
