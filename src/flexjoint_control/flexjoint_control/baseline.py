@@ -17,9 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .disturbance import DisturbanceRejection, RejectionConfig
 from .friction import FrictionConfig, JointFriction
 from .lti import _EDGE, apply_rational
-from .twomass import delta, params
+from .twomass import delta, params, rigid_equivalent
 
 
 @dataclass(frozen=True)
@@ -236,6 +237,7 @@ class ControlOutput:
     saturated: np.ndarray  # bool per joint
     F_hat: np.ndarray | None = None    # friction estimate in u_ff (Eq. 6.7); None without compensation
     f_l_hat: np.ndarray | None = None  # load-friction estimate injected into q_md (Eq. 6.8, hybrid)
+    tau_int: np.ndarray | None = None  # DOB / ARC torque (seed ch. 7, Fig. 7.4); None without
 
 
 @dataclass
@@ -257,6 +259,7 @@ class BaselineController:
     plan_end: str = "ramp"            # a plan not ending at rest: ramp | refuse (plan_tables)
     plan_rest_velocity: float = PLAN_REST_VELOCITY  # rad/s load side: the at-rest tolerance
     plan_ramp_s: float = 0.2          # s: duration of the ramp to rest
+    rejection: RejectionConfig | None = None
 
     def __post_init__(self):
         if self.feedforward not in FEEDFORWARD_MODES:
@@ -271,6 +274,13 @@ class BaselineController:
         if self.friction is not None and self.friction.compensation != "none":
             nm = self.nominal
             self.fr = [JointFriction(self.friction, nm.N[i], nm.kj[i], nm.Jm[i], self.Ts) for i in range(n)]
+        self.dr: DisturbanceRejection | None = None
+        if self.rejection is not None and self.rejection.rejection != "none":
+            if self.fr is not None:
+                raise ValueError("friction compensation and DOB/ARC are not combined (the inner loop would "
+                                 "estimate the friction the compensator already cancels)")
+            Jn, Dn = rigid_equivalent(self.nominal)           # Eq. (7.10), home-posture nominal
+            self.dr = DisturbanceRejection(self.rejection, Jn, Dn, self.gains.kp, self.nominal.N, self.Ts)
 
     # -- plan handling -------------------------------------------------------------------
     def load_plan(self, q_ld: np.ndarray, tau_nl: np.ndarray | None = None) -> PlanTables:
@@ -283,6 +293,17 @@ class BaselineController:
                 c.allocate(self.tables.n_samples)
         return self.tables
 
+    def load_tables(self, tables: PlanTables) -> PlanTables:
+        """Precomputed reference and feedforward (e.g. seed ch. 7's F1/F2, Eqs. 7.11-7.13)."""
+        n = self.nominal.n
+        arrays = (tables.q_md, tables.dq_md, tables.tau_ln, tables.tau_nl)
+        if any(np.shape(a) != (tables.n_samples, n) or not np.all(np.isfinite(a)) for a in arrays):
+            raise PlanError(f"tables must be finite arrays of shape (samples, {n})")
+        if self.fr is not None:
+            raise PlanError("friction compensation needs the load-side plan (load_plan)")
+        self.tables, self.q_ld = tables, None
+        return tables
+
     def reset(self) -> None:
         """New execution: clear the PI integrator (seed: every iteration starts identically).
         Friction compensators: observer states and injection restart, adapted parameters stay."""
@@ -291,6 +312,8 @@ class BaselineController:
         if self.fr is not None:
             for c in self.fr:
                 c.reset()
+        if self.dr is not None:
+            self.dr.reset()
 
     def reset_adaptation(self) -> None:
         """Friction compensators back to their initial estimates (K_hat(0), r_l(0), state q0)."""
@@ -331,23 +354,32 @@ class BaselineController:
                 q_md, dq_md = q_md + x1, dq_md + x2
                 tau_ln = tau_ln + tau_c
         g = self.gains
+        if self.dr is not None:                 # gate of this sample, hand-over of x_I (hold mode);
+            self.x_I = -self.dr.begin(dq_md, -self.x_I)   # the PID's integral torque is -x_I here
         e_m = th_m - q_md                      # measured minus desired (spec 05 §0.2)
         de_m = dth_m - dq_md
         s_m = de_m + g.kp * e_m
         x_I_new = np.clip(self.x_I + self.Ts * g.ki * s_m, -g.integrator_limit, g.integrator_limit)
         tau_fb = -(g.kv * s_m + x_I_new)
-        u_raw = tau_ln + tau_nl + tau_fb
+        tau_int = None
+        if self.dr is not None:                 # C_int of Fig. 7.4 on mu = tau_pid + tau_ln (B.12)
+            tau_int = self.dr.torque(th_m, dth_m, tau_ln + tau_fb)
+            u_raw = tau_ln + tau_nl + tau_fb + tau_int
+        else:
+            u_raw = tau_ln + tau_nl + tau_fb
         sat = np.abs(u_raw) > self.torque_limit
         # conditional integration (A.11): freeze the integrator where it pushes into saturation
         pushing = sat & (np.sign(-s_m) == np.sign(u_raw))
         self.x_I = np.where(pushing, self.x_I, x_I_new)
         u = np.clip(u_raw, -self.torque_limit, self.torque_limit)
+        if self.dr is not None:
+            self.dr.commit(u_raw, u, tau_nl)
         if fr is not None and in_plan:
             for i, c in enumerate(fr):
                 block = float(np.sign(u_raw[i])) if sat[i] else 0.0
                 c.update(int(j), float(dth_m[i]), float(dq_md[i]), float(e_m[i]), float(de_m[i]), block, bool(sat[i]))
         return ControlOutput(u, np.asarray(q_md), np.asarray(dq_md), np.asarray(tau_ln), tau_fb,
-                             np.asarray(tau_nl), sat, F_hat, f_l)
+                             np.asarray(tau_nl), sat, F_hat, f_l, tau_int)
 
     def load_update(self, j: int, theta_l_hat) -> bool:
         """Hybrid r_l law (Eq. 6.24) for plan sample j once the load-angle estimate of that sample
@@ -359,6 +391,10 @@ class BaselineController:
         for i, c in enumerate(self.fr):
             done |= c.load_update(int(j), float(th[i]), float(self.q_ld[int(j), i]))
         return done
+
+    def rejection_snapshot(self) -> dict | None:
+        """DOB / ARC state per joint (gate, tau_int, d_hat, p), None without (for publishing)."""
+        return None if self.dr is None else self.dr.snapshot()
 
     def friction_snapshot(self) -> list[dict]:
         """Per joint: F_hat, f_l_hat, K_hat, z_hat, r_l_hat, supervisor state ... (for publishing)."""

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .baseline import NominalJoints, PIDGains
+from .twomass import rigid_equivalent
 
 ROBOTS = ("single_joint", "fanuc_m16ib")
 FIELDS = ("N", "Jm", "Jl", "kj", "dj", "dm", "dl")
@@ -29,7 +30,7 @@ def b5_gains(nom: NominalJoints) -> PIDGains:
     """Spec 05 B.5 default rule per joint (project choice; the seed gives no M-16iB gains):
     w_v = 2 w_ar, K_v = J_n w_v, K_p = w_v / 6, K_i = K_v w_v / 50, J_n = M_m + M_n / N^2."""
     w_v = 2.0 * np.sqrt(nom.kj / nom.Jl)
-    Jn = nom.Jm + nom.Jl / nom.N ** 2
+    Jn, _ = rigid_equivalent(nom)
     kv = Jn * w_v
     return PIDGains(kp=w_v / 6.0, kv=kv, ki=kv * w_v / 50.0)
 

@@ -1,6 +1,7 @@
 """Per-joint two-mass model of a nominal joint: Delta(s), transfer functions, state space.
 
-Seed Eqs. (2.8)-(2.12) (single joint) and (2.31)-(2.33) (per joint of the decoupled robot), in
+Seed Eqs. (2.8)-(2.12) (single joint), (2.31)-(2.33) (per joint of the decoupled robot) and the
+rigid-transmission simplification (7.9)-(7.10) of ch. 7, in
 the NominalJoints arrays the controllers and learners use. The one place these formulas live
 below flexjoint_sim (whose linear_model.py works on the plant's YAML dataclass).
 """
@@ -37,6 +38,14 @@ def plant_tf(nom, i: int, model: str):
     if model == "Pmu_s":                        # s P_mu = G_m, Eq. (2.10a)
         return np.array([Jl, dj + dl, kj]), d[:-1]
     raise ValueError(f"model must be one of {MODELS}")
+
+
+def rigid_equivalent(nom) -> tuple[np.ndarray, np.ndarray]:
+    """(J_n, D_n) of the rigid-transmission model, seed Eq. (7.9)-(7.10) / (7.13):
+    J = M_m + M_n/N^2, D = D_m + D_l/N^2, every joint (motor side)."""
+    N = np.asarray(nom.N, float)
+    return np.asarray(nom.Jm, float) + np.asarray(nom.Jl, float) / N ** 2, \
+        np.asarray(nom.dm, float) + np.asarray(nom.dl, float) / N ** 2
 
 
 def state_space(nom, i: int):
