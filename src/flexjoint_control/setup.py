@@ -25,6 +25,7 @@ setup(
         'console_scripts': [
             'controller_node = flexjoint_control.controller_node:main',
             'repro_ch6 = flexjoint_control.repro_ch6:main',
+            'repro_ch7 = flexjoint_control.repro_ch7:main',
         ],
     },
 )

@@ -135,9 +135,10 @@ class Ch7Setup:
 class Ch7Context:
     """What every run of one path shares: true plant config, nominal model, feedforward, gains."""
 
-    def __init__(self, dx: float = 0.0, payload_scale: float = 0.8, friction_set: str = "without_payload"):
-        self.cfg = load_config()
-        self.cfg_nom = nominal_config(payload_scale, friction_set, self.cfg)
+    def __init__(self, dx: float = 0.0, payload_scale: float = 0.8, friction_set: str = "without_payload",
+                 plant_overrides: dict | None = None):
+        self.cfg = load_config(overrides=plant_overrides or None)     # the truth plant
+        self.cfg_nom = nominal_config(payload_scale, friction_set, load_config())
         self.robot = FanucRobot(self.cfg)
         self.robot_nom = FanucRobot(self.cfg_nom)
         self.path = translated_tcp1(dx, self.cfg.sim.dt)
@@ -189,7 +190,8 @@ class Ch7Runner:
         m = arm.reset(**self.initial_state(), seed=self.s.seed)
         Ns, n = ff.q_md.shape
         N = ctrl.nominal.N
-        log = {k: np.zeros((Ns, n)) for k in ("q_m", "e", "tau_pid", "tau_int", "u", "gate", "d_hat", "p", "q_l")}
+        log = {k: np.zeros((Ns, n)) for k in ("q_m", "e", "tau_pid", "tau_int", "u", "gate", "d_hat", "p", "q_l",
+                                              "dq_m_true")}
         log["sat"] = np.zeros((Ns, n), dtype=bool)
         tcp = np.zeros((Ns, 3))
         dr = ctrl.dr
@@ -200,7 +202,7 @@ class Ch7Runner:
             out = ctrl.step(k, q, m.dq_m_load * N)
             log["q_m"][k], log["e"][k] = q, out.q_md - q                 # e = q_md - q_m (spec 05 §0.2)
             log["tau_pid"][k], log["u"][k], log["sat"][k] = out.tau_fb, out.u, out.saturated
-            log["q_l"][k], tcp[k] = m.truth.q_l, m.truth.tcp_position
+            log["q_l"][k], log["dq_m_true"][k], tcp[k] = m.truth.q_l, m.truth.dq_m, m.truth.tcp_position
             if dr is not None:
                 log["tau_int"][k], log["gate"][k] = out.tau_int, dr.g
                 log["d_hat"][k], log["p"][k] = dr.d_hat, dr.p
@@ -343,3 +345,68 @@ def torque_match(r_int: dict, r_pid: dict, window=WINDOW) -> dict:
             corr[i] = np.corrcoef(ti[s, i], tp[s, i])[0, 1]
             rmsd[i] = np.sqrt(np.mean((ti[s, i] - tp[s, i]) ** 2))
     return {"corr": corr, "rms_diff": rmsd, "samples": count}
+
+
+def lowpass(x: np.ndarray, Ts: float, f_hz: float = BAND_HZ) -> np.ndarray:
+    """Zero-phase 4th-order Butterworth along axis 0 (for comparing slow torques, Fig. 7.12)."""
+    from scipy import signal
+    sos = signal.butter(4, f_hz, fs=1.0 / Ts, output="sos")
+    return signal.sosfiltfilt(sos, x, axis=0)
+
+
+def torque_match_lowpass(r_int: dict, r_pid: dict, window=WINDOW, f_hz: float = BAND_HZ) -> dict:
+    """torque_match on the torques below f_hz: the PID torque carries the velocity quantisation
+    (K_v x one count per ms, 0.18 N m on J1), which hides the slow part the inner loop takes over."""
+    Ts = float(r_int["t"][1] - r_int["t"][0])
+    a = {"t": r_int["t"], "gate": r_int["gate"], "log": {"tau_int": lowpass(r_int["log"]["tau_int"], Ts, f_hz)}}
+    b = {"log": {"tau_pid": lowpass(r_pid["log"]["tau_pid"], Ts, f_hz)}}
+    return torque_match(a, b, window)
+
+
+def residual_disturbance(r: dict, ff: Ch7Feedforward) -> np.ndarray:
+    """d_l = J_n ddq_m + D_n dq_m - (tau_m - tau_nl) (Eqs. 7.18, 7.35) from the plant's true motor
+    velocity: what a perfect inner loop would have to cancel."""
+    Ts = float(r["t"][1] - r["t"][0])
+    v = r["log"]["dq_m_true"]
+    Jn, Dn = ff.info["Jn"], ff.info["Dn"]
+    return Jn * np.gradient(v, Ts, axis=0) + Dn * v - (r["log"]["u"] - ff.tau_nl)
+
+
+def saturation_episodes(sat: np.ndarray, Ts: float, merge_s: float = 0.05) -> list[tuple[int, int]]:
+    """[(k_start, k_end)] of one joint's saturated samples, gaps shorter than merge_s merged."""
+    idx = np.flatnonzero(sat)
+    if idx.size == 0:
+        return []
+    gap = int(round(merge_s / Ts))
+    out, a, b = [], idx[0], idx[0]
+    for k in idx[1:]:
+        if k - b > gap:
+            out.append((int(a), int(b)))
+            a = k
+        b = k
+    out.append((int(a), int(b)))
+    return out
+
+
+def recovery(r_sat: dict, r_ref: dict, settle_s: float = 0.5, tol: float = 0.10, window=WINDOW) -> list[dict]:
+    """C.3 S7-4: after each saturated episode (per joint), the largest |e_sat - e_ref| from
+    settle_s after the episode to the next episode (or the end), relative to the unsaturated run's
+    peak |e| of that joint in the window; holds when <= tol."""
+    t, Ts = r_sat["t"], float(r_sat["t"][1] - r_sat["t"][0])
+    e1, e0 = r_sat["log"]["e"] / r_sat["N"], r_ref["log"]["e"] / r_ref["N"]
+    w = window_mask(t, window)
+    out = []
+    for i in range(e1.shape[1]):
+        eps = saturation_episodes(r_sat["log"]["sat"][:, i], Ts)
+        scale = float(np.max(np.abs(e0[w, i])))
+        for n_ep, (a, b) in enumerate(eps):
+            k0 = b + int(round(settle_s / Ts))
+            k1 = eps[n_ep + 1][0] if n_ep + 1 < len(eps) else len(t)
+            if k0 >= k1:
+                out.append({"joint": i + 1, "t_start": t[a], "t_end": t[b], "evaluated": False,
+                            "ratio": None, "holds": None})
+                continue
+            ratio = float(np.max(np.abs(e1[k0:k1, i] - e0[k0:k1, i]))) / scale
+            out.append({"joint": i + 1, "t_start": float(t[a]), "t_end": float(t[b]), "evaluated": True,
+                        "ratio": ratio, "holds": ratio <= tol})
+    return out

@@ -142,10 +142,15 @@ def loop_numbers(H, P, w=None) -> dict:
 def analyse(nom, gains, Jl_scales=(1.0,), q_ratio: float = 1.5, damping: float = 1.0,
             freqs_hz=(0.5, 1.0, 2.0, 5.0)) -> dict:
     """Per joint and setting: numbers on the rigid nominal plant and on the two-mass plant at each
-    load-inertia scale; |e/d| (two-mass, nominal inertia) at freqs_hz."""
+    load-inertia scale (a sequence for every joint, or one row per joint); |e/d| (two-mass, nominal
+    inertia) at freqs_hz."""
     out = {}
     w_pts = 2 * np.pi * np.asarray(freqs_hz, float)
+    scales_all = np.asarray(Jl_scales, float)
     for i in range(nom.n):
+        Jl_scales = tuple(scales_all[i] if scales_all.ndim == 2 else scales_all)
+        if 1.0 not in Jl_scales:
+            Jl_scales = (1.0,) + Jl_scales
         j = JointLoop.from_gains(nom, gains, i, q_ratio, damping)
         Pr = rigid_plant(j)
         per = {"design": vars(j)}
@@ -153,8 +158,8 @@ def analyse(nom, gains, Jl_scales=(1.0,), q_ratio: float = 1.5, damping: float =
             H = controller(j, st)
             rig = loop_numbers(H, Pr)
             flex = [loop_numbers(H, two_mass_plant(nom, i, sc)) for sc in Jl_scales]
-            nomflex = flex[list(Jl_scales).index(1.0)] if 1.0 in Jl_scales else flex[0]
-            per[st] = {"rigid": rig, "two_mass": flex,
+            nomflex = flex[list(Jl_scales).index(1.0)]
+            per[st] = {"rigid": rig, "two_mass": flex, "two_mass_nominal": nomflex, "Jl_scales": Jl_scales,
                        "e_d_at": _mag(nomflex["maps"]["e_d"], w_pts),
                        "stable_all": bool(rig["stable"] and all(f["stable"] for f in flex)),
                        "min_damping_two_mass": float(min(f["min_damping"] for f in flex))}
