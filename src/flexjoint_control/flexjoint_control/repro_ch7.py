@@ -91,16 +91,19 @@ def run_seed(seed: int, quick: bool = False, keep_logs: bool = False, verbose: b
         r = _run(ctx, "arc", gm, seed, bound_scale=0.25)
         out["s74a"][label] = _projection(r, ctx)
     say("S7-4a: 2 runs")
-    for sid, label, rej, gm in VARIANTS:                                         # S7-4b
-        r = _run(ctx, rej, gm, seed, torque_limit_ff_factor=1.2)
-        eps = C.recovery(r, ref[label])
+    s74b = [(label, rej, gm, {}) for _, label, rej, gm in VARIANTS]
+    s74b += [("DOB, no anti-windup", "dob", "fade", {"antiwindup": False}),
+             ("ARC, no anti-windup", "arc", "fade", {"antiwindup": False})]
+    for label, rej, gm, ov in s74b:                                              # S7-4b
+        r = _run(ctx, rej, gm, seed, torque_limit_ff_factor=1.2, overrides=ov)
+        eps = C.recovery(r, ref[label.split(",")[0]])
         ev = [e for e in eps if e["evaluated"]]
         out["s74b"][label] = {"summary": _summary(r), "episodes": eps,
                               "worst_ratio": max((e["ratio"] for e in ev), default=None),
                               "in_bounds": bool(np.all(r["log"]["d_hat"] <= r["d_max"] + 1e-12)
                                                 and np.all(r["log"]["d_hat"] >= r["d_min"] - 1e-12)),
                               "torque_limit": r["torque_limit"]}
-    say("S7-4b: 5 runs")
+    say(f"S7-4b: {len(s74b)} runs")
     ctxf = _ctx(0.0, "friction_free")
     for sid, label, rej, gm in VARIANTS[:3]:                                     # diagnostic
         r = _run(ctxf, rej, "fade", seed, overrides={"gate_v_off": 0.0, "gate_v_on": 0.0}) if rej != "none" \
@@ -112,6 +115,19 @@ def run_seed(seed: int, quick: bool = False, keep_logs: bool = False, verbose: b
             out["diag"][label]["corr"] = C.torque_match(r, rp)["corr"]
     say("diagnostic (friction-free plant, gate off): 3 runs")
     return out
+
+
+def _finite(x):
+    """JSON has no inf: non-finite floats -> None (the tables print them before this)."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _finite(x.tolist())
+    if isinstance(x, (float, np.floating)) and not np.isfinite(x):
+        return None
+    return x
 
 
 def _projection(r: dict, ctx) -> dict:
@@ -241,19 +257,18 @@ def acceptance(data: dict, fam: str) -> list[dict]:
             txts.append(f"{p} (M_n2 {lo:.0f}-{hi:.0f} kg m^2): {ta}; {tb}")
         add(6, "items 1-2 hold on both translated paths", " | ".join(txts), all(oks))
     if data["s74b"]:
-        inb = all(e["in_bounds"] for lab in (arc,) for e in data["s74a"].get(lab, []))
-        worst, n_ep, n_ev = [], 0, 0
+        inb = all(e["in_bounds"] for e in data["s74a"].get(arc, []))
+        inb_b = all(s["in_bounds"] for s in data["s74b"][arc])
+        worst, parts = {}, []
         for lab in ("PID", dob, arc):
-            for s in data["s74b"][lab]:
-                n_ep += len(s["episodes"])
-                n_ev += sum(1 for e in s["episodes"] if e["evaluated"])
-                if s["worst_ratio"] is not None:
-                    worst.append(s["worst_ratio"])
-        inb_b = all(s["in_bounds"] for lab in (arc,) for s in data["s74b"][lab])
-        w = max(worst) if worst else float("nan")
+            ratios = [e["ratio"] for s in data["s74b"][lab] for e in s["episodes"] if e["evaluated"]]
+            n_ep = sum(len(s["episodes"]) for s in data["s74b"][lab])
+            worst[lab] = max(ratios) if ratios else float("nan")
+            parts.append(f"{lab} {worst[lab]:.2f} ({n_ep} episodes)")
+        ok = inb and inb_b and all(np.isfinite(w) and w <= THRESH["recovery"] for w in worst.values())
         add(7, "saturation: estimate in bounds; error within 10 % of the unsaturated run 0.5 s after each episode",
-            f"ARC estimate in bounds (S7-4a, S7-4b): {inb and inb_b}; {n_ep} episodes ({n_ev} evaluable), worst "
-            f"deviation {w:.3f} of the unsaturated peak error", inb and inb_b and worst and w <= THRESH["recovery"])
+            f"ARC estimate in bounds (S7-4a and S7-4b): {'yes' if inb and inb_b else 'no'}; worst deviation / "
+            f"unsaturated peak error: " + ", ".join(parts), ok)
     pr = data["prototype"]
     rel = {k: pr["measured"][k] / pr["reference"][k] - 1 for k in ("PID", "PID+DOB", "PID+ARC")}
     ok = all(abs(v) <= THRESH["prototype"] for v in rel.values()) and min(pr["corr"].values()) >= THRESH["prototype_corr"]
@@ -365,13 +380,17 @@ def tables(data: dict) -> dict:
             eps = [e for r in runs for e in r["episodes"]]
             joints = sorted({e["joint"] for e in eps})
             worst = [r["worst_ratio"] for r in runs if r["worst_ratio"] is not None]
+            per_j = []
+            for i in range(6):
+                v = [e["ratio"] for e in eps if e["joint"] == i + 1 and e["evaluated"]]
+                per_j.append(fmt(max(v), 2) if v else "–")
             rows.append([lab, cell([r["summary"]["sat_samples"] for r in runs], 3),
                          ", ".join(f"J{j}" for j in joints) or "–", str(len(eps)),
-                         cell(worst, 2) if worst else "–",
-                         cell([r["summary"]["tcp_rms"] for r in runs], scale=1e3)]
-                        + [cell([r["summary"]["motor_rms"][i] for r in runs], scale=1e6) for i in range(6)])
-        T["saturation"] = md_table(["S7-4b (tau_max = 1.2 max|tau_ff|)", "saturated samples", "joints", "episodes",
-                                    "worst deviation / peak error", "TCP RMS (mm)"] + [f"{j} RMS (µrad)" for j in J], rows)
+                         cell(worst, 2) if worst else "–"] + per_j
+                        + [cell([r["summary"]["tcp_rms"] for r in runs], scale=1e3)])
+        T["saturation"] = md_table(["S7-4b (tau_max = 1.2 max abs tau_ff)", "saturated samples", "joints",
+                                    "episodes (all seeds)", "worst deviation / peak error"]
+                                   + [f"{j} worst" for j in J] + ["TCP RMS (mm)"], rows)
     if data["diag"]:
         rows = []
         base = np.array([d["motor_rms"] for d in data["diag"]["PID"]])
@@ -550,8 +569,7 @@ def main(argv=None) -> int:
             print(f"wrote {p}")
     if not (a.no_result or a.quick):
         from flexjoint_sim.results import write_result
-        keep = {k: v for k, v in data.items()}
-        path = write_result("ch7", keep, T, command=["repro_ch7"] + list(argv if argv is not None else sys.argv[1:]),
+        path = write_result("ch7", _finite(data), T, command=["repro_ch7"] + list(argv if argv is not None else sys.argv[1:]),
                             seeds=seeds)
         print(f"wrote {path}")
     print(f"done in {time.monotonic() - t0:.0f} s")
