@@ -3,7 +3,7 @@
 #   make test   set up, build, run the test suite
 #   make bench  speed figures (graph vs twin vs real time, trainer time) -> docs/results/bench_*
 #   make reproduce   every figure README and docs quote -> docs/results/, then the documents' tables
-#                    (per chapter: reproduce-ch2, -ch3, -ch5, -ch6, -ch8, -fanuc; then `make docs-sync`)
+#                    (per chapter: reproduce-ch2, -ch3, -ch5, -ch6, -ch7, -ch8, -fanuc; then `make docs-sync`)
 #   make test-stress the graph tests under two busy-loop CPU hogs
 #   make lint   ament_flake8 + ament_pep257 of every package under colcon test (make test runs it)
 #   make test-jazzy-deps  the unit tests in a second venv with Ubuntu 24.04's numpy / scipy, no numba, no filterpy
@@ -17,7 +17,7 @@ SRC    := $(shell find src -name '*.py' -o -name '*.yaml' -o -name 'package.xml'
 DEMO_ARGS ?= --iterations 10 --disturbances --overwrite
 
 .PHONY: all setup build test test-stress lint test-jazzy-deps demo bench clean reproduce reproduce-ch2 \
-	reproduce-ch3 reproduce-ch5 reproduce-ch6 reproduce-ch8 reproduce-fanuc docs-sync
+	reproduce-ch3 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 reproduce-fanuc docs-sync
 
 all: test
 
@@ -84,7 +84,7 @@ bench: build
 RUN := . $(WS)/install/setup.sh && ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 LIB := $(WS)/install
 
-reproduce: reproduce-ch2 reproduce-ch3 reproduce-ch5 reproduce-ch6 reproduce-ch8 reproduce-fanuc
+reproduce: reproduce-ch2 reproduce-ch3 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 reproduce-fanuc
 	$(MAKE) docs-sync
 
 reproduce-ch2: build
@@ -111,6 +111,11 @@ reproduce-ch3: build
 reproduce-ch5: build
 	. $(WS)/install/setup.sh && nice -n 10 $(WS)/install/flexjoint_estimation/lib/flexjoint_estimation/reproduce_arm $(CH5_ARGS)
 	. $(WS)/install/setup.sh && $(VPY) -m flexjoint_sim.results sync
+
+# seed ch. 7 (spec 05 C.3): DOB / ARC on the arm -> docs/results/ch7.{json,md}
+reproduce-ch7: build
+	$(RUN) nice -n 10 $(LIB)/flexjoint_control/lib/flexjoint_control/repro_ch7 --jobs 2
+	$(RUN) $(VPY) -m flexjoint_sim.results sync
 
 clean:
 	rm -rf $(WS)/build $(WS)/install $(WS)/log

@@ -371,9 +371,9 @@ def tables(data: dict) -> dict:
             rows.append([lab, "yes" if all(r["in_bounds"] for r in runs) else "no"]
                         + [cell([r["at_bound_fraction"][i] for r in runs], 2, 100) for i in range(6)]
                         + [cell([np.nan if r["p_ratio_median"][i] is None else r["p_ratio_median"][i] for r in runs], 2)
-                           for i in range(3)])
+                           for i in range(6)])
         T["projection"] = md_table(["S7-4a (d_M x 0.25)", "d̂ in bounds"] + [f"{j} at bound (%)" for j in J]
-                                   + [f"{j} K_s|p|/|d_l-d_M|" for j in J[:3]], rows)
+                                   + [f"{j} K_s p / (d_l - d_M)" for j in J], rows)
     if data["s74b"]:
         rows = []
         for lab, runs in data["s74b"].items():
