@@ -145,3 +145,19 @@ def test_without_stick_slip_the_seed_orderings_hold():
         print(f"\n{kind}, friction-free, gate off: RMS cut {np.round(cut)} %, corr {np.round(corr, 3)}")
         assert np.all(cut[:3] >= 50)
         assert np.all(corr[:3] >= 0.8)
+
+
+def test_committed_result_file_acceptance_follows_from_its_numbers():
+    """docs/results/ch7.json: every acceptance row (measured text and verdict) is what
+    repro_ch7.acceptance computes from the file's own numbers, so no verdict can be edited by hand."""
+    from flexjoint_control import repro_ch7 as R
+    from flexjoint_sim.results import load_result
+    doc = load_result("ch7")
+    data = doc["data"]
+    for p in data["paths"].values():
+        for lab, run in p["runs"].items():
+            p["runs"][lab] = {k: np.asarray(v, dtype=float) for k, v in run.items()}
+    for lab, d in data["torque"].items():
+        data["torque"][lab] = {k: np.asarray(v, dtype=float) for k, v in d.items()}
+    for fam in R.FAMILIES:
+        assert R.acceptance(data, fam) == data["acceptance"][fam]

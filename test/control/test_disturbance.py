@@ -128,9 +128,9 @@ def test_single_axis_prototype_pid_and_correlation(prototype):
     assert rms["dob"] <= PROTOTYPE["PID+DOB"] and rms["arc"] <= PROTOTYPE["PID+ARC"]
 
 
-@pytest.mark.xfail(strict=True, reason="not reproduced: DOB 3.0e-6 / ARC 2.4e-6 rad against the prototype's "
-                   "1.22e-5 / 1.18e-5 (the prototype's trajectory, duration and gate are not stated; with the "
-                   "recipe as written both loops reject the two sinusoids by |1 - Q| = 0.04 / 0.014)")
+@pytest.mark.xfail(strict=True, reason="not reproduced: DOB and ARC come out well below the prototype's figures "
+                   "(docs/results/ch7.md, prototype); the recipe does not state the prototype's trajectory, "
+                   "duration or gate, and as written both loops reject the two sinusoids by |1 - Q| << 1")
 def test_single_axis_prototype_dob_arc_within_20_percent(prototype):
     assert prototype["dob"]["rms"] == pytest.approx(PROTOTYPE["PID+DOB"], rel=0.20)
     assert prototype["arc"]["rms"] == pytest.approx(PROTOTYPE["PID+ARC"], rel=0.20)

@@ -100,11 +100,12 @@ class LowSpeedGate:
             raise ValueError(f"gate needs v_on > v_off >= 0 per joint (or both 0): "
                              f"v_off {self.v_off.tolist()}, v_on {self.v_on.tolist()}")
         self._always = off
+        # g = clip(|v| inv - v_off inv + c): a disabled joint has inv = 0, c = 1 (no branch per sample)
         self._inv = np.where(off, 0.0, 1.0 / np.where(off, 1.0, self.v_on - self.v_off))
+        self._c = np.where(off, 1.0, -self.v_off * self._inv)
 
     def __call__(self, dq_md) -> np.ndarray:
-        g = np.minimum(np.maximum((np.abs(dq_md) - self.v_off) * self._inv, 0.0), 1.0)
-        return np.where(self._always, 1.0, g)
+        return np.minimum(np.maximum(np.abs(dq_md) * self._inv + self._c, 0.0), 1.0)
 
 
 # --------------------------------------------------------------------------------- Q filter
@@ -131,20 +132,40 @@ class QFilter:
             bz, az = signal.bilinear(*q_filter_tf(t), fs=1.0 / Ts)
             self.b[i], self.a[i] = bz / az[0], az / az[0]
         self._zi = np.array([signal.lfilter_zi(self.b[i], self.a[i]) for i in range(n)])  # unit-step state
-        self._b0, self._b1, self._b2, self._b3 = (self.b[:, k].copy() for k in range(4))
-        self._a1, self._a2, self._a3 = (self.a[:, k].copy() for k in range(1, 4))
-        self.z = np.zeros((n, 3))
+        # DF2T as one state space over all joints (state z_i in rows 3i..3i+2): two small mat-vecs per
+        # sample instead of a dozen ufunc calls, z' = A z + B x, y = z[0::3] + b0 x
+        self._A = np.zeros((3 * n, 3 * n))
+        self._B = np.zeros((3 * n, n))
+        for i in range(n):
+            b, a, r = self.b[i], self.a[i], 3 * i
+            self._A[r:r + 3, r] = -a[1:]
+            self._A[r, r + 1] = self._A[r + 1, r + 2] = 1.0
+            self._B[r:r + 3, i] = b[1:] - a[1:] * b[0]
+        self._b0 = self.b[:, 0].copy()
+        self.reset()
+
+    @property
+    def z(self) -> np.ndarray:
+        """The 3 DF2T states per joint, (n, 3) (a copy; assign to replace them)."""
+        return self._z.reshape(-1, 3).copy()
+
+    @z.setter
+    def z(self, value) -> None:
+        self._z = np.asarray(value, dtype=float).reshape(-1).copy()
 
     def reset(self, y0=0.0) -> None:
         """Steady state for a constant input y0 (output y0 from the first sample)."""
         self.z = self._zi * np.broadcast_to(np.asarray(y0, float), (self.tau_s.size,))[:, None]
 
-    def __call__(self, x) -> np.ndarray:
+    def restart(self, mask, y0) -> None:
+        """Steady state at y0 on the joints of `mask` only."""
         z = self.z
-        y = self._b0 * x + z[:, 0]
-        z[:, 0] = self._b1 * x - self._a1 * y + z[:, 1]
-        z[:, 1] = self._b2 * x - self._a2 * y + z[:, 2]
-        z[:, 2] = self._b3 * x - self._a3 * y
+        z[mask] = self._zi[mask] * np.asarray(y0, float)[mask, None]
+        self.z = z
+
+    def __call__(self, x) -> np.ndarray:
+        y = self._z[0::3] + self._b0 * x
+        self._z = self._A @ self._z + self._B @ x
         return y
 
 
@@ -163,6 +184,7 @@ class DisturbanceObserver:
         self.Ts = float(Ts)
         self.q = QFilter(_vec(tau_s, n, "tau_s", positive=True), Ts)
         self.n = n
+        self._JT = self.Jn / self.Ts
         self.reset()
 
     def reset(self, d0=0.0) -> None:
@@ -176,25 +198,27 @@ class DisturbanceObserver:
     def estimate(self, v, run=None) -> np.ndarray:
         """d_hat(k) from v(k) and the stored v(k-1), u(k-1) (first call: the initial d0)."""
         if self._v_prev is not None:
-            self.w = self.Jn * (v - self._v_prev) / self.Ts + self.Dn * self._v_prev - self._u_prev
-            if run is None:
+            self.w = self._JT * (v - self._v_prev) + self.Dn * self._v_prev - self._u_prev
+            if run is None or run.all() and not self._held.any():
                 self.d_hat = self.q(self.w)
-            else:
+            elif run.any():
                 restart = run & self._held
                 if restart.any():
-                    self.q.z[restart] = self.q._zi[restart] * self.d_hat[restart, None]
-                z0 = self.q.z.copy()
+                    self.q.restart(restart, self.d_hat)
+                z0 = self.q.z
                 y = self.q(self.w)
                 self.q.z = np.where(run[:, None], self.q.z, z0)
                 self.d_hat = np.where(run, y, self.d_hat)
                 self._held = ~run
-        self._v_prev = np.array(v, dtype=float)
+            else:
+                self._held[:] = True
+        self._v_prev = np.array(v, dtype=float)          # a copy: callers may reuse their buffer
         return self.d_hat
 
     def shift(self, delta, mask) -> None:
         """d_hat += delta on `mask` (bumpless hand-over), Q-filter restarted there."""
         self.d_hat = np.where(mask, self.d_hat + delta, self.d_hat)
-        self.q.z[mask] = self.q._zi[mask] * self.d_hat[mask, None]
+        self.q.restart(mask, self.d_hat)
 
     def commit(self, u_applied) -> None:
         """u(k) <- sat(tau_m(k)) - tau_nl(k): the torque the motor got, for w(k+1)."""
