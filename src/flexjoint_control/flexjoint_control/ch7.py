@@ -65,6 +65,7 @@ def nominal_joints(cfg_nom) -> NominalJoints:
 @dataclass
 class Ch7Feedforward:
     """Per-sample outputs of B.12.1 (rows = samples), motor side unless stated."""
+
     path: cartesian.TcpPath
     q_ld: np.ndarray
     tau_ld: np.ndarray           # load side, Eq. (7.11a)

@@ -32,6 +32,7 @@ SETTINGS = ("PID", "PID+DOB", "PID+ARC")
 @dataclass(frozen=True)
 class JointLoop:
     """One joint's design quantities (motor side)."""
+
     Jn: float
     Dn: float
     K1: float

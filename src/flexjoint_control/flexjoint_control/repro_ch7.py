@@ -271,7 +271,8 @@ def acceptance(data: dict, fam: str) -> list[dict]:
             f"unsaturated peak error: " + ", ".join(parts), ok)
     pr = data["prototype"]
     rel = {k: pr["measured"][k] / pr["reference"][k] - 1 for k in ("PID", "PID+DOB", "PID+ARC")}
-    ok = all(abs(v) <= THRESH["prototype"] for v in rel.values()) and min(pr["corr"].values()) >= THRESH["prototype_corr"]
+    ok = (all(abs(v) <= THRESH["prototype"] for v in rel.values())
+          and min(pr["corr"].values()) >= THRESH["prototype_corr"])
     add(8, "single-axis prototype check within 20 % (PID 4.74e-5, DOB 1.22e-5, ARC 1.18e-5 rad), corr >= 0.99",
         "RMS " + ", ".join(f"{k} {pr['measured'][k]:.3g} ({100 * v:+.0f} %)" for k, v in rel.items())
         + f"; corr DOB {pr['corr']['dob']:.4f}, ARC {pr['corr']['arc']:.4f}", ok)
@@ -364,7 +365,8 @@ def tables(data: dict) -> dict:
             r = d["runs"][lab]
             rows.append([p, f"{fmt(lo)}–{fmt(hi)}", lab] + [cell(r["motor_rms_cut"][:, i], 2) for i in range(6)]
                         + [cell(r["tcp_rms_cut"], 2)])
-    T["paths"] = md_table(["path", "M_n2 (kg m²)", "setting"] + [f"{j} RMS cut (%)" for j in J] + ["TCP RMS cut (%)"], rows)
+    T["paths"] = md_table(["path", "M_n2 (kg m²)", "setting"] + [f"{j} RMS cut (%)" for j in J]
+                          + ["TCP RMS cut (%)"], rows)
     if data["s74a"]:
         rows = []
         for lab, runs in data["s74a"].items():
@@ -402,8 +404,9 @@ def tables(data: dict) -> dict:
         T["friction_free"] = md_table(["setting"] + [f"{j} RMS (µrad)" for j in J] + [f"{j} cut (%)" for j in J[:3]]
                                       + [f"{j} corr" for j in J[:3]], rows)
     pr = data["prototype"]
-    rows = [[k, fmt(pr["reference"][k]), fmt(pr["measured"][k]), f"{100 * (pr['measured'][k] / pr['reference'][k] - 1):+.0f}",
-             fmt(pr["quantised_20000"][k])] for k in ("PID", "PID+DOB", "PID+ARC")]
+    rows = [[k, fmt(pr["reference"][k]), fmt(pr["measured"][k]),
+             f"{100 * (pr['measured'][k] / pr['reference'][k] - 1):+.0f}", fmt(pr["quantised_20000"][k])]
+            for k in ("PID", "PID+DOB", "PID+ARC")]
     rows.append(["corr DOB / ARC", "0.997 / 0.999", f"{pr['corr']['dob']:.4f} / {pr['corr']['arc']:.4f}", "–",
                  f"{pr['quantised_corr']['dob']:.3f} / {pr['quantised_corr']['arc']:.3f}"])
     T["prototype"] = md_table(["single axis", "prototype (C.3)", "measured", "diff (%)", "20000-count encoder"], rows)
@@ -482,7 +485,8 @@ def plots(seed0: dict, data: dict, folder: Path) -> list[Path]:
         a.set_ylabel("amplitude (µrad)")
         a.grid(alpha=0.3)
     ax.flat[0].legend(fontsize=8)
-    fig.suptitle("Single-sided amplitude spectrum of e/N, t in [1.5, 6] s (cf. seed Fig. 7.11); 0-2 Hz band left of the line")
+    fig.suptitle("Single-sided amplitude spectrum of e/N, t in [1.5, 6] s (cf. seed Fig. 7.11); "
+                 "0-2 Hz band left of the line")
     fig.tight_layout()
     out.append(folder / "spectrum.png")
     fig.savefig(out[-1], dpi=100)
@@ -554,7 +558,7 @@ def main(argv=None) -> int:
             res = list(ex.map(_seed_job, jobs))
     else:
         res = [_seed_job(j) for j in jobs]
-    print(f"  single-axis prototype check, B.8 analysis ...", flush=True)
+    print("  single-axis prototype check, B.8 analysis ...", flush=True)
     proto = prototype_check()
     ana = analysis(inertia_extremes(a.quick))
     data = aggregate(res, proto, ana)
@@ -569,8 +573,8 @@ def main(argv=None) -> int:
             print(f"wrote {p}")
     if not (a.no_result or a.quick):
         from flexjoint_sim.results import write_result
-        path = write_result("ch7", _finite(data), T, command=["repro_ch7"] + list(argv if argv is not None else sys.argv[1:]),
-                            seeds=seeds)
+        cmd = ["repro_ch7"] + list(argv if argv is not None else sys.argv[1:])
+        path = write_result("ch7", _finite(data), T, command=cmd, seeds=seeds)
         print(f"wrote {path}")
     print(f"done in {time.monotonic() - t0:.0f} s")
     return 0
