@@ -246,3 +246,48 @@ def test_hold_mode_hands_the_integral_over_without_a_torque_step():
     for kind in ("dob", "arc"):
         assert peak[kind, "hold"] <= 1.1 * peak["none", "fade"]
         assert peak[kind, "fade"] > 3 * peak[kind, "hold"]
+
+
+def test_arc_bounds_from_each_plan_and_a_plan_without_headroom_refused():
+    """bounds_from_plan (the controller node's default): B.7's rule on tau_ff = tau_ln + tau_nl of
+    each loaded plan, within the torque limit; no headroom -> PlanError, the previous plan kept."""
+    from flexjoint_control.baseline import PlanError
+    nom = _nominal()
+    rc = D.RejectionConfig("arc", bounds_from_plan=True, bound_scale=0.5)
+    c = BaselineController(nom, PIDGains(), Ts, 5.0, "exact", rejection=rc)
+    z = np.zeros((200, 1))
+    ff = np.linspace(0.0, 1.0, 200)[:, None]
+    c.load_tables(PlanTables(z, z, ff, 0.5 * ff))                 # peak |tau_ff| 1.5 N m
+    lo, hi = D.arc_bounds(1.5 * ff, 5.0, 0.5)
+    assert np.array_equal(c.dr.d_max, hi) and np.array_equal(c.dr.d_min, lo) and hi[0] == pytest.approx(0.375)
+    assert np.array_equal(c.dr.core.d_max, hi)
+    kept = c.tables
+    with pytest.raises(PlanError, match="no torque headroom"):
+        c.load_tables(PlanTables(z, z, 5.0 * np.ones_like(z), z))
+    assert c.tables is kept
+    with pytest.raises(ValueError, match="not both"):
+        D.RejectionConfig("arc", bounds_from_plan=True, d_max=1.0)
+
+
+@pytest.mark.parametrize("kind", ["dob", "arc"])
+def test_resync_holds_the_inner_loop_torque(kind):
+    """resync (the node's call after safe torque): the next sample's tau_int equals the last one
+    (gate open, ARC p continued, DOB d_hat held); without it the jump in v is taken as disturbance."""
+    nom = _nominal()
+    Ns = 300
+    v = np.full((Ns, 1), 40.0)                                    # motor rad/s, gate fully open
+    q = np.cumsum(v, axis=0) * Ts
+    tab = PlanTables(q + 1e-3, v, np.zeros((Ns, 1)), np.zeros((Ns, 1)))
+    jumps = {}
+    for resync in (True, False):
+        c = BaselineController(nom, PIDGains(), Ts, 5.0, "exact", rejection=D.RejectionConfig(kind))
+        c.load_tables(tab)
+        c.reset()
+        for k in range(100):
+            c.step(k, q[k], v[k])
+        before = c.dr.tau_int.copy()
+        if resync:
+            c.dr.resync()
+        c.step(120, q[120] - 0.02, v[120] * 0.5)                 # 20 samples unseen, motor slowed
+        jumps[resync] = float(abs(c.dr.tau_int - before)[0])
+    assert jumps[True] < 1e-3 * jumps[False], jumps

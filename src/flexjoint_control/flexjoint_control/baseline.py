@@ -13,11 +13,11 @@ The feedforward tables are computed once per plan, offline, before the run start
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .disturbance import DisturbanceRejection, RejectionConfig
+from .disturbance import DisturbanceRejection, RejectionConfig, arc_bounds
 from .friction import FrictionConfig, JointFriction
 from .lti import _EDGE, apply_rational
 from .twomass import delta, params, rigid_equivalent
@@ -284,8 +284,10 @@ class BaselineController:
 
     # -- plan handling -------------------------------------------------------------------
     def load_plan(self, q_ld: np.ndarray, tau_nl: np.ndarray | None = None) -> PlanTables:
-        self.tables = plan_tables(self.nominal, q_ld, self.Ts, self.feedforward, tau_nl, self.plan_end,
-                                  self.plan_rest_velocity, self.plan_ramp_s)
+        tables = plan_tables(self.nominal, q_ld, self.Ts, self.feedforward, tau_nl, self.plan_end,
+                             self.plan_rest_velocity, self.plan_ramp_s)
+        self._plan_bounds(tables)                # may refuse the plan: nothing replaced before this
+        self.tables = tables
         q = np.asarray(q_ld, dtype=float)
         self.q_ld = q[:, None].copy() if q.ndim == 1 else q.copy()
         if self.fr is not None:
@@ -301,8 +303,23 @@ class BaselineController:
             raise PlanError(f"tables must be finite arrays of shape (samples, {n})")
         if self.fr is not None:
             raise PlanError("friction compensation needs the load-side plan (load_plan)")
+        if tables.hold_q_md is None:             # standstill after the last row: that row, at rest
+            tables = replace(tables, hold_q_md=tables.q_md[-1].copy(), hold_tau_ln=tables.tau_ln[-1].copy(),
+                             hold_tau_nl=tables.tau_nl[-1].copy())
+        self._plan_bounds(tables)
         self.tables, self.q_ld = tables, None
         return tables
+
+    def _plan_bounds(self, tables: PlanTables) -> None:
+        """ARC bounds from this plan's feedforward tau_ff = tau_ln + tau_nl (spec 05 B.7 rule) when
+        the rejection config asks for them (bounds_from_plan); a plan without headroom is refused."""
+        dr = self.dr
+        if dr is None or dr.kind != "arc" or not dr.cfg.bounds_from_plan:
+            return
+        try:
+            dr.set_bounds(*arc_bounds(tables.tau_ln + tables.tau_nl, self.torque_limit, dr.cfg.bound_scale))
+        except ValueError as e:
+            raise PlanError(str(e)) from None
 
     def reset(self) -> None:
         """New execution: clear the PI integrator (seed: every iteration starts identically).

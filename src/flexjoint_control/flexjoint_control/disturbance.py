@@ -23,8 +23,10 @@ Anti-windup (the brief's "every state"): the DOB's raw disturbance sample uses t
 integral I of Eq. (7.21) integrates mu plus the saturation deficit (applied - commanded), so
 J_n dp/dt = -K_s p + d_l - d_hat_l holds through saturation and d_hat_l is not driven by torque the
 motor never produced (project choice beyond B.12.4, which integrates mu alone; ``antiwindup=False``
-gives the literal law, and for the DOB the naive observer that sees the commanded torque). The projection keeps d_hat_l in [d_min, d_max] (Remark 7.5). The PID's
-x_I has conditional integration in the controller (baseline.BaselineController).
+gives the literal law, and for the DOB the naive observer that sees the commanded torque). The
+projection keeps d_hat_l in [d_min, d_max] (Remark 7.5). The PID's x_I has conditional integration
+in the controller (baseline.BaselineController). After samples the loop did not see (the node's
+safe torque on bad or stale input) ``resync()`` holds tau_int and restarts the one-sample relations.
 """
 from __future__ import annotations
 
@@ -220,6 +222,11 @@ class DisturbanceObserver:
         self.d_hat = np.where(mask, self.d_hat + delta, self.d_hat)
         self.q.restart(mask, self.d_hat)
 
+    def resync(self) -> None:
+        """d_hat held; the next sample starts afresh (no w across a gap), Q-filter steady on d_hat."""
+        self._v_prev = self._u_prev = None
+        self.q.restart(np.ones(self.n, dtype=bool), self.d_hat)
+
     def commit(self, u_applied) -> None:
         """u(k) <- sat(tau_m(k)) - tau_nl(k): the torque the motor got, for w(k+1)."""
         self._u_prev = np.array(u_applied, dtype=float)
@@ -254,6 +261,7 @@ class AdaptiveRobust:
 
     def reset(self) -> None:
         self.I = None
+        self._resync = False
         self.d_hat = np.clip(np.zeros(self.n), self.d_min, self.d_max)
         self.p = np.zeros(self.n)
         self._mu = np.zeros(self.n)
@@ -264,10 +272,13 @@ class AdaptiveRobust:
         bump = self.Jn * v + self.Dn * q_m                  # I that makes p = 0 (bumpless start)
         if self.I is None:
             self.I = bump.copy()
+        elif self._resync:                                  # I re-anchored: p continues from before the gap
+            self.I = np.where(g <= 0.0, bump, bump - self.Jn * self.p)
         else:
             self.I = np.where(g <= 0.0, bump, self.I)       # gate closed: restart p from 0
         p = v + self._DJ * q_m - self.I / self.Jn
         self.p = p
+        self._resync = False
         self.d_hat = np.minimum(np.maximum(self.d_hat + self.Ts * g * self.gamma * p, self.d_min), self.d_max)  # (7.26)
         self._mu = np.array(mu, dtype=float)
         self._tau_int = -g * self.ks * p - (1.0 if self.hold else g) * self.d_hat                 # (7.23)
@@ -279,6 +290,11 @@ class AdaptiveRobust:
         done = new - self.d_hat
         self.d_hat = new
         return done
+
+    def resync(self) -> None:
+        """d_hat_l held; at the next sample I is re-anchored so that p continues from its last value
+        (tau_int continuous), not integrated across samples the loop did not see."""
+        self._resync = self.I is not None
 
     def commit(self, deficit) -> None:
         """I(k+1) = I(k) + T (mu(k) + applied - commanded); the literal law without the deficit."""
@@ -316,6 +332,8 @@ class RejectionConfig:
     gate_mode: str = "fade"                 # fade (B.12.5) | hold
     integrator_handover: bool = True        # gate_mode hold only
     antiwindup: bool = True
+    bounds_from_plan: bool = False          # ARC: d_min, d_max by B.7's rule from each plan's tau_ff
+    bound_scale: float = 1.0                # that rule's factor (S7-4a: 0.25)
 
     def __post_init__(self):
         if self.rejection not in REJECTIONS:
@@ -326,14 +344,18 @@ class RejectionConfig:
             raise ValueError(f"gate_mode must be one of {GATE_MODES}, got {self.gate_mode!r}")
         if not self.damping > 0:
             raise ValueError(f"damping must be > 0, got {self.damping}")
+        if not (np.isfinite(self.bound_scale) and self.bound_scale > 0):
+            raise ValueError(f"bound_scale must be finite and > 0, got {self.bound_scale}")
+        if self.bounds_from_plan and (self.d_min is not None or self.d_max is not None):
+            raise ValueError("ARC bounds are either given (d_min, d_max) or taken from the plan, not both")
 
 
 class DisturbanceRejection:
-    """The inner loop C_int of Fig. 7.4 for n joints, as the controller calls it each sample:
+    """The inner loop C_int of Fig. 7.4 for n joints, as the controller calls it each sample.
 
-        x_I = begin(dq_md, x_I)                    gate g(k); hand-over at engagement (hold mode)
-        tau_int = torque(q_m, v, mu)               before the saturation
-        commit(tau_cmd, tau_applied, tau_nl)       after it
+    ``x_I = begin(dq_md, x_I)``: gate g(k), hand-over at engagement (hold mode);
+    ``tau_int = torque(q_m, v, mu)``: before the saturation;
+    ``commit(tau_cmd, tau_applied, tau_nl)``: after it; ``resync()`` after samples it did not see.
 
     Exposes g, tau_int, d_hat, p (ARC) for diagnostics."""
 
@@ -378,6 +400,25 @@ class DisturbanceRejection:
     @property
     def p(self) -> np.ndarray:
         return self.core.p if self.kind == "arc" else np.zeros(self.n)
+
+    def set_bounds(self, d_min, d_max) -> None:
+        """New ARC projection box (e.g. B.7's rule for a new plan); d_hat_l clipped into it."""
+        lo, hi = _vec(d_min, self.n, "d_min", bound=True), _vec(d_max, self.n, "d_max", bound=True)
+        if np.any(lo > hi):
+            raise ValueError(f"ARC bounds need d_min <= d_max: {lo.tolist()} / {hi.tolist()}")
+        self.d_min, self.d_max = lo, hi
+        if self.kind == "arc":
+            c = self.core
+            c.d_min, c.d_max = lo, hi
+            c.d_hat = np.clip(c.d_hat, lo, hi)
+
+    def resync(self) -> None:
+        """After samples this loop did not see (safe torque on bad or stale input): the estimate is
+        kept, its one-sample relations restart at the next sample. DOB: no w from a v(k-1), u(k-1)
+        across the gap, Q-filter at steady state on the held d_hat; ARC: I re-anchored so that p
+        continues from its last value. Either way tau_int continues where it stopped."""
+        if self.core is not None:
+            self.core.resync()
 
     def begin(self, dq_md, x_I) -> np.ndarray:
         """Gate of this sample; x_I is the PID's integral torque (B.12.2 sign: tau_pid = K_v s + x_I).
