@@ -18,6 +18,11 @@ friction_compensation (none | ff_coulomb | fb_adaptive | ff_adaptive | hybrid) s
 compensator; its estimates go out on controller/friction_estimate. The hybrid's load-angle
 estimate comes, by default, from a KKF-AG run inside this node on the load IMU topics (after the
 command of the sample is sent, off the plant <-> controller path; see docs/friction.md).
+
+disturbance_rejection (none | dob | arc) adds seed ch. 7's motor-side inner loop (spec 05 B.6,
+B.7, B.12.3-B.12.5; flexjoint_control.disturbance): its gate, torque and estimate go out on
+controller/disturbance_estimate. Samples answered with safe torque are samples the loop did not
+see: its estimate is kept and its one-sample relations restart at the next valid state (resync).
 """
 from __future__ import annotations
 
@@ -38,6 +43,7 @@ from flexjoint_sim.rosutil import (Diagnostics, Parameters, advertise, ns_from_s
                                    wall_timer)
 
 from .baseline import FEEDFORWARD_MODES, PLAN_END_MODES, PLAN_REST_VELOCITY, BaselineController, PIDGains, PlanError
+from .disturbance import GATE_MODES, Q_BANDWIDTH_DEFINITIONS, REJECTIONS, RejectionConfig
 from .friction import COMPENSATORS, HYBRID_RULES, MOTOR_STAGES, SNAPSHOT_FIELDS, FrictionConfig
 from .nominal import ROBOTS, check_scale, nominal_for_robot, parse_scale
 from .stategate import DUPLICATE, RESTART, STALE, StateGate
@@ -170,6 +176,45 @@ SPECS = {s.name: s for s in (
            choices=_FRICTION_CHOICES.get(pname, ()), length=_FRICTION_LENGTHS.get(pname))
       for pname, field_, desc in FRICTION_PARAMS),
 )}
+# seed ch. 7 inner loop (spec 05 B.12.3-B.12.5). Per-joint arrays take 1 value (every joint) or one
+# per joint; unset arrays follow the spec's rules (tau_s from K_p, K_s and Gamma matched to the DOB,
+# ARC bounds from each plan's feedforward). Fixed at start-up: the loop is built from them.
+REJECTION_FIELDS = ("gate", "tau_int", "d_hat", "p")
+REJECTION_SPECS = {s.name: s for s in (
+    Spec("disturbance_rejection", "none", "motor-side inner loop (seed ch. 7): none | dob (Q-filtered nominal "
+         "inverse, B.6) | arc (projection + K_s p, B.7)", choices=REJECTIONS, read_only=True),
+    Spec("rejection.tau_s", [0.01], "Q-filter time constants (s); unset: q_bandwidth rule from the start-up K_p"
+         + _FIXED, lo=1e-4, hi=10.0, read_only=True),
+    Spec("rejection.q_bandwidth_ratio", 1.5, "Q bandwidth / K_p (B.6)" + _FIXED, lo=0.0, lo_open=True, hi=100.0,
+         read_only=True),
+    Spec("rejection.q_bandwidth_definition", "minus3db", "minus3db (tau_s = 1.6425/(ratio K_p)) | inverse_tau"
+         + _FIXED, choices=Q_BANDWIDTH_DEFINITIONS, read_only=True),
+    Spec("rejection.damping", 1.0, "ARC K_s rule's damping (B.7)" + _FIXED, lo=0.0, lo_open=True, hi=100.0,
+         read_only=True),
+    Spec("rejection.ks", [1.0], "ARC robust gain K_s (N·m·s/rad motor side); unset: matched to the DOB, B.7"
+         + _FIXED, lo=0.0, lo_open=True, hi=1e6, read_only=True),
+    Spec("rejection.gamma", [1.0], "ARC adaptation gain Gamma; unset: J_n/(3 tau_s^2), B.7" + _FIXED,
+         lo=0.0, hi=1e12, read_only=True),
+    Spec("rejection.d_min", [-1.0], "ARC projection lower bounds (N·m motor side); unset (with d_max): B.7 rule "
+         "from each plan's feedforward" + _FIXED, lo=-1e6, hi=1e6, read_only=True),
+    Spec("rejection.d_max", [1.0], "ARC projection upper bounds (N·m motor side)" + _FIXED, lo=-1e6, hi=1e6,
+         read_only=True),
+    Spec("rejection.bound_scale", 1.0, "factor of B.7's bound rule (S7-4a: 0.25)" + _FIXED, lo=0.0, lo_open=True,
+         hi=10.0, read_only=True),
+    Spec("rejection.gate_v_off", [0.01], "low-speed gate: off below |dq_ld| (rad/s load side, B.12.5; both 0: no "
+         "gate)" + _FIXED, lo=0.0, hi=1e3, read_only=True),
+    Spec("rejection.gate_v_on", [0.02], "low-speed gate: fully on above (rad/s load side)" + _FIXED, lo=0.0,
+         hi=1e3, read_only=True),
+    Spec("rejection.gate_mode", "fade", "fade (B.12.5: the loop fades out at stops) | hold (estimate held, x_I "
+         "handed over)" + _FIXED, choices=GATE_MODES, read_only=True),
+    Spec("rejection.integrator_handover", True, "gate_mode hold: hand x_I to the estimate on engagement" + _FIXED,
+         read_only=True),
+    Spec("rejection.antiwindup", True, "estimate from the applied torque (DOB) / saturation deficit in I (ARC)"
+         + _FIXED, read_only=True),
+    Spec("rejection_publish_every", 1, "publish controller/disturbance_estimate every n-th sample" + _FIXED,
+         lo=1, hi=1_000_000, read_only=True),
+)}
+SPECS.update(REJECTION_SPECS)
 GAIN_SPECS = {"kp": ("position-loop gain (1/s)", 1e6), "kv": ("velocity-loop gain (N·m·s/rad)", 1e6),
               "ki": ("velocity-loop integral gain (N·m/rad)", 1e6)}
 
@@ -218,8 +263,16 @@ class ControllerNode(Node):
         rest_v = P.declare(SPECS["plan_rest_velocity"])
         ramp_s = P.declare(SPECS["plan_ramp_s"])
         fcfg = self._friction_config(comp, float(nom.N[0])) if comp != "none" else None
-        self.ctrl = BaselineController(nom, self._pid_gains(self.gain, self.integrator_limit), self.Ts, limit, ff,
-                                       fcfg, plan_end, rest_v, ramp_s)
+        self.rejection = P.declare(SPECS["disturbance_rejection"])
+        unused = sorted(k for k in getattr(self, "_parameter_overrides", {}) if k.startswith("rejection"))
+        if self.rejection == "none" and unused:
+            self.get_logger().warning(f"{unused} ignored: disturbance_rejection is none")
+        rcfg = self._rejection_config(self.rejection, comp) if self.rejection != "none" else None
+        try:
+            self.ctrl = BaselineController(nom, self._pid_gains(self.gain, self.integrator_limit), self.Ts, limit,
+                                           ff, fcfg, plan_end, rest_v, ramp_s, rcfg)
+        except ValueError as e:                       # the cores' own checks (e.g. K_s T / J_n < 1)
+            raise ConfigError(f"disturbance_rejection {self.rejection}: {e}") from None
         self.comp = comp
         self.hybrid = comp == "hybrid"
         self.jmap = JointMapCache(self.joint_names)
@@ -242,6 +295,7 @@ class ControllerNode(Node):
         self.diag.set("ok", "waiting for plan", state="hold", plan_t0_ns="", plan_points=0, plan_id="",
                       friction_compensation=comp, state_period_ms="")
         self._init_friction_io(config_file)
+        self._init_rejection_io()
         self._watchdog = None
         self._set_watchdog()
         wall_timer(self, 1.0, self.diag.publish)
@@ -255,7 +309,8 @@ class ControllerNode(Node):
                                f"kp={g.kp.tolist()} kv={g.kv.tolist()} ki={g.ki.tolist()}, "
                                f"nominal scale={scale_text or 'none'}, friction_compensation={comp}, "
                                f"state timeout {self.state_timeout * 1e3:.1f} ms, plan_end={plan_end}"
-                               + (f" (load angle from {self.load_source})" if self.hybrid else ""))
+                               + (f" (load angle from {self.load_source})" if self.hybrid else "")
+                               + self._rejection_text())
 
     # -- parameters ------------------------------------------------------------------------
     @staticmethod
@@ -289,6 +344,56 @@ class ControllerNode(Node):
         rb = P.declare(SPECS["rl_bounds"], default=[0.0, float(N)])
         kw["rl_bounds"] = (rb[0], rb[1])
         return FrictionConfig(**kw)
+
+    def _per_joint(self, name: str, v) -> tuple | None:
+        """An array parameter as one value per joint (1 value: every joint); None stays None."""
+        if v is None:
+            return None
+        n = len(self.joint_names)
+        if len(v) not in (1, n):
+            raise ConfigError(f"{name} needs 1 or {n} values (one per joint), got {len(v)}")
+        return tuple(float(x) for x in np.broadcast_to(np.asarray(v, float), (n,)))
+
+    def _rejection_config(self, kind: str, comp: str) -> RejectionConfig:
+        if comp != "none":
+            raise ConfigError(f"disturbance_rejection {kind} and friction_compensation {comp} are not combined "
+                              "(the inner loop would estimate the friction the compensator already cancels)")
+        P = self.params
+        arr = {k: self._per_joint(f"rejection.{k}", P.declare(SPECS[f"rejection.{k}"], uninitialised=True))
+               for k in ("tau_s", "ks", "gamma", "d_min", "d_max")}
+        if (arr["d_min"] is None) != (arr["d_max"] is None):
+            raise ConfigError("rejection.d_min and rejection.d_max are given together (or neither: B.7 rule)")
+        if arr["d_min"] is not None and any(lo > hi for lo, hi in zip(arr["d_min"], arr["d_max"])):
+            raise ConfigError(f"rejection.d_min {list(arr['d_min'])} must be <= rejection.d_max "
+                              f"{list(arr['d_max'])} per joint")
+        gate = {k: self._per_joint(f"rejection.{k}", P.declare(SPECS[f"rejection.{k}"]))
+                for k in ("gate_v_off", "gate_v_on")}
+        for a, b in zip(gate["gate_v_off"], gate["gate_v_on"]):
+            if not ((a == 0 and b == 0) or b > a):
+                raise ConfigError(f"rejection.gate_v_on {list(gate['gate_v_on'])} must exceed rejection.gate_v_off "
+                                  f"{list(gate['gate_v_off'])} per joint (both 0: no gate)")
+        return RejectionConfig(
+            kind, tau_s=arr["tau_s"], q_bandwidth_ratio=P.declare(SPECS["rejection.q_bandwidth_ratio"]),
+            q_bandwidth_definition=P.declare(SPECS["rejection.q_bandwidth_definition"]),
+            damping=P.declare(SPECS["rejection.damping"]), ks=arr["ks"], gamma=arr["gamma"],
+            d_min=arr["d_min"], d_max=arr["d_max"], bounds_from_plan=kind == "arc" and arr["d_min"] is None,
+            bound_scale=P.declare(SPECS["rejection.bound_scale"]),
+            gate_v_off=tuple(np.multiply(gate["gate_v_off"], self.N)),      # load-side scale -> motor side
+            gate_v_on=tuple(np.multiply(gate["gate_v_on"], self.N)),
+            gate_mode=P.declare(SPECS["rejection.gate_mode"]),
+            integrator_handover=P.declare(SPECS["rejection.integrator_handover"]),
+            antiwindup=P.declare(SPECS["rejection.antiwindup"]))
+
+    def _rejection_text(self) -> str:
+        dr = self.ctrl.dr
+        if dr is None:
+            return ""
+        txt = f", disturbance_rejection={dr.kind} (tau_s={np.round(dr.tau_s, 5).tolist()} s"
+        if dr.kind == "arc":
+            bounds = ("from each plan (B.7)" if dr.cfg.bounds_from_plan
+                      else f"[{dr.d_min.tolist()}, {dr.d_max.tolist()}]")
+            txt += f", K_s={np.round(dr.ks, 5).tolist()}, Gamma={np.round(dr.gamma, 5).tolist()}, bounds {bounds}"
+        return txt + f", gate {dr.cfg.gate_mode})"
 
     def _apply_params(self, ch: dict) -> None:
         """Run-time changes (each value already passed its Spec): checked together, then applied
@@ -358,6 +463,27 @@ class ControllerNode(Node):
             topic = ifc.LOAD_ESTIMATE if self.load_source == "load_estimate" else ifc.GROUND_TRUTH
             subscribe(self, JointState, topic, self.on_load_angle, q)
         self.load_updates = 0
+
+    # -- disturbance rejection I/O (seed ch. 7) ----------------------------------------------
+    def _init_rejection_io(self):
+        self.pub_dr = None
+        self.dr_resync = False          # a safe torque went out: the inner loop missed samples
+        self.dr_resyncs = 0
+        if self.ctrl.dr is None:
+            return
+        self.dr_every = self.params.declare(SPECS["rejection_publish_every"])
+        self.pub_dr = advertise(self, JointState, ifc.DISTURBANCE_ESTIMATE, qos_recorded())
+        self.m_dr = JointState(name=[f"{jn}/{f}" for jn in self.joint_names for f in REJECTION_FIELDS])
+        self.diag.set(self.diag.level, None, disturbance_rejection=self.rejection, rejection_resyncs=0)
+
+    def _publish_rejection(self, stamp, j: int):
+        if j % self.dr_every:
+            return
+        dr = self.ctrl.dr
+        m = self.m_dr
+        m.header.stamp = stamp
+        m.position = np.column_stack([dr.g, dr.tau_int, dr.d_hat, dr.p]).ravel().tolist()
+        self.pub_dr.publish(m)
 
     def _j_of(self, t_ns: int) -> int | None:
         if self.plan_t0_ns is None or t_ns < self.plan_t0_ns or not self.plan_started:
@@ -457,6 +583,7 @@ class ControllerNode(Node):
 
     def _safe(self, stamp):
         self._publish_cmd(stamp, np.full(len(self.joint_names), self.safe_value))
+        self.dr_resync = self.ctrl.dr is not None
 
     def on_state(self, msg: JointState):
         m = self.jmap.get(msg.name)
@@ -508,6 +635,11 @@ class ControllerNode(Node):
                     self.last_load_ns = -1
                 self.plan_started = True
                 self.diag.set("ok", f"tracking plan {self.plan_id}", state="tracking")
+        if self.dr_resync:                            # after safe torque: no relation across the gap
+            self.ctrl.dr.resync()
+            self.dr_resyncs += 1
+            self.diag.set(self.diag.level, None, rejection_resyncs=self.dr_resyncs)
+        self.dr_resync = False
         out = self.ctrl.step(j, th, dth)
         self._publish_cmd(msg.header.stamp, out.u)
         ref = JointState(name=self.joint_names, position=(out.q_md / self.N).tolist(),
@@ -516,6 +648,8 @@ class ControllerNode(Node):
         self.pub_ref.publish(ref)
         if np.any(out.saturated):
             self.diag.problem("saturated", f"torque saturated at t={t_ns * 1e-9:.3f} s")
+        if self.pub_dr is not None and j is not None:
+            self._publish_rejection(msg.header.stamp, j)
         if self.pub_fric is not None:
             if j is not None:
                 self.last_j = j

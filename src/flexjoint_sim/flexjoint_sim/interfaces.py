@@ -84,6 +84,10 @@ ARM_EXTRA_TOPICS = {EE_IMU: TYPES[EE_IMU], VISION: TYPES[VISION], GROUND_TRUTH_T
 # position = values; stamp = the sample
 FRICTION_ESTIMATE = "controller/friction_estimate"
 TYPES[FRICTION_ESTIMATE] = "sensor_msgs/msg/JointState"
+# seed ch. 7 (spec 05 B.6, B.7): DOB / ARC inner loop, JointState name = '<joint>/<field>' (gate, tau_int,
+# d_hat, p), position = values (N·m motor side; p rad/s motor side); stamp = the sample
+DISTURBANCE_ESTIMATE = "controller/disturbance_estimate"
+TYPES[DISTURBANCE_ESTIMATE] = "sensor_msgs/msg/JointState"
 
 # appended for the FANUC sensors of spec 03 §3.7 / issue 3: PSD camera (off by default) and TCP twist truth
 # PoseArray: PSD camera marker positions (world), 1 kHz, no delay; the axis the camera looks along is NaN
