@@ -13,11 +13,10 @@ import time
 
 import numpy as np
 import pytest
-from rosbags.highlevel import AnyReader
 
 from flexjoint_control.baseline import BaselineController, PIDGains
 from flexjoint_control.nominal import nominal_for_robot
-from flexjoint_ilc.bagio import TYPESTORE
+from flexjoint_ilc.armrun import read_bag, settle_discovery
 from flexjoint_ilc.campaign import Orchestrator
 from flexjoint_ilc.launch import Graph, NodeSpec
 from flexjoint_sim import cartesian, fanuc
@@ -69,7 +68,7 @@ def graph_run(plan, tmp_path_factory, ros_isolation):
             orch.spin_until(lambda: all(f"/{n}" in st for n in ("plant", "controller", "recorder")),
                             "nodes on diagnostics", graph=graph)
             assert st["/plant"].get("robot") == "fanuc_m16ib"
-            _settle_discovery(orch, graph)
+            settle_discovery(orch, graph)
             before = {t: orch.node.count_subscribers(t) for t in EXTRA}
             t0 = json.loads(orch.call(orch.cli_reset, orch.Trigger.Request(), "plant/reset", graph).message)["t_ns"]
             meta = {"schema_version": 1, "iteration_k": 0, "t0_ns": t0, "Ts": 1e-3, "N_s": N_S,
@@ -83,7 +82,7 @@ def graph_run(plan, tmp_path_factory, ros_isolation):
                             and st["/controller"].get("plan_points") == str(N_S), "controller to arm the plan",
                             graph=graph)
             orch.spin_until(lambda: st.get("/recorder", {}).get("state") == "recording", "recorder to open", graph=graph)
-            _settle_discovery(orch, graph, before, margin_s=0.5)   # the recorder subscribes to the extras only now
+            settle_discovery(orch, graph, before, margin_s=0.5)   # the recorder subscribes to the extras only now
             wall = time.monotonic()
             orch.call(orch.cli_run, orch.SetBool.Request(data=True), "plant/run", graph)
             orch.spin_until(lambda: st.get("/recorder", {}).get("state") == "closed", "bag to close", graph=graph)
@@ -94,20 +93,6 @@ def graph_run(plan, tmp_path_factory, ros_isolation):
         finally:
             orch.close()
     return bag, rec, plant_diag, wall, tool
-
-
-def _settle_discovery(orch, graph, more_than=None, margin_s=1.0):
-    """Diagnostics prove that each node reached the orchestrator, not that the recorder matched the
-    controller's publishers; volatile samples sent before that match are lost (seen under load as
-    'effort_command: 1880 of 2000'). Wait until this node sees every endpoint, then a margin."""
-    n = orch.node
-    orch.spin_until(lambda: n.count_subscribers(ifc.COMMAND) >= 2 and n.count_subscribers(ifc.CONTROLLER_REFERENCE) >= 1
-                    and n.count_subscribers(ifc.JOINT_STATES) >= 2 and n.count_publishers(ifc.COMMAND) >= 1
-                    and all(n.count_subscribers(t) > c for t, c in (more_than or {}).items()), "graph discovery",
-                    graph=graph)
-    end = time.monotonic() + margin_s
-    while time.monotonic() < end:
-        orch.executor.spin_once(timeout_sec=0.05)
 
 
 def _run_arm_trajectory(graph, orch, tcp):
@@ -128,21 +113,11 @@ def _run_arm_trajectory(graph, orch, tcp):
     return {"code": proc.returncode, "output": out, "tcp": tcp}
 
 
-def _read(bag):
-    out = {}
-    with AnyReader([bag], default_typestore=TYPESTORE) as r:
-        conns = {c.topic.lstrip("/"): c for c in r.connections}      # bags hold absolute names
-        for c, _, raw in r.messages(connections=list(conns.values())):
-            out.setdefault(c.topic.lstrip("/"), []).append(r.deserialize(raw, c.msgtype))
-        types = {t: c.msgtype for t, c in conns.items()}
-    return out, types
-
-
 def test_bag_holds_every_stream(graph_run, plan):
     bag, rec, plant_diag, wall, _ = graph_run
     print(f"\nlockstep 6-DOF graph: {N_S} samples in {wall:.2f} s wall = {N_S * 1e-3 / wall:.2f}x real time")
     assert rec["complete"] == "true", rec
-    msgs, types = _read(bag)
+    msgs, types = read_bag(bag)
     t0 = json.loads(msgs[ifc.ITERATION_META][0].data)["t0_ns"]
     grid = t0 + 1_000_000 * np.arange(N_S)
     for topic in (ifc.JOINT_STATES, ifc.EE_IMU, ifc.GROUND_TRUTH, ifc.GROUND_TRUTH_TCP, ifc.GROUND_TRUTH_TCP_TWIST,
@@ -181,7 +156,7 @@ def test_bag_holds_every_stream(graph_run, plan):
 def test_tcp_follows_the_ch5_square(graph_run, plan):
     cfg, path, pl = plan
     bag, *_ = graph_run
-    msgs, _ = _read(bag)
+    msgs, _ = read_bag(bag)
     p = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for m in msgs[ifc.GROUND_TRUTH_TCP]])
     e = np.linalg.norm(p - path.p, axis=1)
     moving = path.speed > 0.1
@@ -199,7 +174,7 @@ def test_graph_equals_in_process_loop(graph_run, plan):
     """Same seed, same cores: the ROS graph reproduces the in-process loop sample by sample."""
     cfg, path, pl = plan
     bag, *_ = graph_run
-    msgs, _ = _read(bag)
+    msgs, _ = read_bag(bag)
     q_graph = np.array([m.position for m in msgs[ifc.GROUND_TRUTH]])
     u_graph = np.array([m.effort for m in msgs[ifc.COMMAND]])
     rn = nominal_for_robot("fanuc_m16ib")
