@@ -7,6 +7,12 @@ per-call cost that dominates a step this small), so that the ratio step / yardst
 across machines. Timed in process CPU time (time.process_time: the time this process ran, which a
 shared, loaded machine inflates far less than wall time) and wall time, best of the rounds.
 Goal: <= 100 µs per step (a 1 kHz loop keeps 90 % of its period).
+
+Graph (item 10, second half; skip with --no-graph): plant + controller + recorder as processes in
+lockstep on a private ROS domain (flexjoint_ilc.armrun), TCP-1 with shortened rests (2.8 s), the
+controller without an inner loop, with the DOB and with the ARC, interleaved over GRAPH_ROUNDS
+rounds; simulated time / wall time of each (best of the rounds), beside the in-process loop of the
+same cores (flexjoint_ilc.armrun.arm_twin) timed right after each graph run. Goal: graph >= 1x.
 Writes docs/results/bench_ch7.json/.md (volatile: date and load average recorded).
 """
 from __future__ import annotations
@@ -14,6 +20,7 @@ from __future__ import annotations
 import statistics
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -71,6 +78,45 @@ class StepCase:
         return _timed(run, STEPS)
 
 
+GRAPH_SEED = 11
+GRAPH_ROUNDS = 2
+
+
+def graph_speed(kinds=("none", "dob", "arc")) -> tuple[dict, list]:
+    """Lockstep graph and in-process loop on the short TCP-1, x real time per controller."""
+    import tempfile
+
+    from flexjoint_ilc.armrun import arm_twin, run_arm_lockstep
+    from flexjoint_ilc.launch import private_domain
+    from flexjoint_sim import cartesian, fanuc
+
+    names = [f"joint{i + 1}" for i in range(6)]
+    path = cartesian.ch7_tcp1(t_go=0.2, t_back=1.5, t_end=2.8)
+    pl = cartesian.arm_plan(path, fanuc.load_config(), feedforward="rnea", joint_names=names)
+    domain = private_domain()
+    best = {k: {"graph": 0.0, "twin": 0.0, "complete": True} for k in kinds}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(GRAPH_ROUNDS):     # rounds interleave the three controllers: the same load for each
+            for kind in kinds:
+                print(f"round {r + 1}/{GRAPH_ROUNDS}: lockstep graph, TCP-1 (2.8 s), disturbance_rejection={kind} ...",
+                      flush=True)
+                run = run_arm_lockstep(pl, names, Path(tmp) / f"{kind}_{r}", domain,
+                                       controller={"disturbance_rejection": kind}, seed=GRAPH_SEED,
+                                       trajectory_id=f"bench_{kind}")
+                twin = len(path) * 1e-3 / arm_twin(pl, kind, GRAPH_SEED)["wall_s"]   # round 1 includes the JIT
+                b = best[kind]
+                b["graph"], b["twin"] = max(b["graph"], run.x_realtime), max(b["twin"], twin)
+                b["complete"] &= run.recorder.get("complete") == "true"
+                print(f"  graph {run.x_realtime:.2f}x, in process {twin:.2f}x real time", flush=True)
+    out, rows = {}, []
+    for kind, b in best.items():
+        out[kind] = {"graph_x_realtime_best": b["graph"], "twin_x_realtime_best": b["twin"], "samples": len(path),
+                     "rounds": GRAPH_ROUNDS, "complete": b["complete"], "meets_goal": b["graph"] >= 1.0}
+        label = {"none": "PID (F1/F2 + P-PI)", "dob": "PID+DOB", "arc": "PID+ARC"}[kind]
+        rows.append([label, b["graph"], b["twin"], b["graph"] / b["twin"], "yes" if b["graph"] >= 1.0 else "no"])
+    return out, rows
+
+
 def main() -> int:
     from flexjoint_sim.results import md_table, write_result
     cases = [("PID (F1/F2 + P-PI)", "none", "fade"), ("PID+DOB", "dob", "fade"), ("PID+ARC", "arc", "fade"),
@@ -96,7 +142,14 @@ def main() -> int:
     table = md_table(["controller step, 6 joints", "CPU best (µs)", "CPU median (µs)", "wall best (µs)",
                       "CPU best / yardstick", f"CPU best <= {GOAL_US:.0f} µs"], rows)
     print("\n" + table)
-    path = write_result("bench_ch7", data, {"step": table}, command=["bench/bench_ch7.py"] + sys.argv[1:],
+    tables = {"step": table}
+    if "--no-graph" not in sys.argv[1:]:
+        data["graph"], grows = graph_speed()
+        tables["graph"] = md_table(["lockstep graph, TCP-1 2.8 s", "graph best (x real time)",
+                                    "in process best (x real time)",
+                                    "graph / in process", "graph >= 1x"], grows)
+        print("\n" + tables["graph"])
+    path = write_result("bench_ch7", data, tables, command=["bench/bench_ch7.py"] + sys.argv[1:],
                         volatile=True)
     print(f"wrote {path}")
     return 0
