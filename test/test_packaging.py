@@ -24,6 +24,7 @@ ROSDEP = {
     "matplotlib": "python3-matplotlib",
     "numba": "python3-numba",                 # optional at run time (batch.HAVE_NUMBA), apt has it
     "pinocchio": "pinocchio",                 # a ROS package of the jazzy distribution (ros-jazzy-pinocchio)
+    "control": "python3-control",             # python-control (ch7_analysis); Debian/Ubuntu apt python3-control
     "rosbags": "python3-rosbags-pip",
     # the mcap reader has no key of its own: mcap-ros2-support (pip) requires mcap, mcap requires
     # zstandard and lz4 (the chunk codecs columnar.py decodes)
