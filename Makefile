@@ -3,7 +3,7 @@
 #   make test   set up, build, run the test suite
 #   make bench  speed figures (graph vs twin vs real time, trainer time) -> docs/results/bench_*
 #   make reproduce   every figure README and docs quote -> docs/results/, then the documents' tables
-#                    (per chapter: reproduce-ch2, -ch3, -ch5, -ch6, -ch7, -ch8, -fanuc, -ident; then `make docs-sync`)
+#                    (per chapter: reproduce-ch2, -ch3, -ch5, -ch6, -ch7, -ch8, -ch9, -fanuc, -ident; then `make docs-sync`)
 #   make test-stress the graph tests under two busy-loop CPU hogs
 #   make lint   ament_flake8 + ament_pep257 of every package under colcon test (make test runs it)
 #   make test-jazzy-deps  the unit tests in a second venv with Ubuntu 24.04's numpy / scipy, no numba, no filterpy
@@ -17,7 +17,8 @@ SRC    := $(shell find src -name '*.py' -o -name '*.yaml' -o -name 'package.xml'
 DEMO_ARGS ?= --iterations 10 --disturbances --overwrite
 
 .PHONY: all setup build test test-stress lint test-jazzy-deps demo bench clean reproduce reproduce-ch2 \
-	reproduce-ch3 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 reproduce-fanuc reproduce-ident docs-sync
+	reproduce-ch3 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 reproduce-ch9 reproduce-fanuc reproduce-ident \
+	docs-sync
 
 all: test
 
@@ -84,8 +85,8 @@ bench: build
 RUN := . $(WS)/install/setup.sh && ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 LIB := $(WS)/install
 
-reproduce: reproduce-ch2 reproduce-ch3 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 reproduce-fanuc \
-	reproduce-ident
+reproduce: reproduce-ch2 reproduce-ch3 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 reproduce-ch9 \
+	reproduce-fanuc reproduce-ident
 	$(MAKE) docs-sync
 
 reproduce-ch2: build
@@ -96,6 +97,12 @@ reproduce-ch6: build
 
 reproduce-ch8: build
 	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch8
+
+# seed ch. 9 (spec 06 §9, §12.2 RB-A/RB-B): arm ILC, 4 settings + RB-B + 1 extra, 3 seeds x 10 iterations
+# of the 5 s square on the twin, two workers -> docs/results/ch9_arm.{json,md,/}
+reproduce-ch9: build
+	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch9 --workers 2 $(CH9_ARGS)
+	$(MAKE) docs-sync
 
 reproduce-fanuc: build
 	$(RUN) nice -n 10 $(VPY) -m flexjoint_control.reproduce_fanuc

@@ -7,7 +7,7 @@ package_name = 'flexjoint_ilc'
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[package_name],
+    packages=[package_name, package_name + '.arm'],
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml', 'LICENSE']),
@@ -32,6 +32,7 @@ setup(
             'reproduce_ident = flexjoint_ilc.reproduce_ident:main',
             'excite = flexjoint_ilc.ident_runs:main',
             'identify = flexjoint_ilc.identify:main',
+            'reproduce_ch9 = flexjoint_ilc.arm.experiments:main',
         ],
     },
 )

@@ -433,11 +433,7 @@ def run_campaign(cfg: CampaignConfig, runner: str = "graph", verbose: bool = Tru
                 if runner == "graph":
                     nxt.save(folder / f"plan_{k + 1:03d}.npz")
                     nxt.save_bag(folder / f"plan_{k + 1:03d}")      # the same plan as a JointTrajectory bag
-                if nxt.info["e_rms"] < best[0]:
-                    best = (nxt.info["e_rms"], plan)
-                    since_best = []
-                else:
-                    since_best.append(nxt.info["e_rms"])
+                best, since_best = track_best(best, since_best, nxt.info["e_rms"], plan)
                 plan = nxt
             except UpdateRejected as e:
                 m["trainer_refused"] = str(e)
@@ -475,6 +471,13 @@ def run_campaign(cfg: CampaignConfig, runner: str = "graph", verbose: bool = Tru
         from .report import write_report
         write_report(folder, summary)
     return summary
+
+
+def track_best(best: tuple, since_best: list, e_rms: float, plan) -> tuple:
+    """(best, since_best) after an accepted update whose parent `plan` ran with learning error e_rms."""
+    if e_rms < best[0]:
+        return (e_rms, plan), []
+    return best, since_best + [e_rms]
 
 
 DIVERGENCE_RISE = 1.01        # "rising" = each iteration's error above the previous by more than 1 %
@@ -527,19 +530,31 @@ def main(argv=None) -> int:
     ap.add_argument("--nominal-scale", default="", help="nominal-model factors, e.g. Jl=1.15,kj=0.85")
     ap.add_argument("--feedforward", default="exact", choices=["exact", "ch6"])
     ap.add_argument("--q-cutoff-hz", type=float, default=30.0)
-    ap.add_argument("--signal", default="load_encoder", choices=sorted(SIGNALS))
+    ap.add_argument("--signal", default=None, choices=sorted(SIGNALS) + ["truth"],
+                    help="single joint: load_encoder (default) | estimate | smoother; arm: estimate (default, the "
+                         "ch5 offline estimate) | truth (ground truth, RB-B only)")
     ap.add_argument("--domain-id", type=int, default=None,
                     help="ROS domain of the campaign's graph (default: a free private one, probed)")
     ap.add_argument("--timeout", type=float, default=120.0)
     ap.add_argument("--overwrite", action="store_true")
     ap.add_argument("--twin", action="store_true", help="run the in-process twin instead of the ROS graph")
-    ap.add_argument("--setting", default=HYBRID, choices=list(SETTINGS))
+    ap.add_argument("--setting", default=HYBRID, choices=list(SETTINGS),
+                    help="arm: RefILC(L), TrqILC(L), RefILC(L)+TrqILC(L), RefILC(M)+TrqILC(M)")
     ap.add_argument("--disturbances", action="store_true", help="spec 06 §8.1: motor sinusoid + one-sided load spring")
     ap.add_argument("--no-reject", action="store_true", help="never reject an update (pure law, for comparisons)")
     ap.add_argument("--force", action="store_true", help="run even if the convergence check (beta >= 1) fails")
     ap.add_argument("--gain-law", default="auto", choices=["auto", "fixed", "ch8_example", "ch9_eq912"])
+    ap.add_argument("--robot", default="single_joint", choices=["single_joint", "fanuc_m16ib"],
+                    help="fanuc_m16ib: the 6-DOF arm of seed ch. 9 (flexjoint_ilc.arm.campaign)")
+    ap.add_argument("--path", default="ch5_square", help="arm only: the task path (ch5_square, ch5_square_2s)")
     a = ap.parse_args(argv)
-    tr = TrainerConfig(setting=a.setting, learning_signal=a.signal, q=QFilterConfig(a.q_cutoff_hz),
+    if a.robot == "fanuc_m16ib":
+        from .arm.campaign import arm_main
+        return arm_main(a)
+    if a.signal == "truth":
+        print("campaign: --signal truth exists for the arm's RB-B comparison only", file=sys.stderr)
+        return 1
+    tr = TrainerConfig(setting=a.setting, learning_signal=a.signal or "load_encoder", q=QFilterConfig(a.q_cutoff_hz),
                        reject_growth_factor=math.inf if a.no_reject else 2.0, gain_law=a.gain_law)
     cfg = CampaignConfig(a.name, a.iterations, a.bags_dir, a.seed, a.nominal_scale, a.feedforward, tr,
                          a.domain_id, a.timeout, a.overwrite, disturbances=a.disturbances, force=a.force)

@@ -1,6 +1,7 @@
 """The seed's ch. 8 experiments (spec 06 §8, §10, §12.2 SJ-A / SJ-B2) in one command.
 
     experiments [--twin] [--iterations 10] [--out bags/experiments]
+    experiments --robot fanuc_m16ib ...   the arm's ch. 9 experiment (flexjoint_ilc.arm.experiments)
 
 Cases: accurate nominal model and the 15 % case (J_l x 1.15, k_j x 0.85, Q kept at 30 Hz), all
 disturbances on (Coulomb/LuGre friction, TE, d_fm = 0.2 sin(2π(t-3)), one-sided load spring).
@@ -111,6 +112,19 @@ def write(out: Path, res: dict) -> None:
 
 
 def main(argv=None) -> int:
+    import sys
+    args = list(sys.argv[1:] if argv is None else argv)
+    if "--robot" in args:                       # the arm's experiment (seed ch. 9): its own command
+        i = args.index("--robot")
+        robot = args[i + 1] if i + 1 < len(args) else ""
+        if robot == "fanuc_m16ib":
+            from .arm.experiments import main as arm_main
+            return arm_main(args[:i] + args[i + 2:])
+        if robot != "single_joint":
+            print(f"experiments: --robot must be single_joint or fanuc_m16ib, got {robot!r}", file=sys.stderr)
+            return 1
+        args = args[:i] + args[i + 2:]
+    argv = args
     ap = argparse.ArgumentParser(prog="experiments", description=__doc__.split("\n\n")[0])
     ap.add_argument("--twin", action="store_true", help="in-process twin instead of the ROS graph")
     ap.add_argument("--iterations", type=int, default=10)

@@ -171,3 +171,47 @@ def motor_reference(nom: NominalJoints, q_ld: np.ndarray, Ts: float, mode: str =
 def f1_inverse(nom: NominalJoints, i: int, mode: str = "exact"):
     (b1, a1), _ = feedforward_filters(nom, i, mode)
     return a1, b1
+
+
+# -- per-joint forms: the decoupled multi-joint learning of seed ch. 9 (Eqs. 9.1-9.3, 9.10-9.12) --
+# Each joint i learns from its own columns with its own Q_i, gains gamma^i and nominal model P^i
+# (spec 06 §1.3, §5.2): the single-joint laws above applied column by column.
+def q_filter_joints(x: np.ndarray, qs, Ts: float) -> np.ndarray:
+    """Zero-phase Q_i x_i per column i (qs: one QFilterConfig per joint, or one for all)."""
+    x = np.asarray(x, float)
+    qs = [qs] * x.shape[1] if isinstance(qs, QFilterConfig) else list(qs)
+    if len(qs) != x.shape[1]:
+        raise ValueError(f"{len(qs)} Q filters for {x.shape[1]} joints")
+    return np.column_stack([q_filter(x[:, i], qs[i], Ts) for i in range(x.shape[1])])
+
+
+def model_following_error(nom: NominalJoints, model: str, mu: np.ndarray, y: np.ndarray, Ts: float) -> np.ndarray:
+    """e_p = [P_u_hat mu] - y per joint (spec 06 §5.7; ch. 9 models Plu_s2 / Pmu_s of §7), the model
+    simulated from the record's first sample y[0] (records start at rest)."""
+    mu, y = np.asarray(mu, float), np.asarray(y, float)
+    return np.column_stack([simulate_tf(*plant_tf(nom, i, model), mu[:, i], Ts, y[0, i]) - y[:, i]
+                            for i in range(y.shape[1])])
+
+
+def torque_correction(nom: NominalJoints, model: str, e_p: np.ndarray, qs, Ts: float) -> np.ndarray:
+    """Q_i L_u,i e_p,i per joint with L_u = P_u_hat^-1 (unit gain, spec 06 §5.2)."""
+    qs = [qs] * e_p.shape[1] if isinstance(qs, QFilterConfig) else list(qs)
+    return np.column_stack([apply_QL(*inverse_tf(*plant_tf(nom, i, model)), e_p[:, i], qs[i], Ts)
+                            for i in range(e_p.shape[1])])
+
+
+def ch9_gains_joints(ep2, ep2_prev, g_u_prev, e_inf, e0_inf, settled=None, eps: float = 1e-12):
+    """(9.12) for every joint i: arrays (gamma_u, gamma_r). Entries of the previous state may be
+    None (initial run) as a whole or per joint."""
+    n = len(ep2)
+    pick = lambda v, i: None if v is None else v[i]       # noqa: E731
+    settled = [False] * n if settled is None else settled
+    out = [ch9_gains(float(ep2[i]), pick(ep2_prev, i), pick(g_u_prev, i), float(e_inf[i]), pick(e0_inf, i),
+                     eps, bool(settled[i])) for i in range(n)]
+    return np.array([g for g, _ in out]), np.array([g for _, g in out])
+
+
+def joint_gains(g: PIDGains, i: int) -> PIDGains:
+    """Joint i's scalar P-PI gains from a PIDGains holding scalars or per-joint arrays."""
+    pick = lambda v: float(np.ravel(np.asarray(v, float))[i if np.size(v) > 1 else 0])   # noqa: E731
+    return PIDGains(pick(g.kp), pick(g.kv), pick(g.ki), g.integrator_limit)

@@ -1,0 +1,53 @@
+"""The committed ch. 9 reproduction (docs/results/ch9_arm.json, `make reproduce-ch9`) against the
+spec 06 §12.2 RB-A / RB-B orderings: the orderings are re-derived here from the stored
+per-iteration numbers (not from the stored flags), and each one the run supports is asserted.
+Orderings that the run does not support are asserted to fail as stored, so a change of outcome
+is seen either way (docs/ilc_arm.md reports the numbers)."""
+import numpy as np
+import pytest
+
+from flexjoint_ilc.arm.experiments import ARM_HYBRID, M_LITERAL, RB_A, RB_B, orderings
+from flexjoint_sim.results import load_result
+
+
+@pytest.fixture(scope="module")
+def res():
+    try:
+        return load_result("ch9_arm")
+    except FileNotFoundError:
+        pytest.skip("docs/results/ch9_arm.json not written yet (make reproduce-ch9)")
+
+
+def _series(runs, key):
+    return {n: np.array([[m[key] for m in runs[n][s]["iterations"]] for s in sorted(runs[n], key=int)])
+            for n in runs}
+
+
+def test_stored_orderings_are_what_the_stored_numbers_give(res):
+    d = res["data"]
+    runs = d["runs"]
+    assert set(RB_A) | {RB_B, M_LITERAL} <= set(runs)
+    assert len(d["seeds"]) >= 3 and all(len(runs[n]) == len(d["seeds"]) for n in runs)
+    tcp, imu = _series(runs, "tcp_rms"), _series(runs, "imu_rms")
+    again = orderings({n: tcp[n] for n in RB_A + (RB_B,)}, {n: imu[n] for n in RB_A + (RB_B,)})
+    for k, o in again.items():
+        assert o["holds"] == d["orderings"][k]["holds"], k
+
+
+def test_initial_run_identical_for_every_setting(res):
+    runs = res["data"]["runs"]
+    for s in res["data"]["seeds"]:
+        k0 = {n: runs[n][str(s)]["iterations"][0]["tcp_rms"] for n in runs}
+        assert len(set(k0.values())) == 1, k0
+
+
+def test_learning_signal_is_labelled(res):
+    runs = res["data"]["runs"]
+    for n in runs:
+        sig = {r["learning_signal"] for r in runs[n].values()}
+        assert sig == ({"truth"} if n == RB_B else {"estimate"}), n
+
+
+def test_hybrid_improves_on_the_initial_run(res):
+    tcp = _series(res["data"]["runs"], "tcp_rms")[ARM_HYBRID]
+    assert np.all(tcp[:, -1] < tcp[:, 0])
