@@ -180,3 +180,36 @@ def test_hybrid_learning_from_the_estimate_reduces_tcp_and_imu_error(short_runs)
     assert it[-1]["tcp_rms"] < 0.8 * it[0]["tcp_rms"]
     assert it[-1]["imu_rms"] < 0.95 * it[0]["imu_rms"]
     assert all(m["train_time_s"] > 0 for m in it)
+
+
+# -- iteration bags ------------------------------------------------------------------------------------
+def test_arm_bag_round_trip_gives_the_same_update(record0, tmp_path):
+    """Record -> MCAP iteration bag -> record: the trainer computes the same plan from the bag
+    alone (joint_states in load-side scale: motor angles to rounding)."""
+    from rosbags.highlevel import AnyReader
+
+    from flexjoint_ilc.arm.bagio import read_arm_iteration, write_arm_bag
+    bag = write_arm_bag(record0, tmp_path / "iter_000")
+    with AnyReader([bag]) as r:                                 # an independent reader sees the streams
+        counts = {c.topic: c.msgcount for c in r.connections}
+    assert counts["/joint_states"] == counts["/ee/imu"] == counts["/effort_command"] == record0.N_s
+    back = read_arm_iteration(bag)
+    assert back.truth == {}
+    assert np.array_equal(back.desired, record0.desired) and np.array_equal(back.plan_effort, record0.plan_effort)
+    assert np.array_equal(back.sensors.f_a, record0.sensors.f_a) and np.array_equal(back.command, record0.command)
+    assert np.allclose(back.sensors.q_m, record0.sensors.q_m, rtol=1e-15, atol=1e-12)
+    a, b = train_arm(record0, ArmTrainerConfig()), train_arm(back, ArmTrainerConfig())
+    assert np.allclose(a.positions, b.positions, rtol=0, atol=1e-9) and np.allclose(a.effort, b.effort, atol=1e-9)
+    with pytest.raises(BagError, match="a robot never does"):
+        train_arm(back, ArmTrainerConfig(learning_signal="truth"))
+
+
+def test_arm_bag_missing_imu_samples_is_refused(record0, tmp_path):
+    from flexjoint_ilc.arm.bagio import read_arm_iteration, write_arm_bag
+    short = replace(record0, sensors=replace(record0.sensors))
+    f = short.sensors.f_a.copy()
+    f[700] = np.nan                                            # a NaN sample is serialised; the reader refuses it
+    short.sensors.f_a = f
+    bag = write_arm_bag(short, tmp_path / "iter_bad")
+    with pytest.raises(BagError, match="ee/imu: 1999 of 2000 samples .first missing j=700"):
+        read_arm_iteration(bag)

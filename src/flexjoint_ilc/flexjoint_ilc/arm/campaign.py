@@ -3,8 +3,10 @@
     campaign --robot fanuc_m16ib --path ch5_square --setting 'RefILC(L)+TrqILC(L)' --twin
              [--iterations 10] [--seed 0] [--signal estimate|truth] [--nominal-scale Jl=1.1]
 
-For each iteration k: the plant starts from the same state (at rest on the path's first posture,
-springs pre-deflected by gravity), noise seeded base_seed + k (spec 06 §12.1); the record of k is
+For each iteration k (the CLI writes one MCAP bag per iteration, bags/<name>/iter_k, and trains
+plan k+1 from that bag as read back; the experiment keeps the records in memory): the plant
+starts from the same state (at rest on the path's first posture, springs pre-deflected by
+gravity), noise seeded base_seed + k (spec 06 §12.1); the record of k is
 evaluated (TCP RMS, IMU acceleration RMS, evaluation only) and plan k+1 is trained from record k
 alone (arm.trainer). Plan k = 0 is the (9.4)-(9.5) initialisation, identical for every setting.
 Before the first run the per-joint beta check (arm.convergence) must pass for the stages the
@@ -16,7 +18,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -42,6 +44,7 @@ class ArmCampaignConfig:
     trainer: ArmTrainerConfig = field(default_factory=ArmTrainerConfig)
     force: bool = False
     bags_dir: str = "bags"
+    write_bags: bool = False          # one MCAP bag per iteration; plan k+1 is then trained from bag k as read back
 
     @property
     def folder(self) -> Path:
@@ -105,6 +108,12 @@ def run_arm_campaign(cfg: ArmCampaignConfig, verbose: bool = True, keep_signals:
                 "k_convention": "ch9_starts_at_0", "trainer": cfg.trainer.to_dict()}
         rec = twin.run_iteration(k, cfg.base_seed + k, desired, plan, meta)
         m = iteration_metrics(rec, ref, kin)
+        if cfg.write_bags:
+            from .bagio import read_arm_iteration, write_arm_bag
+            bag = write_arm_bag(rec, cfg.folder / f"iter_{k:03d}")
+            truth = rec.truth if cfg.trainer.learning_signal == "truth" else {}   # RB-B: the twin's, labelled
+            rec = replace(read_arm_iteration(bag), truth=truth)
+            m["bag"] = str(bag)
         sig = {"k": k, "e_tcp": m.pop("_e_tcp"), "e_imu": m.pop("_e_imu")}
         try:
             nxt = train_arm(rec, cfg.trainer)
@@ -163,7 +172,13 @@ def arm_main(a) -> int:
     try:
         tr = ArmTrainerConfig(setting=a.setting, learning_signal=a.signal or "estimate",
                               reject_growth_factor=math.inf if a.no_reject else 2.0)
-        cfg = ArmCampaignConfig(a.name, a.path, a.iterations, a.seed, a.nominal_scale, tr, a.force, a.bags_dir)
+        cfg = ArmCampaignConfig(a.name, a.path, a.iterations, a.seed, a.nominal_scale, tr, a.force, a.bags_dir,
+                                write_bags=True)
+        if cfg.folder.exists() and any(cfg.folder.iterdir()) and not a.overwrite:
+            raise ValueError(f"{cfg.folder} exists and is not empty (pass --overwrite)")
+        if a.overwrite and cfg.folder.exists():
+            import shutil
+            shutil.rmtree(cfg.folder)
         src = "ground truth (RB-B)" if tr.learning_signal == "truth" else "ch5 offline estimate"
         print(f"campaign '{cfg.name}': {cfg.iterations} iterations of {tr.setting} on the FANUC M-16iB twin, path "
               f"{cfg.path}, learning from the {src}", flush=True)

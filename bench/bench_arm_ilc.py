@@ -1,0 +1,59 @@
+"""make bench: the arm ILC trainer update (seed ch. 9, flexjoint_ilc.arm.trainer), side by side in one run.
+
+  * one update for 6 joints x 5 s (the ch5 square, record k = 0 of the twin), the ch5 offline
+    estimator included (stages A-C + EM <= 50 iterations + RTS), hybrid RefILC(L)+TrqILC(L);
+  * the same update learning from the true states (no estimator), i.e. the laws' own cost;
+  * yardstick: one 5 s closed-loop iteration of the twin (plant + controller) in the same run.
+Goal (issue 17): update with the estimator <= 0.5 s.
+Writes docs/results/bench_arm_ilc.json/.md (volatile: date and load recorded).
+"""
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+
+from flexjoint_ilc.arm.campaign import task
+from flexjoint_ilc.arm.trainer import ArmTrainerConfig, train_arm
+from flexjoint_ilc.arm.twin import ArmTwin
+
+
+def timed(f, repeats):
+    out = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        f()
+        out.append(time.perf_counter() - t)
+    return min(out), statistics.median(out)
+
+
+def main() -> int:
+    ap, plan0, *_ = task("ch5_square")
+    twin = ArmTwin()
+    print("one twin iteration of the 5 s square ...", flush=True)
+    t = time.perf_counter()
+    rec = twin.run_iteration(0, 0, ap.q, plan0, {})
+    sim_s = time.perf_counter() - t
+    est, truth = ArmTrainerConfig(), ArmTrainerConfig(learning_signal="truth")
+    train_arm(rec, est)                                     # warm: numba kernels, Pinocchio model
+    print("trainer updates ...", flush=True)
+    eb, em = timed(lambda: train_arm(rec, est), 5)
+    tb, tm = timed(lambda: train_arm(rec, truth), 5)
+    info = train_arm(rec, est).info
+    out = {"update_with_estimator_s_best": eb, "update_with_estimator_s_median": em,
+           "update_truth_s_best": tb, "update_truth_s_median": tm, "estimator_s": info["estimate_s"],
+           "em_iterations": info["em_iterations"], "twin_iteration_s": sim_s, "record_s": rec.N_s * rec.Ts}
+    from flexjoint_sim.results import fmt, md_table, write_result
+    rows = [["trainer update, 6 joints x 5 s, ch5 offline estimator included (s, best / median)",
+             f"{fmt(eb)} / {fmt(em)}", "≤ 0.5", f"estimator alone {fmt(info['estimate_s'])} s, EM iterations "
+             + "/".join(str(i) for i in info["em_iterations"])],
+            ["same update from the true states, no estimator (s, best / median)", f"{fmt(tb)} / {fmt(tm)}", "–",
+             f"one 5 s twin iteration (plant + controller) {fmt(sim_s)} s"]]
+    tab = md_table(["measure", "measured", "goal", "side by side"], rows)
+    write_result("bench_arm_ilc", out, {"speed": tab}, command="python bench/bench_arm_ilc.py", volatile=True)
+    print(tab)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
