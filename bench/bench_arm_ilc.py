@@ -9,22 +9,14 @@ Writes docs/results/bench_arm_ilc.json/.md (volatile: date and load recorded).
 """
 from __future__ import annotations
 
-import statistics
 import sys
 import time
+
+from bench_arm import best as timed          # (min, median) wall time of repeated calls, bench/bench_arm.py
 
 from flexjoint_ilc.arm.campaign import task
 from flexjoint_ilc.arm.trainer import ArmTrainerConfig, train_arm
 from flexjoint_ilc.arm.twin import ArmTwin
-
-
-def timed(f, repeats):
-    out = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        f()
-        out.append(time.perf_counter() - t)
-    return min(out), statistics.median(out)
 
 
 def main() -> int:
