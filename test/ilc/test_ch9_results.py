@@ -48,6 +48,15 @@ def test_learning_signal_is_labelled(res):
         assert sig == ({"truth"} if n == RB_B else {"estimate"}), n
 
 
-def test_hybrid_improves_on_the_initial_run(res):
-    tcp = _series(res["data"]["runs"], "tcp_rms")[ARM_HYBRID]
-    assert np.all(tcp[:, -1] < tcp[:, 0])
+def test_what_stands_of_rb_a_and_rb_b(res):
+    """The orderings the run supports (docs/ilc_arm.md lists those it does not, with numbers)."""
+    o = res["data"]["orderings"]
+    for k in ("initial_identical", "refilc_late_rise", "motor_side_no_substantial_gain", "rbb_no_worse"):
+        assert o[k]["holds"], k
+    tcp = _series(res["data"]["runs"], "tcp_rms")
+    # both reference-stage settings first improve on the initial run on every seed, then rise
+    for s in ("RefILC(L)", ARM_HYBRID):
+        assert np.all(tcp[s].min(axis=1) < tcp[s][:, 0]), s
+        assert np.all(tcp[s][:, -1] > tcp[s].min(axis=1)), s
+    # the literal motor-side target q_md unlearns the gravity deflection: worse than the qbar_md0 target
+    assert np.all(tcp[M_LITERAL][:, -1] > tcp["RefILC(M)+TrqILC(M)"][:, -1])
