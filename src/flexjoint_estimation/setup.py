@@ -7,7 +7,7 @@ package_name = 'flexjoint_estimation'
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[package_name, package_name + '.arm'],
+    packages=[package_name, package_name + '.arm', package_name + '.ee'],
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml', 'LICENSE']),

@@ -97,7 +97,7 @@ def test_profile_timings_and_limits(plans, name, duration, vmax, amax):
 
 
 def test_cartesian_derivatives_are_consistent(plans):
-    for name in ("ch4_circle", "ch4_p2p"):
+    for name in ("ch4_circle", "ch4_p2p", "ch4_curve"):
         path = plans[name].path
         for hi, lo in ((path.v, path.p), (path.a, path.v), (path.j, path.a), (path.dw, path.w)):
             fd = np.gradient(lo, TS, axis=0)[1:-1]
@@ -113,6 +113,16 @@ def test_cartesian_derivatives_are_consistent(plans):
     p2p = plans["ch4_p2p"].path
     np.testing.assert_allclose(pin.rpy.matrixToRpy(p2p.R[4000]), [math.pi + 0.25 - 2 * math.pi, 0.30, math.pi - 0.30],
                                atol=1e-9)
+    # S3 (spec 03 §8.4): x 1.05 -> 0.80 -> 1.05, z = 0.70 + 0.05 sin(pi u), rotation about y only,
+    # RPY pitch = -0.3 sin(pi u) (tool-down home), peak rate ~1.6 rad/s
+    cur = plans["ch4_curve"].path
+    u = (1.05 - cur.p[:, 0]) / 0.25
+    np.testing.assert_allclose(cur.p[:, 2], 0.70 + 0.05 * np.sin(np.pi * u), atol=1e-12)
+    assert cur.p[:, 0].min() == pytest.approx(0.80) and cur.p[-1, 0] == pytest.approx(1.05)
+    np.testing.assert_array_equal(cur.w[:, [0, 2]], 0.0)
+    rpy = np.array([pin.rpy.matrixToRpy(R) for R in cur.R[::50]])
+    np.testing.assert_allclose(rpy[:, 1], -0.3 * np.sin(np.pi * u[::50]), atol=1e-9)
+    assert 1.2 < np.abs(cur.w[:, 1]).max() < 2.0
 
 
 def test_feedforward_and_deflection_compensation(cfg, robot):

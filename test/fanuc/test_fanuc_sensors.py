@@ -177,3 +177,19 @@ def test_psd_markers(cfg):
     want = (p + c.sensors.psd.markers_tcp_offset @ R.T)[:, [0, 2]]
     np.testing.assert_allclose(m.psd_xz, want, atol=1e-12)
     assert np.linalg.norm(np.diff(c.sensors.psd.markers_tcp_offset, axis=0)) == pytest.approx(0.12)
+
+
+def test_psd_variance_per_axis():
+    """sensors.psd.variance: one value or [var_a, var_b] (spec 03 Table 4.2 lists X and Z apart)."""
+    var = [1.2914e-9, 2.1795e-9]
+    c0 = fanuc.load_config(overrides={"sensors": {"psd": {"enabled": True, "variance": 0.0,
+                                                          "markers_tcp_offset": [[0.0, 0.0, 0.0]]}}})
+    c = fanuc.load_config(overrides={"sensors": {"psd": {"enabled": True, "variance": var,
+                                                         "markers_tcp_offset": [[0.0, 0.0, 0.0]]}}})
+    a0, a = fanuc.FlexibleArm(c0, seed=1), fanuc.FlexibleArm(c, seed=1)
+    tau = a.gravity_hold_torque()
+    e = np.array([a.step(tau).psd_xz[0] - a0.step(tau).psd_xz[0] for _ in range(3000)])
+    np.testing.assert_allclose(e.var(axis=0), var, rtol=0.08)        # 3000 samples: ~2.6 % std
+    for bad in ([1e-9], [1e-9, -1e-9], [1e-9, float("nan")]):
+        with pytest.raises(ValueError, match="psd.variance"):
+            fanuc.load_config(overrides={"sensors": {"psd": {"variance": bad}}})

@@ -3,7 +3,7 @@
 Seed Section A.5.1 (trajectory generation: TCP via points + Cartesian velocity/acceleration
 limits -> 4th-order smooth joint trajectories through inverse kinematics; offline rigid-model
 feedforward by recursive Newton-Euler, Eq. 2.25); spec 01 §7.1, spec 04 §11.4 (ch. 5 square),
-spec 03 §8.3-8.4 (ch. 4 scenarios S1, S2a, S2b), spec 05 B.10 (ch. 7 TCP-1).
+spec 03 §8.3-8.4 (ch. 4 scenarios S1, S2a, S2b, S3), spec 05 B.10 (ch. 7 TCP-1).
 
 Pipeline
   TcpPathBuilder   rests and rest-to-rest moves (straight lines, circular arcs, RPY-interpolated
@@ -40,7 +40,7 @@ from .trajectory import fourth_order_move
 __all__ = [
     "R_TOOL_DOWN", "MoveLimits", "TcpPath", "TcpPathBuilder", "ArmIK", "IKError", "ArmPlan",
     "arm_plan", "joint_trajectory_msg", "check_joint_limits", "ch5_square", "ch4_square",
-    "ch4_circle", "ch4_p2p", "ch7_tcp1", "PATHS",
+    "ch4_circle", "ch4_p2p", "ch4_curve", "ch7_tcp1", "PATHS",
 ]
 
 R_TOOL_DOWN = np.diag([-1.0, 1.0, -1.0])     # flange orientation at q_h (spec 01 §6.2)
@@ -550,6 +550,51 @@ def ch4_p2p(Ts: float = 0.001, A=(0.95, 0.0, 1.20), B=(1.00, -0.30, 0.80), rpy_A
     return b.build(int(round(t_end / Ts)) + 1, name="ch4_p2p")
 
 
+def ch4_curve(Ts: float = 0.001, x0: float = 1.05, dx: float = -0.25, z0: float = 0.70, dz: float = 0.05,
+              y: float = 0.0, tilt: float = 0.3, starts: Sequence[float] = (1.5, 3.0), t_end: float = 5.0,
+              limits: MoveLimits = CH4_P2P_LIMITS, R_home=R_TOOL_DOWN) -> TcpPath:
+    """Spec 03 §8.4 S3: X-Z curve with an orientation change about world y. Path parameter
+    u in [0, 1]: p = (x0 + dx u, y, z0 + dz sin(pi u)), R = R_y(tilt sin(pi u)) R_home. Leg 1
+    u: 0 -> 1 from starts[0], leg 2 u: 1 -> 0 from starts[1]; each leg's u follows the 4th-order
+    profile over the x travel |dx| (0.5 m/s), rest until t_end. Exact v, a, jerk, w, dw."""
+    L = abs(dx)
+    prof = fourth_order_move(L, limits.vmax, limits.amax, limits.jmax, limits.smax, Ts)
+    Ns = int(round(t_end / Ts)) + 1
+    u = np.zeros(Ns)
+    du, ddu, dddu = np.zeros(Ns), np.zeros(Ns), np.zeros(Ns)
+    segs = []
+    n = len(prof) - 1
+    for leg, t0 in enumerate(starts):
+        k0 = int(round(t0 / Ts))
+        if k0 + n > Ns:
+            raise ValueError("ch4_curve: a leg runs past t_end")
+        sl = slice(k0, k0 + n)
+        sg = 1.0 if leg % 2 == 0 else -1.0
+        u[sl] = prof.p[:n] / L if sg > 0 else 1.0 - prof.p[:n] / L
+        du[sl], ddu[sl], dddu[sl] = sg * prof.v[:n] / L, sg * prof.a[:n] / L, sg * prof.j[:n] / L
+        u[k0 + n:] = 1.0 if sg > 0 else 0.0
+        segs.append(("move", k0, k0 + n, {"length": L, "kind": "curve", "duration": n * Ts,
+                                          "peak_speed": float(np.max(np.abs(prof.v)))}))
+    c, sn, pi = np.cos(np.pi * u), np.sin(np.pi * u), np.pi
+    P = np.stack([x0 + dx * u, np.full(Ns, float(y)), z0 + dz * sn], axis=1)
+    g1 = np.stack([np.full(Ns, dx), np.zeros(Ns), dz * pi * c], axis=1)          # dp/du
+    g2 = np.stack([np.zeros(Ns), np.zeros(Ns), -dz * pi ** 2 * sn], axis=1)
+    g3 = np.stack([np.zeros(Ns), np.zeros(Ns), -dz * pi ** 3 * c], axis=1)
+    V = g1 * du[:, None]
+    A = g2 * (du ** 2)[:, None] + g1 * ddu[:, None]
+    J = g3 * (du ** 3)[:, None] + 3 * g2 * (du * ddu)[:, None] + g1 * dddu[:, None]
+    beta = tilt * sn
+    bd = tilt * pi * c * du
+    bdd = -tilt * pi ** 2 * sn * du ** 2 + tilt * pi * c * ddu
+    cb, sb = np.cos(beta), np.sin(beta)
+    Ry = np.zeros((Ns, 3, 3))
+    Ry[:, 0, 0], Ry[:, 0, 2], Ry[:, 1, 1], Ry[:, 2, 0], Ry[:, 2, 2] = cb, sb, 1.0, -sb, cb
+    R = Ry @ np.asarray(R_home, float)
+    W = np.stack([np.zeros(Ns), bd, np.zeros(Ns)], axis=1)
+    DW = np.stack([np.zeros(Ns), bdd, np.zeros(Ns)], axis=1)
+    return TcpPath(np.arange(Ns) * Ts, P, V, A, J, R, W, DW, Ts, "ch4_curve", segs)
+
+
 def ch7_tcp1(Ts: float = 0.001, PA=(1.00, 0.05, 1.15), PB=(0.90, -0.25, 0.75), t_go: float = 2.0,
              t_back: float = 3.9, t_end: float = 6.0, limits: MoveLimits = CH7_LIMITS) -> TcpPath:
     """Spec 05 B.10 "TCP-1": tool-down flange; rest at PA, PA -> PB at 2.0 s, PB -> PA at 3.9 s
@@ -561,5 +606,5 @@ def ch7_tcp1(Ts: float = 0.001, PA=(1.00, 0.05, 1.15), PB=(0.90, -0.25, 0.75), t
 
 PATHS: dict[str, Callable[..., TcpPath]] = {
     "ch5_square": ch5_square, "ch4_square": ch4_square, "ch4_circle": ch4_circle,
-    "ch4_p2p": ch4_p2p, "ch7_tcp1": ch7_tcp1,
+    "ch4_p2p": ch4_p2p, "ch4_curve": ch4_curve, "ch7_tcp1": ch7_tcp1,
 }

@@ -163,7 +163,7 @@ class CompuGaugeParams:
 class PsdParams:
     enabled: bool
     view_axis: str
-    variance: float
+    variance: np.ndarray             # (2,) m^2 on the two measured world axes (a scalar = both)
     markers_tcp_offset: np.ndarray   # (m, 3) in IMU/body axes
 
 
@@ -292,6 +292,15 @@ def _check_spd(path, a, *, inertia=False):
         raise ValueError(f"fanuc config: '{path}' must be positive definite (eigenvalues {w})")
     if inertia and (w[2] > w[0] + w[1] * (1 + 1e-9)):
         raise ValueError(f"fanuc config: '{path}' violates the inertia triangle inequality {w}")
+
+
+def _psd_variance(v) -> np.ndarray:
+    """sensors.psd.variance: one variance for both measured axes, or [var_a, var_b] (spec 03
+    Table 4.2 gives X and Z apart), m^2, >= 0."""
+    a = np.broadcast_to(np.asarray(v, dtype=float), (2,)) if np.ndim(v) == 0 else np.asarray(v, dtype=float)
+    if a.shape != (2,) or not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise ValueError(f"fanuc config: 'sensors.psd.variance' must be >= 0 (one value or two), got {v!r}")
+    return _ro(a.copy())
 
 
 def _deep_merge(base: dict, over: Mapping) -> dict:
@@ -462,7 +471,7 @@ def config_from_dict(raw: Mapping[str, Any]) -> FanucConfig:
     if mk.ndim != 2 or mk.shape[1] != 3:
         raise ValueError("fanuc config: 'sensors.psd.markers_tcp_offset' must be a list of 3-vectors")
     psd = PsdParams(bool(r.get("sensors.psd.enabled", False)), r.get("sensors.psd.view_axis", "y"),
-                    r.num("sensors.psd.variance", 2e-9, nonneg=True), _ro(mk))
+                    _psd_variance(r.get("sensors.psd.variance", 2e-9)), _ro(mk))
     if psd.view_axis not in ("x", "y", "z"):
         raise ValueError("fanuc config: 'sensors.psd.view_axis' must be x|y|z")
 
@@ -784,6 +793,7 @@ class FlexibleArm:
         self._enc_round = si.encoder.rounding == "round"
         self._enc_true_vel = si.encoder.velocity == "true"
         self._imu_noise = si.imu.noise
+        self._psd_std = np.sqrt(si.psd.variance)
         self._cg_on = si.compugauge.enabled
         self._cg_every = max(1, int(round(si.compugauge.period / self.dt)))
         self._cg_delay = int(round(si.compugauge.latency / self.dt))
@@ -1204,7 +1214,7 @@ class FlexibleArm:
         if si.psd.enabled:
             ax = {"x": [1, 2], "y": [0, 2], "z": [0, 1]}[si.psd.view_axis]
             mk = p_tcp + si.psd.markers_tcp_offset @ Ri.T
-            psd_xz = mk[:, ax] + math.sqrt(si.psd.variance) * self._rng_psd.standard_normal((mk.shape[0], 2))
+            psd_xz = mk[:, ax] + self._psd_std * self._rng_psd.standard_normal((mk.shape[0], 2))
         truth = GroundTruth(self.t, ql, dql, ddql, qm, dqm, self._w / self._s0, p_tcp, Tt.rotation, v_tcp,
                             Ti.translation, Ri, vel_tcp.angular.copy())
         self._meas = Measurement(self.t, self.k, q_enc, dq_enc, q_enc / self.N, dq_enc / self.N,

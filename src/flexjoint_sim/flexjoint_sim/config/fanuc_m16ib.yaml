@@ -138,5 +138,5 @@ sensors:
   psd:
     enabled: false                 # Proposed F21: off by default
     view_axis: y                   # Proposed F21: camera looks along world y, measures marker world x, z
-    variance: 2.0e-9               # Proposed F21: m^2 per axis (Table 4.2 range 1.3e-9..7.4e-9)
+    variance: 2.0e-9               # Proposed F21: m^2 per axis (Table 4.2 range 1.3e-9..7.4e-9); or [var_a, var_b]
     markers_tcp_offset: [[-0.060, 0.0, -0.050], [0.060, 0.0, -0.050]]  # Proposed (spec 03 §3.7.3): 120 mm apart, IMU axes
