@@ -26,6 +26,7 @@ setup(
             'replay = flexjoint_estimation.replay:main',
             'reproduce = flexjoint_estimation.reproduce:main',
             'reproduce_arm = flexjoint_estimation.arm.reproduce:main',
+            'reproduce_ee = flexjoint_estimation.ee.reproduce:main',
         ],
     },
 )
