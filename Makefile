@@ -3,7 +3,7 @@
 #   make test   set up, build, run the test suite
 #   make bench  speed figures (graph vs twin vs real time, trainer time) -> docs/results/bench_*
 #   make reproduce   every figure README and docs quote -> docs/results/, then the documents' tables
-#                    (per chapter: reproduce-ch2, -ch3, -ch5, -ch6, -ch8, -fanuc; then `make docs-sync`)
+#                    (per chapter: reproduce-ch2, -ch3, -ch4, -ch5, -ch6, -ch8, -fanuc; then `make docs-sync`)
 #   make test-stress the graph tests under two busy-loop CPU hogs
 #   make lint   ament_flake8 + ament_pep257 of every package under colcon test (make test runs it)
 #   make test-jazzy-deps  the unit tests in a second venv with Ubuntu 24.04's numpy / scipy, no numba, no filterpy
@@ -17,7 +17,7 @@ SRC    := $(shell find src -name '*.py' -o -name '*.yaml' -o -name 'package.xml'
 DEMO_ARGS ?= --iterations 10 --disturbances --overwrite
 
 .PHONY: all setup build test test-stress lint test-jazzy-deps demo bench clean reproduce reproduce-ch2 \
-	reproduce-ch3 reproduce-ch5 reproduce-ch6 reproduce-ch8 reproduce-fanuc docs-sync
+	reproduce-ch3 reproduce-ch4 reproduce-ch5 reproduce-ch6 reproduce-ch8 reproduce-fanuc docs-sync
 
 all: test
 
@@ -84,7 +84,7 @@ bench: build
 RUN := . $(WS)/install/setup.sh && ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 LIB := $(WS)/install
 
-reproduce: reproduce-ch2 reproduce-ch3 reproduce-ch5 reproduce-ch6 reproduce-ch8 reproduce-fanuc
+reproduce: reproduce-ch2 reproduce-ch3 reproduce-ch4 reproduce-ch5 reproduce-ch6 reproduce-ch8 reproduce-fanuc
 	$(MAKE) docs-sync
 
 reproduce-ch2: build
@@ -105,6 +105,11 @@ docs-sync: build
 reproduce-ch3: build
 	. $(WS)/install/setup.sh && nice -n 10 $(WS)/install/flexjoint_estimation/lib/flexjoint_estimation/reproduce \
 		--seeds 5 --out estimation_repro --result ch3_estimation --no-plots
+	. $(WS)/install/setup.sh && $(VPY) -m flexjoint_sim.results sync
+
+# seed ch. 4 (spec 03 §8): end-effector MD-KKF study, modes R and K, 5 seeds -> docs/results/estimation_ee.{json,md,/}
+reproduce-ch4: build
+	. $(WS)/install/setup.sh && nice -n 10 $(WS)/install/flexjoint_estimation/lib/flexjoint_estimation/reproduce_ee $(CH4_ARGS)
 	. $(WS)/install/setup.sh && $(VPY) -m flexjoint_sim.results sync
 
 # seed ch. 5 (spec 04 §13): 6-DOF arm load-side estimation study -> docs/results/estimation_arm.{json,md,/}

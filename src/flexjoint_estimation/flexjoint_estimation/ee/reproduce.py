@@ -26,6 +26,7 @@ import argparse
 import math
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -583,8 +584,11 @@ def plots(st: dict, out: Path, mode: str = "R") -> list:
                 E = np.array([r[s]["_err"][key] for r in ps]) * 1e3
                 if key in ("vel_B2", "pos_B1"):
                     E = _smooth(E, 10)
-                ax.fill_between(t, np.nanmin(E, 0), np.nanmax(E, 0), color=col_, alpha=0.2, lw=0)
-                ax.plot(t, np.nanmedian(E, 0), color=col_, lw=0.7, label=lab)
+                with warnings.catch_warnings():         # steps before the filter starts are NaN
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    lo, mid, hi = np.nanmin(E, 0), np.nanmedian(E, 0), np.nanmax(E, 0)
+                ax.fill_between(t, lo, hi, color=col_, alpha=0.2, lw=0)
+                ax.plot(t, mid, color=col_, lw=0.7, label=lab)
             ax.set_yscale("log")
             ax.set_title(f"{s}: {unit}", fontsize=8)
             if row == 0:
