@@ -27,6 +27,7 @@ setup(
             'reproduce = flexjoint_estimation.reproduce:main',
             'reproduce_arm = flexjoint_estimation.arm.reproduce:main',
             'reproduce_ee = flexjoint_estimation.ee.reproduce:main',
+            'replay_ee = flexjoint_estimation.ee.replay:main',
         ],
     },
 )

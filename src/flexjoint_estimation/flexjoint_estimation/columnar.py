@@ -240,6 +240,21 @@ def _assemble(parts: dict, types: dict) -> dict:
     return out
 
 
+def read_named_topics(path, names, ns: str = "", what: str = "bag") -> tuple[dict, dict]:
+    """(raw topics, {wanted name: bag topic or None}) for interface names matched with or without
+    a leading '/' and under a namespace; a bag outside the fast path is a ValueError naming it."""
+    base = (ns.strip("/") + "/") if ns.strip("/") else ""
+    full = {base + n: n for n in names}
+    try:
+        raw = read_raw_topics(path, lambda t: t.lstrip("/") in full)
+    except NotColumnar as e:
+        raise ValueError(f"{path}: {what} outside the columnar reader ({e})") from None
+    found = dict.fromkeys(names)
+    for t in raw:
+        found[full[t.lstrip("/")]] = t
+    return raw, found
+
+
 def read_raw_topics(path, wanted) -> dict:
     """{topic: RawTopic} for the wanted topics of a rosbag2 folder: a set of exact bag topic
     names, or a predicate topic -> bool.

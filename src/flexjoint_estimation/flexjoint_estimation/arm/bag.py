@@ -33,27 +33,13 @@ class ArmBag:
     topics: dict
 
 
-def _match(topic: str, want: str, ns: str) -> bool:
-    t = topic.lstrip("/")
-    base = (ns.strip("/") + "/" + want) if ns.strip("/") else want
-    return t == base
-
-
 def read_arm_bag(path, joint_names: Sequence[str], N, ns: str = "") -> ArmBag:
     """The arm streams of a bag as an ArmRecord (motor side: q_m = N position, qd_m = N velocity).
 
     Raises ValueError with the reason when the bag cannot be used correctly (missing topic or
     joint, stamps not strictly increasing, a non-uniform sample grid, IMU samples missing)."""
     path = Path(path)
-    want = {ifc.JOINT_STATES: None, ifc.EE_IMU: None}
-    try:
-        raw = columnar.read_raw_topics(path, lambda t: any(_match(t, w, ns) for w in want))
-    except columnar.NotColumnar as e:
-        raise ValueError(f"{path}: arm bag outside the columnar reader ({e})") from None
-    for t in raw:
-        for w in want:
-            if _match(t, w, ns):
-                want[w] = t
+    raw, want = columnar.read_named_topics(path, (ifc.JOINT_STATES, ifc.EE_IMU), ns, "arm bag")
     missing = [w for w, t in want.items() if t is None]
     if missing:
         raise ValueError(f"{path}: no {', '.join(missing)} topic (topics: {sorted(raw)})")

@@ -61,10 +61,10 @@ def differentiated_velocity(T: int, stamps, arrivals, z, Ts: float) -> np.ndarra
 
 def open_loop_series(gyro, accel, R0, p0, s: EESettings, v0=None):
     """B3: (p^o, v^o_wr, R^o) for k = 0..T-1 by Eq. (4.7) alone from (R0, p0, v0) at k = 0."""
-    T = len(gyro)
     v0 = np.zeros(3) if v0 is None else np.asarray(v0, float)
     return _open_loop_pass(np.ascontiguousarray(gyro, dtype=float), np.ascontiguousarray(accel, dtype=float),
-                           np.ascontiguousarray(R0, dtype=float), np.asarray(p0, float), v0, s.lever_arm, s.gravity, s.Ts)
+                           np.ascontiguousarray(R0, dtype=float), np.asarray(p0, float), v0, s.lever_arm, s.gravity,
+                           s.Ts)
 
 
 @_njit

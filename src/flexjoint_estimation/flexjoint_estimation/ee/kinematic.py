@@ -21,6 +21,7 @@ __all__ = ["PoseTrajectory", "from_tcp_path", "with_deviation", "kinematic_recor
 @dataclass
 class PoseTrajectory:
     """Exact TCP / body motion on the sample grid (world frame)."""
+
     Ts: float
     p: np.ndarray       # (T, 3) TCP
     v: np.ndarray

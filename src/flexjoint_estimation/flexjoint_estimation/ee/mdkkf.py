@@ -48,6 +48,7 @@ STATUSES = (FUSED, "pending", "stale", "duplicate", "before_start", "nonfinite",
 @dataclass
 class EEEstimate:
     """A-posteriori TCP state at step k (world frame; body = IMU axes)."""
+
     k: int
     p_tcp: np.ndarray
     v_wr: np.ndarray

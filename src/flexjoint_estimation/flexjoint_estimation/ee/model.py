@@ -60,6 +60,7 @@ class EESettings:
     horizon_steps  how far back (steps) a late position sample is still fused (ring buffer)
     joseph     Joseph-form covariance update (optional, §5.4)
     """
+
     Ts: float = 1e-3
     lever_arm: np.ndarray = field(default_factory=lambda: np.array([0.10, 0.0, 0.15]))
     gravity: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -9.81]))

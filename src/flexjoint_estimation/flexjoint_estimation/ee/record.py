@@ -65,6 +65,7 @@ class EERecord:
 @dataclass
 class Series:
     """Estimator output over a record (rows k = 0..T-1; NaN before the filter starts)."""
+
     p_tcp: np.ndarray
     v_tcp: np.ndarray
     R: Optional[np.ndarray] = None
@@ -120,13 +121,13 @@ def run_mdkkf(rec: EERecord, s: EESettings, reference: Optional[Reference] = Non
     f = MDKKF(s, reference)
     f.enable_log(T - k0)
     G, A = rec.gyro, rec.accel
-    t = time.perf_counter()
+    t = time.process_time()          # CPU of this process (wall time inflates under load)
     f.start(k0, rec.R0, z0, w0=G[k0], f0=A[k0])
     if live:
         RTv, RTR, RTP = _live(f, rec, k0, V, lambda: f.state_now())
     else:
         RTv, RTR, RTP = f.run_record(G, A, rec.pos_stamp, rec.pos_arrival, rec.pos, V)
-    cpu = time.perf_counter() - t
+    cpu = time.process_time() - t
     r = s.lever_arm
     po, vo, dx, Ro = RTv[k0:, 0:3], RTv[k0:, 3:6], RTv[k0:, 6:15], RTR[k0:]
     p, v, R = recover_series(po, vo, Ro, dx)
@@ -159,13 +160,13 @@ def run_history_replay(rec: EERecord, s: EESettings, V=None, live: bool = False)
     k0, z0 = _start(rec)
     f = HistoryReplayFilter(s)
     G, A = rec.gyro, rec.accel
-    t = time.perf_counter()
+    t = time.process_time()          # CPU of this process (wall time inflates under load)
     f.start(k0, rec.R0, z0, w0=G[k0], f0=A[k0])
     if live:
         RTv, RTR, RTP = _live(f, rec, k0, V, lambda: (f.p, f.v, f.R, np.zeros(9), np.diagonal(f.P)))
     else:
         RTv, RTR, RTP = f.run_record(G, A, rec.pos_stamp, rec.pos_arrival, rec.pos, V)
-    cpu = time.perf_counter() - t
+    cpu = time.process_time() - t
     vt = np.full((T, 3), np.nan)
     vt[k0:] = _tcp_v(RTv[k0:, 3:6], RTR[k0:], G[k0:], s.lever_arm)
     return Series(RTv[:, 0:3].copy(), vt, RTR, RTv[:, 3:6].copy(), RTP, cpu,

@@ -45,9 +45,12 @@ DELAYS = (10, 50, 100)                          # vision latency sweep for MD-KK
 # Table 4.1 (diagonal of Table A.2): the filter's IMU variances with vision (S1, S5)
 TABLE_41 = (np.array([1.8434e-4, 5.1036e-4, 1.2451e-4]), np.array([0.0075, 0.0155, 0.0133]))
 # Table 4.2: (gyro diag, accel diag, PSD var x, PSD var z) per trajectory (sim and filter)
-TABLE_42 = {"square": (np.array([1.1523e-4, 2.0687e-4, 8.4825e-5]), np.array([0.0043, 0.0519, 0.0056]), 1.9394e-9, 1.9675e-9),
-            "circle": (np.array([1.5012e-4, 2.8791e-4, 8.3399e-5]), np.array([0.0028, 0.0062, 0.0064]), 1.2914e-9, 2.1795e-9),
-            "curve": (np.array([1.0813e-4, 1.1889e-4, 9.1414e-5]), np.array([0.0046, 0.0092, 0.0064]), 7.3892e-9, 7.1242e-9)}
+TABLE_42 = {"square": (np.array([1.1523e-4, 2.0687e-4, 8.4825e-5]), np.array([0.0043, 0.0519, 0.0056]),
+                       1.9394e-9, 1.9675e-9),
+            "circle": (np.array([1.5012e-4, 2.8791e-4, 8.3399e-5]), np.array([0.0028, 0.0062, 0.0064]),
+                       1.2914e-9, 2.1795e-9),
+            "curve": (np.array([1.0813e-4, 1.1889e-4, 9.1414e-5]), np.array([0.0046, 0.0092, 0.0064]),
+                      7.3892e-9, 7.1242e-9)}
 TABLE_A2 = (np.array([[1.8434e-4, 4.9530e-6, -2.0275e-6], [4.9530e-6, 5.1036e-4, -1.4175e-6],
                       [-2.0275e-6, -1.4175e-6, 1.2451e-4]]),
             np.array([[7.5071e-3, -1.1562e-3, 4.4898e-4], [-1.1562e-3, 1.5481e-2, -3.0192e-3],
@@ -241,7 +244,8 @@ class ModeK:
 
     def settings(self, sc: Scenario) -> EESettings:
         _, (gf, af) = imu_covs(sc)
-        return EESettings(lever_arm=K_LEVER, gravity=K_GRAVITY, gyro_cov=gf, accel_cov=af, position_cov=position_cov(sc))
+        return EESettings(lever_arm=K_LEVER, gravity=K_GRAVITY, gyro_cov=gf, accel_cov=af,
+                          position_cov=position_cov(sc))
 
     def record(self, sc: Scenario, seed: int):
         des_t = self.desired(sc)
@@ -469,8 +473,9 @@ def tables(st: dict) -> tuple[dict, dict]:
                 cells = [_mmm([r[s][est][k] for r in ps], 1e3) for k in
                          ("pos_rms", "pos_max", "vel_rms", "vel_max", "rot_rms", "rot_max")]
                 rows.append([s, est] + cells)
-        tab[f"estimators_{mode}"] = md_table(["scenario", "estimator", "pos RMS (mm)", "pos max (mm)", "vel RMS (mm/s)",
-                                              "vel max (mm/s)", "orientation RMS (mrad)", "orientation max (mrad)"], rows)
+        tab[f"estimators_{mode}"] = md_table(["scenario", "estimator", "pos RMS (mm)", "pos max (mm)",
+                                              "vel RMS (mm/s)", "vel max (mm/s)", "orientation RMS (mrad)",
+                                              "orientation max (mrad)"], rows)
         # MD-KKF vs B4 over the delays
         if "S1" in scen and ps[0]["S1"]["_delays"]:
             rows = []
@@ -479,16 +484,17 @@ def tables(st: dict) -> tuple[dict, dict]:
                 mk, b4 = "MD-KKF online gains", "B4 history replay"
                 rp = [x[mk]["pos_rms"] / x[b4]["pos_rms"] for x in dd]
                 rv = [x[mk]["vel_rms"] / x[b4]["vel_rms"] for x in dd]
-                rows.append([f"{D} ms", _mmm([x[mk]["pos_rms"] for x in dd], 1e3), _mmm([x[b4]["pos_rms"] for x in dd], 1e3),
-                             _mmm(rp), _mmm([x[mk]["vel_rms"] for x in dd], 1e3), _mmm([x[b4]["vel_rms"] for x in dd], 1e3),
+                col = lambda est, k: _mmm([x[est][k] for x in dd], 1e3)  # noqa: E731
+                rows.append([f"{D} ms", col(mk, "pos_rms"), col(b4, "pos_rms"), _mmm(rp), col(mk, "vel_rms"),
+                             col(b4, "vel_rms"),
                              _mmm(rv), _mmm([x[mk]["rot_rms"] / x[b4]["rot_rms"] for x in dd]),
-                             _mmm([x["MD-KKF off-line"]["pos_rms"] for x in dd], 1e3),
-                             _mmm([x["B1 sensor position"]["pos_rms"] for x in dd], 1e3),
+                             col("MD-KKF off-line", "pos_rms"), col("B1 sensor position", "pos_rms"),
                              fmt(dd[0]["reruns"]), fmt(dd[0]["replayed"])])
             tab[f"b4_{mode}"] = md_table(
                 ["vision delay", "pos RMS MD-KKF (mm)", "pos RMS B4 (mm)", "pos MD-KKF / B4", "vel RMS MD-KKF (mm/s)",
                  "vel RMS B4 (mm/s)", "vel MD-KKF / B4", "orientation MD-KKF / B4", "pos RMS MD-KKF off-line (mm)",
-                 "pos RMS B1 (mm)", "MD-KKF 9-vector re-runs (first seed)", "B4 replayed full steps (first seed)"], rows)
+                 "pos RMS B1 (mm)", "MD-KKF 9-vector re-runs (first seed)", "B4 replayed full steps (first seed)"],
+                rows)
         # acceptance
         rows, dchk = [], {}
         for name in ps[0]["_checks"]:

@@ -1,0 +1,124 @@
+"""End-effector records from rosbag2 bags: ee/imu + vision/tcp (+ joint_states) -> EERecord.
+
+The offline side of ch. 4 (spec 03 §9.2 topics, flexjoint_sim.interfaces names). ee/imu gives the
+base grid: its header stamps must be strictly increasing on one period (the period is measured
+from them, not assumed). vision/tcp (PointStamped, world) is stamped at capture and logged when it
+arrived: its step j is the IMU step of its stamp, its arrival the newest IMU step logged at or
+before its own log time -- so the delay and rate are measured from the data (EEBag.vision_delay_s,
+vision_period_s). The initial orientation R0 comes from the first joint_states sample (motor
+encoders at rest, load-side scale, spec §5.8) or is given by the caller.
+
+Refused with the reason (ValueError): a missing topic, IMU stamps duplicated / out of order /
+off the grid (a gap: the filter needs one sample per step), a non-finite IMU sample, no usable
+vision sample. Handled and counted: vision samples out of order or duplicated (the filter fuses
+each stamp once, in stamp order, or counts it), non-finite vision samples (counted by the
+filter), vision stamped outside the IMU record (dropped, counted here).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from flexjoint_sim import interfaces as ifc
+
+from .. import columnar
+from .record import EERecord
+
+__all__ = ["EEBag", "read_ee_bag"]
+
+
+@dataclass
+class EEBag:
+    record: EERecord
+    t0_ns: int                       # stamp of IMU step 0
+    dt: float                        # measured IMU period (s)
+    vision_delay_s: float            # median (log time - stamp) of the vision samples
+    vision_period_s: float           # median stamp interval of the vision samples
+    topics: dict
+    dropped: dict = field(default_factory=dict)
+
+
+def _points(raw) -> tuple:
+    """(stamp_ns, xyz) of a PointStamped topic, deserialised by `rosbags` (100 Hz: few messages)."""
+    from ..bagreplay import typestore
+    ts = typestore()
+    st, xyz = np.empty(len(raw.log_ns), np.int64), np.empty((len(raw.log_ns), 3))
+    for i, b in enumerate(raw.data):
+        m = ts.deserialize_cdr(bytes(b.tobytes()), raw.msgtype)
+        st[i] = int(m.header.stamp.sec) * 10**9 + int(m.header.stamp.nanosec)
+        xyz[i] = (m.point.x, m.point.y, m.point.z)
+    return st, xyz
+
+
+def read_ee_bag(path, ns: str = "", R0: Optional[np.ndarray] = None, cfg=None) -> EEBag:
+    path = Path(path)
+    raw, want = columnar.read_named_topics(path, (ifc.EE_IMU, ifc.VISION, ifc.JOINT_STATES), ns,
+                                           "end-effector bag")
+    need = [ifc.EE_IMU, ifc.VISION] + ([ifc.JOINT_STATES] if R0 is None else [])
+    missing = [w for w in need if want[w] is None]
+    if missing:
+        raise ValueError(f"{path}: no {', '.join(missing)} topic (topics: {sorted(raw)})")
+    if raw[want[ifc.VISION]].msgtype != ifc.TYPES[ifc.VISION]:
+        raise ValueError(f"{path}: {want[ifc.VISION]} is {raw[want[ifc.VISION]].msgtype}, "
+                         f"expected {ifc.TYPES[ifc.VISION]}")
+    try:
+        imu = columnar.decode(raw[want[ifc.EE_IMU]])
+    except columnar.NotColumnar as e:
+        raise ValueError(f"{path}: {e}") from None
+    ti, li = imu["stamp_ns"], raw[want[ifc.EE_IMU]].log_ns
+    if len(ti) < 3:
+        raise ValueError(f"{path}: {len(ti)} ee/imu samples")
+    order = np.argsort(ti, kind="stable")
+    ti = ti[order]
+    d = np.diff(ti)
+    if (d <= 0).any():
+        raise ValueError(f"{path}: ee/imu stamps not strictly increasing ({int((d <= 0).sum())} duplicated)")
+    dt_ns = int(np.median(d))
+    off = np.abs(d - dt_ns) > 0.01 * dt_ns
+    if off.any():
+        i = int(np.argmax(off))
+        raise ValueError(f"{path}: ee/imu not on one sample grid: {int(off.sum())} intervals differ from "
+                         f"{dt_ns} ns (first after sample {i}: {int(d[i])} ns); the filter needs one sample per step")
+    gyro, accel = imu["angular_velocity"][order], imu["linear_acceleration"][order]
+    bad = ~(np.isfinite(gyro).all(axis=1) & np.isfinite(accel).all(axis=1))
+    if bad.any():
+        raise ValueError(f"{path}: {int(bad.sum())} non-finite ee/imu samples (first at step {int(np.argmax(bad))})")
+    log_sorted = np.maximum.accumulate(li[order])          # an IMU step is available once it and all before it are
+    vs, vz = _points(raw[want[ifc.VISION]])
+    vl = raw[want[ifc.VISION]].log_ns
+    j = np.rint((vs - ti[0]) / dt_ns).astype(np.int64)
+    inside = (j >= 0) & (j < len(ti))
+    dropped = {"outside_record": int((~inside).sum())}
+    j, vz, vl, vs = j[inside], vz[inside], vl[inside], vs[inside]
+    if len(j) == 0:
+        raise ValueError(f"{path}: no vision/tcp sample stamped within the ee/imu record")
+    a = np.searchsorted(log_sorted, vl, side="right") - 1  # newest IMU step logged by the vision's arrival
+    a = np.maximum(a, j)                                   # logged before its own IMU step: fused when it comes
+    if R0 is None:
+        R0 = _rest_orientation(path, raw[want[ifc.JOINT_STATES]], cfg)
+    rec = EERecord(dt_ns * 1e-9, gyro, accel, j, a, vz, np.asarray(R0, float))
+    rec.check()
+    sv = np.sort(vs)
+    return EEBag(rec, int(ti[0]), dt_ns * 1e-9, float(np.median(vl - vs)) * 1e-9,
+                 float(np.median(np.diff(sv))) * 1e-9 if len(sv) > 1 else float("nan"), dict(want), dropped)
+
+
+def _rest_orientation(path, raw, cfg):
+    from .robot import ImuKinematics, load_config
+    try:
+        js = columnar.decode(raw)
+    except columnar.NotColumnar as e:
+        raise ValueError(f"{path}: joint_states: {e}") from None
+    cfg = cfg if cfg is not None else load_config()
+    names = list(js["names"])
+    miss = [n for n in cfg.joint_names if n not in names]
+    if miss:
+        raise ValueError(f"{path}: joints {miss} not in joint_states (names: {names})")
+    i0 = int(np.argmin(js["stamp_ns"]))
+    q = js["position"][i0][[names.index(n) for n in cfg.joint_names]]
+    if not np.isfinite(q).all():
+        raise ValueError(f"{path}: the first joint_states sample is not finite (needed for R0, spec §5.8)")
+    return ImuKinematics(cfg).rest_orientation(q)
