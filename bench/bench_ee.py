@@ -5,7 +5,10 @@
     10, 50 and 100 ms after its stamp: CPU per IMU sample of the per-sample calls a node makes
     (imu() every step, position() on arrival; run_mdkkf / run_history_replay with live=True), and
     of the compiled whole-record passes (offline replay);
-  * the MD-KKF with the gains pre-computed on the desired trajectory (the §8.4 setting).
+  * the MD-KKF with the gains pre-computed on the desired trajectory (the §8.4 setting);
+  * offline replay of that record as a rosbag2/MCAP bag (written by `rosbags`): read_ee_bag +
+    the compiled pass, process CPU time against the bag's duration.
+CPU times are process CPU (time.process_time): wall time on a shared machine counts other jobs.
 Goals (issue 16): MD-KKF CPU per sample <= 1/2 of B4's at a 10 ms delay; offline replay >= 100x
 real time. Writes docs/results/bench_ee.json/.md (volatile: date and load recorded). The accuracy
 of both filters on the same data is in docs/results/estimation_ee (reproduce_ee).
@@ -14,9 +17,12 @@ from __future__ import annotations
 
 import statistics
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 from flexjoint_estimation.ee import reproduce as RP
+from flexjoint_estimation.ee.bag import read_ee_bag, write_ee_bag
 from flexjoint_estimation.ee.mdkkf import Reference
 from flexjoint_estimation.ee.record import EERecord, run_history_replay, run_mdkkf
 
@@ -29,7 +35,7 @@ def _redeliver(rec: EERecord, D: int) -> EERecord:
 
 
 def _cpu(fn, n_steps: int) -> float:
-    """Median over REPEATS of the filter's own CPU time (cpu_s, timed inside run_*) per step, in us."""
+    """Median over REPEATS of the filter's own CPU time (cpu_s: process CPU inside run_*) per step, in us."""
     return statistics.median(fn().cpu_s for _ in range(REPEATS)) / n_steps * 1e6
 
 
@@ -65,8 +71,18 @@ def main() -> int:
     pre_live = _cpu(lambda: run_mdkkf(r10, sref, ref, live=True)["rt"], n)
     pre_rec = _cpu(lambda: run_mdkkf(r10, sref, ref)["rt"], n)
     out.update({"mdkkf_precomputed_live_us": pre_live, "mdkkf_precomputed_record_us": pre_rec})
-    rt_factor = 1e6 * rec.Ts / out["delays_ms"]["10"]["mdkkf_record_us"]
-    out["offline_replay_realtime_factor"] = rt_factor
+    with tempfile.TemporaryDirectory() as tmp:
+        bag_path = write_ee_bag(Path(tmp) / "ee", rec)
+
+        def replay():
+            t = time.process_time()
+            b = read_ee_bag(bag_path, R0=rec.R0)
+            run_mdkkf(b.record, s)
+            return time.process_time() - t
+        replay()
+        bag_cpu = statistics.median(replay() for _ in range(REPEATS))
+    rt_factor = rec.T * rec.Ts / bag_cpu
+    out.update({"bag_replay_cpu_s": bag_cpu, "offline_replay_realtime_factor": rt_factor})
     from flexjoint_sim.results import fmt, md_table, write_result
     for D in RP.DELAYS:
         d = out["delays_ms"][str(D)]
@@ -78,8 +94,8 @@ def main() -> int:
     tab2 = md_table(["measure", "value", "goal"], [
         ["MD-KKF, gains pre-computed on the desired trajectory, per-sample calls (µs/step)", fmt(pre_live), "–"],
         ["MD-KKF, gains pre-computed, compiled pass (µs/step)", fmt(pre_rec), "–"],
-        [f"offline replay of the {rec.T * rec.Ts:.0f} s record (compiled pass, online gains, 10 ms): x real time",
-         fmt(rt_factor), "≥ 100"]])
+        [f"offline replay of a {rec.T * rec.Ts:.0f} s ee/imu + vision/tcp MCAP bag (read + compiled pass, online "
+         "gains): x real time", fmt(rt_factor), "≥ 100"]])
     path = write_result("bench_ee", out, {"b4": tab, "speed": tab2}, command="python bench/bench_ee.py", volatile=True)
     print(tab)
     print(tab2)

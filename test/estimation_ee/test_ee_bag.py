@@ -6,7 +6,7 @@ import pytest
 from _ee_synth import vision_record
 
 from flexjoint_estimation.ee import replay as RE
-from flexjoint_estimation.ee.bag import read_ee_bag
+from flexjoint_estimation.ee.bag import read_ee_bag, write_ee_bag
 from flexjoint_estimation.ee.record import run_mdkkf
 
 T0 = 5 * 10**9
@@ -17,46 +17,8 @@ def rec(p2p_traj, settings):
     return vision_record(p2p_traj, settings, seed=8)
 
 
-def write_bag(path, rec, imu_stamp=None, imu_log=None, vis_stamp=None, vis_log=None, vis_pos=None, gyro=None,
-              vision_type="geometry_msgs/msg/PointStamped"):
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
-    ts = get_typestore(Stores.ROS2_JAZZY)
-    T = ts.types
-    Imu, H, Time, Q, V, P, PS = (T["sensor_msgs/msg/Imu"], T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"],
-                                 T["geometry_msgs/msg/Quaternion"], T["geometry_msgs/msg/Vector3"],
-                                 T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/PointStamped"])
-    n = rec.T
-    st = np.asarray(imu_stamp if imu_stamp is not None else T0 + np.arange(n) * 1_000_000)
-    lg = np.asarray(imu_log if imu_log is not None else st)
-    vs = np.asarray(vis_stamp if vis_stamp is not None else T0 + rec.pos_stamp * 1_000_000)
-    vl = np.asarray(vis_log if vis_log is not None else T0 + rec.pos_arrival * 1_000_000)
-    vp = rec.pos if vis_pos is None else vis_pos
-    G = rec.gyro if gyro is None else gyro
-    z9 = np.zeros(9)
-
-    def hdr(t, frame):
-        return H(stamp=Time(sec=int(t) // 10**9, nanosec=int(t) % 10**9), frame_id=frame)
-    msgs = []
-    for k in range(n):
-        g, f = G[k], rec.accel[k]
-        m = Imu(header=hdr(st[k], "ee_imu"), orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0), orientation_covariance=z9,
-                angular_velocity=V(x=g[0], y=g[1], z=g[2]), angular_velocity_covariance=z9,
-                linear_acceleration=V(x=f[0], y=f[1], z=f[2]), linear_acceleration_covariance=z9)
-        msgs.append((int(lg[k]), 0, ts.serialize_cdr(m, m.__msgtype__)))
-    for i in range(len(vs)):
-        m = PS(header=hdr(vs[i], "world"), point=P(x=vp[i, 0], y=vp[i, 1], z=vp[i, 2]))
-        msgs.append((int(vl[i]), 1, ts.serialize_cdr(m, m.__msgtype__) if vision_type.endswith("PointStamped")
-                     else None))
-    msgs.sort(key=lambda x: x[0])
-    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
-        c = [w.add_connection("/ee/imu", "sensor_msgs/msg/Imu", typestore=ts)]
-        if vision_type.endswith("PointStamped"):
-            c.append(w.add_connection("/vision/tcp", vision_type, typestore=ts))
-        for t, ci, data in msgs:
-            if data is not None:
-                w.write(c[ci], t, data)
-    return path
+def write_bag(path, rec, **kw):
+    return write_ee_bag(path, rec, T0, **kw)
 
 
 def test_bag_replay_equals_the_record(tmp_path, rec, settings):
@@ -116,7 +78,7 @@ def test_bags_we_cannot_use_are_refused(tmp_path, rec, case):
         g[321, 2] = np.nan
         kw["gyro"], match = g, "non-finite ee/imu samples .first at step 321"
     elif case == "no_vision":
-        kw["vision_type"], match = "none", "no vision/tcp topic"
+        kw["vision"], match = False, "no vision/tcp topic"
     path = write_bag(tmp_path / "b", rec, **kw)
     if case == "no_R0":
         with pytest.raises(ValueError, match="no joint_states topic"):

@@ -27,7 +27,7 @@ from flexjoint_sim import interfaces as ifc
 from .. import columnar
 from .record import EERecord
 
-__all__ = ["EEBag", "read_ee_bag"]
+__all__ = ["EEBag", "read_ee_bag", "write_ee_bag"]
 
 
 @dataclass
@@ -122,3 +122,48 @@ def _rest_orientation(path, raw, cfg):
     if not np.isfinite(q).all():
         raise ValueError(f"{path}: the first joint_states sample is not finite (needed for R0, spec §5.8)")
     return ImuKinematics(cfg).rest_orientation(q)
+
+
+def write_ee_bag(path, rec: EERecord, t0_ns: int = 10**9, imu_stamp=None, imu_log=None, vis_stamp=None, vis_log=None,
+                 vis_pos=None, gyro=None, vision: bool = True):
+    """An EERecord as a rosbag2/MCAP bag written by `rosbags` (ee/imu Imu + vision/tcp PointStamped):
+    IMU step k stamped and logged at t0 + k Ts, vision stamped at its capture step and logged at its
+    arrival step. The keyword arrays (ns) override stamps / log times / values, to write faulty
+    bags on purpose (tests, benches); vision=False leaves the vision topic out."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    T = ts.types
+    Imu, H, Time, Q, V, P, PS = (T["sensor_msgs/msg/Imu"], T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"],
+                                 T["geometry_msgs/msg/Quaternion"], T["geometry_msgs/msg/Vector3"],
+                                 T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/PointStamped"])
+    dt = int(round(rec.Ts * 1e9))
+    st = np.asarray(imu_stamp if imu_stamp is not None else t0_ns + np.arange(rec.T) * dt)
+    lg = np.asarray(imu_log if imu_log is not None else st)
+    vs = np.asarray(vis_stamp if vis_stamp is not None else t0_ns + rec.pos_stamp * dt)
+    vl = np.asarray(vis_log if vis_log is not None else t0_ns + rec.pos_arrival * dt)
+    vp = rec.pos if vis_pos is None else vis_pos
+    G = rec.gyro if gyro is None else gyro
+    z9 = np.zeros(9)
+
+    def hdr(t, frame):
+        return H(stamp=Time(sec=int(t) // 10**9, nanosec=int(t) % 10**9), frame_id=frame)
+    msgs = []
+    for k in range(rec.T):
+        g, f = G[k], rec.accel[k]
+        m = Imu(header=hdr(st[k], "ee_imu"), orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0), orientation_covariance=z9,
+                angular_velocity=V(x=g[0], y=g[1], z=g[2]), angular_velocity_covariance=z9,
+                linear_acceleration=V(x=f[0], y=f[1], z=f[2]), linear_acceleration_covariance=z9)
+        msgs.append((int(lg[k]), 0, ts.serialize_cdr(m, m.__msgtype__)))
+    if vision:
+        for i in range(len(vs)):
+            m = PS(header=hdr(vs[i], "world"), point=P(x=vp[i, 0], y=vp[i, 1], z=vp[i, 2]))
+            msgs.append((int(vl[i]), 1, ts.serialize_cdr(m, m.__msgtype__)))
+    msgs.sort(key=lambda x: x[0])
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        c = [w.add_connection("/" + ifc.EE_IMU, ifc.TYPES[ifc.EE_IMU], typestore=ts)]
+        if vision:
+            c.append(w.add_connection("/" + ifc.VISION, ifc.TYPES[ifc.VISION], typestore=ts))
+        for t, ci, data in msgs:
+            w.write(c[ci], t, data)
+    return path
