@@ -61,6 +61,19 @@ def test_project_so3_equals_svd_polar_factor(eps):
         np.testing.assert_allclose(got @ got.T, np.eye(3), atol=1e-14)
 
 
+def test_batched_projection_equals_the_per_sample_one():
+    """recover_series' stacked projection = model.project_so3 matrix by matrix, including
+    far-from-orthogonal and reflected (det < 0) inputs that take the SVD branch."""
+    from flexjoint_estimation.ee.mdkkf import _project_so3_batch
+    rng = np.random.default_rng(4)
+    A = np.array([_rand_rot(rng) + e * rng.normal(size=(3, 3)) for e in (1e-9, 1e-6, 1e-3, 0.3) for _ in range(25)])
+    A[::17] = A[::17] @ np.diag([1.0, 1.0, -1.0])
+    got = _project_so3_batch(A)
+    for a, g in zip(A, got):
+        np.testing.assert_allclose(g, M.project_so3(a), atol=1e-13)
+        assert np.linalg.det(g) > 0
+
+
 def test_open_loop_constant_rate_matches_exponential():
     """(4.7a) is the exponential to O(Ts^3) per step: constant rate for 1 s, 1 kHz -> the angle
     error is bounded by ~ n Ts^3 |w|^3 / 6."""

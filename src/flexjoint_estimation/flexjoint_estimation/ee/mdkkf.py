@@ -546,9 +546,29 @@ def recover_series(po, vo, Ro, dx):
     ok = np.isfinite(psi).all(axis=1) & np.isfinite(Ro.reshape(n, 9)).all(axis=1)
     R = np.full((n, 3, 3), np.nan)
     if ok.any():
-        Rr = np.linalg.solve(np.eye(3) - Sk[ok], Ro[ok])
-        U, _, Vt = np.linalg.svd(Rr)
-        D = np.ones((ok.sum(), 3))
-        D[:, 2] = np.sign(np.linalg.det(U @ Vt))
-        R[ok] = (U * D[:, None, :]) @ Vt
+        R[ok] = _project_so3_batch(np.linalg.solve(np.eye(3) - Sk[ok], Ro[ok]))
     return p, v, R
+
+
+def _project_so3_batch(A):
+    """model.project_so3 over a stack: the Newton polar iteration Q <- (Q + Q^-T) / 2 (one or two
+    steps for these near-orthogonal matrices, an order of magnitude cheaper than an SVD each),
+    the SVD polar factor for the matrices it does not settle (det <= 0 or no convergence)."""
+    Q = A.copy()
+    todo = np.linalg.det(Q) > 0
+    for _ in range(30):
+        if not todo.any():
+            break
+        Qi = Q[todo]
+        Qn = 0.5 * (Qi + np.swapaxes(np.linalg.inv(Qi), -1, -2))
+        d = np.abs(Qn - Qi).max(axis=(1, 2))
+        Q[todo] = Qn
+        idx = np.flatnonzero(todo)
+        todo[idx[d < 1e-15]] = False
+    rest = np.flatnonzero(todo | ~(np.linalg.det(A) > 0))
+    if len(rest):
+        U, _, Vt = np.linalg.svd(A[rest])
+        D = np.ones((len(rest), 3))
+        D[:, 2] = np.sign(np.linalg.det(U @ Vt))
+        Q[rest] = (U * D[:, None, :]) @ Vt
+    return Q
