@@ -7,7 +7,7 @@ package_name = 'flexjoint_estimation'
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[package_name, package_name + '.arm'],
+    packages=[package_name, package_name + '.arm', package_name + '.ee'],
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml', 'LICENSE']),
@@ -26,6 +26,8 @@ setup(
             'replay = flexjoint_estimation.replay:main',
             'reproduce = flexjoint_estimation.reproduce:main',
             'reproduce_arm = flexjoint_estimation.arm.reproduce:main',
+            'reproduce_ee = flexjoint_estimation.ee.reproduce:main',
+            'replay_ee = flexjoint_estimation.ee.replay:main',
         ],
     },
 )
