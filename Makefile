@@ -18,7 +18,7 @@ SRC    := $(shell find src -name '*.py' -o -name '*.yaml' -o -name 'package.xml'
 DEMO_ARGS ?= --iterations 10 --disturbances --overwrite
 
 .PHONY: all setup build test test-stress lint test-jazzy-deps demo bench clean reproduce reproduce-ch2 \
-	reproduce-ch3 reproduce-ch4 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 reproduce-ch9 reproduce-fanuc \
+	reproduce-ch3 reproduce-ch4 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 reproduce-ch8-load reproduce-ch9 reproduce-fanuc \
 	reproduce-ident docs-sync
 
 all: test
@@ -87,7 +87,7 @@ RUN := . $(WS)/install/setup.sh && ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 LIB := $(WS)/install
 
 reproduce: reproduce-ch2 reproduce-ch3 reproduce-ch4 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 \
-	reproduce-ch9 reproduce-fanuc reproduce-ident
+	reproduce-ch8-load reproduce-ch9 reproduce-fanuc reproduce-ident
 	$(MAKE) docs-sync
 
 reproduce-ch2: build
@@ -98,6 +98,11 @@ reproduce-ch6: build
 
 reproduce-ch8: build
 	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch8
+
+# issue 10: two `make demo` campaigns at once on the graph beside two CPU hogs, each against the twin
+# to the bit -> docs/results/ch8_graph_load.{json,md} (~15 min on 2 cores)
+reproduce-ch8-load: build
+	$(RUN) $(VPY) -m flexjoint_ilc.load_check --iterations 10 --hogs 2 --concurrent 2
 
 # seed ch. 9 (spec 06 §9, §12.2 RB-A/RB-B): arm ILC, 4 settings + RB-B + 1 extra, 3 seeds x 10 iterations
 # of the 5 s square on the twin, two workers -> docs/results/ch9_arm.{json,md,/}

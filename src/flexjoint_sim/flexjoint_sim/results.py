@@ -113,17 +113,23 @@ def loadavg() -> list | None:
         return None
 
 
+# the load when the command started (it imports this module first): "before" is the run's start,
+# "after" the moment the result is written
+_LOAD_AT_START = loadavg()
+
+
 def provenance(command, seeds=(), volatile: bool = False, extra: dict | None = None) -> dict:
     """What produced a result: command, commit, CPU, BLAS, versions, seeds (+ date/load if volatile)."""
     if not isinstance(command, str):
         command = " ".join(str(c) for c in command)
-    status = _git("status", "--porcelain", "--untracked-files=no", "--", "src")
+    # untracked files count too: a new module the command ran is not in the recorded commit
+    status = _git("status", "--porcelain", "--", "src")
     p = {"schema": SCHEMA, "command": command, "commit": _git("rev-parse", "--short=12", "HEAD") or None,
          "src_dirty": bool(status), "cpu": cpu_model(), "cores": os.cpu_count(),
          "blas": blas_config(), "versions": versions(), "seeds": list(seeds)}
     if volatile:
         p["date_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-        p["loadavg_before"] = loadavg()
+        p["loadavg_before"] = _LOAD_AT_START
     if extra:
         p.update(extra)
     return p
