@@ -103,10 +103,12 @@ def main(argv=None) -> int:
         print(f"  graph run {r}: {'equal to the twin in every iteration' if same else 'DIFFERS from the twin'} "
               f"({g['real_time_ratio']:.2f}x real time, {len(g['refused'])} refused iteration(s))", flush=True)
     lo, hi = (min(loads), max(loads)) if loads else (float("nan"),) * 2
+    # an iteration the campaign refused (incomplete bag: a node starved past its deadline) was re-run
+    refused = ", ".join(str(len(g.get("refused", []))) for g in runs)
     summary = md_table(["graph runs at once", "CPU hogs", "iterations", "every iteration bit-identical",
-                        "1-min load average (min–max)", "wall [s]"],
-                       [[a.concurrent, a.hogs, a.iterations, "yes" if ok else "**no**", f"{lo:.1f}–{hi:.1f}",
-                         f"{wall:.0f}"]])
+                        "iterations refused and re-run, per run", "1-min load average (min–max)", "wall [s]"],
+                       [[a.concurrent, a.hogs, a.iterations, "yes" if ok else "**no**", refused,
+                         f"{lo:.1f}–{hi:.1f}", f"{wall:.0f}"]])
     per_it = md_table(["graph run", "k", "graph RMS [rad]", "twin RMS [rad]", "bit-identical"], rows)
     cmd = "python -m flexjoint_ilc.load_check " + " ".join(argv if argv is not None else sys.argv[1:])
     path = write_result("ch8_graph_load", {"twin": twin, "graph": runs, "loadavg": loads, "ok": ok},
