@@ -170,7 +170,8 @@ def test_run_time_debug_every_applies_and_graph_record_writes_only_published_row
     assert res.results[0].successful
     assert probe.call(probe.client(Trigger, ifc.ESTIMATOR_RESET), Trigger.Request()).success
     s = EstimatorSettings.from_mapping({**PARAMS, "debug_every": 10})
-    out = replay_graph(bag, s, rate=3.0, wait_s=10, timeout_s=15, verbose=False, record_bag=tmp / "rec_dbg")
+    out = replay_graph(bag, s, rate=3.0, wait_s=Probe.LIVENESS_S, timeout_s=Probe.LIVENESS_S, verbose=False,
+                       record_bag=tmp / "rec_dbg")
     n = len(out["estimates"])
     assert n == len(u)
     with AnyReader([tmp / "rec_dbg"]) as r:

@@ -21,6 +21,7 @@ from flexjoint_ilc.campaign import Orchestrator
 from flexjoint_ilc.launch import Graph, NodeSpec
 from flexjoint_sim import cartesian, fanuc
 from flexjoint_sim import interfaces as ifc
+from probe import Probe
 
 pytestmark = pytest.mark.graph
 
@@ -107,8 +108,15 @@ def _run_arm_trajectory(graph, orch, tcp):
     if proc.poll() is None:
         proc.kill()
     out = proc.communicate()[0]
-    end = time.monotonic() + 0.5
-    while time.monotonic() < end:
+    # the tool is done when the plant has published; our own reader may still be thousands of
+    # samples behind on a loaded machine: drain until the run's last sample came (liveness bound)
+    try:
+        last = json.loads([ln for ln in out.splitlines() if ln.startswith("{")][-1])
+        want = last["t0_ns"] + 1_000_000 * (last["N_s"] - 1)
+    except (IndexError, KeyError, ValueError):
+        want = None                     # the test's asserts report the tool's output
+    end = time.monotonic() + (Probe.LIVENESS_S if want is not None else 0.5)
+    while time.monotonic() < end and (want is None or not any(_ns(m.header.stamp) >= want for m in tcp[-50:])):
         orch.executor.spin_once(timeout_sec=0.05)
     return {"code": proc.returncode, "output": out, "tcp": tcp}
 

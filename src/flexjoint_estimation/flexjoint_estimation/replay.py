@@ -366,7 +366,12 @@ def cmd_graph(a) -> int:
                        a.ns, a.wait, a.timeout, a.domain_id)
     if a.record:
         print(f"  wrote {a.record}")
-    return 0 if out["estimates"] or not (a.record or a.csv) else 1
+    n, sent = len(out["estimates"]), out["published"]
+    if n < sent:            # never exit 0 on a partial answer (a slow or starved estimator, lost inputs)
+        print(f"replay: incomplete: {n} estimates for {sent} samples published within --timeout {a.timeout:g} s",
+              file=sys.stderr)
+        return 1
+    return 0
 
 
 def main(argv=None) -> int:
