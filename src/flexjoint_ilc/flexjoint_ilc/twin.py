@@ -12,7 +12,7 @@ import numpy as np
 
 from flexjoint_control.baseline import BaselineController, PIDGains
 from flexjoint_control.nominal import nominal_for_robot
-from flexjoint_estimation.kkf import KKF, KKFConfig, combine_accelerometers
+from flexjoint_estimation.pipeline import EstimatorCore, EstimatorSettings
 from flexjoint_sim import interfaces as ifc
 from flexjoint_sim.params import SingleJointConfig
 from flexjoint_sim.single_joint import SingleJointPlant
@@ -40,7 +40,10 @@ class Twin:
         self.ctrl = BaselineController(rn.nominal, setup.gains, cfg.Ts, rn.torque_limit, setup.feedforward)
         self.N_ctrl = self.ctrl.nominal.N
         self.N_plant = cfg.plant.N
-        self.kkf = KKF(KKFConfig(N=cfg.plant.N, beta=setup.kkf_beta, use_gyro=True, Ts=cfg.Ts))
+        # the estimator node's core with the node's defaults (campaign starts estimator_node without
+        # parameters): the twin's load estimate is the one the graph publishes, not a literal KKF
+        self.est = EstimatorCore(EstimatorSettings(beta=setup.kkf_beta,
+                                                   joint_names=list(setup.joint_names)))
 
     def run_iteration(self, k: int, seed: int, desired: np.ndarray, plan: np.ndarray,
                       plan_effort: np.ndarray | None = None, t0_ns: int = 0,
@@ -50,24 +53,30 @@ class Twin:
         self.plant.reset(seed=seed)
         self.ctrl.load_plan(plan, plan_effort)
         self.ctrl.reset()
-        R_a = cfg.sensors.R_a
         cols = {t: {} for t in (ifc.LOAD_ENCODER, ifc.GROUND_TRUTH, ifc.LOAD_ESTIMATE, ifc.COMMAND, ifc.JOINT_STATES)}
         enc_l, th_l, dth_l, est, u_log, thm, gy, a1, a2 = (np.zeros(Ns) for _ in range(9))
         Np = self.N_plant
+        self.est.reset_all()
+        est_push, dt_ns, names = self.est.push, int(round(cfg.Ts * 1e9)), tuple(self.s.joint_names)
+        est[:] = np.nan
         for j in range(Ns):
             s = self.plant.sense()
             # plant_node publishes motor angles in load-side scale; the controller scales back
             th = np.array([s.th_m_enc / Np]) * self.N_ctrl
             dth = np.array([s.dth_m_enc / Np]) * self.N_ctrl
             out = self.ctrl.step(j, th, dth)
-            th_est = (s.th_m_enc / Np) * Np
-            if j == 0:
-                self.kkf.reset(th_est)
-            e = self.kkf.step(th_est, combine_accelerometers(s.a1, s.a2, R_a), float(s.gyro))
+            t_ns = t0_ns + j * dt_ns                 # the campaign resets the node every iteration
+            for key, data in (("js", (names, [s.th_m_enc / Np], [s.dth_m_enc / Np])),
+                              ("imu1", (float(s.gyro), True, float(s.a1))), ("imu2", float(s.a2))):
+                for e in est_push(key, t_ns, data):
+                    est[(e.t_ns - t0_ns) // dt_ns] = e.theta_l
             self.plant.step(float(out.u[0]))
             enc_l[j], th_l[j], dth_l[j] = s.th_l_enc, s.th_l, s.dth_l
             est[j], u_log[j], thm[j] = e.theta_l, out.u[0], s.th_m_enc / Np
             gy[j], a1[j], a2[j] = s.gyro, s.a1, s.a2
+        for e in self.est.flush():
+            est[(e.t_ns - t0_ns) // dt_ns] = e.theta_l
+        self.est.events.clear()
         cols[ifc.LOAD_ENCODER]["position"] = enc_l[:, None]
         cols[ifc.GROUND_TRUTH]["position"] = th_l[:, None]
         cols[ifc.GROUND_TRUTH]["velocity"] = dth_l[:, None]
