@@ -48,8 +48,8 @@ def _run(job: dict) -> dict:
                          disturbances=job.get("disturbances", True), force=True, base_seed=job.get("seed", 0),
                          plan_perturbation_ulps=job.get("pert", 0), trainer=tr)
     s = run_campaign(cfg, "twin", verbose=False, write=False)
-    keep = ("k", "rms_truth", "max_truth", "rms_encoder", "rms_estimator", "gamma_r", "gamma_u", "ep2", "ep_settled",
-            "trainer_refused")
+    keep = ("k", "rms_truth", "max_truth", "rms_encoder", "rms_estimator", "rms_motor", "gamma_r", "gamma_u", "ep2",
+            "ep_settled", "trainer_refused")
     return {**job, "metrics": [{k: m[k] for k in keep if k in m} for m in s["iterations"]]}
 
 
@@ -220,14 +220,22 @@ def main(argv=None) -> int:
     srows = []
     for s in seeds:
         it = get(**dict(demo, seed=s, pert=0))["metrics"]
-        srows.append([s, it[-1]["rms_truth"], it[-1].get("rms_estimator")])
+        # the estimator node's default beside the loop against the motor encoder alone (issue 22)
+        ratio = [m["rms_estimator"] / m["rms_motor"] for m in it]
+        srows.append([s, it[-1]["rms_truth"], it[-1].get("rms_estimator"), it[-1].get("rms_motor"),
+                      statistics.median(ratio), max(ratio)])
     fin = [r[1] for r in srows]
     kkf = [r[2] for r in srows]
+    worst = [r[5] for r in srows]
     probes = [_rms(get(**dict(demo, seed=0, pert=p)))[-1] for p in perts]
-    srows.append([f"median (min–max), {len(seeds)} seeds", spread(fin), spread(kkf)])
-    srows.append([f"seed 0, {len(perts)} rounding probes", spread(probes), "–"])
+    srows.append([f"median (min–max), {len(seeds)} seeds", spread(fin), spread(kkf),
+                  spread([r[3] for r in srows]), spread([r[4] for r in srows]), spread(worst)])
+    srows.append([f"seed 0, {len(perts)} rounding probes", spread(probes), "–", "–", "–", "–"])
     tables["demo_seeds"] = md_table(["noise seed", f"RMS load error at k = {its - 1} [rad]",
-                                     f"KKF-AG RMS error at k = {its - 1} [rad]"], srows)
+                                     f"KKF-AG RMS error at k = {its - 1} [rad]",
+                                     f"motor-only θ_m/N error at k = {its - 1} [rad]",
+                                     "KKF / motor-only, median over iterations",
+                                     "KKF / motor-only, worst iteration"], srows)
     data["demo"] = {"iterations": d0["metrics"], "seeds": {str(s): r for s, r in zip(seeds, srows)},
                     "rounding_probes": probes}
 
@@ -319,9 +327,9 @@ def main(argv=None) -> int:
         same = all(m["rms_truth"] == n["rms_truth"] for m, n in zip(data["graph"]["iterations"], d0["metrics"]))
         rr.append(["graph vs twin, per-iteration RMS (demo campaign)", "equal",
                    "bit-identical every iteration" if same else "**differ**", "`docs/ilc.md`"])
-    rr.append(["KKF-AG beside the ILC loop (Table 3.1 covariances), demo's last iteration", "~1e-4 rad",
-               f"{spread(kkf)} rad over {len(seeds)} noise seeds (the KKF follows θ_m/N; `docs/estimation.md`)",
-               "`bags/demo/report.md`"])
+    rr.append(["KKF-AG beside the ILC loop (estimator node defaults), demo's last iteration", "~1e-4 rad",
+               f"{spread(kkf)} rad over {len(seeds)} noise seeds; worst iteration {spread(worst)}× motor-only "
+               "(issue 22 asks ≤ 0.6×; `docs/estimation.md`)", "`bags/demo/report.md`"])
     rr.append(["ILC without a load encoder: offline KKF + RTS smoother as learning signal (spec 06 §7 idea)", "–",
                f"{fmt(sg['smoother'][0])} → {fmt(sg['smoother'][-1])} rad in {sig_its - 1} iterations "
                f"(load encoder {fmt(sg['load_encoder'][-1])}; causal estimate {fmt(sg['estimate'][-1])})",
@@ -375,7 +383,7 @@ def smoother_scan(em_iterations: int = 30) -> tuple[str, dict]:
     data["em"] = {"R11": float(em["R_diag"][0]), "rms": rms(em["theta_l"])}
     rows.append([f"smoother, EM on R ({em_iterations} iterations max): R₁₁ → {fmt(em['R_diag'][0])} rad²",
                  data["em"]["rms"]])
-    for label, x in (("causal KKF-AG (the estimator node, Table 3.1)", rec.streams[ifc.LOAD_ESTIMATE]["position"]),
+    for label, x in (("causal KKF-AG (the estimator node, defaults)", rec.streams[ifc.LOAD_ESTIMATE]["position"]),
                      ("Torsion baseline θ_m/N", js["position"]),
                      ("load encoder", rec.streams[ifc.LOAD_ENCODER]["position"])):
         data[label] = rms(x)
