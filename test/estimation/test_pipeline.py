@@ -54,9 +54,8 @@ def kin():
 
 def kkf_default_ref(d, s):
     """The core KKF-AG with the node's default R11 (measured from the same data, start phase)."""
-    dn = deflection_noise(s, MODEL)
-    y = d["theta_m_s"] / 80.0
-    r11 = dn.schedule(y, d["gyro_s"], dn.start_length(y, int(round(s.t_switch_s / MODEL.Ts))))
+    r11 = deflection_noise(s, MODEL).schedule(d["theta_m_s"] / 80.0, d["gyro_s"],
+                                               int(round(s.t_switch_s / MODEL.Ts)))
     return KKF(KKFConfig()).run(d["theta_m_s"], d["acc_s"], d["gyro_s"], R11=r11)
 
 
@@ -76,8 +75,7 @@ def test_pipeline_equals_core_filter(lin, flt):
     if flt.startswith("kkf"):
         # kkf_ag: the measured R11 (R11_mode deflection, a floor under Eq. 3.14), from the data alone
         dn = deflection_noise(settings, MODEL)
-        y = lin["theta_m_s"] / 80.0
-        r11 = dn.schedule(y, lin["gyro_s"], dn.start_length(y, 1000)) if dn is not None else None
+        r11 = dn.schedule(lin["theta_m_s"] / 80.0, lin["gyro_s"], 1000) if dn is not None else None
         ref = KKF(KKFConfig(use_gyro=flt == "kkf_ag", adaptation=ad)).run(
             lin["theta_m_s"], acc, lin["gyro_s"] if flt == "kkf_ag" else None, record_R=True, R11=r11)
     else:
@@ -289,25 +287,3 @@ def test_reset_is_a_fresh_start_when_priors_are_not_kept(kin):
     again = [e.theta_l for e in feed(core, kin, 0, 500)]
     fresh = [e.theta_l for e in feed(EstimatorCore(s, MODEL), kin, 0, 500)]
     assert again == fresh
-
-
-def test_start_phase_ends_at_the_first_motion():
-    """R11 sits at the floor after an initialisation from M0 only while the joint is at rest
-    (theta_m/N = theta_l, the biases are learned from the IMU); the first sample whose theta_m/N
-    moved more than 3 floor sigmas ends it (issue 22: the demo's first iteration starts to move at
-    0.155 s, inside t_switch_s, and at the floor its deflection passed into the biases)."""
-    n, k_move = 1500, 300
-    t = np.arange(n) * 1e-3
-    v = np.where(np.arange(n) >= k_move, 0.2, 0.0)                  # load rad/s
-    th_l = np.cumsum(v) * 1e-3
-    d = dict(theta_m_s=80.0 * th_l, gyro_s=v + 1e-3, acc_s=np.zeros(n), t=t)
-    s = EstimatorSettings()
-    est = feed(EstimatorCore(s, MODEL), d)
-    dn = deflection_noise(s, MODEL)
-    r11 = np.array([e.R_diag[0] for e in est])
-    first = int(np.argmax(np.abs(th_l - th_l[0]) > dn.move_tol))      # first moved sample
-    assert k_move < first < 1000                                       # inside t_switch_s
-    assert np.all(r11[:first] == dn.floor)
-    assert np.all(r11[first:] == s.R11_prior)                          # the prior from then on
-    assert dn.start_length(th_l, 1000) == first + 1                    # the fast engines' rule
-    assert dn.start_length(np.zeros(n), 1000) == 1000                  # at rest: t_switch_s

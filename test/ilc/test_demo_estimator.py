@@ -17,14 +17,14 @@ def demo():
 
 
 def test_default_estimator_beats_the_motor_encoder_in_every_demo_iteration(demo):
-    """Measured (offline replay of the graph demo's bags, equal to this twin): 0.66 0.26 0.81 0.43
-    0.28 0.38 0.42 0.50 0.51 0.39; before the start-phase fix k=0 was 0.95, and the twin's own
-    literal Table 3.1 KKF (R11 = 8.2e-9, fresh every iteration) gave 1.02-1.10 (ch8_ilc.json)."""
+    """Measured (the graph demo's report, equal to an offline replay of its bags): 0.95 0.26 0.81
+    0.43 0.28 0.38 0.42 0.50 0.51 0.39. The twin's former literal Table 3.1 KKF (R11 = 8.2e-9,
+    fresh every iteration) gave 1.02-1.10 (ch8_ilc.json), which this test refuses."""
     assert np.all(demo < 1.0), demo
     assert np.median(demo) <= 0.6, demo
 
 
-@pytest.mark.xfail(strict=True, reason="issue 22 open: k=0 0.66 and k=2 0.81 > 0.6 (with the true biases "
+@pytest.mark.xfail(strict=True, reason="issue 22 open: k=0 0.95 and k=2 0.81 > 0.6 (with the true biases "
                                        "given at every reset k=2 is still 0.55-0.61: the gyro's angle "
                                        "random walk against the deflection, see docs/estimation.md)")
 def test_demo_item_every_iteration_within_0_6_of_motor_only(demo):

@@ -361,36 +361,6 @@ class DeflectionNoise:
         self.updates = 0
 
     @property
-    def move_tol(self) -> float:
-        """Motion of theta_m/N (rad) that ends the start phase: 3 sigma of the encoder noise the
-        filter assumes (the floor). At rest theta_m/N equals theta_l up to a constant offset, so
-        the floor is right and the biases are learned from the gyro and accelerometers at rest;
-        once the joint moves, the deflection would pass into the biases at the floor."""
-        return 3.0 * math.sqrt(self.floor)
-
-    @property
-    def rest_samples(self) -> int:
-        """A first motion within this many samples of the initialisation means the filter was
-        initialised in motion: its velocity is unknown (M0) and the floor is what acquires it, so
-        the start phase then runs its full t_switch_s. 50 ms: a few times the time the floor-R11
-        filter needs to settle on the velocity (tens of samples)."""
-        return max(1, int(round(0.05 / self.Ts)))
-
-    def start_length(self, y, n_switch: int) -> int:
-        """Samples of a record's start phase (R11 at the floor): n_switch, or, when the joint
-        rested for ``rest_samples`` first, up to and including the first sample whose theta_m/N
-        (``y``) moved more than ``move_tol`` from the first valid one, whichever is shorter (what
-        the per-sample pipeline does)."""
-        y = np.asarray(y, float)
-        ok = np.flatnonzero(np.isfinite(y[:n_switch]))
-        if not len(ok):
-            return int(n_switch)
-        moved = np.flatnonzero(np.abs(y[ok] - y[ok[0]]) > self.move_tol)
-        if not len(moved) or moved[0] < self.rest_samples:
-            return int(n_switch)
-        return int(min(n_switch, ok[moved[0]] + 1))
-
-    @property
     def measured(self) -> float:
         """The data's value alone (nan until a full window with motion), for the health check."""
         return self.value if self.updates else math.nan

@@ -412,8 +412,6 @@ def run_clean(kind: str, settings: EstimatorSettings, model: ModelInfo, t_ns, th
     dn = deflection_noise(settings, model) if kind == settings.filter else None
     NE = np.empty((T, kf.m))
     n_switch = int(round(settings.t_switch_s / model.Ts))
-    if dn is not None:                # the start phase ends at t_switch_s or the first motion
-        n_switch = dn.start_length(th / N, n_switch)
     r11 = dn.schedule(th / N, gyro, n_switch) if dn is not None else np.empty(0)
     status, k = kf_pass(kf.Ad, np.ascontiguousarray(kf.Bdu[:, 0]), kf.Cd, kf._BQBt, kf._R,
                         kf._xo, kf._M, Y, U, bool(kf.joseph), sst, iprior, chk_v,

@@ -522,9 +522,6 @@ class EstimatorCore:
         self._prev_t = None                # stamp of the last processed sample (gaps are coasted)
         self._periods: list = []           # first joint_states intervals (the measured rate)
         self.lost = 0
-        self._th0, self._moved = 0.0, 0
-        self._move_tol = self.defl.move_tol if self.defl is not None else math.inf
-        self._rest_n = self.defl.rest_samples if self.defl is not None else 0
 
     def _out_of_range(self, what: str, v: float, rng: float, t: int) -> None:
         self._event("out_of_range", f"{what} reading {v:.6g} is outside the sensor range +-{rng:g} "
@@ -580,7 +577,7 @@ class EstimatorCore:
         """Put the measured pseudo-measurement variance into a KKF (a floor under Eq. 3.14)."""
         if self.defl is None or not isinstance(f, KKF):
             return
-        start = f.kf.k < self.n_switch and not self._bias_restored and self._moved != 1
+        start = f.kf.k < self.n_switch and not self._bias_restored    # biases from M0: start phase
         v = self.defl.floor if start else self.defl.value
         R = f.kf._R
         if R[0, 0] != v and (f.adapter is None or R[0, 0] < v):
@@ -834,7 +831,6 @@ class EstimatorCore:
             if not th_ok:
                 return None
             f.reset(th)
-            self._th0, self._moved = th / self.N, 0
             self._restore_bias(f)
             self._apply_R11(f)
         elif th_ok and self.s.reinit_jump_rad > 0:
@@ -849,7 +845,6 @@ class EstimatorCore:
                 f = self.active = self._filter(kind)
                 f.reset(th)
                 self._bias_restored = False           # biases from M0 again: start phase
-                self._th0, self._moved = th / self.N, 0
                 self._apply_R11(f)
         need_gyro = kind.endswith("_ag")
         coasted = False
@@ -892,16 +887,10 @@ class EstimatorCore:
             return None
         if th_ok:
             self._last_th = th
-        moved_now = False
-        if th_ok and not self._moved and abs(th / self.N - self._th0) > self._move_tol:
-            # 1: the start phase ends now (the joint was at rest at initialisation); 2: it moved
-            # within the first rest_samples, i.e. it was initialised in motion: t_switch_s applies
-            self._moved = 1 if f.kf.k > self._rest_n else 2
-            moved_now = self._moved == 1
         dref = self.defl_ref
         if dref is not None:
             changed = dref.push(th / self.N if th_ok else _NAN, _NAN if gyro is None else gyro)
-            if self.defl is not None and (changed or moved_now or (f.kf.k == self.n_switch and self._moved != 1)):
+            if self.defl is not None and (changed or f.kf.k == self.n_switch):
                 self._apply_R11(f)
         if kind == self.primary:
             mon = self.monitor

@@ -175,9 +175,8 @@ def run_filter(settings: EstimatorSettings, d: dict, model: ModelInfo | None = N
     adapt = settings.adapt_R or settings.adapt_Q
     if settings.filter.startswith("kkf"):
         dn = deflection_noise(settings, model)       # the node's measured R11 (R11_mode deflection)
-        y = d["th_m_enc"] / model.N
-        r11 = None if dn is None else dn.schedule(
-            y, d["gyro"], dn.start_length(y, int(round(settings.t_switch_s / model.Ts))))
+        r11 = None if dn is None else dn.schedule(d["th_m_enc"] / model.N, d["gyro"],
+                                                  int(round(settings.t_switch_s / model.Ts)))
         r = f.run(d["th_m_enc"], acc, d["gyro"] if f.use_gyro else None, record_R=adapt or dn is not None,
                   R11=r11)
     else:
