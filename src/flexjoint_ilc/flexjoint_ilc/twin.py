@@ -72,7 +72,7 @@ class Twin:
                     est[(e.t_ns - t0_ns) // dt_ns] = e.theta_l
             self.plant.step(float(out.u[0]))
             enc_l[j], th_l[j], dth_l[j] = s.th_l_enc, s.th_l, s.dth_l
-            est[j], u_log[j], thm[j] = e.theta_l, out.u[0], s.th_m_enc / Np
+            u_log[j], thm[j] = out.u[0], s.th_m_enc / Np
             gy[j], a1[j], a2[j] = s.gyro, s.a1, s.a2
         for e in self.est.flush():
             est[(e.t_ns - t0_ns) // dt_ns] = e.theta_l
