@@ -29,6 +29,7 @@ setup(
             'beta = flexjoint_ilc.convergence:main',
             'experiments = flexjoint_ilc.experiments:main',
             'reproduce_ch8 = flexjoint_ilc.reproduce:main',
+            'sweep = flexjoint_ilc.sweep:main',
             'reproduce_ident = flexjoint_ilc.reproduce_ident:main',
             'excite = flexjoint_ilc.ident_runs:main',
             'identify = flexjoint_ilc.identify:main',

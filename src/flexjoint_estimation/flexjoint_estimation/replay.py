@@ -16,6 +16,9 @@
         the gyro topic if configured) with their recorded raw CDR bytes against /clock, paced at
         --rate x real time (0: as fast as the estimator answers), into a running estimator node
         (`estimator_node`, use_sim_time:=true); --record captures what it publishes.
+    replay batch BAG... | --from-dir DIR [--workers N] [--ray [auto|ADDRESS]] [--out-root R]
+        `replay offline` over many bags, one task per bag on a local process pool or Ray, with a
+        summary table (flexjoint_estimation.fleet).
 
 The graph path and `--engine exact` run the same ``pipeline.EstimatorCore`` and give bit-identical
 estimates when no message is lost; the fast engine agrees with them to rounding (~1e-15 rad).
@@ -410,8 +413,12 @@ def main(argv=None) -> int:
             p.add_argument("--wait", type=float, default=15.0, help="s to wait for the estimator")
             p.add_argument("--timeout", type=float, default=60.0)
             p.add_argument("--domain-id", type=int, default=None)
+    from . import fleet                         # replay batch: many bags, local pool or Ray
+    fleet.add_parser(sub)
     a = ap.parse_args(argv)
     try:
+        if a.mode == "batch":
+            return fleet.cmd_batch(a)
         return cmd_offline(a) if a.mode == "offline" else cmd_graph(a)
     except (ValueError, FileExistsError, TimeoutError, OSError) as e:
         print(f"replay: {e}", file=sys.stderr)

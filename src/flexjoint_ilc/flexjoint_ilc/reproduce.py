@@ -23,7 +23,6 @@ import os
 import statistics
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from flexjoint_sim.results import fmt, md_table, write_result
@@ -57,9 +56,13 @@ def _key(job):
     return tuple(sorted((k, v) for k, v in job.items() if k != "metrics"))
 
 
-def run_jobs(jobs: list[dict], n_workers: int, verbose: bool = True, cache: Path | None = None) -> dict:
+def run_jobs(jobs: list[dict], n_workers: int, verbose: bool = True, cache: Path | None = None,
+             ray: str | None = None) -> dict:
     """{job key: result}; with `cache`, finished campaigns are kept in that JSON file and reused
-    (re-tabling after a change of the tables without re-running)."""
+    (re-tabling after a change of the tables without re-running). The campaigns run as independent
+    tasks (flexjoint_sim.tasks): n_workers local processes, or on Ray when `ray` is 'local', 'auto'
+    or a cluster address; a campaign that fails stops the run with its reason."""
+    from flexjoint_sim.tasks import run_tasks
     out, t0 = {}, time.monotonic()
     code = _src_tree()          # runs are reused only by the code that made them
     if cache is not None and cache.is_file():
@@ -70,13 +73,10 @@ def run_jobs(jobs: list[dict], n_workers: int, verbose: bool = True, cache: Path
             print(f"reusing {len(out)} campaigns from {cache}", flush=True)
         else:
             print(f"{cache} was written by other code (or src has uncommitted changes): not reused", flush=True)
-    todo = {_key(j): j for j in jobs if _key(j) not in out}
-    if n_workers <= 1:
-        results = map(_run, todo.values())
-    else:
-        ex = ProcessPoolExecutor(n_workers)
-        results = ex.map(_run, todo.values())
-    for i, r in enumerate(results, 1):
+    todo = list({_key(j): j for j in jobs if _key(j) not in out}.values())
+    for i, (j, ok, r) in enumerate(run_tasks(_run, todo, workers=n_workers, ray=ray), 1):
+        if not ok:
+            raise RuntimeError(f"twin campaign {todo[j]} failed: {r}")
         out[_key(r)] = r
         if verbose:
             it = r["metrics"]
@@ -87,8 +87,6 @@ def run_jobs(jobs: list[dict], n_workers: int, verbose: bool = True, cache: Path
         if cache is not None:
             cache.parent.mkdir(parents=True, exist_ok=True)
             cache.write_text(json.dumps({"src_tree": code, "runs": list(out.values())}))
-    if n_workers > 1:
-        ex.shutdown()
     return out
 
 
@@ -117,6 +115,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="reproduce_ch8", description=__doc__.split("\n\n")[0])
     ap.add_argument("--no-graph", action="store_true", help="skip the demo campaign on the ROS graph")
     ap.add_argument("--jobs", type=int, default=int(os.environ.get("FLEXJOINT_JOBS", min(2, os.cpu_count() or 1))))
+    ap.add_argument("--workers", dest="jobs", type=int, help="same as --jobs")
+    ap.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                    help="run the twin campaigns on Ray: a local instance, or 'auto' / ray://HOST:10001")
     ap.add_argument("--quick", action="store_true", help="2 iterations, hybrid only, 2 probes (a smoke run)")
     ap.add_argument("--iterations", type=int, default=ITERATIONS, help=argparse.SUPPRESS)
     ap.add_argument("--probes", type=int, default=len(PERTURBATIONS), help=argparse.SUPPRESS)
@@ -146,7 +147,7 @@ def main(argv=None) -> int:
     ref5 = dict(case="accurate", scale="", setting="RefILC(L)", iterations=min(its, 6), disturbances=False, pert=0)
     all_jobs = jobs + gl + seed_jobs + demo_probes + sig_jobs + [ref5]
     print(f"reproduce_ch8: {len(all_jobs)} twin campaigns on {a.jobs} worker(s)", flush=True)
-    res = run_jobs(all_jobs, a.jobs, cache=Path(a.reuse_runs) if a.reuse_runs else None)
+    res = run_jobs(all_jobs, a.jobs, cache=Path(a.reuse_runs) if a.reuse_runs else None, ray=a.ray)
     get = lambda **kw: res[_key(kw)]                            # noqa: E731
 
     tables, data = {}, {}
