@@ -1,6 +1,6 @@
 """The seed's ch. 8 experiments (spec 06 §8, §10, §12.2 SJ-A / SJ-B2) in one command.
 
-    experiments [--twin] [--iterations 10] [--out bags/experiments]
+    experiments [--twin [--workers N | --ray [auto|ADDRESS]]] [--iterations 10] [--out bags/experiments]
     experiments --robot fanuc_m16ib ...   the arm's ch. 9 experiment (flexjoint_ilc.arm.experiments)
 
 Cases: accurate nominal model and the 15 % case (J_l x 1.15, k_j x 0.85, Q kept at 30 Hz), all
@@ -28,7 +28,12 @@ CASES = {"accurate": "", "15%": "Jl=1.15,kj=0.85"}
 
 
 def run(out: Path, iterations: int = 10, runner: str = "graph", settings=SETTINGS, cases=CASES,
-        verbose: bool = True) -> dict:
+        verbose: bool = True, workers: int = 1, ray: str | None = None) -> dict:
+    if runner == "twin" and (workers > 1 or ray):       # independent twin campaigns as tasks (issue 21)
+        from .reproduce import _key, experiments_jobs, run_jobs
+        jobs = experiments_jobs(iterations, (0,), settings, cases)
+        res = run_jobs(jobs, workers, verbose=verbose, ray=ray)
+        return {(j["case"], j["setting"]): {"iterations": res[_key(j)]["metrics"]} for j in jobs}
     results = {}
     for case, scale in cases.items():
         for setting in settings:
@@ -129,9 +134,22 @@ def main(argv=None) -> int:
     ap.add_argument("--twin", action="store_true", help="in-process twin instead of the ROS graph")
     ap.add_argument("--iterations", type=int, default=10)
     ap.add_argument("--out", default="bags/experiments")
+    ap.add_argument("--workers", type=int, default=1, help="--twin: campaigns on N local processes")
+    ap.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                    help="--twin: campaigns on Ray (a local instance, or 'auto' / ray://HOST:10001)")
     a = ap.parse_args(argv)
+    if (a.workers > 1 or a.ray) and not a.twin:
+        print("experiments: --workers / --ray run the twin campaigns: add --twin", file=sys.stderr)
+        return 1
+    if a.ray:
+        from flexjoint_sim.tasks import RayUnavailable, import_ray
+        try:
+            import_ray()
+        except RayUnavailable as e:
+            print(f"experiments: {e}", file=sys.stderr)
+            return 1
     out = Path(a.out)
-    res = run(out, a.iterations, "twin" if a.twin else "graph")
+    res = run(out, a.iterations, "twin" if a.twin else "graph", workers=a.workers, ray=a.ray)
     write(out, res)
     for name, ok, txt in ordering_checks(res):
         print(f"{'ok ' if ok else 'NO '} {name}  {txt}")
