@@ -27,7 +27,7 @@ from flexjoint_estimation.fleet import run_batch  # noqa: E402
 from flexjoint_estimation.reproduce import simulate_chirp  # noqa: E402
 from flexjoint_sim.results import loadavg, md_table, write_result  # noqa: E402
 
-BAGS, SECONDS, ROUNDS, SOURCES = 40, 2.0, 2, 4
+BAGS, SECONDS, ROUNDS, SOURCES = 100, 2.0, 2, 4
 GOAL = 1.7
 
 

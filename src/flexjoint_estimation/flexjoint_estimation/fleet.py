@@ -143,10 +143,10 @@ def replay_one(job: dict) -> dict:
     from .pipeline import model_from_settings
     from .replay import _jsonable, settings_from_args
     t0 = time.perf_counter()
-    bag = Path(job["bag"])
+    bag = Path(job["path"])
     out, csv_path, summary = Path(job["out"]), Path(job["csv"]), Path(job["summary"])
     if not bag.is_dir():
-        raise FileNotFoundError(f"{bag} is not a rosbag2 folder")
+        raise FileNotFoundError(f"{job['bag']} is not a rosbag2 folder (on the worker that ran it)")
     s = settings_from_args(job["params"], job["params_file"])
     key = repr(s)
     if key not in _MODELS:                   # the model YAML is parsed once per worker, not per bag
@@ -159,14 +159,14 @@ def replay_one(job: dict) -> dict:
                          model=_MODELS[key], debug=job["debug"], engine=job["engine"])
     q = res.quality
     js_topic = res.bag_input.topics.get("js", "") if res.bag_input is not None else ""
-    row = dict(bag=str(bag), status="ok", reason="", robot=_robot(js_topic, bag), joint=s.joint_names[0],
+    row = dict(bag=job["bag"], status="ok", reason="", robot=_robot(js_topic, bag), joint=s.joint_names[0],
                storage=_storage(bag), duration_s=res.duration_s, estimates=q["estimates"], coverage=q["coverage"],
                gaps=q["gaps"], lost_samples=q["lost_samples"], engine=res.engine,
                **_stats(res.table, res.bag_input, s.joint_names[0]), wall_s=time.perf_counter() - t0)
     if q["estimates"] == 0:
         row.update(status="failed", reason=f"nothing was estimated (joint {s.joint_names[0]!r}, events "
                                            f"{dict(res.counts)})")
-    summary.write_text(json.dumps(_jsonable(dict(bag=str(bag), command=COMMAND, **q, row=row, key=job["key"],
+    summary.write_text(json.dumps(_jsonable(dict(bag=job["bag"], command=COMMAND, **q, row=row, key=job["key"],
                                                  fingerprint=job["fingerprint"])), indent=1) + "\n")
     return row
 
@@ -196,9 +196,11 @@ def plan(bags, *, params=(), params_file=None, engine="auto", ns="", debug=True,
     jobs, done = [], []
     for bag in bags:
         out, csv_path, summary = outputs_for(bag, out_root, base)
-        job = dict(bag=str(bag), out=str(out), csv=str(csv_path), summary=str(summary), params=list(params),
-                   params_file=params_file, engine=engine, ns=ns, debug=debug, csv_out=csv_out, key=key,
-                   fingerprint=fingerprint(bag))
+        # absolute paths for the worker (a Ray node has another working directory); `bag` as given
+        job = dict(bag=str(bag), path=str(bag.absolute()), out=str(out.absolute()), csv=str(csv_path.absolute()),
+                   summary=str(summary.absolute()), params=list(params),
+                   params_file=str(Path(params_file).absolute()) if params_file else None, engine=engine, ns=ns,
+                   debug=debug, csv_out=csv_out, key=key, fingerprint=fingerprint(bag))
         if not force and (row := _current(job)) is not None:
             done.append({**row, "status": "skipped", "reason": "outputs current"})
             continue
