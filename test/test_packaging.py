@@ -38,7 +38,8 @@ ROSDEP = {
     "ament_pep257": "ament_pep257",
 }
 # imported only inside `try: ... except ImportError`, with no rosdep key: never declared
-OPTIONAL_WITHOUT_KEY = {"threadpoolctl": "BLAS thread-pool provenance in result files (results.py)"}
+OPTIONAL_WITHOUT_KEY = {"threadpoolctl": "BLAS thread-pool provenance in result files (results.py)",
+                        "ray": "the optional Ray engine of replay batch / sweep (flexjoint_sim.tasks; pip)"}
 # ROS packages import under their own name
 ROS_PREFIXES = ("rclpy", "rcl_interfaces", "builtin_interfaces", "std_srvs")
 ROS_SUFFIXES = ("_msgs", "_srvs", "_interfaces")
