@@ -38,5 +38,12 @@ def test_sweep_refuses_bad_arguments(argv, msg, capsys, tmp_path):
     assert experiments.main(["--workers", "2"]) == 1 and "--twin" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("main", [sweep.main, experiments.main])
+def test_help_prints(main, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--help"])
+    assert e.value.code == 0 and "--ray" in capsys.readouterr().out
+
+
 def test_parse_seeds():
     assert sweep.parse_seeds("0-3") == [0, 1, 2, 3] and sweep.parse_seeds("1, 5,7-8") == [1, 5, 7, 8]

@@ -80,7 +80,8 @@ def main(argv=None) -> int:
                                  epilog=__doc__.split("\n\n", 1)[1])
     ap.add_argument("--seeds", default="0-4", help="noise seeds: 0-4 or 0,3,7")
     ap.add_argument("--settings", default=HYBRID, help=f"comma-separated, of {', '.join(SETTINGS)}")
-    ap.add_argument("--cases", default="accurate", help=f"comma-separated, of {', '.join(CASES)}")
+    ap.add_argument("--cases", default="accurate",                  # '%' is argparse's format character
+                    help=f"comma-separated, of {', '.join(CASES)}".replace("%", "%%"))
     ap.add_argument("--iterations", type=int, default=10)
     ap.add_argument("--workers", type=int, default=None, help="local processes (default: every core)")
     ap.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
