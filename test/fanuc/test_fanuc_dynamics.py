@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from flexjoint_sim import fanuc
+from flexjoint_sim import fanuc, lugre, params
 
 
 def _random_state(cfg, rng):
@@ -154,8 +154,6 @@ def test_stick_decays_with_load_velocity_option():
 
 
 def test_lugre_helpers_match_single_joint_module(cfg):
-    lugre = pytest.importorskip("flexjoint_sim.lugre")
-    params = pytest.importorskip("flexjoint_sim.params")
     fr = cfg.friction
     rng = np.random.default_rng(2)
     z, v = rng.normal(0, 3e-3, 6), rng.normal(0, 20, 6)
@@ -164,21 +162,19 @@ def test_lugre_helpers_match_single_joint_module(cfg):
     for i in range(6):
         fp = params.LuGreParams(fr.Fc[i], fr.Fs[i], fr.vs[i], fr.sigma0[i], fr.sigma1[i], fr.sigma2[i])
         zn = lugre.z_exact_step(z[i], v[i], arm._h, fp)
-        assert fanuc.lugre_z_step(z, v, arm._h, fr.Fc, fr.Fs, fr.vs, fr.sigma0)[i] == pytest.approx(zn, rel=1e-12)
+        assert lugre.z_exact_step(z, v, arm._h, fr)[i] == pytest.approx(zn, rel=1e-12)
         assert wn[i] / fr.sigma0[i] == pytest.approx(zn, rel=1e-12)
         # held bristle force = sigma0 z+ (+ sigma1 dz/h), as lugre.friction_force without sigma2 v
         assert F[i] == pytest.approx(lugre.friction_force(z[i], zn, v[i], arm._h, fp) - fr.sigma2[i] * v[i],
                                      rel=1e-10)
-        assert fanuc.lugre_static(v, fr.Fc, fr.Fs, fr.vs, fr.sigma2)[i] == pytest.approx(
+        assert lugre.static_friction(v, fr)[i] == pytest.approx(
             lugre.static_friction(v[i], fp), rel=1e-12)
 
 
 def test_friction_maps_V27_V28(cfg):
     N = np.array(cfg.drive.N)
-    Fw = fanuc.lugre_static(0.5 * N, *(cfg.friction_tables["with_payload"].__dict__[k]
-                                       for k in ("Fc", "Fs", "vs", "sigma2")))
-    Fo = fanuc.lugre_static(0.5 * N, *(cfg.friction_tables["without_payload"].__dict__[k]
-                                       for k in ("Fc", "Fs", "vs", "sigma2")))
+    Fw = lugre.static_friction(0.5 * N, cfg.friction_tables["with_payload"])
+    Fo = lugre.static_friction(0.5 * N, cfg.friction_tables["without_payload"])
     print("\nV27 F at 0.5 rad/s load scale (with payload):", Fw.round(3), " without:", Fo.round(3))
     np.testing.assert_allclose(Fw, [1.02, 0.74, 0.31, 0.27, 0.10, 0.12], atol=0.006)
     assert np.all(Fw <= [1.5, 1.0, 0.4, 0.3, 0.1, 0.15])

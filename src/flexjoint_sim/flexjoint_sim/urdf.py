@@ -162,7 +162,7 @@ def fanuc_urdf(cfg: Optional[fanuc.FanucConfig] = None) -> str:
     _visual(flange, "cylinder", (0.0, 0.0, -0.01), None, "grey", radius=0.06, length=0.02)
     _joint(robot, "link_6_to_flange", "fixed", parent, "flange", place[:3, 3], place[:3, :3])
     # payload axes = world axes in the mount posture (spec §6.3): rotation R_mount^T from frame 6
-    R_mount = fanuc._mount_rotation(cfg)
+    R_mount = fanuc.robot._mount_rotation(cfg)
     pl = cfg.payload
     payload = _link(robot, "payload")
     if pl.enabled:
