@@ -123,18 +123,18 @@ docs-sync: build
 	$(RUN) $(VPY) -m flexjoint_sim.results sync
 
 reproduce-ch3: build
-	. $(WS)/install/setup.sh && nice -n 10 $(WS)/install/flexjoint_estimation/lib/flexjoint_estimation/reproduce \
+	. $(WS)/install/setup.sh && nice -n 10 $(WS)/install/flexjoint_control/lib/flexjoint_control/reproduce \
 		--seeds 5 --out estimation_repro --result ch3_estimation --no-plots
 	. $(WS)/install/setup.sh && $(VPY) -m flexjoint_sim.results sync
 
 # seed ch. 4 (spec 03 §8): end-effector MD-KKF study, modes R and K, 5 seeds -> docs/results/estimation_ee.{json,md,/}
 reproduce-ch4: build
-	. $(WS)/install/setup.sh && nice -n 10 $(WS)/install/flexjoint_estimation/lib/flexjoint_estimation/reproduce_ee $(CH4_ARGS)
+	. $(WS)/install/setup.sh && nice -n 10 $(WS)/install/flexjoint_control/lib/flexjoint_control/reproduce_ee $(CH4_ARGS)
 	. $(WS)/install/setup.sh && $(VPY) -m flexjoint_sim.results sync
 
 # seed ch. 5 (spec 04 §13): 6-DOF arm load-side estimation study -> docs/results/estimation_arm.{json,md,/}
 reproduce-ch5: build
-	. $(WS)/install/setup.sh && nice -n 10 $(WS)/install/flexjoint_estimation/lib/flexjoint_estimation/reproduce_arm $(CH5_ARGS)
+	. $(WS)/install/setup.sh && nice -n 10 $(WS)/install/flexjoint_control/lib/flexjoint_control/reproduce_arm $(CH5_ARGS)
 	. $(WS)/install/setup.sh && $(VPY) -m flexjoint_sim.results sync
 
 # seed ch. 7 (spec 05 C.3): DOB / ARC on the arm -> docs/results/ch7.{json,md}

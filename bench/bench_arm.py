@@ -23,7 +23,7 @@ from flexjoint_estimation.arm import em as E
 from flexjoint_estimation.arm.bag import read_arm_bag
 from flexjoint_estimation.arm.estimator import ArmEstimator, ArmSettings, estimate, fit_covariances
 from flexjoint_estimation.arm.model import ArmKinematics, StageANominal
-from flexjoint_estimation.arm.reproduce import V3_SENSOR, make_plan, record, simulate
+from flexjoint_control.repro_ch5 import V3_SENSOR, make_plan, record, simulate
 from flexjoint_sim.fanuc import FlexibleArm, load_config
 
 

@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from flexjoint_estimation.ee import reproduce as RP
+from flexjoint_control import repro_ch4 as RP
 from flexjoint_estimation.ee.bag import read_ee_bag, write_ee_bag
 from flexjoint_estimation.ee.mdkkf import Reference
 from flexjoint_estimation.ee.record import EERecord, run_history_replay, run_mdkkf

@@ -21,7 +21,7 @@ import numpy as np
 
 from flexjoint_estimation.bagreplay import replay_offline
 from flexjoint_estimation.pipeline import EstimatorCore, EstimatorSettings, build_filter, model_from_settings
-from flexjoint_estimation.reproduce import scenario_settings, simulate_chirp
+from flexjoint_control.repro_ch3 import scenario_settings, simulate_chirp
 
 SECONDS = 20.0
 

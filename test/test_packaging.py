@@ -134,11 +134,7 @@ def test_declared_dependencies_are_used(name):
     assert not unused, f"{name}/package.xml declares test_depends no test imports: {unused}"
 
 
-@pytest.mark.parametrize("name", [
-    n if n != "flexjoint_estimation" else pytest.param(n, marks=pytest.mark.xfail(
-        strict=True, reason="issue 13: flexjoint_estimation/reproduce.py imports flexjoint_control, "
-                            "which depends on flexjoint_estimation (a package cycle)"))
-    for n in LAYERS])
+@pytest.mark.parametrize("name", LAYERS)
 def test_cross_package_imports_are_declared_and_layered(name):
     pkg = package(name)
     declared = {d.name for d in pkg.exec_depends}

@@ -18,6 +18,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-control</exec_depend>
+  <!-- ROS package of the jazzy distribution (ros-jazzy-pinocchio): IMU kinematics of the ch. 4 study (repro_ch4.py) -->
+  <exec_depend>pinocchio</exec_depend>
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

@@ -25,6 +25,10 @@ setup(
         'console_scripts': [
             'controller_node = flexjoint_control.controller_node:main',
             'repro_ch6 = flexjoint_control.repro_ch6:main',
+            # the estimation studies of ch. 3-5 close the loop with the baseline controller: they live here
+            'reproduce = flexjoint_control.repro_ch3:main',
+            'reproduce_ee = flexjoint_control.repro_ch4:main',
+            'reproduce_arm = flexjoint_control.repro_ch5:main',
             'repro_ch7 = flexjoint_control.repro_ch7:main',
         ],
     },

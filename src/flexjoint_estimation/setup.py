@@ -24,9 +24,6 @@ setup(
         'console_scripts': [
             'estimator_node = flexjoint_estimation.estimator_node:main',
             'replay = flexjoint_estimation.replay:main',
-            'reproduce = flexjoint_estimation.reproduce:main',
-            'reproduce_arm = flexjoint_estimation.arm.reproduce:main',
-            'reproduce_ee = flexjoint_estimation.ee.reproduce:main',
             'replay_ee = flexjoint_estimation.ee.replay:main',
         ],
     },

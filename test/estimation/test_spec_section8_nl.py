@@ -11,7 +11,7 @@ runs the spec's 5-seed Monte Carlo). Fixed-covariance filters use the steady-sta
 import numpy as np
 import pytest
 
-from flexjoint_estimation import reproduce as rp
+from flexjoint_control import repro_ch3 as rp
 
 pytestmark = pytest.mark.slow
 

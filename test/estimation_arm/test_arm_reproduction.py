@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from flexjoint_estimation.arm import reproduce as R
+from flexjoint_control import repro_ch5 as R
 
 # the §13.4 items asserted (a check that fails for some seed is reported in the docs, not here)
 ASSERTED = ("1a", "1b", "1c", "1d", "2", "3a", "3b", "4a")

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from flexjoint_estimation.ee import reproduce as R
+from flexjoint_control import repro_ch4 as R
 
 ASSERTED = ("E1", "E2", "E3", "E4: S1/S3 orientation", "E5", "E6", "E7")
 RESULT = Path(__file__).resolve().parents[2] / "docs" / "results" / "estimation_ee.json"

@@ -211,6 +211,29 @@ def write_result(name: str, data: dict, tables: dict, *, command, seeds=(), vola
     return path
 
 
+def run_study(name: str, prog: str, argv, data: dict, tables: dict, *, seeds, plots=None, plot_dir=None,
+              summary=(), t0: float | None = None) -> Path:
+    """The common ending of a reproduction command: figures, the result file, the tables on stdout.
+
+    plots(figdir) -> list of written figure paths (their names go into data["figures"]); the
+    command recorded is ``prog`` with the arguments it ran with; summary is ((title, table keys), ...),
+    printed in order (keys absent from ``tables`` are skipped). Returns the JSON path.
+    """
+    figdir = Path(plot_dir) if plot_dir else results_dir() / name
+    files = list(plots(figdir)) if plots is not None else []
+    data["figures"] = [str(f.name) for f in files]
+    cmd = prog + " " + " ".join(argv if argv is not None else sys.argv[1:])
+    path = write_result(name, data, tables, command=cmd.strip(), seeds=seeds)
+    for title, keys in summary:
+        print(f"\n{title}")
+        for k in keys:
+            if k in tables:
+                print(tables[k])
+    took = "" if t0 is None else f" in {time.perf_counter() - t0:.0f} s"
+    print(f"wrote {path} and {len(files)} figures to {figdir}{took}")
+    return path
+
+
 def load_result(name: str, root: Path | None = None) -> dict:
     root = Path(root) if root is not None else results_dir()
     path = root / f"{name}.json"

@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .estimator import ArmRecord, ArmSettings, estimate, fit_covariances, motor_baseline
-from .model import SCALE_S0U, ArmKinematics, StageANominal, load_config
+from flexjoint_estimation.arm.estimator import ArmRecord, ArmSettings, estimate, fit_covariances, motor_baseline
+from flexjoint_estimation.arm.model import SCALE_S0U, ArmKinematics, StageANominal, load_config
 
 SEED_TABLE_51 = {"KKF-Offline": (0.262, 34.638, 1641.400), "KKF-Online": (0.440, 37.832, 2729.828),
                  "KKF-OnlineFix": (0.476, 34.517, 2729.347), "Motor": (0.758, 67.652, 4843.979)}
@@ -63,8 +63,8 @@ def simulate(cfg, plan, seed: int) -> dict:
     """One closed-loop run of the square; per sample k what a robot driver reports at t_k (encoder
     angle and velocity, the torque applied over the last interval, the tool IMU, the TCP position
     sensor) and the simulator truth."""
-    from flexjoint_control.baseline import BaselineController, PIDGains
-    from flexjoint_control.nominal import nominal_for_robot
+    from .baseline import BaselineController, PIDGains
+    from .nominal import nominal_for_robot
     from flexjoint_sim.fanuc import FlexibleArm
     rn = nominal_for_robot("fanuc_m16ib")
     ctrl = BaselineController(rn.nominal, PIDGains(**GAINS), rn.Ts, rn.torque_limit, "exact")
@@ -205,7 +205,7 @@ STAGE_A_VARIANTS = (("desired qdd_m, no tau_J filter (spec §3.2 default)", "des
 def stage_a_variants(d, nom, dt: float = 1e-3) -> dict:
     """RMS error (2-5 s) of the rough estimate q^o for the motor-acceleration / tau_J-filter
     choices of stage A (the reason for the defaults), beside Motor (q_m / N)."""
-    from .stages import rough_estimate
+    from flexjoint_estimation.arm.stages import rough_estimate
     ev = np.arange(d["q_l"].shape[0]) * dt >= T_EVAL
     out = {}
     for name, src, fc, zp in STAGE_A_VARIANTS:
@@ -481,20 +481,11 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     st = study(seeds, scen, not a.no_extras, progress=lambda s: print(s, flush=True))
     data, tab = tables(st)
-    from flexjoint_sim.results import results_dir, write_result
-    root = results_dir()
-    figdir = Path(a.plots) if a.plots else root / a.name
-    files = []
-    for sc in scen:
-        files += plots(st, figdir, sc)
-    data["figures"] = [str(f.name) for f in files]
-    cmd = "reproduce_arm " + " ".join(argv if argv is not None else sys.argv[1:])
-    path = write_result(a.name, data, tab, command=cmd.strip(), seeds=seeds)
-    for sc in scen:
-        print(f"\n{sc}: Table 5.1 analogue (RMS at the stop, median [min–max] over seeds)")
-        print(tab[f"table51_{sc}"])
-        print(tab[f"checks_{sc}"])
-    print(f"wrote {path} and {len(files)} figures to {figdir} in {time.perf_counter() - t0:.0f} s")
+    from flexjoint_sim.results import run_study
+    run_study(a.name, "reproduce_arm", argv, data, tab, seeds=seeds, plot_dir=a.plots, t0=t0,
+              plots=lambda figdir: [f for sc in scen for f in plots(st, figdir, sc)],
+              summary=[(f"{sc}: Table 5.1 analogue (RMS at the stop, median [min–max] over seeds)",
+                        (f"table51_{sc}", f"checks_{sc}")) for sc in scen])
     return 0
 
 

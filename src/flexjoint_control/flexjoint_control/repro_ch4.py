@@ -33,11 +33,11 @@ from typing import Optional
 
 import numpy as np
 
-from .kinematic import from_tcp_path, kinematic_record, with_deviation
-from .mdkkf import Reference
-from .model import EESettings
-from .record import EERecord, Truth, metrics, run_baselines, run_history_replay, run_mdkkf
-from .sensors import psd_covariance, triangulate_two_markers
+from flexjoint_estimation.ee.kinematic import from_tcp_path, kinematic_record, with_deviation
+from flexjoint_estimation.ee.mdkkf import Reference
+from flexjoint_estimation.ee.model import EESettings
+from flexjoint_estimation.ee.record import EERecord, Truth, metrics, run_baselines, run_history_replay, run_mdkkf
+from flexjoint_estimation.ee.sensors import psd_covariance, triangulate_two_markers
 
 GAINS = dict(kp=25.0, kv=0.15, ki=0.5)          # bench_fanuc's scalar set (as reproduce_arm)
 VISION_SIGMA = 1.5e-4                           # §3.7.1 reading (a): Gaussian, 0.15 mm
@@ -136,7 +136,7 @@ class ModeR:
     def __init__(self):
         from flexjoint_sim import cartesian
 
-        from .robot import EEGeometry, ImuKinematics, load_config
+        from flexjoint_estimation.ee.robot import EEGeometry, ImuKinematics, load_config
         self.cfg0 = load_config()
         self.geo = EEGeometry.from_config(self.cfg0)
         self.kin = ImuKinematics(self.cfg0)
@@ -172,8 +172,8 @@ class ModeR:
 
     def record(self, sc: Scenario, seed: int):
         """One closed-loop run -> (EERecord, actual reference (R, w, f) from the truth joints)."""
-        from flexjoint_control.baseline import BaselineController, PIDGains
-        from flexjoint_control.nominal import nominal_for_robot
+        from .baseline import BaselineController, PIDGains
+        from .nominal import nominal_for_robot
         from flexjoint_sim.fanuc import FlexibleArm, load_config
         pl, des = self.plan(sc.path)
         cfg = load_config(overrides=self.overrides(sc))
@@ -317,7 +317,7 @@ def evaluate(rec: EERecord, s: EESettings, des: dict, actual: dict, delays=(), k
 
 def _errors(rec: EERecord, series: dict) -> dict:
     """Per-step error norms (measured axes) for the figures' median / min-max bands."""
-    from .model import rotation_error
+    from flexjoint_estimation.ee.model import rotation_error
     ax = list(rec.axes)
     tr = rec.truth
     out = {}
@@ -661,22 +661,11 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     st = study(seeds, modes, scen, progress=lambda s: print(s, flush=True))
     data, tab = tables(st)
-    from flexjoint_sim.results import results_dir, write_result
-    root = results_dir()
-    figdir = Path(a.plots) if a.plots else root / a.name
-    files = []
-    for mode in modes:
-        files += plots(st, figdir, mode)
-    data["figures"] = [str(f.name) for f in files]
-    cmd = "reproduce_ee " + " ".join(argv if argv is not None else sys.argv[1:])
-    path = write_result(a.name, data, tab, command=cmd.strip(), seeds=seeds)
-    for mode in modes:
-        print(f"\nMode {mode}: summary (median [min–max] over seeds)")
-        print(tab[f"summary_{mode}"])
-        print(tab[f"checks_{mode}"])
-        if f"b4_{mode}" in tab:
-            print(tab[f"b4_{mode}"])
-    print(f"wrote {path} and {len(files)} figures to {figdir} in {time.perf_counter() - t0:.0f} s")
+    from flexjoint_sim.results import run_study
+    run_study(a.name, "reproduce_ee", argv, data, tab, seeds=seeds, plot_dir=a.plots, t0=t0,
+              plots=lambda figdir: [f for mode in modes for f in plots(st, figdir, mode)],
+              summary=[(f"Mode {mode}: summary (median [min–max] over seeds)",
+                        (f"summary_{mode}", f"checks_{mode}", f"b4_{mode}")) for mode in modes])
     return 0
 
 

@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .pipeline import EstimatorSettings, ModelInfo, build_filter, deflection_noise, model_from_settings
+from flexjoint_estimation.pipeline import (EstimatorSettings, ModelInfo, build_filter, deflection_noise,
+                                          model_from_settings)
 
 # seed §7.1 (RMS, 1e-3 rad) and the spec §8.8 cross-check, for the side-by-side table
 SEED_71 = {"S1": dict(Torsion=0.327, **{"DKF-AG": 0.116, "DKF-A": 0.116, "KKF-AG": 0.105, "KKF-A": 0.181}),
@@ -142,7 +143,7 @@ def simulate_chirp(plant: str, seed: int, duration_s: float = 50.0, substeps: in
 
 
 def simulate_tracking(plant: str, seed: int, duration_s: float = 30.0, substeps: int = 10) -> dict:
-    from flexjoint_control.baseline import BaselineController, NominalJoints, PIDGains
+    from .baseline import BaselineController, NominalJoints, PIDGains
     from flexjoint_sim.single_joint import SingleJointPlant
     from flexjoint_sim.trajectory import kkf_tracking_trajectory
     cfg = plant_config(plant, substeps)
