@@ -385,6 +385,7 @@ COLORS = {"KKF-Offline": "tab:blue", "KKF-Online": "tab:orange", "KKF-OnlineFix"
 
 
 def plots(st: dict, out: Path, scenario: str = "S0") -> list:
+    from flexjoint_sim.results import save_figure
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -404,7 +405,7 @@ def plots(st: dict, out: Path, scenario: str = "S0") -> list:
         ax.plot(m0[s]["tcp"][0][:, 1], m0[s]["tcp"][0][:, 2], color=COLORS[s], lw=0.8, label=s)
     ax.set_xlabel("Y (m)"), ax.set_ylabel("Z (m)"), ax.set_aspect("equal"), ax.legend(fontsize=7)
     ax.set_title(f"Fig. 5.3 analogue: TCP path ({scenario}, seed {st['seeds'][0]})", fontsize=9)
-    files.append(_save(fig, out / f"fig5_3_path_{scenario}.png"))
+    files.append(save_figure(fig, out / f"fig5_3_path_{scenario}.png"))
     # Figs 5.4-5.6: joint absolute errors, median and min-max over seeds
     ev = t >= T_EVAL
     for fig_no, key, unit in ((4, "q", "rad"), (5, "dq", "rad/s"), (6, "ddq", "rad/s²")):
@@ -420,7 +421,7 @@ def plots(st: dict, out: Path, scenario: str = "S0") -> list:
             ax.set_xlabel("t (s)")
         fig.suptitle(f"Fig. 5.{fig_no} analogue: joint {'position velocity acceleration'.split()[fig_no - 4]} "
                      f"absolute error ({unit}), {scenario}, seed {st['seeds'][0]}", fontsize=9)
-        files.append(_save(fig, out / f"fig5_{fig_no}_joint_{key}_{scenario}.png"))
+        files.append(save_figure(fig, out / f"fig5_{fig_no}_joint_{key}_{scenario}.png"))
     # Fig 5.7: Y / Z near the stops
     fig, axs = plt.subplots(3, 2, figsize=(10, 8))
     for col, (ax_i, t0, t1) in enumerate(((1, ts - 0.05, ts + 0.25), (2, tz - 0.05, tz + 0.35))):
@@ -435,7 +436,7 @@ def plots(st: dict, out: Path, scenario: str = "S0") -> list:
         axs[0, col].set_title(f"{'YZ'[col]} axis, stop at {(ts, tz)[col]:.2f} s", fontsize=9)
     axs[0, 0].legend(fontsize=7)
     fig.suptitle(f"Fig. 5.7 analogue: TCP coming to a stop ({scenario}, seed {st['seeds'][0]})", fontsize=9)
-    files.append(_save(fig, out / f"fig5_7_stop_{scenario}.png"))
+    files.append(save_figure(fig, out / f"fig5_7_stop_{scenario}.png"))
     # Fig 5.8: Cartesian error near the stop, median and min-max over seeds (needs every seed's TCP)
     fig, axs = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     w = (t >= ts - 0.35) & (t <= ts + 0.35)
@@ -450,25 +451,15 @@ def plots(st: dict, out: Path, scenario: str = "S0") -> list:
     axs[-1].set_xlabel("t (s)")
     fig.suptitle(f"Fig. 5.8 analogue: TCP error at the stop ({scenario}), median and min–max over {len(ms)} seeds",
                  fontsize=9)
-    files.append(_save(fig, out / f"fig5_8_tcp_error_{scenario}.png"))
+    files.append(save_figure(fig, out / f"fig5_8_tcp_error_{scenario}.png"))
     return files
 
 
-def _save(fig, path):
-    import matplotlib.pyplot as plt
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
-
-
 def main(argv=None) -> int:
+    from flexjoint_sim.results import run_study, study_arguments
     ap = argparse.ArgumentParser(prog="reproduce_arm", description=__doc__.split("\n")[0])
-    ap.add_argument("--seeds", type=int, default=10, help="noise realisations (spec §13.1: 10)")
-    ap.add_argument("--first-seed", type=int, default=0)
+    study_arguments(ap, "estimation_arm", 10, "noise realisations (spec §13.1: 10)")
     ap.add_argument("--scenarios", default="S0,S0-U")
-    ap.add_argument("--name", default="estimation_arm", help="result file name under docs/results")
-    ap.add_argument("--plots", default=None, help="figure folder (default: docs/results/<name>/)")
     ap.add_argument("--no-extras", action="store_true", help="skip the V2/V3/V4 and §8.6-init rows")
     a = ap.parse_args(argv)
     scen = tuple(s.strip() for s in a.scenarios.split(",") if s.strip())
@@ -481,7 +472,6 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     st = study(seeds, scen, not a.no_extras, progress=lambda s: print(s, flush=True))
     data, tab = tables(st)
-    from flexjoint_sim.results import run_study
     run_study(a.name, "reproduce_arm", argv, data, tab, seeds=seeds, plot_dir=a.plots, t0=t0,
               plots=lambda figdir: [f for sc in scen for f in plots(st, figdir, sc)],
               summary=[(f"{sc}: Table 5.1 analogue (RMS at the stop, median [min–max] over seeds)",

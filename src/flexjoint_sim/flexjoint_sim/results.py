@@ -211,6 +211,23 @@ def write_result(name: str, data: dict, tables: dict, *, command, seeds=(), vola
     return path
 
 
+def save_figure(fig, path, dpi: int = 80):
+    """Lay out, write and close a matplotlib figure; returns its path."""
+    import matplotlib.pyplot as plt
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
+def study_arguments(ap, name: str, seeds: int, seeds_help: str) -> None:
+    """The options every reproduction study shares: --seeds, --first-seed, --name, --plots."""
+    ap.add_argument("--seeds", type=int, default=seeds, help=seeds_help)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--name", default=name, help="result file name under docs/results")
+    ap.add_argument("--plots", default=None, help="figure folder (default: docs/results/<name>/)")
+
+
 def run_study(name: str, prog: str, argv, data: dict, tables: dict, *, seeds, plots=None, plot_dir=None,
               summary=(), t0: float | None = None) -> Path:
     """The common ending of a reproduction command: figures, the result file, the tables on stdout.
