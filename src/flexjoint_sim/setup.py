@@ -7,7 +7,7 @@ package_name = 'flexjoint_sim'
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[package_name, package_name + '.fanuc', package_name + '.ident'],
+    packages=[package_name, package_name + '.fanuc', package_name + '.ident', package_name + '.model'],
     package_data={'flexjoint_sim': ['config/*.yaml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),

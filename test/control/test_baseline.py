@@ -6,7 +6,7 @@ from scipy.linalg import expm
 
 from flexjoint_control.baseline import (BaselineController, NominalJoints, PIDGains, PlanError,
                                         feedforward_filters, plan_tables)
-from flexjoint_control.lti import apply_rational, centred_derivative
+from flexjoint_sim.model.lti import apply_rational, centred_derivative
 
 TABLE_2_1 = dict(N=80.0, Jm=5.313e-4, Jl=6.8, kj=31000.0, dj=47.0, dm=1.114e-3, dl=0.0)
 Ts = 1e-3
@@ -164,7 +164,7 @@ def test_b5_gains_are_stable_on_each_joints_two_mass_model():
     """Closed loop of the continuous two-mass model (7.1) with C(s) = (K_v + K_i/s)(s + K_p):
     every pole in the open left half-plane, per joint, at the home-posture nominal."""
     from flexjoint_control.nominal import nominal_for_robot
-    from flexjoint_control.twomass import plant_tf
+    from flexjoint_sim.model.twomass import plant_tf
     rn = nominal_for_robot("fanuc_m16ib")
     g = rn.gains
     for i in range(6):

@@ -17,33 +17,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from flexjoint_sim.model.lti import _EDGE, apply_rational
+from flexjoint_sim.model.nominal import NominalJoints
+from flexjoint_sim.model.twomass import FEEDFORWARD_MODES, feedforward_filters, rigid_equivalent
+
 from .disturbance import DisturbanceRejection, RejectionConfig, arc_bounds
 from .friction import FrictionConfig, JointFriction
-from .lti import _EDGE, apply_rational
-from .twomass import delta, params, rigid_equivalent
-
-
-@dataclass(frozen=True)
-class NominalJoints:
-    """Nominal (controller-side) two-mass parameters per joint, motor-side units (spec 01 §0.4)."""
-
-    N: np.ndarray
-    Jm: np.ndarray
-    Jl: np.ndarray
-    kj: np.ndarray
-    dj: np.ndarray
-    dm: np.ndarray
-    dl: np.ndarray
-
-    @property
-    def n(self) -> int:
-        return int(np.size(self.N))
-
-    @classmethod
-    def from_params(cls, *params) -> "NominalJoints":
-        """Stack objects with attributes N, Jm, Jl, kj, dj, dm, dl (e.g. SingleJointParams)."""
-        get = lambda k: np.array([float(getattr(p, k)) for p in params])  # noqa: E731
-        return cls(**{k: get(k) for k in ("N", "Jm", "Jl", "kj", "dj", "dm", "dl")})
 
 
 @dataclass(frozen=True)
@@ -54,30 +33,6 @@ class PIDGains:
     kv: float = 0.3
     ki: float = 1.0
     integrator_limit: float = 1.0  # N·m, spec 05 A.11.3 project choice
-
-
-FEEDFORWARD_MODES = ("ch6", "exact")
-
-
-def feedforward_filters(nom: NominalJoints, i: int, mode: str):
-    """(num, den) of F1 and F2F1 for joint i, highest power first.
-
-    ch6  : Eqs. (6.8), (6.7) with f_l = F = 0: q_md = N q_ld + N J_l/k_j q_ld'',
-           tau_ln = J_m q_md'' + J_l/N q_ld''  (joint damping neglected, spec 05 A.4).
-    exact: Eq. (8.3): F1 = P_mu P_lu^-1, F2 F1 = P_lu^-1 (spec 06 §1.4; improper by 3).
-    """
-    N, Jm, Jl, kj, dj, dm, dl = params(nom, i)
-    if mode == "ch6":
-        f1 = (np.array([N * Jl / kj, 0.0, N]), np.array([1.0]))
-        # J_m s^2 F1 + J_l/N s^2
-        f2f1 = (np.polyadd(Jm * np.polymul([1.0, 0.0, 0.0], f1[0]), [Jl / N, 0.0, 0.0]), np.array([1.0]))
-        return f1, f2f1
-    if mode == "exact":
-        den = np.array([dj, kj]) / N                          # numerator of P_lu, Eq. (2.8b)
-        f1 = (np.array([Jl, dj + dl, kj]), den)
-        f2f1 = (delta(nom, i), den)
-        return f1, f2f1
-    raise ValueError(f"feedforward mode must be one of {FEEDFORWARD_MODES}, got {mode!r}")
 
 
 @dataclass

@@ -28,16 +28,16 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-# --- model layer (flexjoint_sim, flexjoint_control.twomass): every model import of this module ---
+# --- model layer (flexjoint_sim): every model import of this module ---
 from flexjoint_sim import cartesian, linear_model
 from flexjoint_sim.fanuc import FanucRobot, FlexibleArm, decoupled_model, load_config
+from flexjoint_sim.model.lti import centred_derivative
+from flexjoint_sim.model.twomass import rigid_equivalent
 from flexjoint_sim.params import load_single_joint_config
 
 from .baseline import BaselineController, NominalJoints, PIDGains, PlanTables
 from .disturbance import LowSpeedGate, RejectionConfig, arc_bounds
-from .lti import centred_derivative
 from .nominal import b5_gains
-from .twomass import rigid_equivalent
 
 WINDOW = (1.5, 6.0)          # s, C.3 metric window (the seed's Experimentor initialisation ends at 1.5 s)
 BAND_HZ = 2.0                # C.3: band-limited RMS below 2 Hz

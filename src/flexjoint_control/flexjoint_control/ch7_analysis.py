@@ -24,7 +24,7 @@ import control
 import numpy as np
 
 from .disturbance import arc_matched_gains, q_filter_tf, tau_s_rule
-from .twomass import plant_tf, rigid_equivalent
+from flexjoint_sim.model.twomass import plant_tf, rigid_equivalent
 
 SETTINGS = ("PID", "PID+DOB", "PID+ARC")
 

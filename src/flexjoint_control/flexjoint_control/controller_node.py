@@ -37,6 +37,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from flexjoint_sim import interfaces as ifc
 from flexjoint_sim.jointmap import JointMapCache
+from flexjoint_sim.model.nominal import ROBOTS, check_scale, parse_scale
 from flexjoint_sim.paramspec import ConfigError, Spec
 from flexjoint_sim.rosutil import (Diagnostics, Parameters, advertise, ns_from_stamp, qos_latched, qos_recorded,
                                    qos_sensor, run_node, set_realtime_priority, stamp_from_ns, subscribe,
@@ -45,7 +46,7 @@ from flexjoint_sim.rosutil import (Diagnostics, Parameters, advertise, ns_from_s
 from .baseline import FEEDFORWARD_MODES, PLAN_END_MODES, PLAN_REST_VELOCITY, BaselineController, PIDGains, PlanError
 from .disturbance import GATE_MODES, Q_BANDWIDTH_DEFINITIONS, REJECTIONS, RejectionConfig
 from .friction import COMPENSATORS, HYBRID_RULES, MOTOR_STAGES, SNAPSHOT_FIELDS, FrictionConfig
-from .nominal import ROBOTS, check_scale, nominal_for_robot, parse_scale
+from .nominal import nominal_for_robot
 from .stategate import DUPLICATE, RESTART, STALE, StateGate
 
 LOAD_SOURCES = ("kkf", "load_estimate", "ground_truth")

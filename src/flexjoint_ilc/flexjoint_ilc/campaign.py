@@ -79,7 +79,7 @@ def joint_trajectory_msg(positions: np.ndarray, effort: np.ndarray | None, names
     from builtin_interfaces.msg import Duration
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from flexjoint_control.lti import centred_derivative
+    from flexjoint_sim.model.lti import centred_derivative
     from flexjoint_sim.rosutil import stamp_from_ns
     vel = centred_derivative(positions, 1, Ts)
     acc = centred_derivative(positions, 2, Ts)
@@ -358,7 +358,7 @@ class TwinRunner:
 
     def __init__(self, cfg: CampaignConfig):
         from flexjoint_control.baseline import PIDGains
-        from flexjoint_control.nominal import parse_scale
+        from flexjoint_sim.model.nominal import parse_scale
         from flexjoint_sim.params import load_single_joint_config
 
         from .twin import Twin, TwinSetup

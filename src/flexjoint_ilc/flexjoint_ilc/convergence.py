@@ -13,15 +13,15 @@ import argparse
 import numpy as np
 
 from flexjoint_control.baseline import PIDGains
-from flexjoint_control.nominal import nominal_for_robot, parse_scale
+from flexjoint_sim.model.nominal import parse_scale, robot_model
 
 from .laws import QFilterConfig, beta_curves
 
 
 def compute(nominal_scale: str = "", q: QFilterConfig | None = None, gains: PIDGains | None = None,
             Ts: float = 1e-3) -> dict:
-    true = nominal_for_robot("single_joint").nominal
-    nom = nominal_for_robot("single_joint", None, parse_scale(nominal_scale)).nominal
+    true = robot_model("single_joint").nominal
+    nom = robot_model("single_joint", None, parse_scale(nominal_scale)).nominal
     return beta_curves(true, nom, gains or PIDGains(), q or QFilterConfig(), Ts)
 
 

@@ -20,9 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from flexjoint_control.baseline import NominalJoints, PIDGains, feedforward_filters
-from flexjoint_control.lti import apply_rational
-from flexjoint_control.twomass import MODELS, delta, plant_tf  # noqa: F401 (re-exported)
+from flexjoint_control.baseline import PIDGains
+from flexjoint_sim.model.lti import apply_rational
+from flexjoint_sim.model.nominal import NominalJoints
+from flexjoint_sim.model.twomass import MODELS, delta, feedforward_filters, plant_tf  # noqa: F401 (re-exported)
 
 
 @dataclass(frozen=True)

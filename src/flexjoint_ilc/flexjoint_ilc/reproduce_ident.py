@@ -92,9 +92,9 @@ def excite_and_identify(seed: int, work: Path, *, speeds: int = 15, duration=Non
 def nominal_scale_for(yaml_path, robot: str = "single_joint") -> str:
     """The identified YAML as factors on the packaged model (the campaign's nominal_scale form):
     nominal_for_robot(robot, yaml) == nominal_for_robot(robot, None, factors), checked here."""
-    from flexjoint_control.nominal import FIELDS, nominal_for_robot, parse_scale
-    ident = nominal_for_robot(robot, str(yaml_path)).nominal
-    base = nominal_for_robot(robot).nominal
+    from flexjoint_sim.model.nominal import FIELDS, parse_scale, robot_model
+    ident = robot_model(robot, str(yaml_path)).nominal
+    base = robot_model(robot).nominal
     parts = []
     for k in FIELDS:
         a, b = float(np.asarray(getattr(ident, k)).ravel()[0]), float(np.asarray(getattr(base, k)).ravel()[0])
@@ -105,7 +105,7 @@ def nominal_scale_for(yaml_path, robot: str = "single_joint") -> str:
         if a != b:
             parts.append(f"{k}={a / b!r}")
     text = ",".join(parts)
-    back = nominal_for_robot(robot, None, parse_scale(text)).nominal
+    back = robot_model(robot, None, parse_scale(text)).nominal
     for k in FIELDS:
         if not np.allclose(getattr(back, k), getattr(ident, k), rtol=1e-12, atol=0):
             raise AssertionError(f"nominal_scale {text!r} does not reproduce the identified {k}")

@@ -31,9 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from flexjoint_control.baseline import NominalJoints, PIDGains
-from flexjoint_control.nominal import nominal_for_robot, parse_scale
+from flexjoint_control.baseline import PIDGains
 from flexjoint_sim import interfaces as ifc
+from flexjoint_sim.model.nominal import NominalJoints, parse_scale, robot_model
 
 from .bagio import BagError, IterationRecord, read_iteration
 from .learning_data import DataLimits, TrainingRecord, check_angle, check_learning_data
@@ -198,13 +198,13 @@ def learning_signal(rec: IterationRecord, cfg: TrainerConfig) -> np.ndarray:
 @lru_cache(maxsize=8)
 def _torque_limit(robot: str) -> tuple:
     """The actuators' torque limits (model YAML), which no recorded command can exceed."""
-    return tuple(float(v) for v in nominal_for_robot(robot).torque_limit)
+    return tuple(float(v) for v in robot_model(robot).torque_limit)
 
 
 def record_nominal(rec: IterationRecord) -> NominalJoints:
     """The controller's nominal model, as the metadata names it (same function as the node)."""
-    return nominal_for_robot(rec.meta.get("robot", "single_joint"), None,
-                             parse_scale(rec.meta.get("nominal_scale", ""))).nominal
+    return robot_model(rec.meta.get("robot", "single_joint"), None,
+                       parse_scale(rec.meta.get("nominal_scale", ""))).nominal
 
 
 def _stream(rec, topic, field_):
@@ -221,7 +221,7 @@ def _lifted_impulse(nom_key: tuple, gains: PIDGains, Ts: float, n: int) -> np.nd
     from scipy import signal
 
     from flexjoint_control.baseline import BaselineController
-    from flexjoint_control.twomass import state_space
+    from flexjoint_sim.model.twomass import state_space
     nom = NominalJoints(*[np.array([v]) for v in nom_key])
     A, B = state_space(nom, 0)
     Ad, Bd, *_ = signal.cont2discrete((A, B, np.eye(4), np.zeros((4, 1))), Ts, method="zoh")

@@ -72,8 +72,8 @@ def write_arm_bag(rec: ArmIterationRecord, path, t0_ns: int = 1_000_000_000) -> 
 
 
 def _gear_ratios():
-    from flexjoint_control.nominal import nominal_for_robot
-    return nominal_for_robot("fanuc_m16ib").nominal.N
+    from flexjoint_sim.model.nominal import robot_model
+    return robot_model("fanuc_m16ib").nominal.N
 
 
 def _imu_on_grid(path, meta: dict, namespace) -> tuple:

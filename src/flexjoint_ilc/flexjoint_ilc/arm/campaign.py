@@ -86,7 +86,7 @@ def check_convergence(cfg: ArmCampaignConfig) -> dict:
 
 def run_arm_campaign(cfg: ArmCampaignConfig, verbose: bool = True, keep_signals: bool = False) -> dict:
     """N iterations on the twin; returns the summary (per-iteration metrics, gains, refusals)."""
-    from flexjoint_control.nominal import parse_scale
+    from flexjoint_sim.model.nominal import parse_scale
     beta = check_convergence(cfg)
     bad = refusals(beta, cfg.trainer.setting, "path")
     if bad and not cfg.force:

@@ -13,7 +13,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from flexjoint_control.baseline import NominalJoints, PIDGains
+from flexjoint_control.baseline import PIDGains
+from flexjoint_sim.model.nominal import NominalJoints
 
 from ..laws import QFilterConfig, beta_curves, joint_gains
 

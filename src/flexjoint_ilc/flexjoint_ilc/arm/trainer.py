@@ -167,7 +167,7 @@ def motor_target(desired: np.ndarray, nom: NominalJoints, Ts: float, mode: str, 
     without it, which unlearns the gravity deflection of plan 0 (docs/ilc_arm.md)."""
     if mode == "q_md":
         return motor_reference(nom, desired, Ts)
-    from flexjoint_control.lti import centred_derivative
+    from flexjoint_sim.model.lti import centred_derivative
     dq, ddq = centred_derivative(desired, 1, Ts), centred_derivative(desired, 2, Ts)
     rho0, _, _ = initial_offset(desired, dq, ddq, nom)
     if qs is not None:

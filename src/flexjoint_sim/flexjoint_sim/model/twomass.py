@@ -2,8 +2,8 @@
 
 Seed Eqs. (2.8)-(2.12) (single joint), (2.31)-(2.33) (per joint of the decoupled robot) and the
 rigid-transmission simplification (7.9)-(7.10) of ch. 7, in
-the NominalJoints arrays the controllers and learners use. The one place these formulas live
-below flexjoint_sim (whose linear_model.py works on the plant's YAML dataclass).
+the NominalJoints arrays (model/nominal.py) the estimators, controllers and learners use, and the
+F1/F2 feedforward filters built from them (Eqs. 6.7, 6.8, 8.3).
 """
 from __future__ import annotations
 
@@ -56,3 +56,27 @@ def state_space(nom, i: int):
                   [0, 0, 0, 1],
                   [kj / (N * Jl), dj / (N * Jl), -kj / Jl, -(dj + dl) / Jl]])
     return A, np.array([[0.0], [1.0 / Jm], [0.0], [0.0]])
+
+
+FEEDFORWARD_MODES = ("ch6", "exact")
+
+
+def feedforward_filters(nom, i: int, mode: str):
+    """(num, den) of F1 and F2F1 for joint i, highest power first.
+
+    ch6  : Eqs. (6.8), (6.7) with f_l = F = 0: q_md = N q_ld + N J_l/k_j q_ld'',
+           tau_ln = J_m q_md'' + J_l/N q_ld''  (joint damping neglected, spec 05 A.4).
+    exact: Eq. (8.3): F1 = P_mu P_lu^-1, F2 F1 = P_lu^-1 (spec 06 §1.4; improper by 3).
+    """
+    N, Jm, Jl, kj, dj, dm, dl = params(nom, i)
+    if mode == "ch6":
+        f1 = (np.array([N * Jl / kj, 0.0, N]), np.array([1.0]))
+        # J_m s^2 F1 + J_l/N s^2
+        f2f1 = (np.polyadd(Jm * np.polymul([1.0, 0.0, 0.0], f1[0]), [Jl / N, 0.0, 0.0]), np.array([1.0]))
+        return f1, f2f1
+    if mode == "exact":
+        den = np.array([dj, kj]) / N                          # numerator of P_lu, Eq. (2.8b)
+        f1 = (np.array([Jl, dj + dl, kj]), den)
+        f2f1 = (delta(nom, i), den)
+        return f1, f2f1
+    raise ValueError(f"feedforward mode must be one of {FEEDFORWARD_MODES}, got {mode!r}")
