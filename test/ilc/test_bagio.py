@@ -199,3 +199,35 @@ def test_fast_mcap_writer_is_byte_identical_to_the_library():
         w.finish()
         outs.append(buf.getvalue())
     assert len(outs[0]) > 100_000 and outs[0] == outs[1]
+
+
+def _modules_entered(fn) -> list:
+    """Modules of the flexjoint packages whose Python functions run while fn() runs, in call order."""
+    import sys
+    seen = []
+
+    def prof(frame, event, _arg):
+        if event == "call":
+            mod = frame.f_globals.get("__name__", "")
+            if mod.startswith("flexjoint_") and (not seen or seen[-1] != mod):
+                seen.append(mod)
+    sys.setprofile(prof)
+    try:
+        fn()
+    finally:
+        sys.setprofile(None)
+    return seen
+
+
+@pytest.mark.parametrize("setting", ["RefILC(L)+TrqILC(L)", "RefILC(M)+TrqILC(M)", "TrqILC(M)", "RefILC(L)"])
+def test_train_goes_bag_to_model_layer_to_laws_only(tmp_path, setting):
+    """Issue 13: one train() reads the bag (ilc), builds the nominal model from the model layer
+    (flexjoint_sim.model) and applies the laws (ilc); it never runs estimation or control code."""
+    bag = tmp_path / "iter_000"
+    write_bag(bag)
+    cfg = TrainerConfig(setting=setting)            # the configuration is built before, not by train()
+    mods = _modules_entered(lambda: train_from_bag(bag, cfg))
+    packages = {m.split(".")[0] for m in mods}
+    assert packages == {"flexjoint_ilc", "flexjoint_sim"}, mods
+    assert "flexjoint_ilc.bagio" in mods and "flexjoint_sim.model.nominal" in mods and "flexjoint_ilc.laws" in mods
+    assert mods.index("flexjoint_ilc.bagio") < mods.index("flexjoint_sim.model.nominal") < mods.index("flexjoint_ilc.laws")
