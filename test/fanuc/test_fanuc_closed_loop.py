@@ -84,7 +84,7 @@ def test_ch7_tcp1_tracking_in_process(cfg, robot):
 
 
 def test_plant_node_quaternion_and_adapter():
-    from flexjoint_sim.plant_node import FanucAdapter, _quat
+    from flexjoint_sim.plant_adapters import FanucAdapter, _quat
     rng = np.random.default_rng(0)
     for _ in range(200):
         R = pin.exp3(rng.normal(size=3) * rng.uniform(0, 3))
