@@ -43,7 +43,8 @@ def _msgs(ts, names, order, q, dq, tau, g, a, k, extra=()):
 
 
 def own_bag(path, cfg, data, drop_imu=None):
-    from flexjoint_ilc.bagio import IterationRecorder, serialize
+    from flexjoint_ilc.bagio import serialize
+    from flexjoint_ilc.bagwrite import IterationRecorder
     from rosbags.typesys import Stores, get_typestore
     ts = get_typestore(Stores.ROS2_JAZZY)
     q, dq, tau, g, a = data

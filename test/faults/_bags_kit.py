@@ -9,7 +9,8 @@ import random
 import numpy as np
 import pytest
 
-from flexjoint_ilc.bagio import TYPESTORE, IterationRecorder, serialize
+from flexjoint_ilc.bagio import TYPESTORE, serialize
+from flexjoint_ilc.bagwrite import IterationRecorder
 from flexjoint_sim import interfaces as ifc
 
 T = TYPESTORE.types

@@ -12,7 +12,8 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
 from _bags_kit import T0, TS_NS, TRAINED, imu, joint_state, meta_for, serialize, twin_record, write_recorder_bag
-from flexjoint_ilc.bagio import TYPESTORE, BagError, IterationRecorder, read_iteration, validate_meta
+from flexjoint_ilc.bagio import TYPESTORE, BagError, read_iteration, validate_meta
+from flexjoint_ilc.bagwrite import IterationRecorder
 from flexjoint_ilc.mcapbag import has_footer, recover_bag
 from flexjoint_ilc.trainer import train_from_bag
 from flexjoint_sim import interfaces as ifc

@@ -89,7 +89,8 @@ def test_yaml_has_identified_values_and_loads_in_the_plant(identified):
 
 
 def test_yaml_is_the_controllers_nominal_model(identified):
-    from flexjoint_control.nominal import nominal_for_robot, parse_scale
+    from flexjoint_control.nominal import nominal_for_robot
+    from flexjoint_sim.model.nominal import parse_scale
     from flexjoint_ilc.reproduce_ident import nominal_scale_for
     from flexjoint_sim.params import load_single_joint_config
     y = identified[0]

@@ -9,7 +9,8 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from flexjoint_ilc.bagio import TYPESTORE, BagError, IterationRecorder, read_iteration, serialize
+from flexjoint_ilc.bagio import TYPESTORE, BagError, read_iteration, serialize
+from flexjoint_ilc.bagwrite import IterationRecorder
 from flexjoint_ilc.trainer import Plan, TrainerConfig, main as trainer_main, train, train_from_bag
 from flexjoint_sim import interfaces as ifc
 

@@ -25,7 +25,8 @@ import numpy as np
 from flexjoint_sim import interfaces as ifc
 from flexjoint_sim.ident.excitation import ExcitationPlan
 
-from .bagio import SCHEMA_VERSION, TYPESTORE, IterationRecord, IterationRecorder, serialize
+from .bagio import SCHEMA_VERSION, TYPESTORE, IterationRecord, serialize
+from .bagwrite import IterationRecorder
 
 __all__ = ["run_single_joint", "run_arm", "run_graph", "write_bag", "run_plan", "record_meta", "BAG_TOPICS", "T0_NS"]
 
@@ -56,7 +57,7 @@ def run_single_joint(plan: ExcitationPlan, seed: int = 0, nominal_scale: str = "
                      overrides: dict | None = None) -> IterationRecord:
     """The plan on the single-joint twin (flexjoint_ilc.twin: plant + controller core, as the graph)."""
     from flexjoint_control.baseline import PIDGains
-    from flexjoint_control.nominal import parse_scale
+    from flexjoint_sim.model.nominal import parse_scale
     from flexjoint_sim.params import load_single_joint_config
 
     from .twin import Twin, TwinSetup
@@ -76,7 +77,8 @@ def run_arm(plan: ExcitationPlan, seed: int = 0, nominal_scale: str = "", config
     """The plan on the FANUC arm plant with the controller node's core (BaselineController, B.5 gains).
     ``brakes``: the other joints' motor shafts locked (spec 01 §8.1) instead of held by their loops."""
     from flexjoint_control.baseline import BaselineController
-    from flexjoint_control.nominal import nominal_for_robot, parse_scale
+    from flexjoint_control.nominal import nominal_for_robot
+    from flexjoint_sim.model.nominal import parse_scale
     from flexjoint_sim import fanuc
     cfg = fanuc.load_config(config_file)
     rn = nominal_for_robot("fanuc_m16ib", config_file, parse_scale(nominal_scale))

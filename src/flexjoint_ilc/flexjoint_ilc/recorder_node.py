@@ -1,7 +1,7 @@
 """Recorder node: writes each learning iteration to its own rosbag2/MCAP folder.
 
 Subscribes to the iteration's streams as raw CDR (no deserialisation, like `ros2 bag record`) and
-hands them to flexjoint_ilc.bagio.IterationRecorder. A valid ilc/iteration_meta message opens a bag
+hands them to flexjoint_ilc.bagwrite.IterationRecorder. A valid ilc/iteration_meta message opens a bag
 (at meta["bag_path"]); the bag closes by itself once every 1 kHz stream holds N_s samples and its
 followers (the estimator's bias) and as-they-come streams have caught up, or on recorder/stop, or
 after `stop_timeout_s` without progress (then it is marked incomplete).
@@ -36,7 +36,8 @@ from flexjoint_sim.rosutil import (Diagnostics, declare, qos_latched, qos_sensor
                                    wall_timer)
 from flexjoint_sim.topic_names import absolute_name
 
-from .bagio import SUMMARY_TOPIC, BagError, IterationRecorder, valid_stamp_ns, validate_meta
+from .bagio import SUMMARY_TOPIC, BagError, valid_stamp_ns, validate_meta
+from .bagwrite import IterationRecorder
 from .mcapbag import qos_entry
 
 MSG_CLASSES = {"sensor_msgs/msg/JointState": JointState, "sensor_msgs/msg/Imu": Imu,

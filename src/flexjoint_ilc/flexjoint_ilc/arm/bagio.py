@@ -17,7 +17,8 @@ import numpy as np
 from flexjoint_estimation.arm.estimator import ArmRecord
 from flexjoint_sim import interfaces as ifc
 
-from ..bagio import TYPESTORE, BagError, IterationRecorder, read_iteration, serialize
+from ..bagio import TYPESTORE, BagError, read_iteration, serialize
+from ..bagwrite import IterationRecorder
 from .record import ArmIterationRecord
 
 ARM_BAG_STREAMS = (ifc.JOINT_STATES, ifc.EE_IMU, ifc.COMMAND)

@@ -74,7 +74,8 @@ def task(path_name: str):
 
 def check_convergence(cfg: ArmCampaignConfig) -> dict:
     """Per-joint beta peaks for the setting's stages over the task postures (and the workspace, reported)."""
-    from flexjoint_control.nominal import nominal_for_robot, parse_scale
+    from flexjoint_control.nominal import nominal_for_robot
+    from flexjoint_sim.model.nominal import parse_scale
     ap, _, _, _, robot, fcfg = task(cfg.path)
     rn = nominal_for_robot("fanuc_m16ib", None, parse_scale(cfg.nominal_scale))
     true = nominal_for_robot("fanuc_m16ib").nominal

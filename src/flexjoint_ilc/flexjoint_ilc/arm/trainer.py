@@ -27,7 +27,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from flexjoint_control.baseline import NominalJoints, plan_tables
-from flexjoint_control.nominal import nominal_for_robot, parse_scale
+from flexjoint_control.nominal import nominal_for_robot
+from flexjoint_sim.model.nominal import parse_scale
 from flexjoint_estimation.arm.estimator import ArmSettings, estimate
 from flexjoint_estimation.arm.model import ArmKinematics, StageANominal
 
