@@ -15,7 +15,7 @@ from typing import Optional
 
 import numpy as np
 
-from flexjoint_sim.linear_model import two_mass_matrices
+from flexjoint_sim.model.twomass import two_mass_matrices
 
 from .adaptation import AdaptationConfig
 from .kalman import (FilterModel, LoadEstimate, as_covariance, build_filter, finite_float, run_batch,
@@ -33,7 +33,7 @@ DKF_M0 = dict(theta_m=1e-8, dtheta_m=1e-4, theta_l=1e-8, dtheta_l=1e-4, b_a=1e-2
 
 def joint_model(J_m, J_l, k_j, d_j, d_m, d_l, N):
     """(A_c, B_uc) of the linear joint, Eq. (3.2), x = [theta_m, dtheta_m, theta_l, dtheta_l]:
-    the plant's own Eq. (2.12) matrices (flexjoint_sim.linear_model), one formula for both."""
+    the plant's own Eq. (2.12) matrices (flexjoint_sim.model.twomass), one formula for both."""
     return two_mass_matrices(N, J_m, J_l, k_j, d_j, d_m, d_l)
 
 

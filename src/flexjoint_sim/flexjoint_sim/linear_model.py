@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from .model.twomass import delta_poly, two_mass_matrices
 from .params import SingleJointParams
 
 __all__ = [
@@ -25,18 +26,6 @@ __all__ = [
 ]
 
 
-def two_mass_matrices(N, Jm, Jl, kj, dj, dm, dl):
-    """(Ac, Buc) of the linear two-mass joint, Eq. (2.12) (= the DKF's Eq. 3.2),
-    x = [theta_m, dtheta_m, theta_l, dtheta_l], input the motor torque."""
-    Ac = np.array([
-        [0.0, 1.0, 0.0, 0.0],
-        [-kj / (N * N * Jm), -(dm + dj / (N * N)) / Jm, kj / (N * Jm), dj / (N * Jm)],
-        [0.0, 0.0, 0.0, 1.0],
-        [kj / (N * Jl), dj / (N * Jl), -kj / Jl, -(dj + dl) / Jl],
-    ])
-    return Ac, np.array([[0.0], [1.0 / Jm], [0.0], [0.0]])
-
-
 def state_space(p: SingleJointParams):
     """(Ac, Buc, Bdc, Cm, Cl) of Eq. (2.12); Cm, Cl are 1x4 rows (spec01 §2.5)."""
     Ac, Buc = two_mass_matrices(p.N, p.Jm, p.Jl, p.kj, p.dj, p.dm, p.dl)
@@ -48,10 +37,7 @@ def state_space(p: SingleJointParams):
 
 def delta_coeffs(p: SingleJointParams) -> np.ndarray:
     """Coefficients of Delta(s) = JmJl s^4 + Jd s^3 + Jk s^2 + kj(dm + dl/N^2) s, Eq. (2.9)."""
-    N, Jm, Jl, kj, dj, dm, dl = p.N, p.Jm, p.Jl, p.kj, p.dj, p.dm, p.dl
-    Jd = Jm * (dj + dl) + Jl * (dj / N**2 + dm)  # Eq. (2.9a)
-    Jk = Jm * kj + Jl * kj / N**2 + (dj + dl) * dm + dj * dl / N**2  # Eq. (2.9b)
-    return np.array([Jm * Jl, Jd, Jk, kj * (dm + dl / N**2), 0.0])
+    return delta_poly(p.N, p.Jm, p.Jl, p.kj, p.dj, p.dm, p.dl)
 
 
 def transfer_functions(p: SingleJointParams) -> dict:

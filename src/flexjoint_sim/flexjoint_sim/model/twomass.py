@@ -17,12 +17,28 @@ def params(nom, i: int):
     return tuple(float(np.asarray(getattr(nom, k))[i]) for k in ("N", "Jm", "Jl", "kj", "dj", "dm", "dl"))
 
 
-def delta(nom, i: int) -> np.ndarray:
+def two_mass_matrices(N, Jm, Jl, kj, dj, dm, dl):
+    """(Ac, Buc) of the linear two-mass joint, Eq. (2.12) (= the DKF's Eq. 3.2),
+    x = [theta_m, dtheta_m, theta_l, dtheta_l], input the motor torque."""
+    Ac = np.array([
+        [0.0, 1.0, 0.0, 0.0],
+        [-kj / (N * N * Jm), -(dm + dj / (N * N)) / Jm, kj / (N * Jm), dj / (N * Jm)],
+        [0.0, 0.0, 0.0, 1.0],
+        [kj / (N * Jl), dj / (N * Jl), -kj / Jl, -(dj + dl) / Jl],
+    ])
+    return Ac, np.array([[0.0], [1.0 / Jm], [0.0], [0.0]])
+
+
+def delta_poly(N, Jm, Jl, kj, dj, dm, dl) -> np.ndarray:
     """Common denominator Delta(s) of Eq. (2.8), highest power first."""
-    N, Jm, Jl, kj, dj, dm, dl = params(nom, i)
     Jd = Jm * (dj + dl) + Jl * (dj / N**2 + dm)                        # Eq. (2.9a)
     Jk = Jm * kj + Jl * kj / N**2 + (dj + dl) * dm + dj * dl / N**2      # Eq. (2.9b)
     return np.array([Jm * Jl, Jd, Jk, kj * (dm + dl / N**2), 0.0])
+
+
+def delta(nom, i: int) -> np.ndarray:
+    """Delta(s) of joint i (Eq. 2.8)."""
+    return delta_poly(*params(nom, i))
 
 
 def plant_tf(nom, i: int, model: str):
@@ -49,13 +65,8 @@ def rigid_equivalent(nom) -> tuple[np.ndarray, np.ndarray]:
 
 
 def state_space(nom, i: int):
-    """(A_c, B_uc) of Eq. (2.12), state [th_m, dth_m, th_l, dth_l]."""
-    N, Jm, Jl, kj, dj, dm, dl = params(nom, i)
-    A = np.array([[0, 1, 0, 0],
-                  [-kj / (N**2 * Jm), -(dm + dj / N**2) / Jm, kj / (N * Jm), dj / (N * Jm)],
-                  [0, 0, 0, 1],
-                  [kj / (N * Jl), dj / (N * Jl), -kj / Jl, -(dj + dl) / Jl]])
-    return A, np.array([[0.0], [1.0 / Jm], [0.0], [0.0]])
+    """(A_c, B_uc) of Eq. (2.12) for joint i, state [th_m, dth_m, th_l, dth_l]."""
+    return two_mass_matrices(*params(nom, i))
 
 
 FEEDFORWARD_MODES = ("ch6", "exact")
