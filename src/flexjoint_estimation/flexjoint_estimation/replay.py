@@ -93,7 +93,7 @@ def plot_replay(path, table, data, title: str = "") -> Path:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from .bagreplay import _lookup, _torsion
+    from .bagout import _lookup, _torsion
     t_ns = table["t_ns"]
     t = (t_ns - t_ns[0]) * 1e-9 if len(t_ns) else t_ns
     enc = _lookup(data.evaluation.get("load_encoder"), t_ns)
