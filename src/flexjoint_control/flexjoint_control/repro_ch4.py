@@ -170,17 +170,11 @@ class ModeR:
 
     def record(self, sc: Scenario, seed: int):
         """One closed-loop run -> (EERecord, actual reference (R, w, f) from the truth joints)."""
-        from .baseline import BaselineController, PIDGains
-        from .nominal import nominal_for_robot
-        from flexjoint_sim.fanuc import FlexibleArm, load_config
+        from .arm_loop import fanuc_loop
+        from flexjoint_sim.fanuc import load_config
         pl, des = self.plan(sc.path)
         cfg = load_config(overrides=self.overrides(sc))
-        rn = nominal_for_robot("fanuc_m16ib")
-        ctrl = BaselineController(rn.nominal, PIDGains(**GAINS), rn.Ts, rn.torque_limit, "exact")
-        ctrl.load_plan(pl.positions, pl.effort)
-        ctrl.reset()
-        arm = FlexibleArm(cfg, seed=seed)
-        m = arm.reset(q_l=pl.q[0], seed=seed)
+        ctrl, arm, m = fanuc_loop(cfg, pl, seed, GAINS)
         T, n = pl.n_samples, cfg.n
         G, A, P, V, W = (np.empty((T, 3)) for _ in range(5))
         R = np.empty((T, 3, 3))

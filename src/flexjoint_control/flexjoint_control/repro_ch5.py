@@ -63,15 +63,8 @@ def simulate(cfg, plan, seed: int) -> dict:
     """One closed-loop run of the square; per sample k what a robot driver reports at t_k (encoder
     angle and velocity, the torque applied over the last interval, the tool IMU, the TCP position
     sensor) and the simulator truth."""
-    from .baseline import BaselineController, PIDGains
-    from .nominal import nominal_for_robot
-    from flexjoint_sim.fanuc import FlexibleArm
-    rn = nominal_for_robot("fanuc_m16ib")
-    ctrl = BaselineController(rn.nominal, PIDGains(**GAINS), rn.Ts, rn.torque_limit, "exact")
-    ctrl.load_plan(plan.positions, plan.effort)
-    ctrl.reset()
-    arm = FlexibleArm(cfg, seed=seed)
-    m = arm.reset(q_l=plan.q[0], seed=seed)
+    from .arm_loop import fanuc_loop
+    ctrl, arm, m = fanuc_loop(cfg, plan, seed, GAINS)
     Ns, n = plan.n_samples, cfg.n
     out = {k: np.empty((Ns, n)) for k in ("q_m", "dq_m", "tau_m", "q_l", "dq_l", "ddq_l", "q_m_true", "dq_m_true")}
     out.update({k: np.empty((Ns, 3)) for k in ("f_a", "omega_g", "p_e")})
