@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_estimation import write_bag  # noqa: E402
 
 from flexjoint_estimation.fleet import run_batch  # noqa: E402
-from flexjoint_estimation.reproduce import simulate_chirp  # noqa: E402
+from flexjoint_control.repro_ch3 import simulate_chirp  # noqa: E402
 from flexjoint_sim.results import loadavg, md_table, write_result  # noqa: E402
 
 BAGS, SECONDS, ROUNDS, SOURCES = 100, 2.0, 2, 4
