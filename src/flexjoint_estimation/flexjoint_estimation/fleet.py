@@ -122,7 +122,7 @@ def _robot(topic: str, bag: Path) -> str:
 
 
 def _stats(table, data, joint) -> dict:
-    from .bagreplay import _lookup, _torsion
+    from .bagout import _lookup, _torsion
     t = table["t_ns"]
     th = table["theta_l"]
     enc = _lookup(data.evaluation.get("load_encoder"), t) if len(t) else np.zeros(0)
