@@ -24,7 +24,8 @@ ROSDEP = {
     "matplotlib": "python3-matplotlib",
     "numba": "python3-numba",                 # optional at run time (batch.HAVE_NUMBA), apt has it
     "pinocchio": "pinocchio",                 # a ROS package of the jazzy distribution (ros-jazzy-pinocchio)
-    "control": "python3-control",             # python-control (ch7_analysis); Debian/Ubuntu apt python3-control
+    # python-control (ch7_analysis): rosdistro has no python3-control key, only this pip rule
+    "control": "python-control-pip",
     "rosbags": "python3-rosbags-pip",
     # the mcap reader has no key of its own: mcap-ros2-support (pip) requires mcap, mcap requires
     # zstandard and lz4 (the chunk codecs columnar.py decodes)
@@ -36,7 +37,13 @@ ROSDEP = {
     "filterpy": "python3-filterpy-pip",      # dev reference only
     "ament_flake8": "ament_flake8",
     "ament_pep257": "ament_pep257",
+    # launch files (launch/*.launch.py)
+    "launch": "launch",
+    "launch_ros": "launch_ros",
+    "ament_index_python": "ament_index_python",
 }
+# keys no module imports: the tools that run a package's files
+RUNS_FILES = {"ros2launch": "the `ros2 launch` verb runs launch/*.launch.py"}
 # imported only inside `try: ... except ImportError`, with no rosdep key: never declared
 OPTIONAL_WITHOUT_KEY = {"threadpoolctl": "BLAS thread-pool provenance in result files (results.py)",
                         "ray": "the optional Ray engine of replay batch / sweep (flexjoint_sim.tasks; pip)"}
@@ -96,7 +103,8 @@ def package(name):
 
 
 def module_files(name):
-    return sorted((SRC / name / name).rglob("*.py"))
+    """The package's modules and its launch files (installed and run on a ROS machine)."""
+    return sorted((SRC / name / name).rglob("*.py")) + sorted((SRC / name / "launch").glob("*.launch.py"))
 
 
 def test_every_package_is_found():
@@ -128,6 +136,8 @@ def test_declared_dependencies_are_used(name):
     pkg = package(name)
     used = {rosdep_key(m) for m in imports(module_files(name)) if m not in OPTIONAL_WITHOUT_KEY}
     tests = {rosdep_key(m) for m in imports(sorted((SRC / name / "test").rglob("*.py")))}
+    if any((SRC / name / "launch").glob("*.launch.py")):
+        used |= set(RUNS_FILES)
     unused = sorted({d.name for d in pkg.exec_depends} - used)
     assert not unused, f"{name}/package.xml declares exec_depends no module imports: {unused}"
     unused = sorted({d.name for d in pkg.test_depends} - tests - used)

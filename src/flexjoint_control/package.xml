@@ -17,7 +17,9 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-control</exec_depend>
+  <!-- python-control: rosdistro has no python3-control key (and Ubuntu/Debian no apt package);
+       its key is the pip one, python-control-pip (pip package `control`) -->
+  <exec_depend>python-control-pip</exec_depend>
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

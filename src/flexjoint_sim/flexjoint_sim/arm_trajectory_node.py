@@ -134,7 +134,8 @@ class ArmTrajectory(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    from .rosutil import init
+    init(args, interrupt=True)      # SIGINT / SIGTERM: KeyboardInterrupt out of the waiting loops
     node = None
     code = 0
     try:
@@ -148,7 +149,10 @@ def main(args=None):
         print(f"[arm_trajectory] failed: {e}", file=sys.stderr, flush=True)
         code = 1
     except KeyboardInterrupt:
-        pass
+        # stopped before the trajectory finished: not a success for a script that waits on us
+        print("[arm_trajectory] interrupted (SIGINT/SIGTERM) before the trajectory finished", file=sys.stderr,
+              flush=True)
+        code = 130
     finally:
         if node is not None:
             node.destroy_node()

@@ -264,10 +264,42 @@ def wall_timer(node, period_s: float, callback):
     return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
-def spin(node, executor: str | None = None) -> None:
-    """Spin with rclpy's EventsExecutor (several times cheaper per callback than the default
-    wait-set executor, which matters at 1 kHz on a small machine); FLEXJOINT_EXECUTOR=single
-    selects the SingleThreadedExecutor for every node, `executor` a node's own default."""
+def stop_on_signals(interrupt: bool = False):
+    """SIGINT / SIGTERM set the returned threading.Event (``interrupt``: and raise
+    KeyboardInterrupt in the main thread, for code that waits in loops of its own); a second
+    signal exits at once. Use with ``init()``, which leaves rclpy's own handlers out: those shut
+    the context down from another thread while a callback may still be publishing, which ends the
+    callback with "[FATAL] ... publisher's context is invalid". Here the spin loop ends first and
+    the context is shut down after it (run_node)."""
+    import signal
+    import threading
+    stop = threading.Event()
+
+    def handler(signum, frame):
+        if stop.is_set():
+            raise SystemExit(128 + signum)
+        stop.set()
+        if interrupt:
+            raise KeyboardInterrupt
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, handler)
+    return stop
+
+
+def init(args=None, interrupt: bool = False):
+    """rclpy.init without rclpy's signal handlers, with ours (stop_on_signals); returns the event."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    return stop_on_signals(interrupt)
+
+
+def spin(node, executor: str | None = None, stop=None) -> None:
+    """Spin until ``stop`` (a threading.Event) is set or the context shuts down, with rclpy's
+    EventsExecutor (several times cheaper per callback than the default wait-set executor, which
+    matters at 1 kHz on a small machine); FLEXJOINT_EXECUTOR=single selects the
+    SingleThreadedExecutor for every node, `executor` a node's own default."""
     import os
 
     import rclpy
@@ -279,22 +311,44 @@ def spin(node, executor: str | None = None) -> None:
     ex.add_node(node)
     try:
         # EventsExecutor.spin() of this rclpy release does not fire timers; spin_once does
-        while rclpy.ok():
+        while rclpy.ok() and not (stop is not None and stop.is_set()):
             ex.spin_once(timeout_sec=0.1)
     finally:
         ex.shutdown()
 
 
+def undeclared_overrides(node) -> list[str]:
+    """Parameters given to ``node`` (``-p``, ``--params-file`` sections for its name or ``/**``)
+    that it never declared: ROS ignores them silently, so a misspelt name in a params file would
+    leave the default in force. QoS overrides of topics a node does not use are not counted
+    (one file of lockstep QoS overrides serves every node)."""
+    given = getattr(node, "_parameter_overrides", {})
+    return sorted(n for n in given if not node.has_parameter(n) and not n.startswith("qos_overrides."))
+
+
+def close_node(node) -> None:
+    """The node's on_shutdown() (if any), then the node, then the default context."""
+    import rclpy
+    if node is not None:
+        close = getattr(node, "on_shutdown", None)
+        if close is not None:
+            close()
+        node.destroy_node()
+    rclpy.try_shutdown()
+
+
 def run_node(factory, label: str, args=None, executor: str | None = None) -> None:
     """main() of every node: configuration errors at construction give one clear line and exit
-    code 2 (no traceback, no crash loop); errors while running are logged by rclpy per callback."""
+    code 2 (no traceback, no crash loop); errors while running are logged by rclpy per callback.
+    SIGINT / SIGTERM end the spin loop; the node's on_shutdown() (e.g. the recorder closing its
+    bag) runs before the node and the context go, so nothing publishes into a dead context."""
     import sys
 
     import rclpy
     import yaml
     from rclpy.exceptions import ParameterException
     from rclpy.qos_overriding_options import InvalidQosOverridesError
-    rclpy.init(args=args)
+    stop = init(args)
     node = None
     try:
         try:
@@ -304,13 +358,12 @@ def run_node(factory, label: str, args=None, executor: str | None = None) -> Non
             text = " ".join(str(e).split())          # one line, whatever the exception's text
             print(f"[{label}] configuration error: {text}", file=sys.stderr, flush=True)
             raise SystemExit(2)
-        spin(node, executor)
+        unknown = undeclared_overrides(node)
+        if unknown:
+            node.get_logger().warning(f"parameters given but not declared by this node (misspelt?), ignored: "
+                                      f"{', '.join(unknown)}")
+        spin(node, executor, stop)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass  # SIGINT / SIGTERM: a normal stop, no traceback
+        pass  # a normal stop, no traceback
     finally:
-        if node is not None:
-            close = getattr(node, "on_shutdown", None)
-            if close is not None:
-                close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+        close_node(node)
