@@ -153,3 +153,25 @@ def test_installed_with_the_package():
         pytest.skip("workspace not built (make build)")
     for robot_name in urdf.ROBOTS:
         assert (share / f"{robot_name}.urdf").is_file(), "setup.py data_files must install urdf/*.urdf"
+
+
+# frame_ids a node computes at run time instead of a literal: not TF frames, each with its reason
+COMPUTED_FRAME_IDS = {
+    "estimator_node.py": "load_estimate/debug carries the running filter's name (kkf_ag, ...) in "
+                         "header.frame_id: a joint-space debug stream that no TF consumer resolves",
+}
+
+
+def test_computed_frame_ids_are_the_known_exceptions():
+    """The literal grep above cannot see a frame_id taken from a variable; every node module that
+    assigns one is listed here with its reason, so a new one cannot slip past the TF check."""
+    found = set()
+    for path in sorted((ROOT / "src").glob("*/*/*_node.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Assign):
+                for t in node.targets:
+                    if isinstance(t, ast.Attribute) and t.attr == "frame_id" and not isinstance(node.value, ast.Constant):
+                        found.add(path.name)
+            elif isinstance(node, ast.keyword) and node.arg == "frame_id" and not isinstance(node.value, ast.Constant):
+                found.add(path.name)
+    assert found == set(COMPUTED_FRAME_IDS), found
