@@ -48,8 +48,10 @@ lint: build
 
 # Ubuntu 24.04 (Jazzy's Tier-1 platform) ships numpy 1.26.4 / scipy 1.11.4: a second venv with those
 # (requirements-jazzy.txt), every other pin from constraints.txt, without the optional numba and
-# filterpy. The Pinocchio wheels install --no-deps: cmeel-boost 1.90 declares numpy>=2 although its
-# bindings run on 1.26 (the FANUC and URDF tests check it), as Jazzy's apt pinocchio does.
+# filterpy. Tests that start node processes (marker graph) are left out: the installed executables
+# run on $(VENV)'s interpreter, not this one. The Pinocchio wheels install --no-deps: cmeel-boost
+# 1.90 declares numpy>=2 although its bindings run on 1.26 (the FANUC and URDF tests check it), as
+# Jazzy's apt pinocchio does.
 JVENV  := .venv-jazzy
 JPY    := $(JVENV)/bin/python
 JSTAMP := $(JVENV)/.installed
@@ -66,7 +68,7 @@ $(JSTAMP): requirements.txt constraints.txt requirements-jazzy.txt
 
 test-jazzy-deps: $(JSTAMP)
 	$(JPY) -c 'import numpy, scipy, pinocchio; print("jazzy deps: numpy", numpy.__version__, "scipy", scipy.__version__, "pinocchio", pinocchio.__version__)'
-	$(JPY) -m pytest -q -p no:cacheprovider --ignore=test/graph $(JAZZY_ARGS)
+	$(JPY) -m pytest -q -p no:cacheprovider --ignore=test/graph -m 'not graph' $(JAZZY_ARGS)
 
 # the graph tests under load: two busy loops on this 2-core machine (issue 10)
 test-stress: build
