@@ -275,9 +275,16 @@ class GraphReplayer:
                     if d <= 0:
                         break
                     self.ex.spin_once(timeout_sec=min(d, 0.002))
-            elif record:
-                while n_js - len(self.est) > window:
+            if (rate > 0 and self.recording) or record:
+                # never more than `window` samples ahead of the estimates: a starved estimator is
+                # waited for instead of flooded (best-effort inputs overflow and are lost, and the
+                # answer is no longer the bag's); a sample it skips (bad input) stalls at most 3 s
+                stall = time.monotonic() + 3.0
+                seen = len(self.est)
+                while n_js - len(self.est) > window and time.monotonic() < stall:
                     self.ex.spin_once(timeout_sec=0.001)
+                    if len(self.est) != seen:
+                        seen, stall = len(self.est), time.monotonic() + 3.0
             if t != last_clock:
                 clock.clock = stamp_from_ns(t)
                 self.pub_clock.publish(clock)
@@ -408,7 +415,9 @@ def main(argv=None) -> int:
             p.add_argument("--reader", choices=("auto", "rosbags"), default="auto",
                            help="exact engine's bag reader: auto (columnar when the bag allows) or rosbags")
         else:
-            p.add_argument("--rate", type=float, default=1.0, help="x real time; 0: as fast as possible")
+            p.add_argument("--rate", type=float, default=1.0,
+                           help="x real time at most (it waits for an estimator more than 200 samples behind, "
+                                "whose best-effort inputs would overflow); 0: as fast as possible")
             p.add_argument("--record", default=None, help="record the estimator's outputs to this bag")
             p.add_argument("--wait", type=float, default=15.0, help="s to wait for the estimator")
             p.add_argument("--timeout", type=float, default=60.0)
