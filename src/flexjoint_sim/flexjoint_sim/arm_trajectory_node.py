@@ -135,7 +135,7 @@ class ArmTrajectory(Node):
 
 def main(args=None):
     from .rosutil import init
-    init(args, interrupt=True)      # SIGINT / SIGTERM: KeyboardInterrupt out of the waiting loops
+    stop = init(args, interrupt=True)   # SIGINT / SIGTERM: KeyboardInterrupt out of the waiting loops
     node = None
     code = 0
     try:
@@ -146,8 +146,14 @@ def main(args=None):
             raise SystemExit(2)
         print(json.dumps(node.execute()), flush=True)
     except (TimeoutError, RuntimeError, cartesian.IKError) as e:
-        print(f"[arm_trajectory] failed: {e}", file=sys.stderr, flush=True)
-        code = 1
+        if stop is not None and stop.is_set():
+            # the interrupt raised inside an rclpy (pybind11) call comes out as its cast error
+            print("[arm_trajectory] interrupted (SIGINT/SIGTERM) before the trajectory finished", file=sys.stderr,
+                  flush=True)
+            code = 130
+        else:
+            print(f"[arm_trajectory] failed: {e}", file=sys.stderr, flush=True)
+            code = 1
     except KeyboardInterrupt:
         # stopped before the trajectory finished: not a success for a script that waits on us
         print("[arm_trajectory] interrupted (SIGINT/SIGTERM) before the trajectory finished", file=sys.stderr,
