@@ -45,7 +45,8 @@ ROSDEP = {
 # keys no module imports: the tools that run a package's files
 RUNS_FILES = {"ros2launch": "the `ros2 launch` verb runs launch/*.launch.py"}
 # imported only inside `try: ... except ImportError`, with no rosdep key: never declared
-OPTIONAL_WITHOUT_KEY = {"threadpoolctl": "BLAS thread-pool provenance in result files (results.py)",
+OPTIONAL_WITHOUT_KEY = {"threadpoolctl": ("BLAS thread-pool provenance in result files (results.py); one BLAS "
+                                  "thread per pool worker (tasks.py); pip, requirements.txt"),
                         "ray": "the optional Ray engine of replay batch / sweep (flexjoint_sim.tasks; pip)"}
 # ROS packages import under their own name
 ROS_PREFIXES = ("rclpy", "rcl_interfaces", "builtin_interfaces", "std_srvs")

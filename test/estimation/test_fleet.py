@@ -185,3 +185,20 @@ def test_tasks_report_exceptions_and_dead_workers():
         assert {i: v for i, (ok, v) in got.items() if ok} == {0: 0, 1: 1, 2: 4, 4: 16, 5: 25}
     got = {i: (ok, v) for i, ok, v in run_tasks(_die, range(3), workers=2)}
     assert got[1][0] is False and "worker process died" in got[1][1]
+
+
+def _blas_threads(_):
+    from threadpoolctl import threadpool_info
+    return sorted({p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"})
+
+
+def test_pool_tasks_run_on_one_blas_thread():
+    """Two pool workers with a BLAS pool each of os.cpu_count() threads oversubscribed the cores
+    (bench_fleet: 1.15x instead of 1.9x on 2 cores); every task, serial or pooled, runs on one."""
+    pytest.importorskip("threadpoolctl")
+    from flexjoint_sim.tasks import run_tasks
+    before = _blas_threads(None)
+    for workers in (1, 2):
+        got = {i: v for i, ok, v in run_tasks(_blas_threads, range(4), workers=workers) if ok}
+        assert got == {i: [1] for i in range(4)}, (workers, got)
+    assert _blas_threads(None) == before                 # the serial path gives the caller's pool back

@@ -89,13 +89,37 @@ def ray_connect(address: str | None, num_cpus: int | None = None, temp_dir: str 
     return ray
 
 
+def _one_blas_thread():
+    """Each task on one BLAS thread, as Ray's workers run (OMP_NUM_THREADS=1).
+
+    OpenBLAS starts one thread per core in every process: two pool workers then ran four threads
+    on two cores and the pool gained 1.15x over one process instead of 1.9x (bench_fleet); our
+    matrices are 4x4 to 12x12, where a second BLAS thread buys nothing (1 process: 11.8 bags/s
+    with two threads, 11.9 with one). One thread also makes every backend compute the same sums."""
+    global _LIMITS
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:                                 # requirements.txt installs it; degrade to slower
+        return None
+    _LIMITS = threadpool_limits(limits=1, user_api="blas")
+    return _LIMITS
+
+
+_LIMITS = None
+
+
 def _run_local(fn, items, workers):
     if workers <= 1:
-        for i, it in enumerate(items):
-            ok, v = _call(fn, it)
-            yield i, ok, v
+        limits = _one_blas_thread()
+        try:
+            for i, it in enumerate(items):
+                ok, v = _call(fn, it)
+                yield i, ok, v
+        finally:
+            if limits is not None:
+                limits.restore_original_limits()
         return
-    with ProcessPoolExecutor(workers) as ex:
+    with ProcessPoolExecutor(workers, initializer=_one_blas_thread) as ex:
         pending = {ex.submit(_call, fn, it): i for i, it in enumerate(items)}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
