@@ -105,6 +105,7 @@ reproduce-ch8: build
 # to the bit -> docs/results/ch8_graph_load.{json,md} (~15 min on 2 cores)
 reproduce-ch8-load: build
 	$(RUN) $(VPY) -m flexjoint_ilc.load_check --iterations 10 --hogs 2 --concurrent 2
+	$(RUN) $(VPY) -m flexjoint_sim.results sync
 
 # seed ch. 9 (spec 06 §9, §12.2 RB-A/RB-B): arm ILC, 4 settings + RB-B + 1 extra, 3 seeds x 10 iterations
 # of the 5 s square on the twin, two workers -> docs/results/ch9_arm.{json,md,/}
