@@ -169,8 +169,11 @@ def run_filter(settings: EstimatorSettings, d: dict, model: ModelInfo | None = N
         dn = deflection_noise(settings, model)       # the node's measured R11 (R11_mode deflection)
         r11 = None if dn is None else dn.schedule(d["th_m_enc"] / model.N, d["gyro"],
                                                   int(round(settings.t_switch_s / model.Ts)))
-        r = f.run(d["th_m_enc"], acc, d["gyro"] if f.use_gyro else None, record_R=adapt or dn is not None,
-                  R11=r11)
+        if f.deflection:             # deflection state: its (sigma^2, tau_c) per sample, R11 the encoder's
+            r = f.run(d["th_m_enc"], acc, d["gyro"], record_R=True, deflection=dn.deflection_schedule)
+        else:
+            r = f.run(d["th_m_enc"], acc, d["gyro"] if f.use_gyro else None,
+                      record_R=adapt or dn is not None, R11=r11)
     else:
         r = f.run(d["th_m_enc"], d["u"], d["gyro"] if f.use_gyro else None, acc, record_R=adapt)
     return r
@@ -217,11 +220,13 @@ def metrics(theta_hat, d, r: dict | None = None, name: str = "") -> dict:
 
 
 def run_case(scenario: str, plant: str, seed: int, data: dict, sst: float = 0.0,
-             keep: bool = False, r_cap: str | None = None, overrides: dict | None = None) -> dict:
+             keep: bool = False, r_cap: str | None = None, overrides: dict | None = None,
+             default_overrides: dict | None = None) -> dict:
     """All filters of one scenario on one record. Returns {name: metrics} (+ series if keep).
     r_cap: the S2/S3 R cap profile instead of the §8.4 'envelope'; overrides: further estimator
     parameters for the S2/S3 filters (spec §8.6 sensitivity runs: nominal_scale, N_R, adapt_mode;
-    nominal_scale reaches the DKF only, as the KKF has no plant model)."""
+    nominal_scale reaches the DKF only, as the KKF has no plant model); default_overrides: parameters
+    of the "KKF-AG default" row over the node's defaults (an opt-in mode, e.g. deflection_model)."""
     out = {}
     tors = data["th_m_enc"] / data["N"]
     out["Torsion"] = metrics(tors, data)
@@ -229,7 +234,7 @@ def run_case(scenario: str, plant: str, seed: int, data: dict, sst: float = 0.0,
     for name in SCENARIO_FILTERS[scenario]:
         extra = {"steady_state_tol": sst} if sst and scenario in ("S1", "S3-cal") else {}
         if name == DEFAULT:
-            extra = {}                            # the node's defaults, whatever the study
+            extra = dict(default_overrides or {})  # the node's defaults, whatever the study
         elif scenario in ("S2", "S3"):
             if r_cap:
                 extra["R_cap_profile"] = r_cap
@@ -258,7 +263,8 @@ def run_case(scenario: str, plant: str, seed: int, data: dict, sst: float = 0.0,
 
 def run_all(plants=("L", "NL"), scenarios=("S1", "S2", "S3"), seeds=(0, 1, 2, 3, 4),
             chirp_s: float = 50.0, track_s: float = 30.0, sst: float = 0.0, substeps: int = 10,
-            verbose: bool = True, r_cap: str | None = None, overrides: dict | None = None) -> dict:
+            verbose: bool = True, r_cap: str | None = None, overrides: dict | None = None,
+            default_overrides: dict | None = None) -> dict:
     """{(scenario, plant): {"runs": [per-seed metrics], "series": seed-0 series}}."""
     res = {}
     for plant in plants:
@@ -269,13 +275,13 @@ def run_all(plants=("L", "NL"), scenarios=("S1", "S2", "S3"), seeds=(0, 1, 2, 3,
                 for sc in ("S1", "S2"):
                     if sc in scenarios:
                         r = run_case(sc, plant, seed, d, sst, keep=seed == seeds[0], r_cap=r_cap,
-                                     overrides=overrides)
+                                     overrides=overrides, default_overrides=default_overrides)
                         _store(res, sc, plant, r)
             if "S3" in scenarios or "S3-cal" in scenarios:
                 d = simulate_tracking(plant, seed, track_s, substeps)
                 for sc in ("S3", "S3-cal") if "S3" in scenarios else ("S3-cal",):
                     r = run_case(sc, plant, seed, d, sst, keep=seed == seeds[0], r_cap=r_cap,
-                                 overrides=overrides)
+                                 overrides=overrides, default_overrides=default_overrides)
                     _store(res, sc, plant, r)
             if verbose:
                 print(f"  plant {plant}, seed {seed}: {time.perf_counter() - t0:.1f} s", flush=True)
@@ -506,6 +512,9 @@ def main(argv=None) -> int:
     ap.add_argument("-p", "--param", action="append", default=[],
                     help="S2/S3 estimator parameter name:=value for the §8.6 sensitivity runs, e.g. "
                          "nominal_scale:=Jl=0.8,kj=1.2, N_R:=200, adapt_mode:=diag (repeatable)")
+    ap.add_argument("--default-param", action="append", default=[],
+                    help="parameter name:=value of the 'KKF-AG default' row over the node's defaults, "
+                         "e.g. deflection_model:=gauss_markov (an opt-in mode; repeatable)")
     a = ap.parse_args(argv)
     plants = tuple(p.strip() for p in a.plants.split(",") if p.strip())
     scen = tuple(s.strip() for s in a.scenarios.split(",") if s.strip())
@@ -513,17 +522,25 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     print(f"spec 02 §8 reproduction: plants {plants}, scenarios {scen}, {a.seeds} seed(s)", flush=True)
-    overrides = {}
-    for item in a.param:
-        sep = ":=" if ":=" in item else "="
-        if sep not in item:
-            ap.error(f"parameter {item!r} is not name:=value")
-        k, v = item.split(sep, 1)
-        overrides[k.strip()] = v.strip()
-    if overrides:
-        scenario_settings("S2", "DKF-AG", **overrides)          # unknown names / bad values fail here
+    def _pairs(items):
+        out = {}
+        for item in items:
+            sep = ":=" if ":=" in item else "="
+            if sep not in item:
+                ap.error(f"parameter {item!r} is not name:=value")
+            k, v = item.split(sep, 1)
+            out[k.strip()] = v.strip()
+        return out
+    overrides, default_overrides = _pairs(a.param), _pairs(a.default_param)
+    try:                                                        # unknown names / bad values fail here
+        if overrides:
+            scenario_settings("S2", "DKF-AG", **overrides)
+        if default_overrides:
+            scenario_settings("S1", DEFAULT, **default_overrides)
+    except ValueError as e:
+        ap.error(str(e))
     res = run_all(plants, scen, tuple(range(a.seeds)), a.chirp_s, sst=a.steady_state_tol, r_cap=a.r_cap,
-                  overrides=overrides)
+                  overrides=overrides, default_overrides=default_overrides)
     agg = aggregate(res)
     cks = checks(agg, a.r_cap if not overrides else "sensitivity")
     tables = dict(main=table_md(agg, a.seeds), default=default_md(agg, a.seeds), orderings=ordering_md(agg),

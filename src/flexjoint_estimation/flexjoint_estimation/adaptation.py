@@ -25,7 +25,7 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
-__all__ = ["AdaptationConfig", "CovarianceAdapter", "project_covariance", "ClipStats"]
+__all__ = ["AdaptationConfig", "CovarianceAdapter", "project_covariance", "ClipStats", "DEFLECTION_PRIOR"]
 
 _log = logging.getLogger(__name__)
 
@@ -302,6 +302,12 @@ class CovarianceAdapter:
 # filter with a "joint angle from the motor side" pseudo-measurement and a rate sensor on the
 # link: the arm's per-joint channels use one instance each.
 # ------------------------------------------------------------------------------------------------
+# Deflection-state prior (kkf.py's deflection_state) until the data have shown a full window of motion:
+# sigma = 0.4 mrad, tau_c = 0.1 s, the closed-loop figures the R11 prior is derived from
+# (docs/estimation.md), not fitted to ground truth.
+DEFLECTION_PRIOR = dict(sigma2=(4e-4) ** 2, tau_c=0.1)
+
+
 @dataclass
 class DeflectionNoiseConfig:
     """Window and lags of the deflection-noise estimate (times in seconds)."""
@@ -327,7 +333,9 @@ class DeflectionNoise:
     rate sensor of the same angle (gyro, rad/s); either may be NaN (a lost or bad sample: the
     increments across it are dropped, the time base is kept). ``value`` is the R11 in force
     (``prior`` until a full lag range of data with motion in it), ``sigma2`` / ``tau_c`` the
-    fitted statistics. Every lag's increment sums are kept over the sliding window, so a sample
+    fitted statistics of the last window, ``sigma2_used`` / ``tau_used`` the ones in force with
+    ``value`` (the deflection state's parameters: the prior until measured, never below the floor
+    and one sample). Every lag's increment sums are kept over the sliding window, so a sample
     costs O(lags) and ``schedule`` (the offline fast engine) gives the same values from cumulative
     sums over a whole record.
     """
@@ -358,6 +366,8 @@ class DeflectionNoise:
         self.value = self.prior
         self.sigma2 = math.nan
         self.tau_c = math.nan
+        self.sigma2_used = DEFLECTION_PRIOR["sigma2"]
+        self.tau_used = DEFLECTION_PRIOR["tau_c"]
         self.updates = 0
 
     @property
@@ -368,9 +378,9 @@ class DeflectionNoise:
     def restart(self) -> None:
         """Forget the data window (a restart or reset of the record) but keep the learned value
         as the new prior: it describes the joint and its motion, not one run."""
-        v = self.value
+        v, s2, tau = self.value, self.sigma2_used, self.tau_used
         self.reset()
-        self.value = v
+        self.value, self.sigma2_used, self.tau_used = v, s2, tau
 
     def push(self, y: float, g: float) -> bool:
         """Add one sample; True when ``value`` changed (it applies from the next sample)."""
@@ -406,9 +416,9 @@ class DeflectionNoise:
             cnt[j] = dz.size
             S1[j] = dz.sum()
             S2[j] = np.dot(dz, dz)
-        old = self.value
-        self.value = self.from_sums(S1, S2, cnt, min(n, self.W), old)
-        return self.value != old
+        old = self.value, self.sigma2_used, self.tau_used
+        self.value = self.from_sums(S1, S2, cnt, min(n, self.W), old[0])
+        return (self.value, self.sigma2_used, self.tau_used) != old
 
     def from_sums(self, S1, S2, cnt, n_win: int, current: float) -> float:
         """R11 from the window's increment sums per lag (shared by ``push`` and ``schedule``)."""
@@ -432,13 +442,16 @@ class DeflectionNoise:
         tail = max(float(np.sum(0.5 * (r[1:] + r[:-1]) * np.diff(L))) - 0.5, 0.0)
         self.tau_c = tail * self.Ts
         self.updates += 1
+        self.sigma2_used = max(self.floor, s2)
+        self.tau_used = max(self.Ts, self.tau_c)
         return max(self.floor, s2 * (1.0 + 2.0 * tail))
 
     def schedule(self, y, g, start: int = 0) -> np.ndarray:
         """R11 in force at every sample of a whole record (what per-sample ``push`` calls give,
         to rounding): values[k] is used by the filter at sample k; the first ``start`` samples
         get the floor (the pipeline's start phase). Resets the estimator first and leaves it as
-        after the last sample."""
+        after the last sample. The deflection state's (sigma2_used, tau_used) per sample are left
+        in ``deflection_schedule`` (sigma2 at the floor in the start phase)."""
         y = np.asarray(y, float)
         g = np.asarray(g, float)
         T = len(y)
@@ -468,16 +481,21 @@ class DeflectionNoise:
         P2[:, 1:] = np.cumsum(D * D, axis=1)
         PC[:, 1:] = np.cumsum(OK, axis=1)
         out = np.empty(T)
+        s2o, tauo = np.empty(T), np.empty(T)
         v = self.prior
         U = self.cfg.update_every
         start = 0
         for n in range(U, T + 1, U):               # after sample n-1: a new value from sample n
             out[start:n] = v
+            s2o[start:n], tauo[start:n] = self.sigma2_used, self.tau_used
             a = max(0, n - self.W)
             v = self.from_sums(P1[:, n] - P1[:, a], P2[:, n] - P2[:, a], PC[:, n] - PC[:, a], min(n, self.W), v)
             start = n
         out[start:] = v
+        s2o[start:], tauo[start:] = self.sigma2_used, self.tau_used
         out[:start0] = self.floor
+        s2o[:start0] = self.floor
+        self.deflection_schedule = (s2o, tauo)
         self.value = v
         self.n = T
         return out

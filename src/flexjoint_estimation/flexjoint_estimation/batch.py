@@ -372,6 +372,8 @@ def run_clean(kind: str, settings: EstimatorSettings, model: ModelInfo, t_ns, th
         return None, "numba is not installed"
     if settings.adaptation() is not None and kind != "torsion":
         return None, "covariance adaptation is on (gains depend on each innovation)"
+    if kind == "kkf_ag" and settings.deflection_model == "gauss_markov":
+        return None, "deflection_model gauss_markov (the deflection state) runs in the exact engine only"
     t_ns = np.asarray(t_ns, dtype=np.int64)
     why = grid_reason(t_ns, stamps or {})
     if why:

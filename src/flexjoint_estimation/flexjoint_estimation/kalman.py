@@ -264,6 +264,16 @@ class DiscreteKalmanFilter:
         self._R = as_covariance(R, self.m, "R")
         self.frozen = False
 
+    def set_dynamics(self, Ad) -> None:
+        """Replace A_d (same size), e.g. a re-measured correlation time of a coloured-noise state;
+        applies from the next prediction."""
+        Ad = np.ascontiguousarray(np.asarray(Ad, float))
+        if Ad.shape != self.Ad.shape or not np.isfinite(Ad).all():
+            raise ValueError(f"A_d must be a finite {self.Ad.shape} matrix")
+        self.Ad = Ad
+        self._AdT = np.ascontiguousarray(Ad.T)
+        self.frozen = False
+
     def predict_only(self, u) -> np.ndarray:
         """Coast over a sample without a usable measurement: x(k) := x^o(k), Z(k) := M(k),
         then the prediction of Eqs. (3.10b)/(3.11b) with u(k). Returns x(k) (= the prior).

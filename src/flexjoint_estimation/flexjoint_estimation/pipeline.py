@@ -247,6 +247,10 @@ class EstimatorCore(SampleAssembly, ModeSwitching):
         if self.defl is None or not isinstance(f, KKF):
             return
         start = f.kf.k < self.n_switch and not self._bias_restored    # biases from M0: start phase
+        if f.deflection:               # deflection state (gauss_markov): R11 stays the encoder's
+            d = self.defl
+            f.set_deflection(d.floor if start else d.sigma2_used, d.tau_used)
+            return
         v = self.defl.floor if start else self.defl.value
         R = f.kf._R
         if R[0, 0] != v and (f.adapter is None or R[0, 0] < v):
@@ -474,6 +478,6 @@ class EstimatorCore(SampleAssembly, ModeSwitching):
         if mon is None:
             return HealthReport(0, (), (), _NAN, _NAN, names)
         nis, white = mon.totals()
-        r11 = float(f.kf._R[0, 0]) if isinstance(f, KKF) else _NAN
+        r11 = f.pseudo_error_power() if isinstance(f, KKF) else _NAN
         meas = self.defl_ref.measured if self.defl_ref is not None else _NAN
         return HealthReport(mon.n, nis, white, r11, meas, names)

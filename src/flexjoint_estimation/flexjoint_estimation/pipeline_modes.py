@@ -85,7 +85,7 @@ class ModeSwitching:
             names = dst.state_names
             m0 = dict(KKF_M0)
             x = np.zeros(len(names))
-            M = np.array([m0[n] for n in names])
+            M = np.array([m0[n] if n in m0 else dst._M0[j, j] for j, n in enumerate(names)])
             for j, n in enumerate(names):
                 key = {"theta_lf": "theta_l", "neg_b_a": "b_a"}.get(n, n)
                 if key in v:

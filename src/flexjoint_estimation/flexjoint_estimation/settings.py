@@ -18,6 +18,7 @@ from flexjoint_sim.model import nominal
 
 FILTERS = ("kkf_ag", "kkf_a", "dkf_ag", "dkf_a", "torsion")
 R11_MODES = ("deflection", "fixed")
+DEFLECTION_MODELS = ("white", "gauss_markov")
 TOPIC_KEYS = ("js", "imu1", "imu2", "gyro", "cmd")
 # layout of the debug output (JointState names / CSV columns); absent entries are NaN
 DEBUG_FIELDS = ("b_a", "b_v", "var_theta_l", "var_dtheta_l", "R_1", "R_2", "R_3",
@@ -65,6 +66,10 @@ PARAM_DOC = {
     "R11_mode": "KKF-AG pseudo-measurement variance R11: deflection (measured from the data: the "
                 "long-run variance of theta_m/N - theta_l, adaptation.DeflectionNoise; a floor "
                 "under Eq. 3.14 when adapt_R) | fixed (R as given, Table 3.1 by default)",
+    "deflection_model": "how the measured deflection enters the KKF-AG (R11_mode deflection): white "
+                        "(a white-equivalent R11 = long-run variance) | gauss_markov (a first-order "
+                        "Gauss-Markov state delta with the measured sigma^2 and tau_c, R11 = the "
+                        "encoder's; docs/estimation.md, issue 22)",
     "R11_prior": "R11 (rad^2) before the data have shown a full window of motion (R11_mode "
                  "deflection); 1e-5 = sigma^2 tau_c / Ts for sigma 0.4 mrad, tau_c 0.1 s",
     "deflection_window_s": "data window of the R11 estimate (s)",
@@ -163,6 +168,7 @@ class EstimatorSettings:
     max_pending: int = 10000
     debug_every: int = 10
     R11_mode: str = "deflection"
+    deflection_model: str = "white"
     R11_prior: float = 1e-5
     deflection_window_s: float = 10.0
     deflection_max_lag_s: float = 1.0
@@ -208,6 +214,18 @@ class EstimatorSettings:
             raise ValueError("reinit_jump_rad >= 0, max_pending >= 1 and debug_every >= 0 required")
         if self.R11_mode not in R11_MODES:
             raise ValueError(f"R11_mode must be one of {R11_MODES}, got {self.R11_mode!r}")
+        if self.deflection_model not in DEFLECTION_MODELS:
+            raise ValueError(f"deflection_model must be one of {DEFLECTION_MODELS}, got {self.deflection_model!r}")
+        if self.deflection_model == "gauss_markov":
+            if self.R11_mode != "deflection":
+                raise ValueError("deflection_model gauss_markov needs R11_mode deflection (sigma^2 and tau_c "
+                                 "of the deflection state are measured by DeflectionNoise)")
+            if self.filter != "kkf_ag":
+                raise ValueError(f"deflection_model gauss_markov needs filter kkf_ag (the gyro is what "
+                                 f"separates the deflection from the load angle), got {self.filter!r}")
+            if self.adapt_Q:
+                raise ValueError("deflection_model gauss_markov cannot be combined with adapt_Q (the "
+                                 "deflection state's Q is measured, not adapted)")
         if not (math.isfinite(self.R11_prior) and self.R11_prior > 0):
             raise ValueError(f"R11_prior must be a finite variance > 0, got {self.R11_prior!r}")
         DeflectionNoiseConfig(self.deflection_window_s, self.deflection_max_lag_s)
@@ -337,10 +355,12 @@ def build_filter(kind: str, s: EstimatorSettings, model: ModelInfo):
     sst = float(s.steady_state_tol) if s.steady_state_tol > 0 else None
     ad = s.adaptation()
     if kind.startswith("kkf"):
+        # the deflection state on the configured KKF-AG only (its fallback KKF-A keeps the white R11)
+        gm = s.deflection_model == "gauss_markov" and kind == "kkf_ag" and s.filter == "kkf_ag"
         return KKF(KKFConfig(N=model.N, beta=s.beta, fb_hz=s.fb_hz,
                              alpha_convention=s.alpha_convention, use_gyro=kind == "kkf_ag",
                              Ts=model.Ts, Q=Q, R=R, prefilter=s.prefilter, M0=M0, adaptation=ad,
-                             joseph=s.joseph, steady_state_tol=sst))
+                             joseph=s.joseph, steady_state_tol=sst, deflection_state=gm))
     if kind.startswith("dkf"):
         return DKF(DKFConfig.from_plant(model.nominal, use_gyro=kind == "dkf_ag", Ts=model.Ts,
                                         Q=Q, R=R, M0=M0, adaptation=ad, joseph=s.joseph,

@@ -56,6 +56,9 @@ class CampaignConfig:
     # rounding probe (reproduce_ch8): the initial plan scaled by (1 + n eps), a last-bit change like
     # another CPU's or BLAS's rounding; 0 in normal use
     plan_perturbation_ulps: int = 0
+    # parameters of the estimator beside the loop (estimator_node / the twin's core) over its
+    # defaults, e.g. {"deflection_model": "gauss_markov"}; empty in make demo
+    estimator_params: dict = field(default_factory=dict)
 
     def plant_overrides(self) -> dict:
         if not self.disturbances:
@@ -202,7 +205,7 @@ def graph_nodes(cfg: CampaignConfig, N_s: int):
                                                  "config_overrides": json.dumps(cfg.plant_overrides())}),
         NodeSpec("flexjoint_control", "controller_node", {**sim_time, "feedforward": cfg.feedforward,
                                                           "nominal_scale": cfg.nominal_scale}),
-        NodeSpec("flexjoint_estimation", "estimator_node", dict(sim_time)),
+        NodeSpec("flexjoint_estimation", "estimator_node", dict(sim_time, **cfg.estimator_params)),
         NodeSpec("flexjoint_ilc", "recorder_node", dict(sim_time)),
     ]
 
@@ -363,7 +366,8 @@ class TwinRunner:
 
         from .twin import Twin, TwinSetup
         sim = load_single_joint_config(None, cfg.plant_overrides() or None)
-        self.twin = Twin(TwinSetup(sim, parse_scale(cfg.nominal_scale), PIDGains(), cfg.feedforward, cfg.nominal_scale))
+        self.twin = Twin(TwinSetup(sim, parse_scale(cfg.nominal_scale), PIDGains(), cfg.feedforward, cfg.nominal_scale,
+                                   estimator_params=dict(cfg.estimator_params)))
         self.cfg = cfg
 
     def run_iteration(self, k, desired, plan, meta):

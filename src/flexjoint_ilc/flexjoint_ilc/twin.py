@@ -5,7 +5,7 @@ and the twin agree to rounding; a test checks it.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +29,7 @@ class TwinSetup:
     nominal_scale_text: str = ""
     kkf_beta: float = 1.0
     joint_names: tuple = ("joint1",)
+    estimator_params: dict = field(default_factory=dict)    # over the node's defaults (campaign)
 
 
 class Twin:
@@ -42,8 +43,8 @@ class Twin:
         self.N_plant = cfg.plant.N
         # the estimator node's core with the node's defaults (campaign starts estimator_node without
         # parameters): the twin's load estimate is the one the graph publishes, not a literal KKF
-        self.est = EstimatorCore(EstimatorSettings(beta=setup.kkf_beta,
-                                                   joint_names=list(setup.joint_names)))
+        self.est = EstimatorCore(EstimatorSettings.from_mapping(dict(
+            dict(beta=setup.kkf_beta, joint_names=list(setup.joint_names)), **setup.estimator_params)))
 
     def run_iteration(self, k: int, seed: int, desired: np.ndarray, plan: np.ndarray,
                       plan_effort: np.ndarray | None = None, t0_ns: int = 0,

@@ -35,6 +35,7 @@ estimator:
     max_pending: 10000
     debug_every: 10
     R11_mode: 'deflection'
+    deflection_model: 'white'         # white | gauss_markov (docs/estimation.md, issue 22)
     R11_prior: 1.0e-5
     deflection_window_s: 10.0
     deflection_max_lag_s: 1.0
