@@ -522,6 +522,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     print(f"spec 02 §8 reproduction: plants {plants}, scenarios {scen}, {a.seeds} seed(s)", flush=True)
+
     def _pairs(items):
         out = {}
         for item in items:

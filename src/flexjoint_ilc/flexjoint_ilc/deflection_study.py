@@ -39,7 +39,9 @@ def ch3_rows(seed: int, plant: str, modes=MODES) -> dict:
     """{scenario: {mode: (rms, motor-only rms)}} of reproduce's default row on one seed's records."""
     from flexjoint_control import repro_ch3 as rc
     out = {}
-    for sc, d in (("S1/S2", rc.simulate_chirp(plant, seed, 50.0, 10)), ("S3", rc.simulate_tracking(plant, seed, 30.0, 10))):
+    records = (("S1/S2", rc.simulate_chirp(plant, seed, 50.0, 10)),
+               ("S3", rc.simulate_tracking(plant, seed, 30.0, 10)))
+    for sc, d in records:
         motor = rc.rms(d["th_m_enc"] / d["N"] - d["th_l_enc"])
         for mode in modes:
             r = rc.run_filter(rc.scenario_settings("S1", rc.DEFAULT, deflection_model=mode), d)
@@ -111,7 +113,8 @@ def main(argv=None) -> int:
     if a.result:
         from flexjoint_sim.results import write_result
         cmd = "python -m flexjoint_ilc.deflection_study " + " ".join(argv if argv is not None else sys.argv[1:])
-        print("result file:", write_result(a.result, {"demo": demo, "ch3": ch3}, tabs, command=cmd.strip(), seeds=seeds))
+        path = write_result(a.result, {"demo": demo, "ch3": ch3}, tabs, command=cmd.strip(), seeds=seeds)
+        print("result file:", path)
     return 0
 
 
