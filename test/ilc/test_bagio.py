@@ -11,7 +11,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 from flexjoint_ilc.bagio import TYPESTORE, BagError, read_iteration, serialize
 from flexjoint_ilc.bagwrite import IterationRecorder
-from flexjoint_ilc.trainer import Plan, TrainerConfig, main as trainer_main, train, train_from_bag
+from flexjoint_ilc.trainer import SETTINGS, Plan, TrainerConfig, main as trainer_main, train, train_from_bag
 from flexjoint_sim import interfaces as ifc
 
 T = TYPESTORE.types
@@ -204,14 +204,45 @@ def test_fast_mcap_writer_is_byte_identical_to_the_library():
 
 def _modules_entered(fn) -> list:
     """Modules of the flexjoint packages whose Python functions run while fn() runs, in call order."""
+    return _collapse(m for m, _f, _r in _trace_stages(fn))
+
+
+def _collapse(seq) -> list:
+    out = []
+    for m in seq:
+        if not out or out[-1] != m:
+            out.append(m)
+    return out
+
+
+_ORCHESTRATOR = ("train_from_bag", "train")      # flexjoint_ilc.trainer: the frames that only sequence stages
+
+
+def _trace_stages(fn) -> list:
+    """(module, function, stage root) of every flexjoint Python call while fn() runs. The stage
+    root is the frame the orchestrator (trainer.train_from_bag / train, with their own
+    comprehensions) called directly: (module, function) of that call, or None for the orchestrator."""
     import sys
+
+    def is_orch(f):
+        if f is None or f.f_globals.get("__name__") != "flexjoint_ilc.trainer":
+            return False
+        name = f.f_code.co_name
+        return name in _ORCHESTRATOR or (name.startswith("<") and name != "<lambda>" and is_orch(f.f_back))
+
     seen = []
 
     def prof(frame, event, _arg):
-        if event == "call":
-            mod = frame.f_globals.get("__name__", "")
-            if mod.startswith("flexjoint_") and (not seen or seen[-1] != mod):
-                seen.append(mod)
+        if event != "call":
+            return
+        mod = frame.f_globals.get("__name__", "")
+        if not mod.startswith("flexjoint_"):
+            return
+        root, f = None, frame
+        while f is not None and not is_orch(f):
+            root, f = f, f.f_back
+        seen.append((mod, frame.f_code.co_name,
+                     None if root is None else (root.f_globals.get("__name__", ""), root.f_code.co_name)))
     sys.setprofile(prof)
     try:
         fn()
@@ -220,15 +251,66 @@ def _modules_entered(fn) -> list:
     return seen
 
 
-@pytest.mark.parametrize("setting", ["RefILC(L)+TrqILC(L)", "RefILC(M)+TrqILC(M)", "TrqILC(M)", "RefILC(L)"])
+# stage of a call the orchestrator makes, by the callee's module (None: the trainer's own helpers and checks)
+def _stage(module: str):
+    if module in ("flexjoint_ilc.bagio", "flexjoint_ilc.mcapbag"):
+        return "read"
+    if module.startswith(("flexjoint_sim.", "flexjoint_control.")):
+        return "model"
+    if module == "flexjoint_ilc.laws":
+        return "laws"
+    return None
+
+
+@pytest.mark.parametrize("setting", list(SETTINGS))
 def test_train_goes_bag_to_model_layer_to_laws_only(tmp_path, setting):
     """Issue 13: one train() reads the bag (ilc), builds the nominal model from the model layer
-    (flexjoint_sim.model) and applies the laws (ilc); it never runs estimation or control code."""
+    (flexjoint_sim.model) and applies the laws (ilc), without returning to a stage it has left.
+
+    The reading this test holds. train_from_bag/train only sequence stages; every call they make
+    belongs to the stage of its callee's module: read (bagio, mcapbag), model (flexjoint_sim; the
+    control layer too for NormOpt(L), whose lifted G is the nominal loop with the real controller,
+    which sim cannot import), laws (ilc.laws); the trainer's own helpers and learning_data's
+    checks belong to no stage. Then:
+    1. the stages come in the order read -> model -> laws, each once;
+    2. the model stage is ONE call into the model layer (learning_model; NormOpt: then one
+       closed_loop_impulse), and it builds the nominal model once (one robot_model, one YAML);
+    3. model knowledge (flexjoint_sim other than topic_names and model.lti) runs only inside the
+       model stage: the laws get plain arrays and rebuild nothing;
+    4. the two sim modules other stages use are library functions on data, not model knowledge:
+       topic_names (the one naming rule of every bag reader, estimation's too) inside the read
+       stage, model.lti.apply_rational (applying the coefficients the model stage built; the
+       controller's feedforward uses the same function, so it cannot move into ilc, and no scipy
+       call reproduces its arithmetic to the last bit) inside the laws.
+    Hence flexjoint_sim is not one contiguous block of the raw trace (topic_names while reading,
+    lti inside the laws), but model knowledge is, and nothing goes back to an earlier stage."""
+    from flexjoint_control.baseline import closed_loop_impulse
     bag = tmp_path / "iter_000"
     write_bag(bag)
     cfg = TrainerConfig(setting=setting)            # the configuration is built before, not by train()
-    mods = _modules_entered(lambda: train_from_bag(bag, cfg))
+    closed_loop_impulse.cache_clear()               # a cached lifted G would hide the control stage
+    calls = _trace_stages(lambda: train_from_bag(bag, cfg))
+    mods = _collapse(m for m, _f, _r in calls)
     packages = {m.split(".")[0] for m in mods}
-    assert packages == {"flexjoint_ilc", "flexjoint_sim"}, mods
+    normopt = setting == "NormOpt(L)"
+    assert packages == {"flexjoint_ilc", "flexjoint_sim"} | ({"flexjoint_control"} if normopt else set()), mods
     assert "flexjoint_ilc.bagio" in mods and "flexjoint_sim.model.nominal" in mods and "flexjoint_ilc.laws" in mods
     assert mods.index("flexjoint_ilc.bagio") < mods.index("flexjoint_sim.model.nominal") < mods.index("flexjoint_ilc.laws")
+    roots = _collapse(r for _m, _f, r in calls if r is not None)          # the orchestrator's calls, in order
+    stages = _collapse(s for s in map(_stage, (m for m, _f in roots)) if s)
+    assert stages == ["read", "model", "laws"], (1, stages, roots)
+    model_calls = [r for r in roots if _stage(r[0]) == "model" and not r[1].startswith("__")]  # not lru_cache's hash
+    assert model_calls == [("flexjoint_sim.model.learning", "learning_model")] + (
+        [("flexjoint_control.baseline", "closed_loop_impulse")] if normopt else []), (2, roots)
+    assert sum(1 for m, f, _r in calls if (m, f) == ("flexjoint_sim.model.nominal", "robot_model")) == 1, (2, mods)
+    assert sum(1 for m, f, _r in calls if f == "load_single_joint_config") == 1, (2, mods)
+    for m, f, r in calls:
+        if r is None or not m.startswith("flexjoint_sim."):
+            continue
+        where = _stage(r[0])
+        if m == "flexjoint_sim.topic_names":
+            assert where == "read", (4, m, f, r)
+        elif m == "flexjoint_sim.model.lti":
+            assert where in ("laws", "model"), (4, m, f, r)
+        else:
+            assert where == "model", (3, m, f, r)

@@ -14,6 +14,7 @@ The feedforward tables are computed once per plan, offline, before the run start
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -375,3 +376,28 @@ class BaselineController:
     def safe_torque(self) -> np.ndarray:
         """Torque commanded when inputs are bad or stale (DESIGN principle 7)."""
         return np.zeros(self.nominal.n)
+
+
+@lru_cache(maxsize=4)
+def closed_loop_impulse(nom_key: tuple, gains: PIDGains, Ts: float, n: int) -> np.ndarray:
+    """Impulse response tau_nl -> q_l over n samples of the nominal discrete closed loop of joint
+    nom_key = (N, Jm, Jl, kj, dj, dm, dl): ZOH plant + this controller's Euler P-PI. The first
+    column of the lifted G of the ILC's NormOpt(L) (cached: one per nominal model and length)."""
+    from scipy import signal
+
+    from flexjoint_sim.model.twomass import state_space
+    nom = NominalJoints(*[np.array([v]) for v in nom_key])
+    A, B = state_space(nom, 0)
+    Ad, Bd, *_ = signal.cont2discrete((A, B, np.eye(4), np.zeros((4, 1))), Ts, method="zoh")
+    c = BaselineController(nom, gains, Ts, torque_limit=1e9)
+    c.load_plan(np.zeros((n, 1)))
+    c.reset()
+    x, th_prev, amp = np.zeros(4), 0.0, 1e-3
+    g = np.zeros(n)
+    for j in range(n):
+        g[j] = x[2]
+        dth = (x[0] - th_prev) / Ts if j else 0.0
+        th_prev = x[0]
+        u = c.step(j, np.array([x[0]]), np.array([dth])).u[0] + (amp if j == 0 else 0.0)
+        x = Ad @ x + Bd[:, 0] * u
+    return g / amp

@@ -21,6 +21,7 @@ import numpy as np
 from scipy import signal
 
 from flexjoint_control.baseline import PIDGains
+from flexjoint_sim.model.learning import plant_zoh
 from flexjoint_sim.model.lti import apply_rational
 from flexjoint_sim.model.nominal import NominalJoints
 from flexjoint_sim.model.twomass import MODELS, delta, feedforward_filters, plant_tf  # noqa: F401 (re-exported)
@@ -57,13 +58,18 @@ def reference_update(rho: np.ndarray, e: np.ndarray, q: QFilterConfig, Ts: float
     return q_filter(np.asarray(rho) + gamma * np.asarray(e), q, Ts)
 
 
-# nominal transfer functions (seed Eqs. 2.8-2.10, per joint) live in flexjoint_control.twomass
+# nominal transfer functions (seed Eqs. 2.8-2.10, per joint) live in flexjoint_sim.model.twomass; the trainer
+# gets them discretised from flexjoint_sim.model.learning, the forms taking a NominalJoints serve the arm trainer
+
+
+def simulate_zoh(bz, az, u: np.ndarray, y0: float = 0.0) -> np.ndarray:
+    """Causal run from rest of a model the model layer discretised (LearningModel.P_u_zoh), offset y0."""
+    return signal.lfilter(bz, az, np.asarray(u, float)) + y0
 
 
 def simulate_tf(num, den, u: np.ndarray, Ts: float, y0: float = 0.0) -> np.ndarray:
     """Causal ZOH simulation of a strictly proper model from rest (spec 06 §2.4, q_p = P_u mu)."""
-    bz, az, _ = signal.cont2discrete((num, den), Ts, method="zoh")
-    return signal.lfilter(np.ravel(bz), az, np.asarray(u, float)) + y0
+    return simulate_zoh(*plant_zoh(num, den, Ts), u, y0)
 
 
 def inverse_tf(num, den):
@@ -160,13 +166,18 @@ def beta_curves(true: NominalJoints, nominal: NominalJoints, gains: PIDGains, q:
     return out
 
 
+def filter_columns(filters, x: np.ndarray, Ts: float) -> np.ndarray:
+    """Column i of x through filters[i] = (num, den) (e.g. LearningModel.F1: q_md = F1 q_ld)."""
+    out = np.empty_like(np.asarray(x, float))
+    for i in range(out.shape[1]):
+        out[:, i] = apply_rational(*filters[i], x[:, i], Ts)
+    return out
+
+
 def motor_reference(nom: NominalJoints, q_ld: np.ndarray, Ts: float, mode: str = "exact") -> np.ndarray:
     """q_md = F1 q_ld (Eq. 8.3a), as the controller computes it."""
-    out = np.empty_like(np.asarray(q_ld, float))
-    for i in range(out.shape[1]):
-        (b1, a1), _ = feedforward_filters(nom, i, mode)
-        out[:, i] = apply_rational(b1, a1, q_ld[:, i], Ts)
-    return out
+    n = np.asarray(q_ld).shape[1]
+    return filter_columns([feedforward_filters(nom, i, mode)[0] for i in range(n)], q_ld, Ts)
 
 
 def f1_inverse(nom: NominalJoints, i: int, mode: str = "exact"):

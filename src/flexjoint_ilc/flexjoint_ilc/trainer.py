@@ -31,14 +31,15 @@ from pathlib import Path
 
 import numpy as np
 
-from flexjoint_control.baseline import PIDGains
+from flexjoint_control.baseline import PIDGains, closed_loop_impulse
 from flexjoint_sim import interfaces as ifc
-from flexjoint_sim.model.nominal import NominalJoints, parse_scale, robot_model
+from flexjoint_sim.model.learning import learning_model
+from flexjoint_sim.model.nominal import robot_model
 
 from .bagio import BagError, IterationRecord, read_iteration
 from .learning_data import DataLimits, TrainingRecord, check_angle, check_learning_data
-from .laws import (QFilterConfig, apply_QL, ch8_gains, ch9_gains, ep_norm, f1_inverse, inverse_tf, motor_reference,
-                   plant_tf, q_filter, simulate_tf, torque_stage_settled)
+from .laws import (QFilterConfig, apply_QL, ch8_gains, ch9_gains, ep_norm, filter_columns, q_filter, simulate_zoh,
+                   torque_stage_settled)
 
 # learning signal -> the topic it is read from (None: computed from the bag's sensors)
 SIGNALS = {"load_encoder": ifc.LOAD_ENCODER, "estimate": ifc.LOAD_ESTIMATE, "smoother": None}
@@ -201,42 +202,11 @@ def _torque_limit(robot: str) -> tuple:
     return tuple(float(v) for v in robot_model(robot).torque_limit)
 
 
-def record_nominal(rec: IterationRecord) -> NominalJoints:
-    """The controller's nominal model, as the metadata names it (same function as the node)."""
-    return robot_model(rec.meta.get("robot", "single_joint"), None,
-                       parse_scale(rec.meta.get("nominal_scale", ""))).nominal
-
-
 def _stream(rec, topic, field_):
     try:
         return rec.streams[topic][field_]
     except KeyError:
         raise BagError(f"{rec.path}: {topic}.{field_} is needed by the trainer but not in the bag") from None
-
-
-@lru_cache(maxsize=4)
-def _lifted_impulse(nom_key: tuple, gains: PIDGains, Ts: float, n: int) -> np.ndarray:
-    """Impulse response tau_nl -> q_l of the nominal discrete closed loop (ZOH plant + the
-    controller's Euler P-PI), i.e. the first column of the lifted G of NormOpt(L)."""
-    from scipy import signal
-
-    from flexjoint_control.baseline import BaselineController
-    from flexjoint_sim.model.twomass import state_space
-    nom = NominalJoints(*[np.array([v]) for v in nom_key])
-    A, B = state_space(nom, 0)
-    Ad, Bd, *_ = signal.cont2discrete((A, B, np.eye(4), np.zeros((4, 1))), Ts, method="zoh")
-    c = BaselineController(nom, gains, Ts, torque_limit=1e9)
-    c.load_plan(np.zeros((n, 1)))
-    c.reset()
-    x, th_prev, amp = np.zeros(4), 0.0, 1e-3
-    g = np.zeros(n)
-    for j in range(n):
-        g[j] = x[2]
-        dth = (x[0] - th_prev) / Ts if j else 0.0
-        th_prev = x[0]
-        u = c.step(j, np.array([x[0]]), np.array([dth])).u[0] + (amp if j == 0 else 0.0)
-        x = Ad @ x + Bd[:, 0] * u
-    return g / amp
 
 
 def _normopt_step(e: np.ndarray, g: np.ndarray, weight: float) -> np.ndarray:
@@ -257,12 +227,27 @@ def _normopt_step(e: np.ndarray, g: np.ndarray, weight: float) -> np.ndarray:
 
 def train(rec: IterationRecord | TrainingRecord, cfg: TrainerConfig) -> Plan:
     """One ILC update (spec 06 §5.7). Returns plan k+1; raises UpdateRejected or BagError
-    (BadLearningData when the record holds values it must not learn from)."""
+    (BadLearningData when the record holds values it must not learn from), ValueError for a
+    robot or nominal_scale the model layer does not know.
+
+    Three stages, each once (issue 13): the record's fields, one call into the model layer
+    (learning_model), the checks and laws on the arrays it returned."""
     t_start = time.perf_counter()
-    rec = TrainingRecord.of(rec)                 # the learnable part only: no ground truth past this line
-    check_learning_data(rec, cfg, _torque_limit(rec.meta.get("robot", "single_joint")))
-    Ts = rec.Ts
+    # (1) the bag's learnable part (no ground truth past this line) and the fields read from it
+    rec = TrainingRecord.of(rec)
+    Ts, k, N_s = rec.Ts, rec.k, rec.N_s
+    info = {"parent_bag": str(rec.path), "parent_k": k, "bag_hash": rec.content_hash()}
     ref_side, trq_model = cfg.stages
+    # (2) one call into the model layer: the nominal model the metadata names, built once, and every
+    # filter the laws below apply (issue 13: the laws never call back into the model layer)
+    model = learning_model(rec.meta.get("robot", "single_joint"), rec.meta.get("nominal_scale", ""), Ts,
+                           trq_model, ref_side)
+    nom, n = model.nominal, model.n
+    if trq_model == "normopt":                   # NormOpt's lifted G: the nominal loop with the real controller
+        key = tuple(float(np.asarray(getattr(nom, f))[0]) for f in ("N", "Jm", "Jl", "kj", "dj", "dm", "dl"))
+        g = closed_loop_impulse(key, cfg.gains, Ts, N_s)
+    # (3) the checks and the laws, on plain data
+    check_learning_data(rec, cfg, model.torque_limit)
     ls = dict(rec.meta.get("learner_state") or {})
     y = learning_signal(rec, cfg)
     if cfg.learning_signal == "smoother":
@@ -273,19 +258,16 @@ def train(rec: IterationRecord | TrainingRecord, cfg: TrainerConfig) -> Plan:
     if best is not None and math.isfinite(cfg.reject_growth_factor) and e_rms > cfg.reject_growth_factor * best:
         raise UpdateRejected(f"learning error RMS {e_rms:.3e} rad grew more than {cfg.reject_growth_factor}x "
                              f"over the best iteration ({best:.3e} rad); update rejected")
-    nom = record_nominal(rec)
-    n = nom.n
     rho = rec.plan - rec.desired
     tau = rec.plan_effort
-    info = {"parent_bag": str(rec.path), "parent_k": rec.k, "bag_hash": rec.content_hash(),
-            "trainer": cfg.to_dict(), "setting": cfg.setting, "e_rms": e_rms, "e_max": float(np.max(np.abs(e)))}
+    info.update({"trainer": cfg.to_dict(), "setting": cfg.setting, "e_rms": e_rms, "e_max": float(np.max(np.abs(e)))})
 
     # model-following error of the torque stage (8.16): e_p = P_u_hat mu - q
     e_p = None
     if trq_model in ("Plu", "Pmu"):
         mu = _stream(rec, ifc.COMMAND, "effort") - tau          # mu = tau_ln + tau_fb (u minus the learned part)
         q_meas = y if trq_model == "Plu" else _stream(rec, ifc.JOINT_STATES, "position") * nom.N
-        e_p = np.column_stack([simulate_tf(*plant_tf(nom, i, trq_model), mu[:, i], Ts, q_meas[0, i]) - q_meas[:, i]
+        e_p = np.column_stack([simulate_zoh(*model.P_u_zoh[i], mu[:, i], q_meas[0, i]) - q_meas[:, i]
                                for i in range(n)])
         info["e_p_max"] = float(np.max(np.abs(e_p)))
         info["E_p"] = ep_norm(e_p, cfg.ch8_norm)
@@ -313,21 +295,18 @@ def train(rec: IterationRecord | TrainingRecord, cfg: TrainerConfig) -> Plan:
     if ref_side == "L":
         rho_next = q_filter(rho + g_r * e, cfg.q, Ts)
     elif ref_side == "M":
-        q_md = motor_reference(nom, rec.desired, Ts)
+        q_md = filter_columns(model.F1, rec.desired, Ts)        # q_md = F1 q_ld (8.3a)
         e_m = q_md - _stream(rec, ifc.JOINT_STATES, "position") * nom.N
-        corr = np.column_stack([apply_QL(*f1_inverse(nom, i), e_m[:, i], cfg.q, Ts) for i in range(n)])
+        corr = np.column_stack([apply_QL(*model.F1_inv[i], e_m[:, i], cfg.q, Ts) for i in range(n)])
         rho_next = q_filter(rho, cfg.q, Ts) + g_r * corr
     else:
         rho_next = q_filter(rho, cfg.q, Ts)      # literal (9.11) with gamma_r = 0: Q applied to the held offset
 
     # stage 2: torque update (8.26)
     if trq_model in ("Plu", "Pmu"):
-        corr = np.column_stack([apply_QL(*inverse_tf(*plant_tf(nom, i, trq_model)), e_p[:, i], cfg.q, Ts)
-                                for i in range(n)])
+        corr = np.column_stack([apply_QL(*model.L_u[i], e_p[:, i], cfg.q, Ts) for i in range(n)])
         tau_next = q_filter(tau, cfg.q, Ts) + g_u * corr
     elif trq_model == "normopt":
-        key = tuple(float(np.asarray(getattr(nom, k))[0]) for k in ("N", "Jm", "Jl", "kj", "dj", "dm", "dl"))
-        g = _lifted_impulse(key, cfg.gains, Ts, rec.N_s)
         d = np.column_stack([_normopt_step(e[:, i], g, cfg.normopt_weight) for i in range(n)])
         tau_next = q_filter(tau + g_u * d, cfg.q, Ts)
     else:
@@ -340,7 +319,7 @@ def train(rec: IterationRecord | TrainingRecord, cfg: TrainerConfig) -> Plan:
     info["learner_state"] = {"E_p1": ls.get("E_p1", info.get("E_p")), "best_e_rms": min(e_rms, best) if best else e_rms,
                              "gamma_u_prev": g_u, "ep2_prev": info.get("ep2"), "ep2_best": info.get("ep2_best"),
                              "ep_settled": info.get("ep_settled", False),
-                             "e0_inf": ls.get("e0_inf", float(np.max(np.abs(e)))), "k": rec.k + 1}
+                             "e0_inf": ls.get("e0_inf", float(np.max(np.abs(e)))), "k": k + 1}
     info["train_time_s"] = time.perf_counter() - t_start
     return Plan(rec.desired + rho_next, tau_next, list(rec.meta["joint_names"]), Ts, info)
 
