@@ -29,6 +29,7 @@ from pathlib import Path
 
 import yaml
 from mcap.reader import make_reader
+from mcap.opcode import Opcode
 from mcap.records import Channel, Header, Message, MessageIndex, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer as McapWriter
@@ -39,6 +40,12 @@ METADATA_VERSION = 9
 CHUNK_BYTES = 64 * 1024
 INFINITE = {"sec": 9223372036, "nsec": 854775807}       # rmw's "infinite" duration, as rosbag2 writes it
 LIBRARY = f"flexjoint recorder (mcap {_pkg_version('mcap')})"
+# libyaml's emitter when PyYAML has it (the same text, measured 2.6x faster on metadata.yaml)
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
+def _dump(data, **kw) -> str:
+    return yaml.dump(data, Dumper=_DUMPER, sort_keys=False, **kw)
 
 
 class BagWriteError(RuntimeError):
@@ -63,7 +70,7 @@ def qos_entry(history: str = "keep_last", depth: int = 0, reliability: str = "re
 
 def qos_yaml(profiles: list) -> str:
     """The channel metadata string rosbag2 writes into MCAP (a YAML list)."""
-    return yaml.safe_dump(list(profiles), sort_keys=False, default_flow_style=False).strip() if profiles else ""
+    return _dump(list(profiles), default_flow_style=False).strip() if profiles else ""
 
 
 def _parse_qos(text: str) -> list:
@@ -78,7 +85,7 @@ def _parse_qos(text: str) -> list:
 def write_metadata_yaml(path: Path, info: dict) -> None:
     """Atomically (write + rename), so a kill never leaves half a file."""
     tmp = path / "metadata.yaml.tmp"
-    tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False, default_flow_style=False))
+    tmp.write_text(_dump({"rosbag2_bagfile_information": info}, default_flow_style=False))
     os.replace(tmp, path / "metadata.yaml")
 
 
@@ -120,12 +127,23 @@ def _topic_entry(name, msgtype, qos: list, digest: str, count: int) -> dict:
 
 
 # ---------------------------------------------------------------------------- writer
+class _Index(MessageIndex):
+    """A chunk's message index written in one struct.pack (the library writes two small writes
+    per message when the chunk ends); same bytes."""
+
+    def write(self, stream):
+        flat = [v for rec in self.records for v in rec]
+        n = 8 * len(flat)
+        stream.write(struct.pack(f"<BQHI{len(flat)}Q", Opcode.MESSAGE_INDEX, 6 + n, self.channel_id, n, *flat))
+
+
 class _Writer(McapWriter):
     """The mcap library's Writer, with add_message appending a message record in one struct.pack
     instead of the library's eight small writes (14.6 -> 3.1 us per message measured here; the
-    recorder writes ~10 messages per 1 ms sample). Everything else (chunks, indexes, CRCs, summary,
-    footer) is the library's; test_faults_recorder checks that the bytes are identical to
-    `mcap.writer.Writer.add_message`'s. Uses the Writer's private state: mcap is pinned."""
+    recorder writes ~10 messages per 1 ms sample), and the chunk's message index in one more
+    (_Index). Everything else (chunks, CRCs, summary, footer) is the library's; test_bagio checks
+    that the bytes are identical to `mcap.writer.Writer`'s. Uses the Writer's private state: mcap
+    is pinned."""
 
     _message_head = struct.Struct("<BQHIQQ").pack
 
@@ -146,13 +164,14 @@ class _Writer(McapWriter):
             cb.message_end_time = log_time
         index = cb.message_indices.get(channel_id)
         if index is None:
-            index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+            index = cb.message_indices[channel_id] = _Index(channel_id=channel_id, records=[])
         buf = cb.record_writer._buffer
         index.records.append((log_time, buf.tell()))
         cb.num_messages += 1
         buf.write(self._message_head(5, 22 + len(data), channel_id, sequence, log_time, publish_time))
         buf.write(data)
-        self._Writer__maybe_finalize_chunk()
+        if buf.tell() > self._Writer__chunk_size:          # the library's __maybe_finalize_chunk
+            self._Writer__finalize_chunk()
 
 
 class BagWriter:
@@ -241,7 +260,7 @@ class BagWriter:
         self.custom_data.update(custom_data or {})
         try:
             info = self.info()
-            self._mcap.add_metadata("rosbag2", {"serialized_metadata": yaml.safe_dump(info, sort_keys=False)})
+            self._mcap.add_metadata("rosbag2", {"serialized_metadata": _dump(info)})
             self._mcap.finish()
         finally:
             self._fh.close()
