@@ -131,6 +131,7 @@ class IterationRecorder:
         self.bag_names = {t: bag_names.get(t) or absolute_name(t) for t in self.kind}
         self.cids = {t: self.writer.add_topic(self.bag_names[t], self.types[t], offered_qos.get(t)) for t in self.kind}
         self.slots = {t: _Slots(self.N_s) for t, k in self.kind.items() if k in ("sample", "follower", "grid")}
+        self._short = {t for t, k in self.kind.items() if k == "sample"}   # sample streams below N_s
         self.extra_last: dict[str, int] = {t: -1 for t, k in self.kind.items() if k == "extra"}
         self.latched_written: set[str] = set()
         self.dropped: dict[str, dict[str, int]] = {}       # reason -> topic -> count
@@ -143,6 +144,13 @@ class IterationRecorder:
         self.writer.write_metadata()
 
     # -- bookkeeping
+    def recorded_through(self) -> tuple[int, str]:
+        """(stamp, stream): every sample stream holds its in-order samples up to this stamp (t0 - Ts
+        before the first); the stream that is furthest behind."""
+        j, topic = min(((s.newest, t) for t, s in self.slots.items() if self.kind[t] == "sample"),
+                       default=(self.N_s - 1, None))
+        return self.t0 + j * self.Ts_ns, topic
+
     @property
     def counts(self) -> dict:
         return {t: s.count for t, s in self.slots.items() if self.kind[t] == "sample"}
@@ -207,14 +215,26 @@ class IterationRecorder:
         if kind == "sample" and topic not in self.joint_check:
             self._check_joints(topic, raw)
         s = self.slots[topic]
+        j = d // self.Ts_ns
+        if j == s.newest + 1 and not s.pending and not s.filled[j]:
+            # the usual case, the next sample in order: what _Slots.offer does for it, inline
+            s.filled[j] = 1
+            s.count += 1
+            s.newest = j
+            self._write(topic, t, raw)
+            if s.count >= self.N_s and kind == "sample":
+                self._short.discard(topic)
+            return True
         dup0 = s.duplicates
-        out = s.offer(d // self.Ts_ns, raw)
+        out = s.offer(j, raw)
         if s.duplicates > dup0:
             # a second message for a sample already recorded (e.g. a controller's safe-torque
             # repeat while the loop stalled): the first one is what the plant applied
             self._drop("duplicate", topic)
         for j, r in out:
             self._write(topic, self.t0 + j * self.Ts_ns, r)
+        if s.count >= self.N_s and kind == "sample":
+            self._short.discard(topic)
         return bool(out)
 
     def flush(self) -> None:
@@ -235,7 +255,7 @@ class IterationRecorder:
 
     @property
     def complete(self) -> bool:
-        return all(c >= self.N_s for c in self.counts.values())
+        return not self._short                   # every sample stream holds N_s (counts never fall)
 
     def status(self) -> dict:
         per = lambda attr: {t: getattr(s, attr) for t, s in self.slots.items() if getattr(s, attr)}   # noqa: E731
