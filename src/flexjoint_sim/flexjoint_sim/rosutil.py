@@ -305,14 +305,20 @@ def spin(node, executor: str | None = None, stop=None) -> None:
     import rclpy
     if os.environ.get("FLEXJOINT_EXECUTOR", executor or "events") == "events":
         from rclpy.experimental import EventsExecutor
-        ex = EventsExecutor()
+        ex, never = EventsExecutor(), rclpy.task.Future()
     else:
-        ex = rclpy.executors.SingleThreadedExecutor()
+        ex, never = rclpy.executors.SingleThreadedExecutor(), None
     ex.add_node(node)
     try:
-        # EventsExecutor.spin() of this rclpy release does not fire timers; spin_once does
+        # EventsExecutor.spin() of this rclpy release does not fire timers; spin_once and
+        # spin_until_future_complete do. The latter works through every event for 0.1 s in C++,
+        # where a Python loop around spin_once pays a call per message (a raw 1 kHz subscription:
+        # 20-30 -> 12-17 us per message of the spinning thread, measured side by side)
         while rclpy.ok() and not (stop is not None and stop.is_set()):
-            ex.spin_once(timeout_sec=0.1)
+            if never is not None:
+                ex.spin_until_future_complete(never, timeout_sec=0.1)
+            else:
+                ex.spin_once(timeout_sec=0.1)
     finally:
         ex.shutdown()
 
