@@ -53,6 +53,9 @@ class CampaignConfig:
     # plant wall-time wait for a command: long, so that a loaded machine stalls rather than steps on
     # with the safe torque (an iteration where that happened is refused, see lockstep_problems)
     lockstep_timeout_s: float = 10.0
+    # the lockstep plant stays within this many samples of what the recorder has recorded (a killed
+    # recorder loses at most about this many); None: the plant's default, 0: off
+    recorder_window: int | None = None
     # rounding probe (reproduce_ch8): the initial plan scaled by (1 + n eps), a last-bit change like
     # another CPU's or BLAS's rounding; 0 in normal use
     plan_perturbation_ulps: int = 0
@@ -202,6 +205,8 @@ def graph_nodes(cfg: CampaignConfig, N_s: int):
     return [
         NodeSpec("flexjoint_sim", "plant_node", {"mode": cfg.plant_mode, "noise_seed": cfg.base_seed, "run_steps": N_s,
                                                  "lockstep_timeout_s": float(cfg.lockstep_timeout_s),
+                                                 **({} if cfg.recorder_window is None
+                                                    else {"recorder_window": int(cfg.recorder_window)}),
                                                  "config_overrides": json.dumps(cfg.plant_overrides())}),
         NodeSpec("flexjoint_control", "controller_node", {**sim_time, "feedforward": cfg.feedforward,
                                                           "nominal_scale": cfg.nominal_scale}),

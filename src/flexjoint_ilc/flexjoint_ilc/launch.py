@@ -33,14 +33,16 @@ _STREAMS = (*ifc.SAMPLE_TOPICS, ifc.ESTIMATOR_BIAS, *ifc.ARM_SAMPLE_TOPICS, *ifc
 # plant only after the sample was sent (discovery is per endpoint pair; seen under load as "no
 # valid command for step 0"): transient-local readers of the plant's transient-local writers, the
 # newest sample kept (depth 1). A volatile writer (e.g. a test's) does not match these readers.
-_LOOP_INPUTS = {"controller_node": (ifc.JOINT_STATES, ifc.LOAD_IMU_1, ifc.LOAD_IMU_2)}
+_LOOP_INPUTS = {"controller_node": (ifc.JOINT_STATES, ifc.LOAD_IMU_1, ifc.LOAD_IMU_2),
+                # the plant's bound on its lead over the recorder: the recorder's latest progress
+                "plant_node": (ifc.RECORDER_PROGRESS,)}
 
 
 def lockstep_qos(executable: str) -> dict:
     """rclpy QoSOverridingOptions parameters that make a node's inputs reliable, the recorder's
     stream inputs and the controller's loop inputs transient-local; overrides of topics a node does
     not use are unused."""
-    topics = sorted(set(_STREAMS) | {ifc.DIAGNOSTICS})
+    topics = sorted(set(_STREAMS) | {ifc.DIAGNOSTICS, ifc.RECORDER_PROGRESS})
     out = {f"qos_overrides./{t.lstrip('/')}.subscription.reliability": "reliable" for t in topics}
     late = sorted(set(_STREAMS)) if executable == "recorder_node" else _LOOP_INPUTS.get(executable, ())
     out.update({f"qos_overrides./{t.lstrip('/')}.subscription.durability": "transient_local" for t in late})

@@ -16,6 +16,12 @@ The node never dies on input: every handler catches and counts its errors (diagn
 and leaves a recording in progress alone; messages the core does not record are counted by reason
 (`dropped.*`). State on `diagnostics`: state, iteration_k, bag, complete, counts, unmatched, and
 while recording `recorded.<stream>` (samples recorded so far, 5 Hz).
+
+Progress on `recorder/progress` (sensor_msgs/TimeReference, latched): time_ref = the stamp every
+1 kHz stream is recorded up to and handed to the OS (the writer flushes before it publishes), source
+= the bag path ('' when no bag is open), published at open, every PROGRESS_EVERY samples, on the
+timer and at close. A lockstep plant does not run more than its `recorder_window` samples ahead of
+it (flexjoint_sim.plant_node), so a SIGKILL loses at most that many samples.
 """
 from __future__ import annotations
 
@@ -26,14 +32,14 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import Imu, JointState, TimeReference
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from flexjoint_sim import interfaces as ifc
-from flexjoint_sim.rosutil import (Diagnostics, declare, qos_latched, qos_sensor, qos_stream, run_node, subscribe,
-                                   wall_timer)
+from flexjoint_sim.rosutil import (Diagnostics, advertise, declare, qos_latched, qos_sensor, qos_stream, run_node,
+                                   stamp_from_ns, subscribe, wall_timer)
 from flexjoint_sim.topic_names import absolute_name
 
 from .bagio import SUMMARY_TOPIC, BagError, valid_stamp_ns, validate_meta
@@ -43,6 +49,9 @@ from .mcapbag import qos_entry
 MSG_CLASSES = {"sensor_msgs/msg/JointState": JointState, "sensor_msgs/msg/Imu": Imu,
                "trajectory_msgs/msg/JointTrajectory": JointTrajectory, "std_msgs/msg/String": String,
                "diagnostic_msgs/msg/DiagnosticArray": DiagnosticArray, "rosgraph_msgs/msg/Clock": Clock}
+
+
+PROGRESS_EVERY = 10      # samples between recorder/progress messages (a lockstep plant steps in such bursts)
 
 
 def _import_msg(msgtype: str):
@@ -123,6 +132,10 @@ class RecorderNode(Node):
         self.other_subs[ifc.ITERATION_META] = subscribe(
             self, String, ifc.ITERATION_META, self.on_meta, qos_latched())
         self.create_service(Trigger, ifc.RECORDER_STOP, self.on_stop)
+        self.pub_progress = advertise(self, TimeReference, ifc.RECORDER_PROGRESS, qos_latched())
+        self._progress_msg = TimeReference()
+        self._prog_t, self._laggard = None, None
+        self._publish_progress(None)
         wall_timer(self, min(0.1, self.flush_period), self.on_timer)
         wall_timer(self, 1.0, self.on_diag_timer)
         self._last_flush = self._last_progress = time.monotonic()
@@ -193,6 +206,8 @@ class RecorderNode(Node):
         # the plan and desired trajectory are latched and may have arrived before the metadata
         for topic, (t, raw) in self.latched.items():
             self.rec.offer(topic, raw, t)
+        self._prog_t, self._laggard = None, None
+        self._update_progress()
         self.last_progress = time.monotonic()
         self.diag.set("ok", f"recording iteration {meta['iteration_k']}", state="recording",
                       iteration_k=meta["iteration_k"], bag=str(self.rec.path), complete="false",
@@ -210,12 +225,34 @@ class RecorderNode(Node):
         if self.rec is not None and not self.rec.closed:
             self.rec.offer(topic, raw, t)
 
+    # ------------------------------------------------------------------ progress (recorder/progress)
+    def _publish_progress(self, t_ns):
+        m = self._progress_msg
+        m.header.stamp = m.time_ref = stamp_from_ns(max(0, t_ns or 0))
+        m.source = str(self.rec.path) if t_ns is not None else ""
+        self.pub_progress.publish(m)
+
+    def _update_progress(self, timer: bool = False):
+        """Flush and publish the progress if it moved PROGRESS_EVERY samples or completed; on the
+        timer if it moved at all, else the same again (a best-effort reader may have lost it)."""
+        t, self._laggard = self.rec.recorded_through()
+        if t != self._prog_t and (timer or self._prog_t is None or self.rec.complete
+                                  or t >= self._prog_t + PROGRESS_EVERY * self.rec.Ts_ns):
+            self.rec.flush()          # what the progress reports is in the OS's hands: a kill keeps it
+            self._last_flush = time.monotonic()
+            self._prog_t = t
+            self._publish_progress(t)
+        elif timer:
+            self._publish_progress(self._prog_t)
+
     @guarded("stream")
     def on_stream(self, topic: str, raw: bytes):
         if self.rec is None or self.rec.closed:
             return
         if self.rec.offer(topic, raw):
             self.last_progress = time.monotonic()
+            if topic == self._laggard:                # only the stream furthest behind moves the progress
+                self._update_progress()
             if self.rec.complete:
                 if self.rec.caught_up(self.extra_tail_ns):
                     self._close("")
@@ -230,6 +267,10 @@ class RecorderNode(Node):
     def _close(self, reason: str):
         self.close_deadline = None
         rec = self.rec
+        try:
+            self._publish_progress(None)
+        except Exception:  # noqa: BLE001  a failed publish (shutdown) must not keep the bag open
+            pass
         try:
             s = rec.close(reason)
         except Exception as e:  # noqa: BLE001  the file is closed by the core in any case
@@ -272,6 +313,7 @@ class RecorderNode(Node):
         if self.rec is None or self.rec.closed:
             return
         now = time.monotonic()
+        self._update_progress(timer=True)
         if now - self._last_flush >= self.flush_period:
             self.rec.flush()
             self._last_flush = now
@@ -298,6 +340,8 @@ class RecorderNode(Node):
     def on_diag_timer(self):
         if self.rec is not None and not self.rec.closed:
             self._publish_drops()
+        else:
+            self._publish_progress(None)              # no bag open (repeated, as the progress is)
         self.diag.publish()
 
     def on_shutdown(self):

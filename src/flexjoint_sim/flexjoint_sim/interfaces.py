@@ -32,6 +32,10 @@ PLANT_RUN = "plant/run"                        # std_srvs/SetBool: start / pause
 PLANT_REARM = "plant/rearm"                    # std_srvs/Trigger: clear a latched realtime fault
 ESTIMATOR_RESET = "estimator/reset"            # std_srvs/Trigger
 RECORDER_STOP = "recorder/stop"                # std_srvs/Trigger: close the bag once every stream is complete
+# sensor_msgs/TimeReference (latched): time_ref = the newest sample every 1 kHz stream of the open
+# iteration is recorded up to, source = the bag path ('' when no bag is open); a lockstep plant
+# never runs more than `recorder_window` samples ahead of it
+RECORDER_PROGRESS = "recorder/progress"
 
 TYPES = {
     CLOCK: "rosgraph_msgs/msg/Clock",
@@ -48,6 +52,7 @@ TYPES = {
     DESIRED: "trajectory_msgs/msg/JointTrajectory",
     ITERATION_META: "std_msgs/msg/String",
     DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
+    RECORDER_PROGRESS: "sensor_msgs/msg/TimeReference",
 }
 
 # 1 kHz streams of one iteration; a complete iteration bag has exactly N_s samples on each.

@@ -7,7 +7,10 @@ publish joint_states (motor encoders in load-side scale, effort = applied motor 
 and ground_truth/joint_states (load angle, velocity, effort = joint spring torque); every sample
 is stamped with its acquisition time in sim time. Two modes:
   lockstep : advance one period only when the command answering the current sample arrived
-             (timeout -> ERROR diagnostic, safe torque, continue: never a silent hang);
+             (timeout -> ERROR diagnostic, safe torque, continue: never a silent hang), and while
+             a recorder records (recorder/progress) never more than `recorder_window` samples
+             ahead of what it has recorded, so a SIGKILLed recorder loses at most that many
+             (a recorder silent for `recorder_timeout_s`: WARN diagnostic, stepping continues);
   realtime : wall-clock paced; the latest fresh command is applied, a stale one gives zero torque,
              and `fault_after_periods` consecutive periods without a fresh command latch a fault
              (zero torque, brakes on the arm, ERROR diagnostic) until plant/rearm.
@@ -28,7 +31,7 @@ import yaml
 from geometry_msgs.msg import Pose, PoseArray, PointStamped, PoseStamped, TwistStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import Imu, JointState, TimeReference
 from std_srvs.srv import SetBool, Trigger
 
 from . import interfaces as ifc
@@ -36,8 +39,8 @@ from .jointmap import JointMapCache
 from .model.nominal import ROBOTS
 from .paramspec import ConfigError, Spec
 from .plant_adapters import FanucAdapter, SingleJointAdapter, _quat
-from .rosutil import (Diagnostics, Parameters, advertise, ns_from_stamp, qos_recorded, qos_stream, run_node,
-                      stamp_from_ns, subscribe, wall_timer)
+from .rosutil import (Diagnostics, Parameters, advertise, ns_from_stamp, qos_recorded, qos_sensor, qos_stream,
+                      run_node, stamp_from_ns, subscribe, wall_timer)
 
 
 def parse_overrides(text: str) -> dict:
@@ -73,6 +76,11 @@ SPECS = {s.name: s for s in (
     Spec("autostart", False, "start stepping at launch", read_only=True),
     Spec("lockstep_timeout_s", 2.0, "wall time to wait for a command before stepping with zero torque",
          lo=0.001, hi=3600.0),
+    Spec("recorder_window", 20, "lockstep: while a recorder reports an open bag on recorder/progress, never "
+         "step more than this many samples ahead of what it has recorded (bounds what a killed or starved "
+         "recorder loses); 0: off", lo=0, hi=1_000_000),
+    Spec("recorder_timeout_s", 2.0, "lockstep: stop waiting for a recorder that reported no progress for this "
+         "long (WARN diagnostic); waiting resumes when it reports progress again", lo=0.001, hi=3600.0),
     Spec("command_timeout_s", 0.01, "realtime: a command older than this is stale -> zero torque",
          lo=1e-4, hi=10.0),
     Spec("fault_after_periods", 20, "realtime: this many consecutive periods without a fresh command latch a fault "
@@ -96,6 +104,8 @@ class PlantNode(Node):
         self.run_steps = P.declare(SPECS["run_steps"])
         autostart = P.declare(SPECS["autostart"])
         self.lockstep_timeout = P.declare(SPECS["lockstep_timeout_s"])
+        self.recorder_window = P.declare(SPECS["recorder_window"])
+        self.recorder_timeout = P.declare(SPECS["recorder_timeout_s"])
         self.command_timeout = P.declare(SPECS["command_timeout_s"])
         self.fault_after = P.declare(SPECS["fault_after_periods"])
         self.publish_truth = P.declare(SPECS["publish_ground_truth"])
@@ -125,6 +135,10 @@ class PlantNode(Node):
         self.fault = False           # realtime: latched until plant/rearm
         self.stale_periods = 0
         self._run_gen = 0            # the realtime thread of an older run exits at its next period
+        self.rec_through = None      # lockstep: stamp the recorder has recorded up to (None: no bag open)
+        self.rec_ignored = False     # recorder silent past recorder_timeout_s: not waited for until it moves
+        self.held = None             # (u, wall) a valid command held while the recorder catches up
+        self.rec_lead_max = 0        # most samples published ahead of the recorder (diagnostics)
 
         q = qos_recorded()   # recorded streams: a late recorder still gets the first samples
         self.pub_clock = advertise(self, Clock, ifc.CLOCK, qos_stream(10))
@@ -143,6 +157,9 @@ class PlantNode(Node):
         self.pub_gt = advertise(self, JointState, ifc.GROUND_TRUTH, q)
         # commands stay reliable (a lost command costs a lockstep period its timeout)
         subscribe(self, JointState, ifc.COMMAND, self.on_command, qos_stream(100))
+        # best effort like every input but commands (the recorder repeats it on a timer); our
+        # lockstep graphs raise it to reliable, transient-local (flexjoint_ilc.launch.lockstep_qos)
+        subscribe(self, TimeReference, ifc.RECORDER_PROGRESS, self.on_recorder_progress, qos_sensor(1))
         self.create_service(Trigger, ifc.PLANT_RESET, self.on_reset)
         self.create_service(SetBool, ifc.PLANT_RUN, self.on_run)
         self.create_service(Trigger, ifc.PLANT_REARM, self.on_rearm)
@@ -176,6 +193,8 @@ class PlantNode(Node):
             self.run_steps = ch.get("run_steps", self.run_steps)
             self.noise_seed = ch.get("noise_seed", self.noise_seed)
             self.lockstep_timeout = ch.get("lockstep_timeout_s", self.lockstep_timeout)
+            self.recorder_window = ch.get("recorder_window", self.recorder_window)
+            self.recorder_timeout = ch.get("recorder_timeout_s", self.recorder_timeout)
             self.command_timeout = ch.get("command_timeout_s", self.command_timeout)
             self.fault_after = ch.get("fault_after_periods", self.fault_after)
             self.publish_truth = ch.get("publish_ground_truth", self.publish_truth)
@@ -194,6 +213,8 @@ class PlantNode(Node):
         self.diag.publish(stamp_from_ns(self.t_ns))
 
     def _publish_diag(self):
+        if self.mode == "lockstep":
+            self.diag.values["recorder_lead_max"] = str(self.rec_lead_max)
         self.diag.publish(stamp_from_ns(self.t_ns))
 
     def _init_messages(self):
@@ -382,12 +403,47 @@ class PlantNode(Node):
                 if stamp > self.t_ns:
                     self.diag.problem("command_future", f"command stamped {stamp} ns ahead of sim time {self.t_ns} ns")
                 return  # stale answers to earlier samples are ignored silently
-            if self._advance(u):
-                self._publish_sample()
-                self.awaiting_since = time.monotonic()
+            if self._recorder_behind():
+                self.held, self.awaiting_since = (u, time.monotonic()), None
+                return
+            self._step_lockstep(u)
+
+    # -- lockstep: bounded lead over the recorder ---------------------------------------
+    def _recorder_behind(self) -> bool:
+        """The next sample would be more than recorder_window samples ahead of the recorder."""
+        return (self.recorder_window > 0 and self.rec_through is not None and not self.rec_ignored
+                and self.t_ns + self.Ts_ns - self.rec_through > self.recorder_window * self.Ts_ns)
+
+    def _step_lockstep(self, u):
+        self.held = None
+        if self._advance(u):
+            self._publish_sample()
+            self.awaiting_since = time.monotonic()
+            if self.rec_through is not None and not self.rec_ignored:
+                self.rec_lead_max = max(self.rec_lead_max, (self.t_ns - self.rec_through) // self.Ts_ns)
+
+    def on_recorder_progress(self, msg: TimeReference):
+        t = ns_from_stamp(msg.time_ref)
+        with self.lock:
+            if not msg.source:                   # no bag open: nothing to wait for
+                self.rec_through, self.rec_ignored = None, False
+            elif self.rec_through is None or t != self.rec_through:
+                self.rec_through, self.rec_ignored = t, False
+                if self.held is not None:                # it moved: recorder_timeout_s counts from now
+                    self.held = (self.held[0], time.monotonic())
+            if self.held is not None and self.running and not self._recorder_behind():
+                self._step_lockstep(self.held[0])
 
     def on_watchdog(self):
         with self.lock:
+            if self.held is not None and time.monotonic() - self.held[1] > self.recorder_timeout:
+                self.rec_ignored = True
+                self.diag.problem("recorder_behind", f"lockstep: the recorder reported no progress for "
+                                  f"{self.recorder_timeout:.2f} s (recorded up to t={self.rec_through * 1e-9:.3f} s, "
+                                  f"plant at t={self.t_ns * 1e-9:.3f} s); stepping on without it", level="warn")
+                if self.running:
+                    self._step_lockstep(self.held[0])
+                self.held = None
             if self.mode == "lockstep" and self.running and self.awaiting_since is not None:
                 waited = time.monotonic() - self.awaiting_since
                 if waited > self.lockstep_timeout:
@@ -450,7 +506,7 @@ class PlantNode(Node):
             self._u_applied = self.sim.zero_effort()
             self._trip_reported = False
             self.reset_count += 1
-            self.last_cmd = None
+            self.last_cmd = self.held = None
             was_running = self.running
             self._set_status("running" if was_running else "paused", message=f"reset (seed {seed})")
             if was_running and self.mode == "lockstep":
@@ -468,7 +524,7 @@ class PlantNode(Node):
         else:
             with self.lock:
                 self.running = False
-                self.awaiting_since = None
+                self.awaiting_since = self.held = None
                 self._set_status("paused")
         resp.success = not why
         resp.message = why or json.dumps({"t_ns": self.t_ns, "step": self.step_count, "running": self.running})

@@ -14,10 +14,13 @@ plant:
     autostart: true
     noise_seed: 0
     lockstep_timeout_s: 2.0
+    recorder_window: 20           # never more than this many samples ahead of the recording recorder (0: off)
     publish_ground_truth: true
     qos_overrides:
       /effort_command:
         subscription: {reliability: reliable}
+      /recorder/progress:
+        subscription: {durability: transient_local, reliability: reliable}
 controller:
   ros__parameters:
     use_sim_time: true
