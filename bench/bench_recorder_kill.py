@@ -143,11 +143,11 @@ def kill_once(k, cond, rng, folder, domain, Ts, desired, N_s, plan) -> dict:
             while time.monotonic() < t_margin + MARGIN_S:
                 orch.executor.spin_once(timeout_sec=0.005)
             cpu = _cpu_s(rec_proc.pid) - cpu0
+            run.graph.procs = [e for e in run.graph.procs if e[1] is not rec_proc]   # its death is no error
             os.killpg(rec_proc.pid, signal.SIGKILL)
             t_kill = time.monotonic()
             t_after = plant_t_ns(orch, run.graph)         # where the plant was when the recorder died
             rec_proc.wait(10)
-            run.graph.procs = [e for e in run.graph.procs if e[1] is not rec_proc]
             while time.monotonic() < t_kill + 0.3:
                 orch.executor.spin_once(timeout_sec=0.005)
             load = os.getloadavg()[0]
