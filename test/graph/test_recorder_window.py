@@ -20,6 +20,18 @@ pytestmark = pytest.mark.graph
 W = 10                     # samples: small, so the bound is far below what a stopped recorder would lag
 
 
+def _set_plant(orch, graph, **params):
+    """Run-time parameter change on the plant (rcl_interfaces/SetParameters)."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    cli = orch.node.create_client(SetParameters, "/plant/set_parameters")
+    req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in params.items()])
+    orch.spin_until(cli.service_is_ready, "plant parameter service", graph=graph)
+    fut = cli.call_async(req)
+    orch.spin_until(fut.done, "plant/set_parameters", graph=graph)
+    assert all(r.successful for r in fut.result().results), fut.result()
+
+
 def _spin_for(orch, seconds):
     end = time.monotonic() + seconds
     while time.monotonic() < end:
@@ -61,6 +73,8 @@ def test_stopped_recorder_holds_the_plant_within_the_window_and_a_killed_one_doe
                         and st["/recorder"].get("unmatched") == "", "recorder recording", graph=run.graph)
         orch.spin_until(lambda: prog and prog[-1][1] == str(bag) and prog[-1][0] < t0 + Ts_ns, "progress at open",
                         graph=run.graph)
+        # however long this process or the recorder is starved, the plant must still be waiting
+        _set_plant(orch, run.graph, recorder_timeout_s=600.0)
         orch.call(orch.cli_run, orch.SetBool.Request(data=True), "plant/run", run.graph)
         orch.spin_until(lambda: prog[-1][0] >= t0 + 300 * Ts_ns, "300 samples recorded", graph=run.graph)
 
@@ -85,6 +99,7 @@ def test_stopped_recorder_holds_the_plant_within_the_window_and_a_killed_one_doe
         assert "count.recorder_behind" not in st["/plant"], st["/plant"]
 
         # a killed recorder: the plant waits recorder_timeout_s, warns, and steps on
+        _set_plant(orch, run.graph, recorder_timeout_s=2.0)
         resp = orch.call(orch.cli_reset, orch.Trigger.Request(), "plant/reset", run.graph)
         t1 = json.loads(resp.message)["t_ns"]
         meta.update(iteration_k=1, t0_ns=t1, bag_path=str(tmp_path / "iter_001"))
