@@ -49,7 +49,8 @@ lint: build
 # Ubuntu 24.04 (Jazzy's Tier-1 platform) ships numpy 1.26.4 / scipy 1.11.4: a second venv with those
 # (requirements-jazzy.txt), every other pin from constraints.txt, without the optional numba and
 # filterpy. Tests that start node processes (marker graph) are left out: the installed executables
-# run on $(VENV)'s interpreter, not this one. The Pinocchio wheels install --no-deps: cmeel-boost
+# run on $(VENV)'s interpreter, not this one; the workspace is built first (the launch and start-up
+# tests read the install space). The Pinocchio wheels install --no-deps: cmeel-boost
 # 1.90 declares numpy>=2 although its bindings run on 1.26 (the FANUC and URDF tests check it), as
 # Jazzy's apt pinocchio does.
 JVENV  := .venv-jazzy
@@ -66,7 +67,7 @@ $(JSTAMP): requirements.txt constraints.txt requirements-jazzy.txt
 	$(JPY) -m pip install --disable-pip-version-check --no-deps $$(grep -E '^($(JPIN))==' constraints.txt)
 	@touch $@
 
-test-jazzy-deps: $(JSTAMP)
+test-jazzy-deps: build $(JSTAMP)
 	$(JPY) -c 'import numpy, scipy, pinocchio; print("jazzy deps: numpy", numpy.__version__, "scipy", scipy.__version__, "pinocchio", pinocchio.__version__)'
 	$(JPY) -m pytest -q -p no:cacheprovider --ignore=test/graph -m 'not graph' $(JAZZY_ARGS)
 
