@@ -32,10 +32,22 @@ def _set_plant(orch, graph, **params):
     assert all(r.successful for r in fut.result().results), fut.result()
 
 
-def _spin_for(orch, seconds):
-    end = time.monotonic() + seconds
+def _settled(orch, read, hold_s=2.0, timeout_s=120.0):
+    """read()'s value once it has not changed for hold_s of spinning. A fixed spin time was not
+    enough under make test-stress: this process drained its 1 kHz joint_states queue 80 samples
+    late, so a held plant looked as if it stepped on. Waiting for quiet only takes longer when
+    starved; a plant that is not held runs to the end of its plan (lead >> W) or never settles."""
+    end = time.monotonic() + timeout_s
+    value, since, spins = read(), time.monotonic(), 0
     while time.monotonic() < end:
         orch.executor.spin_once(timeout_sec=0.005)
+        spins += 1
+        now = read()
+        if now != value:
+            value, since, spins = now, time.monotonic(), 0
+        elif time.monotonic() - since >= hold_s and spins >= 50:     # quiet, and this process did run
+            return value
+    raise AssertionError(f"the plant never settled while the recorder was stopped (last {value})")
 
 
 def test_stopped_recorder_holds_the_plant_within_the_window_and_a_killed_one_does_not_hang_it(tmp_path):
@@ -81,10 +93,9 @@ def test_stopped_recorder_holds_the_plant_within_the_window_and_a_killed_one_doe
         # a stopped recorder (as starved as it gets): the plant stops within W samples of it
         os.killpg(rec_proc.pid, signal.SIGSTOP)
         try:
-            _spin_for(orch, 1.0)                 # in-flight samples and progress arrive
-            last, js_1 = prog[-1][0], max(js)
-            _spin_for(orch, 0.5)
-            assert max(js) == js_1, "the plant stepped on while the recorder was stopped"
+            # every in-flight sample and progress message has arrived and the plant is held
+            js_1, last = _settled(orch, lambda: (max(js), prog[-1][0]))
+            assert js_1 < t0 + (N_s - 1) * Ts_ns, "the plant ran its plan to the end while the recorder was stopped"
             lead = (js_1 - last) // Ts_ns
             assert 0 <= lead <= W, (lead, W)
         finally:
