@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import inspect
 import json
 import math
 import sys
@@ -221,7 +222,10 @@ def _normopt_step(e: np.ndarray, g: np.ndarray, weight: float) -> np.ndarray:
     z[0] = g[0]
     w = weight * float(np.max(np.abs(np.fft.rfft(g, 2 * n)))) ** 2   # ||G||^2 <~ max |symbol|^2
     op = LinearOperator((n, n), matvec=lambda v: GTx(Gx(v)) + w * v, dtype=float)
-    d, info = cg(op, GTx(e), rtol=1e-8, maxiter=500)
+    # scipy < 1.12 (Jazzy's apt 1.11.4) names the relative tolerance `tol`; atol=0 is 1.12's default,
+    # so both stop at ||r|| <= 1e-8 ||b||
+    tol = "rtol" if "rtol" in inspect.signature(cg).parameters else "tol"
+    d, info = cg(op, GTx(e), maxiter=500, atol=0.0, **{tol: 1e-8})
     return d
 
 
