@@ -1,5 +1,6 @@
 """Figures come from commands: every result block in README/docs equals its result file."""
 import json
+import math
 
 import pytest
 
@@ -53,3 +54,36 @@ def test_reproduction_files_are_deterministic(tmp_path):
                                  (float("nan"), "nan"), (None, "–"), (3.0e6, "3.00e+06")])
 def test_number_format(x, s):
     assert results.fmt(x) == s
+
+
+def test_same_compares_figures_not_the_run(tmp_path, capsys):
+    a, b = tmp_path / "a", tmp_path / "b"
+    table = {"t": results.md_table(["k", "RMS"], [[9, 2e-5]])}
+    for root in (a, b):
+        results.write_result("r", {"rms": [1.5e-4, 2e-5]}, table, command="x", seeds=[0], root=root)
+        results.write_result("bench_x", {"us": 1.0}, table, command="b", volatile=True, root=root)
+    # another commit wrote b: its figures are the same, so the runs are the same
+    doc = json.loads((b / "r.json").read_text())
+    doc["provenance"]["commit"] = "0123456789ab"
+    (b / "r.json").write_text(json.dumps(doc))
+    doc["provenance"]["versions"]["numpy"] = "0.0"
+    (b / "r.json").write_text(json.dumps(doc))
+    diffs, skipped, env = results.same(a, b)
+    assert diffs == [] and skipped == ["bench_x.json: a benchmark (it measures time)"]
+    assert env and env[0].startswith("r.json: provenance.versions.numpy")
+    assert results.main(["same", str(a), str(b)]) == 0
+    # one figure one ulp off is a difference, named by its path
+    doc["data"]["rms"][1] = math.nextafter(2e-5, 1.0)
+    (b / "r.json").write_text(json.dumps(doc))
+    diffs, _, _ = results.same(a / "r.json", b / "r.json")
+    assert diffs == ["r.json: data.rms[1]: 2e-05 vs " + repr(doc["data"]["rms"][1])]
+    # so is a changed seed list, and a file only one run wrote
+    doc["data"]["rms"][1] = 2e-5
+    doc["provenance"]["seeds"] = [0, 1]
+    (b / "r.json").write_text(json.dumps(doc))
+    (a / "extra.json").write_text((a / "r.json").read_text())
+    diffs, _, _ = results.same(a, b)
+    assert sorted(diffs) == ["extra.json: missing in " + str(b), "r.json: provenance.seeds: 1 vs 2 entries"]
+    capsys.readouterr()
+    assert results.main(["same", str(a), str(b)]) == 1
+    assert "2 file(s) differ" in capsys.readouterr().out

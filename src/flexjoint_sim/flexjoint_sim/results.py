@@ -19,7 +19,9 @@ Documents embed tables between markers, and never by typing a number::
 
 ``python -m flexjoint_sim.results sync`` rewrites every block from its result file;
 ``... check`` lists the blocks that differ (the test suite runs the check, so a document cannot
-drift from its result file).
+drift from its result file). ``... same A B`` compares two runs' result files (or folders) figure
+by figure, with the commit and a benchmark's date and load aside: a reproduction re-run at a later
+commit must give the same figures wherever the code it runs did not change.
 """
 from __future__ import annotations
 
@@ -317,12 +319,99 @@ def sync(repo: Path | None = None) -> list[Path]:
     return changed
 
 
+# what defines the computation: equal or the runs are not comparable. The rest of the provenance
+# names the run (commit, date, load) or its machine (CPU, BLAS, versions), reported beside.
+COMPUTATION_KEYS = ("command", "seeds")
+ENVIRONMENT_KEYS = ("cpu", "cores", "blas", "versions")
+
+
+def _first_difference(a, b, path="data"):
+    if type(a) is not type(b):
+        return f"{path}: {type(a).__name__} vs {type(b).__name__}"
+    if isinstance(a, dict):
+        for k in sorted(set(a) | set(b)):
+            if k not in a or k not in b:
+                return f"{path}.{k}: only in {'the second' if k not in a else 'the first'}"
+            d = _first_difference(a[k], b[k], f"{path}.{k}")
+            if d:
+                return d
+        return None
+    if isinstance(a, list):
+        if len(a) != len(b):
+            return f"{path}: {len(a)} vs {len(b)} entries"
+        for i, (x, y) in enumerate(zip(a, b)):
+            d = _first_difference(x, y, f"{path}[{i}]")
+            if d:
+                return d
+        return None
+    return None if a == b else f"{path}: {a!r} vs {b!r}"
+
+
+def same(a: Path, b: Path) -> tuple[list[str], list[str], list[str]]:
+    """Compare two result files, or every ``*.json`` of two folders, figure by figure.
+
+    Returns (differences, skipped, environment). The command, the seeds, the data and the tables
+    must be equal to the bit. Benchmark files (``volatile``: they record a date) measure time, so
+    they are listed in ``skipped`` rather than compared. A different CPU, BLAS or library version
+    is listed in ``environment``: on the same machine the figures must still be equal, and across
+    machines it says why they may not be.
+    """
+    a, b = Path(a), Path(b)
+    if a.is_dir() != b.is_dir():
+        raise ValueError(f"compare a folder with a folder, or a file with a file: {a}, {b}")
+    if a.is_dir():
+        names = sorted({p.name for p in a.glob("*.json")} | {p.name for p in b.glob("*.json")})
+        pairs = [(a / n, b / n) for n in names]
+    else:
+        pairs = [(a, b)]
+    diffs, skipped, env = [], [], []
+    for pa, pb in pairs:
+        if not pa.is_file() or not pb.is_file():
+            diffs.append(f"{pa.name}: missing in {pb.parent if pa.is_file() else pa.parent}")
+            continue
+        da, db = json.loads(pa.read_text()), json.loads(pb.read_text())
+        prov_a, prov_b = da.get("provenance", {}), db.get("provenance", {})
+        if "date_utc" in prov_a or "date_utc" in prov_b:
+            skipped.append(f"{pa.name}: a benchmark (it measures time)")
+            continue
+        keep = lambda p, keys: {k: p.get(k) for k in keys}                       # noqa: E731
+        d = (_first_difference(keep(prov_a, COMPUTATION_KEYS), keep(prov_b, COMPUTATION_KEYS), "provenance")
+             or _first_difference(da.get("data"), db.get("data"), "data")
+             or _first_difference(da.get("tables"), db.get("tables"), "tables"))
+        if d:
+            diffs.append(f"{pa.name}: {d}")
+        e = _first_difference(keep(prov_a, ENVIRONMENT_KEYS), keep(prov_b, ENVIRONMENT_KEYS), "provenance")
+        if e:
+            env.append(f"{pa.name}: {e}")
+    return diffs, skipped, env
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m flexjoint_sim.results",
                                  description="Regenerate (sync) or verify (check) the result tables "
-                                             "embedded in README.md and docs/*.md.")
-    ap.add_argument("action", choices=("sync", "check"))
+                                             "embedded in README.md and docs/*.md; or compare two runs "
+                                             "(same A B: every figure equal, the commit and date aside).")
+    ap.add_argument("action", choices=("sync", "check", "same"))
+    ap.add_argument("paths", nargs="*", metavar="PATH", help="same: two result files or two result folders")
     a = ap.parse_args(argv)
+    if a.action == "same":
+        if len(a.paths) != 2:
+            ap.error("same takes two paths: A B")
+        try:
+            diffs, skipped, env = same(*a.paths)
+        except ValueError as e:
+            ap.error(str(e))
+        for s in skipped:
+            print(f"skipped {s}")
+        for e in env:
+            print(f"environment {e}")
+        for d in diffs:
+            print(f"differs {d}")
+        print(f"{'identical' if not diffs else f'{len(diffs)} file(s) differ'}"
+              f" ({len(skipped)} benchmark file(s) not compared)")
+        return 1 if diffs else 0
+    if a.paths:
+        ap.error(f"{a.action} takes no paths")
     if a.action == "sync":
         for p in sync():
             print(f"updated {p}")
