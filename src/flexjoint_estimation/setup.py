@@ -24,6 +24,7 @@ setup(
     entry_points={
         'console_scripts': [
             'estimator_node = flexjoint_estimation.estimator_node:main',
+            'ee_estimator_node = flexjoint_estimation.ee_estimator_node:main',
             'replay = flexjoint_estimation.replay:main',
             'replay_ee = flexjoint_estimation.ee.replay:main',
         ],

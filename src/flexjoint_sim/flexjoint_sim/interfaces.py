@@ -104,3 +104,15 @@ TYPES[GROUND_TRUTH_TCP_TWIST] = "geometry_msgs/msg/TwistStamped"
 # the TCP twist truth is recorded with the arm's other 1 kHz streams
 ARM_SAMPLE_TOPICS = ARM_SAMPLE_TOPICS + (GROUND_TRUTH_TCP_TWIST,)
 ARM_EXTRA_TOPICS = {**ARM_EXTRA_TOPICS, GROUND_TRUTH_TCP_TWIST: TYPES[GROUND_TRUTH_TCP_TWIST]}
+
+# appended by flexjoint_estimation (spec 03 §9.2): the end-effector estimator (ee_estimator_node)
+# Odometry: real-time MD-KKF TCP pose (world) and twist (TCP axes), covariances; child_frame_id tcp
+EE_ODOM = "ee/mdkkf/odom"
+# Odometry: the off-line (recomputed) estimate of an instant offline_lag_ms back, stamped with that instant
+EE_ODOM_OFFLINE = "ee/mdkkf/odom_offline"
+# AccelWithCovarianceStamped: linear acceleration of the IMU point (world axes); angular not estimated
+EE_ACCEL = "ee/mdkkf/accel"
+EE_ESTIMATOR_RESET = "ee_estimator/reset"      # std_srvs/Trigger: measure the rate and start again
+TYPES[EE_ODOM] = "nav_msgs/msg/Odometry"
+TYPES[EE_ODOM_OFFLINE] = "nav_msgs/msg/Odometry"
+TYPES[EE_ACCEL] = "geometry_msgs/msg/AccelWithCovarianceStamped"
