@@ -219,9 +219,7 @@ def test_five_seconds_without_vision_then_back(node):
     variance grows at every step of the coast; 1 s (of stamps) after vision returns the error is
     back at the clean run's level."""
     rec = REC_LONG
-    t = rec.pos_stamp * rec.Ts
-    keep = ~((t >= 1.0) & (t < 6.0))
-    vis = list(zip(rec.pos_stamp[keep], rec.pos_arrival[keep], rec.pos[keep]))
+    vis = [(j, a, z) for j, a, z in clean(rec) if not 1000 <= j < 6000]
     r = Run(node, rec, vis, 40 * 10**9)
     one_per_step(r.rt, rec)
     assert r.count("vision_lost") == 1 and r.count("vision_back") == 1
@@ -248,7 +246,10 @@ def test_duplicate_and_out_of_order_vision(node):
     rec = REC_SHORT
     base = clean(rec)
     vis = list(base)
-    dups = [(j, a + 3, np.asarray(z) + 0.01) for i, (j, a, z) in enumerate(base) if i % 7 == 3 and a + 3 < rec.T]
+    # (a copy that arrives before its original is the one fused: first come wins, so the copies are
+    # of samples that are not delayed)
+    dups = [(j, a + 3, np.asarray(z) + 0.01) for i, (j, a, z) in enumerate(base)
+            if i % 7 == 3 and i % 13 != 0 and a + 3 < rec.T]
     assert dups[0][0] > base[0][0]                        # never the start sample
     swapped = 0
     for i in range(13, len(vis) - 1, 13):
