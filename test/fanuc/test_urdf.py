@@ -101,7 +101,8 @@ def test_limits_from_the_yaml(cfg, urdf_model):
 
 
 def _literal_frame_ids(path: Path) -> set:
-    """String constants assigned to `<...>.frame_id` or passed as frame_id=... in one module."""
+    """String constants assigned to `<...>.frame_id` / `.child_frame_id` or passed as frame_id=...
+    in one module."""
     out = set()
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Assign):
@@ -109,7 +110,8 @@ def _literal_frame_ids(path: Path) -> set:
                 pairs = zip(tgt.elts, node.value.elts) if isinstance(tgt, ast.Tuple) and \
                     isinstance(node.value, ast.Tuple) else [(tgt, node.value)]
                 for t, v in pairs:
-                    if isinstance(t, ast.Attribute) and t.attr == "frame_id" and isinstance(v, ast.Constant):
+                    if isinstance(t, ast.Attribute) and t.attr in ("frame_id", "child_frame_id") and \
+                            isinstance(v, ast.Constant):
                         out.add(v.value)
         elif isinstance(node, ast.keyword) and node.arg == "frame_id" and isinstance(node.value, ast.Constant):
             out.add(node.value.value)

@@ -253,7 +253,7 @@ def test_duplicate_and_out_of_order_vision(node):
     assert dups[0][0] > base[0][0]                        # never the start sample
     swapped = 0
     for i in range(13, len(vis) - 1, 13):
-        (j0, a0, z0), (j1, a1, z1) = vis[i], vis[i + 1]
+        (j0, _, z0), (_, a1, _) = vis[i], vis[i + 1]
         vis[i] = (j0, a1 + 1, z0) if a1 + 1 < rec.T else vis[i]
         swapped += int(a1 + 1 < rec.T)
     r = Run(node, rec, vis + dups, 60 * 10**9)

@@ -21,6 +21,7 @@ NODE_CLASSES = {
     "plant_node": "flexjoint_sim.plant_node:PlantNode",
     "controller_node": "flexjoint_control.controller_node:ControllerNode",
     "estimator_node": "flexjoint_estimation.estimator_node:EstimatorNode",
+    "ee_estimator_node": "flexjoint_estimation.ee_estimator_node:EEEstimatorNode",
     "recorder_node": "flexjoint_ilc.recorder_node:RecorderNode",
 }
 

@@ -19,8 +19,9 @@ NAMES = [p.name for p in LAUNCH_FILES]
 GRAPHS = {"demo.launch.py", "fanuc.launch.py"}      # our lockstep graphs (the estimator launch is for drivers)
 
 
-def test_the_three_launch_files_exist_and_are_installed():
-    assert set(NAMES) == {"demo.launch.py", "fanuc.launch.py", "estimator_on_robot.launch.py"}
+def test_the_launch_files_exist_and_are_installed():
+    assert set(NAMES) == {"demo.launch.py", "fanuc.launch.py", "estimator_on_robot.launch.py",
+                          "ee_estimator_on_robot.launch.py"}
     install = install_space()
     for p in LAUNCH_FILES:
         pkg = p.parents[1].name
@@ -94,6 +95,27 @@ def test_estimator_launch_remaps_and_refuses_unknown_arguments():
         launched(path, joint_state="/robot/joint_states")
     with pytest.raises(ValueError, match="not in"):
         launched(path, use_sim_time="yes")
+
+
+def test_ee_estimator_launch_remaps_and_its_params_file_refuses_bad_values(tmp_path):
+    path = SRC / "flexjoint_estimation" / "launch" / "ee_estimator_on_robot.launch.py"
+    nodes, _ = launched(path, imu="/robot/tool_imu", vision="/tracker/tcp", use_sim_time="true")
+    (n,) = nodes
+    assert ("ee/imu", "/robot/tool_imu") in n.remappings and ("vision/tcp", "/tracker/tcp") in n.remappings
+    assert ("joint_states", "joint_states") in n.remappings
+    good = SRC / "flexjoint_estimation" / "flexjoint_estimation" / "config" / "ee_estimator.yaml"
+    doc = yaml.safe_load(good.read_text())
+    doc["ee_estimator"]["ros__parameters"]["horizon_ms"] = -5.0
+    doc["ee_estimator"]["ros__parameters"]["vision_timout_ms"] = 100.0
+    bad = tmp_path / "ee_bad.yaml"
+    bad.write_text(yaml.safe_dump(doc))
+    found = problems(launched(path, params_file=str(bad))[0], lockstep=False)
+    print("\n".join(found))
+    assert len(found) == 1 and "refused" in found[0] and "horizon_ms" in found[0], found
+    doc["ee_estimator"]["ros__parameters"]["horizon_ms"] = 200.0
+    bad.write_text(yaml.safe_dump(doc))
+    found = problems(launched(path, params_file=str(bad))[0], lockstep=False)
+    assert len(found) == 1 and "'vision_timout_ms' is not declared" in found[0], found
 
 
 def test_params_files_carry_no_model_numbers():

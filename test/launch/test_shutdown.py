@@ -24,6 +24,9 @@ def command(install, n):
     if n.namespace:
         cmd += ["-r", f"__ns:={n.namespace}"]
     for p in n.parameters:
+        if isinstance(p, dict):                 # a launch file's resolved values, e.g. use_sim_time
+            cmd += [a for k, v in p.items() for a in ("-p", f"{k}:={v}")]
+            continue
         assert isinstance(p, str), p
         cmd += ["--params-file", p]
     return cmd
@@ -106,7 +109,7 @@ def assert_clean(result, sig, codes=None):
 
 
 READY = {"plant": "ready", "controller": "controller ready", "estimator": "estimator ready",
-         "recorder": "recorder ready"}
+         "recorder": "recorder ready", "ee_estimator": "ee_estimator ready"}
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
@@ -120,9 +123,13 @@ def test_single_joint_graph_stops_cleanly(tmp_path, sig):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_arm_graph_and_arm_trajectory_stop_cleanly(tmp_path, sig):
-    """The arm graph, plus an arm_trajectory client caught while it waits for the plan to arm."""
+    """The arm graph with the end-effector estimator on its ee/imu + vision/tcp (launched by its own
+    launch file, packaged params file), plus an arm_trajectory client caught while it waits for the
+    plan to arm."""
     install = install_space()
     nodes, _ = launched(SRC / "flexjoint_ilc" / "launch" / "fanuc.launch.py")
+    nodes += launched(SRC / "flexjoint_estimation" / "launch" / "ee_estimator_on_robot.launch.py",
+                      use_sim_time="true")[0]
     cmds = {n.name: command(install, n) for n in nodes}
     # it plans, arms the plan on the controller, then waits for a plant service nobody offers
     cmds["arm_trajectory"] = [str(install / "flexjoint_sim" / "lib" / "flexjoint_sim" / "arm_trajectory"),

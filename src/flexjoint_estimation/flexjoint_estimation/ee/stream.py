@@ -115,8 +115,9 @@ class EEStream:
         w = np.asarray(w, float)
         f = np.asarray(f, float)
         if not (np.isfinite(w).all() and np.isfinite(f).all()):
-            self._event("imu_nonfinite", "warn", f"non-finite IMU sample at {t_ns * 1e-9:.6f} s refused "
-                                                 "(filter state untouched; the step is filled from the previous sample)")
+            self._event("imu_nonfinite", "warn",
+                        f"non-finite IMU sample at {t_ns * 1e-9:.6f} s refused (filter state untouched; the step "
+                        "is filled from the previous sample)")
             return []
         if self.Ts_ns is None:
             self._measure_rate(t_ns, w, f)
@@ -129,8 +130,8 @@ class EEStream:
             return []
         if k <= self.last_k:
             if (self.last_k - k) * self.Ts_ns * 1e-9 > self.cfg.max_gap_s:
-                self._event("imu_time_jump", "warn", f"IMU stamps jumped back {(self.last_k - k) * self.Ts_ns * 1e-9:.3f} s: "
-                                                     "estimator restarted")
+                back = (self.last_k - k) * self.Ts_ns * 1e-9
+                self._event("imu_time_jump", "warn", f"IMU stamps jumped back {back:.3f} s: estimator restarted")
                 self.reset()
                 self._measure_rate(t_ns, w, f)
             elif k == self.last_k:
@@ -169,7 +170,8 @@ class EEStream:
     def _measure_rate(self, t_ns, w, f):
         r = self._rate
         if r and t_ns <= r[-1][0]:
-            self._event("imu_out_of_order", "warn", "IMU stamps not increasing while the rate is measured: measuring again")
+            self._event("imu_out_of_order", "warn",
+                        "IMU stamps not increasing while the rate is measured: measuring again")
             r.clear()
         r.append((t_ns, w, f))
         if len(r) < self.cfg.rate_samples:
@@ -178,8 +180,8 @@ class EEStream:
         d = np.diff(t)
         Ts = int(np.median(d))
         if (np.abs(d - Ts) > self.cfg.stamp_tolerance * Ts).any():
-            self._event("imu_rate_unsteady", "warn", f"IMU stamp intervals {int(d.min())}..{int(d.max())} ns are not one "
-                                                     "period: measuring again")
+            self._event("imu_rate_unsteady", "warn",
+                        f"IMU stamp intervals {int(d.min())}..{int(d.max())} ns are not one period: measuring again")
             del r[: len(r) // 2]
             return
         self.Ts_ns, self.t0 = Ts, int(t[0])
@@ -255,15 +257,17 @@ class EEStream:
             self._event("vision_before_start", "warn", f"vision stamped {t_ns * 1e-9:.6f} s before the filter's start: "
                                                        "dropped")
         elif st == "pending":
-            self._event("vision_ahead", "ok", "vision stamped ahead of the newest IMU sample: fused when the IMU gets there")
+            self._event("vision_ahead", "ok",
+                        "vision stamped ahead of the newest IMU sample: fused when the IMU gets there")
         return st
 
     def _fused(self, j, t_ns, delay):
         if delay >= 0:
             self.delays.append(delay)
             if delay > self.cfg.delay_warn_s:
-                self._event("vision_late", "warn", f"vision sample {delay * 1e3:.1f} ms late (measured from the stamps; "
-                                                   f"warn above {self.cfg.delay_warn_s * 1e3:g} ms): fused at its stamp")
+                self._event("vision_late", "warn",
+                            f"vision sample {delay * 1e3:.1f} ms late (measured from the stamps; warn above "
+                            f"{self.cfg.delay_warn_s * 1e3:g} ms): fused at its stamp")
         self._vstamps.append(t_ns)
         if self.coasting and (self.last_vision_k is None or j > self.last_vision_k):
             self.coasting = False
@@ -283,9 +287,9 @@ class EEStream:
         g = np.linalg.norm(self.s.gravity)
         if np.linalg.norm(wm) > self.cfg.rest_gyro_max or abs(np.linalg.norm(fm) - g) > self.cfg.rest_accel_tol:
             self._first = None
-            self._event("not_at_rest", "warn", f"not at rest at the first vision sample (|mean gyro| "
-                                               f"{np.linalg.norm(wm):.3f} rad/s, |mean f| {np.linalg.norm(fm):.3f} m/s^2): "
-                                               "waiting for the next")
+            self._event("not_at_rest", "warn",
+                        f"not at rest at the first vision sample (|mean gyro| {np.linalg.norm(wm):.3f} rad/s, "
+                        f"|mean f| {np.linalg.norm(fm):.3f} m/s^2): waiting for the next")
             return "not_at_rest"
         R0 = self.orientation_at(self.t0 + j * self.Ts_ns)
         if R0 is None:
@@ -302,7 +306,8 @@ class EEStream:
         self._first = None
         st = self.f.position(j, z)
         self._fused(j, self.t0 + j * self.Ts_ns, (self.last_k - j) * self.Ts_ns * 1e-9)
-        self._event("started", "ok", f"filter started at the vision sample stamped {(self.t0 + j * self.Ts_ns) * 1e-9:.6f} s")
+        self._event("started", "ok",
+                    f"filter started at the vision sample stamped {(self.t0 + j * self.Ts_ns) * 1e-9:.6f} s")
         return st
 
 
