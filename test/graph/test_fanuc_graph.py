@@ -56,6 +56,9 @@ def graph_run(plan, tmp_path_factory, ros_isolation):
                                                  "config_overrides": json.dumps(PSD_ON)}),
         NodeSpec("flexjoint_control", "controller_node", {"robot": "fanuc_m16ib", "use_sim_time": True, **GAINS}),
         NodeSpec("flexjoint_ilc", "recorder_node", {"use_sim_time": True}),
+        # the end-effector estimator on the plant's ee/imu + vision/tcp, its defaults (lever arm and
+        # gravity from the model YAML, initial orientation from joint_states at rest)
+        NodeSpec("flexjoint_estimation", "ee_estimator_node", {"use_sim_time": True}),
     ]
     with Graph(nodes, folder / "logs", ros_isolation) as graph:
         orch = Orchestrator(300.0, ros_isolation)
@@ -64,9 +67,12 @@ def graph_run(plan, tmp_path_factory, ros_isolation):
         from flexjoint_sim.rosutil import qos_stream
         tcp = []      # for the arm_trajectory run; subscribed early so discovery is long settled
         orch.node.create_subscription(PoseStamped, ifc.GROUND_TRUTH_TCP, tcp.append, qos_stream(20000))
+        from nav_msgs.msg import Odometry
+        ee = []
+        orch.node.create_subscription(Odometry, ifc.EE_ODOM, ee.append, qos_stream(20000))
         try:
             st = orch.status
-            orch.spin_until(lambda: all(f"/{n}" in st for n in ("plant", "controller", "recorder")),
+            orch.spin_until(lambda: all(f"/{n}" in st for n in ("plant", "controller", "recorder", "ee_estimator")),
                             "nodes on diagnostics", graph=graph)
             assert st["/plant"].get("robot") == "fanuc_m16ib"
             settle_discovery(orch, graph)
@@ -93,7 +99,7 @@ def graph_run(plan, tmp_path_factory, ros_isolation):
             tool = _run_arm_trajectory(graph, orch, tcp)
         finally:
             orch.close()
-    return bag, rec, plant_diag, wall, tool
+    return bag, rec, plant_diag, wall, tool, ee
 
 
 def _run_arm_trajectory(graph, orch, tcp):
@@ -122,7 +128,7 @@ def _run_arm_trajectory(graph, orch, tcp):
 
 
 def test_bag_holds_every_stream(graph_run, plan):
-    bag, rec, plant_diag, wall, _ = graph_run
+    bag, rec, plant_diag, wall, *_ = graph_run
     print(f"\nlockstep 6-DOF graph: {N_S} samples in {wall:.2f} s wall = {N_S * 1e-3 / wall:.2f}x real time")
     assert rec["complete"] == "true", rec
     msgs, types = read_bag(bag)
@@ -213,7 +219,7 @@ def test_graph_equals_in_process_loop(graph_run, plan):
 def test_arm_trajectory_tool_runs_the_full_ch5_square(graph_run):
     """arm_trajectory re-targets the running plant (initial posture, run length) and drives the
     5 s ch. 5 square of spec 04 §11.4; the plant publishes exactly its 5001 samples."""
-    *_, tool = graph_run
+    tool = graph_run[4]
     assert tool["code"] == 0, tool["output"][-3000:]
     summary = json.loads([ln for ln in tool["output"].splitlines() if ln.startswith("{")][-1])
     assert summary["path"] == "ch5_square" and summary["N_s"] == 5001
@@ -227,3 +233,44 @@ def test_arm_trajectory_tool_runs_the_full_ch5_square(graph_run):
           f"RMS {np.sqrt(np.mean(e ** 2)) * 1e3:.2f} mm, max {e.max() * 1e3:.2f} mm")
     assert e[:1400].max() < 1e-4                  # static start at the path's first posture
     assert np.sqrt(np.mean(e ** 2)) < 3e-3 and e.max() < 12e-3
+
+
+def test_ee_estimator_on_the_arm(graph_run):
+    """ee_estimator_node on the arm plant's own ee/imu + vision/tcp (spec 03 §9, issue 16 item 2):
+    it starts at rest from joint_states, publishes one estimate per IMU step of the run, and beats
+    the held, delayed vision (B1) in position and the differentiated vision (B2) in velocity against
+    the plant's truth (E2 / E1 of spec §8.7, here at the square's 1 m/s)."""
+    from scipy.spatial.transform import Rotation
+    bag, *_, ee = graph_run
+    msgs, _ = read_bag(bag)
+    t0 = json.loads(msgs[ifc.ITERATION_META][0].data)["t0_ns"]
+    gt = {_ns(m.header.stamp): m for m in msgs[ifc.GROUND_TRUTH_TCP]}
+    tw = {_ns(m.header.stamp): m for m in msgs[ifc.GROUND_TRUTH_TCP_TWIST]}
+    run = [m for m in ee if t0 <= _ns(m.header.stamp) < t0 + N_S * 1_000_000]
+    k = np.array([(_ns(m.header.stamp) - t0) // 1_000_000 for m in run])
+    assert len(k) > N_S - 200 and (np.diff(k) == 1).all() and k[-1] == N_S - 1, (len(k), k[:3])
+    assert all(m.header.frame_id == "world" and m.child_frame_id == "tcp" for m in run[:5])
+    p = np.array([[m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z] for m in run])
+    q = np.array([[m.pose.pose.orientation.x, m.pose.pose.orientation.y, m.pose.pose.orientation.z,
+                   m.pose.pose.orientation.w] for m in run])
+    vb = np.array([[m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.linear.z] for m in run])
+    v = Rotation.from_quat(q).apply(vb)                              # TCP axes -> world
+    stamps = t0 + k * 1_000_000
+    p_gt = np.array([[gt[t].pose.position.x, gt[t].pose.position.y, gt[t].pose.position.z] for t in stamps])
+    v_gt = np.array([[tw[t].twist.linear.x, tw[t].twist.linear.y, tw[t].twist.linear.z] for t in stamps])
+    # B1 / B2 from the recorded vision: the newest sample delivered by each step (stamp + 10 ms)
+    vis = sorted((_ns(m.header.stamp), np.array([m.point.x, m.point.y, m.point.z])) for m in msgs[ifc.VISION])
+    vs = np.array([s for s, _ in vis])
+    vz = np.array([z for _, z in vis])
+    i = np.searchsorted(vs + 10_000_000, stamps, side="right") - 1
+    ok = i >= 1
+    b1 = vz[i[ok]]
+    b2 = (vz[i[ok]] - vz[i[ok] - 1]) / 0.01
+
+    def rms(x):
+        return float(np.sqrt(np.mean(np.sum(np.square(x), axis=1))))
+    ep, ev = rms(p - p_gt), rms(v - v_gt)
+    e1, e2 = rms(b1 - p_gt[ok]), rms(b2 - v_gt[ok])
+    print(f"\nee_estimator on the arm ({len(k)} outputs): position RMS {ep * 1e3:.3f} mm (B1 {e1 * 1e3:.3f}), "
+          f"velocity RMS {ev * 1e3:.2f} mm/s (B2 {e2 * 1e3:.2f})")
+    assert ep <= 0.2 * e1 and ev <= 0.25 * e2

@@ -34,7 +34,7 @@ from flexjoint_sim.rosutil import (Diagnostics, Parameters, advertise, ns_from_s
                                    run_node, stamp_from_ns, subscribe, wall_timer)
 
 from .ee.model import EESettings
-from .ee.stream import EEStream, StreamSettings
+from .ee.stream import EEStream, StreamSettings, warm_up
 
 _D = EESettings()
 _ANG_UNKNOWN = 1e6          # variance of the angular acceleration, which nothing estimates
@@ -124,6 +124,7 @@ class EEEstimatorNode(Node):
             delay_warn_s=v["vision_delay_warn_ms"] * 1e-3, rest_gyro_max=v["rest_gyro_max"],
             rest_accel_tol=v["rest_accel_tol"])
         self.v = v
+        warm_up(self.stream_cfg)                 # compile / load the kernels before reporting ready
         self.core = EEStream(self.stream_cfg, self._orientation_at)
         self._js = deque(maxlen=2000)            # (stamp_ns, names, positions) for R0
         self._kin = None

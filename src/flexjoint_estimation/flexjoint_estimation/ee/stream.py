@@ -409,3 +409,18 @@ def outputs(po, vo, Ro, dx, P, w, f, s: EESettings, k: int = 0) -> Est:
     _outputs_kernel(c(po, dtype=float), c(vo, dtype=float), c(Ro, dtype=float), c(dx, dtype=float), c(P, dtype=float),
                     c(w, dtype=float), c(f, dtype=float), s.lever_arm, s.gravity, c(s.gyro_cov), c(s.accel_cov), out)
     return Est(k, out)
+
+
+def warm_up(cfg: StreamSettings) -> None:
+    """Run every compiled kernel once on synthetic data at rest (numba compiles on first call, or
+    loads its cache): a node calls this before it reports ready, so the first real samples are not
+    queued behind seconds of compilation."""
+    s = EESettings(**cfg.filter)
+    st = EEStream(StreamSettings(filter=cfg.filter, rate_samples=3, offline_lag_s=0.002), lambda t: np.eye(3))
+    f = -s.gravity
+    for k in range(12):
+        st.imu(k * 1_000_000, np.zeros(3), f)
+        if k in (4, 8):
+            st.vision((k - 2) * 1_000_000, np.zeros(3))
+    if not st.started:
+        raise RuntimeError(f"ee stream warm-up did not start: {st.events}")
