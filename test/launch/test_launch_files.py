@@ -118,6 +118,22 @@ def test_ee_estimator_launch_remaps_and_its_params_file_refuses_bad_values(tmp_p
     assert len(found) == 1 and "'vision_timout_ms' is not declared" in found[0], found
 
 
+def test_ee_estimator_help_lists_every_parameter():
+    """`ee_estimator_node --help` (the installed script): usage and every declared parameter, exit 0,
+    no node started."""
+    import subprocess
+
+    from flexjoint_estimation.ee_estimator_node import SPECS
+    from flexjoint_ilc.launch import sourced_env
+    install = install_space()
+    exe = install / "flexjoint_estimation" / "lib" / "flexjoint_estimation" / "ee_estimator_node"
+    r = subprocess.run([str(exe), "--help"], capture_output=True, text=True, timeout=120, env=sourced_env(install))
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "usage: ros2 run flexjoint_estimation ee_estimator_node" in r.stdout
+    missing = [n for n in SPECS if f"  {n} (default" not in r.stdout]
+    assert not missing, missing
+
+
 def test_params_files_carry_no_model_numbers():
     """The model YAML is the one source of model parameters: params files choose a robot / model
     file but neither override nor copy it."""
