@@ -72,7 +72,8 @@ def graph_run(plan, tmp_path_factory, ros_isolation):
         orch.node.create_subscription(Odometry, ifc.EE_ODOM, ee.append, qos_stream(20000))
         try:
             st = orch.status
-            orch.spin_until(lambda: all(f"/{n}" in st for n in ("plant", "controller", "recorder", "ee_estimator")),
+            names = ("plant", "controller", "recorder", "ee_estimator")
+            orch.spin_until(lambda: all(f"/{n}" in st for n in names),
                             "nodes on diagnostics", graph=graph)
             assert st["/plant"].get("robot") == "fanuc_m16ib"
             settle_discovery(orch, graph)
