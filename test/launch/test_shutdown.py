@@ -117,8 +117,8 @@ def test_single_joint_graph_stops_cleanly(tmp_path, sig):
     install = install_space()
     nodes, _ = launched(SRC / "flexjoint_ilc" / "launch" / "demo.launch.py")
     cmds = {n.name: command(install, n) for n in nodes}
-    assert set(cmds) == set(READY)
-    assert_clean(run_and_signal(tmp_path, cmds, sig, READY), sig)
+    assert set(cmds) == set(READY) - {"ee_estimator"}           # the arm's end-effector estimator: below
+    assert_clean(run_and_signal(tmp_path, cmds, sig, {k: READY[k] for k in cmds}), sig)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
