@@ -169,10 +169,12 @@ def one_per_step(table, rec):
 
 
 def test_live_estimates_equal_the_offline_core(node):
-    """Clean data: the node's real-time odometry equals the core run here on the same messages to
-    1e-12 m (its state is computed by the same compiled kernels in the same order; the margin is
-    the float64 text of a ROS double, exact, plus nothing: observed equal); its off-line odometry,
-    which does not depend on when a sample arrived within the 50 ms lag, likewise."""
+    """Clean data: the node's real-time odometry equals the core run here on the same messages.
+    Same kernels, same order, float64 carried exactly by the ROS doubles: equal bit for bit is
+    expected (and printed); the bound, 1e-12 m, is a few ulps of the ~1 m positions, so a
+    difference in how the two processes round (none expected on one machine) shows as a failure
+    only when it is more than rounding. The off-line odometry, which does not depend on when within
+    the 50 ms lag a sample arrived, likewise. Rate and delay in the diagnostics: measured exactly."""
     rec = REC_SHORT
     r = Run(node, rec, clean(rec), 10**9)
     ref = in_process(rec, clean(rec))
