@@ -291,7 +291,11 @@ def main(argv=None) -> int:
         lines.append(f"done: RMS load error {r0:.3e} -> {rl:.3e} rad (x{rl / r0:.3f}), … x real time; "
                      f"report: bags/demo/report.md")
         tables["demo_output"] = "```\n" + "\n".join(lines) + "\n```\n"
-        data["graph"] = {"iterations": g["iterations"], "refused": refused}
+        # wall and training times are the machine's, not the result's: kept out, so that a second run
+        # writes the same file (issue 10); bench_graph measures them
+        timing = ("wall_s", "train_time_s")
+        data["graph"] = {"iterations": [{k: v for k, v in m.items() if k not in timing} for m in g["iterations"]],
+                         "refused": refused}
 
     # README rows
     h = _rms(d0)
