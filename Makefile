@@ -34,6 +34,8 @@ build: $(BUILT)
 $(BUILT): $(STAMP) $(SRC)
 	cd $(WS) && ../$(VENV)/bin/colcon --log-base log build --symlink-install --base-paths ../src \
 		--event-handlers console_cohesion- 2>&1 | tail -n 3
+	@# the offline replay's numba kernels into the user cache now, not on the first `replay offline` (issue 19)
+	. $(WS)/install/setup.sh && $(VPY) -m flexjoint_estimation.precompile
 	@touch $@
 
 # lint and the suite both run; either failing fails the target (the suite's summary prints last)

@@ -21,7 +21,6 @@ tested against the core to 1e-12 for every filter).
 from __future__ import annotations
 
 import math
-import os
 import sys
 from pathlib import Path
 from typing import Optional
@@ -29,23 +28,13 @@ from typing import Optional
 import numpy as np
 
 from .health import health_from_arrays
+from .numba_cache import njit_cached, numba_cache_dir  # noqa: F401 (numba_cache_dir: public here too)
 from .pipeline import EstimatorSettings, ModelInfo, build_filter, deflection_noise, monitor_noise
-
-
-def numba_cache_dir() -> Path:
-    """Where the compiled kernels are kept: $NUMBA_CACHE_DIR when set, else the user's cache
-    ($XDG_CACHE_HOME or ~/.cache)/flexjoint/numba -- never beside this file, which a colcon
-    --symlink-install leaves in the source tree."""
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return Path(os.environ["NUMBA_CACHE_DIR"])
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "flexjoint" / "numba"
 
 
 try:                                      # numba compiles the loops; without it: per-sample path
     import numba
-    if not numba.config.CACHE_DIR:        # read by njit(cache=True) at decoration time
-        numba.config.CACHE_DIR = str(numba_cache_dir())
-    _njit = numba.njit(cache=True, nogil=True)
+    _njit = njit_cached()
     HAVE_NUMBA = True
 except ImportError:                       # numba is an optional extra: the fast engine declines
     HAVE_NUMBA = False

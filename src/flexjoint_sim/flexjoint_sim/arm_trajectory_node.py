@@ -134,7 +134,9 @@ class ArmTrajectory(Node):
 
 
 def main(args=None):
-    from .rosutil import init
+    from .rosutil import help_requested, init
+    if help_requested(__doc__, args):
+        return
     stop = init(args, interrupt=True)   # SIGINT / SIGTERM: KeyboardInterrupt out of the waiting loops
     node = None
     code = 0

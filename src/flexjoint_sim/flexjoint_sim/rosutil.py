@@ -343,6 +343,21 @@ def close_node(node) -> None:
     rclpy.try_shutdown()
 
 
+def help_requested(doc: str | None, args=None) -> bool:
+    """`-h` / `--help` before any `--ros-args`: print the executable's usage (its module docstring)
+    and return True, so that the caller exits 0 without starting a node. ROS arguments after
+    `--ros-args` are never read as ours."""
+    import sys
+    argv = list(sys.argv[1:] if args is None else args[1:])
+    if "--ros-args" in argv:
+        argv = argv[:argv.index("--ros-args")]
+    if not ({"-h", "--help"} & set(argv)):
+        return False
+    print((doc or "").strip() + "\n\nROS arguments: --ros-args -p name:=value ... | --params-file FILE "
+          "| -r from:=to", flush=True)
+    return True
+
+
 def run_node(factory, label: str, args=None, executor: str | None = None) -> None:
     """main() of every node: configuration errors at construction give one clear line and exit
     code 2 (no traceback, no crash loop); errors while running are logged by rclpy per callback.
@@ -354,6 +369,8 @@ def run_node(factory, label: str, args=None, executor: str | None = None) -> Non
     import yaml
     from rclpy.exceptions import ParameterException
     from rclpy.qos_overriding_options import InvalidQosOverridesError
+    if help_requested(sys.modules[factory.__module__].__doc__, args):
+        return
     stop = init(args)
     node = None
     try:

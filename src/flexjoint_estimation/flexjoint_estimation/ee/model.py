@@ -13,8 +13,8 @@ from typing import Optional
 import numpy as np
 
 try:                                      # numba compiles the per-sample kernels (pinned dependency)
-    import numba
-    _njit = numba.njit(cache=True, nogil=True)
+    from ..numba_cache import njit_cached
+    _njit = njit_cached()
 except ImportError:                       # pragma: no cover
     def _njit(f):
         return f
