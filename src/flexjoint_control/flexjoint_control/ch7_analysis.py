@@ -20,11 +20,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
 
 from .disturbance import arc_matched_gains, q_filter_tf, tau_s_rule
+from flexjoint_sim.lazy import LazyModule
 from flexjoint_sim.model.twomass import plant_tf, rigid_equivalent
+
+control = LazyModule("control")            # python-control (imports matplotlib.pyplot)
 
 SETTINGS = ("PID", "PID+DOB", "PID+ARC")
 

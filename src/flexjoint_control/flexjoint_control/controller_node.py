@@ -53,6 +53,9 @@ from .stategate import DUPLICATE, RESTART, STALE, StateGate
 
 class ControllerNode(Node):
     def __init__(self, **node_kw):
+        # scipy.signal (lazy in the model modules, for --help) is needed by the first plan's
+        # feedforward filters: import it at start, not inside the first iteration
+        import scipy.signal  # noqa: F401
         super().__init__("controller", **node_kw)
         P = self.params = Parameters(self)
         robot = P.declare(SPECS["robot"])

@@ -30,21 +30,30 @@ safe torque on bad or stale input) ``resync()`` holds tau_int and restarts the o
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize, signal
+
+from flexjoint_sim.lazy import LazyModule
+
+optimize, signal = LazyModule("scipy.optimize"), LazyModule("scipy.signal")
 
 REJECTIONS = ("none", "dob", "arc")
 Q_BANDWIDTH_DEFINITIONS = ("minus3db", "inverse_tau")
 
 
+@functools.cache
 def _q_minus3db_x() -> float:
     """x = omega tau_s where |Q(j omega)|^2 = (1 + 9x^2)/(1 + x^2)^3 = 1/2 (spec B.6: 1.6425)."""
     return optimize.brentq(lambda x: (1 + 9 * x * x) / (1 + x * x) ** 3 - 0.5, 0.5, 5.0, xtol=1e-14)
 
 
-Q_X_MINUS3DB = _q_minus3db_x()
+def __getattr__(name):
+    # Q_X_MINUS3DB on first use: brentq needs scipy.optimize, ~0.5 s of import for every CLI and node
+    if name == "Q_X_MINUS3DB":
+        return _q_minus3db_x()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def tau_s_rule(kp, ratio: float = 1.5, definition: str = "minus3db") -> np.ndarray:
@@ -55,7 +64,7 @@ def tau_s_rule(kp, ratio: float = 1.5, definition: str = "minus3db") -> np.ndarr
     kp = np.asarray(kp, dtype=float)
     if not (ratio > 0 and np.all(kp > 0)):
         raise ValueError("tau_s rule needs q_bandwidth_ratio > 0 and kp > 0")
-    x = Q_X_MINUS3DB if definition == "minus3db" else 1.0
+    x = _q_minus3db_x() if definition == "minus3db" else 1.0
     return x / (ratio * kp)
 
 

@@ -16,7 +16,8 @@ def main(argv=None) -> int:
         return 0
     took = batch.ensure_compiled()         # announces a compile itself
     if took <= 2.0:
-        print(f"numba replay kernels: in the cache ({batch.numba.config.CACHE_DIR}), loaded in {took:.1f} s", flush=True)
+        print(f"numba replay kernels: in the cache ({batch.numba.config.CACHE_DIR}), loaded in {took:.1f} s",
+              flush=True)
     return 0
 
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from flexjoint_control.baseline import PIDGains
 from flexjoint_sim.model.learning import plant_zoh
@@ -38,11 +37,13 @@ class QFilterConfig:
     def coeffs(self, Ts: float):
         if not 0.0 < self.cutoff_hz < 0.5 / Ts:
             raise ValueError(f"Q cut-off {self.cutoff_hz} Hz must lie in (0, {0.5 / Ts:g}) Hz")
+        from scipy import signal          # here, not at import: ~1 s of every CLI's start
         return signal.butter(self.order, self.cutoff_hz, fs=1.0 / Ts)
 
     def magnitude(self, w_rad_s: np.ndarray, Ts: float) -> np.ndarray:
         """|Q(e^{jωTs})| = |Q1|^2 of the zero-phase filter."""
         b, a = self.coeffs(Ts)
+        from scipy import signal          # here, not at import: ~1 s of every CLI's start
         _, h = signal.freqz(b, a, worN=np.asarray(w_rad_s) * Ts)
         return np.abs(h) ** 2
 
@@ -50,6 +51,7 @@ class QFilterConfig:
 def q_filter(x: np.ndarray, q: QFilterConfig, Ts: float) -> np.ndarray:
     """Zero-phase Q x along axis 0."""
     b, a = q.coeffs(Ts)
+    from scipy import signal          # here, not at import: ~1 s of every CLI's start
     return signal.filtfilt(b, a, np.asarray(x, dtype=float), axis=0, method=q.method)
 
 
@@ -64,6 +66,7 @@ def reference_update(rho: np.ndarray, e: np.ndarray, q: QFilterConfig, Ts: float
 
 def simulate_zoh(bz, az, u: np.ndarray, y0: float = 0.0) -> np.ndarray:
     """Causal run from rest of a model the model layer discretised (LearningModel.P_u_zoh), offset y0."""
+    from scipy import signal          # here, not at import: ~1 s of every CLI's start
     return signal.lfilter(bz, az, np.asarray(u, float)) + y0
 
 

@@ -15,10 +15,13 @@ from __future__ import annotations
 from typing import Optional
 
 import numpy as np
-from scipy import signal
+
+from flexjoint_sim.lazy import LazyModule
 
 from ..batch import _njit
 from .model import ArmKinematics, StageANominal
+
+signal = LazyModule("scipy.signal")
 
 __all__ = ["rough_estimate", "encoder_acceleration", "RoughEstimator", "LowPass", "lowpass", "idk_accel",
            "idk_velocity", "ik_position", "stage_b", "StageB", "DLS_SIGMA0", "DLS_LAMBDA_MAX"]

@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from .nominal import NominalJoints, parse_scale, robot_model
 from .twomass import feedforward_filters, plant_tf
@@ -35,6 +34,7 @@ class LearningModel:
 
 def plant_zoh(num, den, Ts: float):
     """(b_z, a_z) of a strictly proper continuous model, ZOH (spec 06 §2.4: q_p = P_u mu)."""
+    from scipy import signal          # here, not at import: ~1 s of every CLI's start
     bz, az, _ = signal.cont2discrete((num, den), Ts, method="zoh")
     return np.ravel(bz), az
 

@@ -9,7 +9,7 @@ with Tustin and run causally. Used by the controller's feedforward tables (F1, F
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
+
 
 # centred difference stencils of spec 06 §2.4 step 3, offsets -2..+2, scaled by Ts^-i
 _STENCILS = {
@@ -47,6 +47,7 @@ def _trim(p: np.ndarray) -> np.ndarray:
 def _causal(b, a, x: np.ndarray, Ts: float) -> np.ndarray:
     """Proper b(s)/a(s) by Tustin, started in the steady state of x[0] held (zero state when a has
     a root at s = 0: an integrator starts from rest)."""
+    from scipy import signal          # here, not at import: ~1 s of every CLI's start
     bz, az = signal.bilinear(b, a, fs=1.0 / Ts)
     if abs(a[-1]) < 1e-300:
         return signal.lfilter(bz, az, x, axis=0)
