@@ -26,7 +26,6 @@ import json
 import os
 import pstats
 import random
-import shutil
 import statistics
 import subprocess
 import sys
@@ -285,7 +284,8 @@ def cli_start(domain: int, repeats: int = 3) -> dict:
             out[name]["start_s"] = min(_node_start(exe, env, domain) for _ in range(repeats))
     nodes = [k for k in out if "start_s" in out[k]]
     return {"import_rclpy_s": rclpy_s, "python_bare_s": python_s, "scripts": out,
-            "slowest_help": max(out, key=lambda k: out[k]["help_s"]), "max_help_s": max(v["help_s"] for v in out.values()),
+            "slowest_help": max(out, key=lambda k: out[k]["help_s"]),
+            "max_help_s": max(v["help_s"] for v in out.values()),
             "slowest_start": max(nodes, key=lambda k: out[k]["start_s"]),
             "max_start_s": max(out[k]["start_s"] for k in nodes)}
 
@@ -297,7 +297,8 @@ def _met(ok: bool) -> str:
 def main() -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     domain = random.Random(os.getpid()).randint(100, 200)
-    res: dict = {"ros_domain_id": domain, "goals": GOALS}
+    from flexjoint_sim.results import loadavg
+    res: dict = {"ros_domain_id": domain, "goals": GOALS, "load_average_before": loadavg()}
     pp = {m: [] for m in ("typed", "raw", "bytes")}
     lock = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -317,6 +318,7 @@ def main() -> None:
         rep = replay_startup(tmp)
         print("console_scripts: --help / node start ...", flush=True)
         cli = cli_start(domain)
+    res["load_average_after"] = loadavg()
     typed = statistics.median(pp["typed"])
     raw = statistics.median(pp["raw"])
     lk = statistics.median(lock)
@@ -370,6 +372,9 @@ def main() -> None:
          f"`{cli['slowest_start']}` **{cli['max_start_s']:.2f} s** = "
          f"{cli['max_start_s'] / cli['import_rclpy_s']:.1f}× `import rclpy`; goal ≤ {GOALS['cli_start_s']} s: "
          + _met(res["met"]["node_start_s"])],
+        ["load average 1 / 5 / 15 min, before → after (2 cores)",
+         " / ".join(f"{x:.1f}" for x in res["load_average_before"]) + " → "
+         + " / ".join(f"{x:.1f}" for x in res["load_average_after"])],
     ]
     cli_rows = [[f"`{k}`", v["package"], f"{v['help_s']:.2f}", f"{v['help_over_import_rclpy']:.1f}×",
                  f"{v['start_s']:.2f}" if "start_s" in v else "–"]
@@ -378,7 +383,7 @@ def main() -> None:
                  for k, v in fan["profile_share"].items()]
     tables = {"readme": md_table(["measure (ratio to a yardstick measured in the same run)", "value"], rows),
               "cli": md_table(["console_script", "package", "`--help` s (best of 3)", "× import rclpy",
-                                "node start s (to first diagnostics)"], cli_rows),
+                               "node start s (to first diagnostics)"], cli_rows),
               "fanuc_profile": md_table(["FANUC step, own time under cProfile", "share", "µs per step"], prof_rows)}
     print()
     print(tables["readme"])

@@ -343,6 +343,28 @@ def close_node(node) -> None:
     rclpy.try_shutdown()
 
 
+def profiled(label: str, fn, *args):
+    """fn(*args); with $FLEXJOINT_PROFILE=DIR under cProfile, written at the end to DIR/<label>.prof
+    with DIR/<label>.json (wall and CPU seconds of the spin): bench/profile_graph.py reads them.
+    Only the spinning thread is profiled."""
+    import os
+    out = os.environ.get("FLEXJOINT_PROFILE")
+    if not out:
+        return fn(*args)
+    import cProfile
+    import json
+    from pathlib import Path
+    prof = cProfile.Profile()
+    w, c = time.perf_counter(), time.process_time()
+    try:
+        return prof.runcall(fn, *args)
+    finally:
+        wall, cpu = time.perf_counter() - w, time.process_time() - c
+        Path(out).mkdir(parents=True, exist_ok=True)
+        prof.dump_stats(str(Path(out) / f"{label}.prof"))
+        (Path(out) / f"{label}.json").write_text(json.dumps({"wall_s": wall, "cpu_s": cpu}))
+
+
 def help_requested(doc: str | None, args=None) -> bool:
     """`-h` / `--help` before any `--ros-args`: print the executable's usage (its module docstring)
     and return True, so that the caller exits 0 without starting a node. ROS arguments after
@@ -385,7 +407,7 @@ def run_node(factory, label: str, args=None, executor: str | None = None) -> Non
         if unknown:
             node.get_logger().warning(f"parameters given but not declared by this node (misspelt?), ignored: "
                                       f"{', '.join(unknown)}")
-        spin(node, executor, stop)
+        profiled(label, spin, node, executor, stop)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass  # a normal stop, no traceback
     finally:
