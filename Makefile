@@ -81,7 +81,7 @@ demo: build
 	. $(WS)/install/setup.sh && $(WS)/install/flexjoint_ilc/lib/flexjoint_ilc/campaign --name demo $(DEMO_ARGS)
 
 bench: build
-	. $(WS)/install/setup.sh && for b in bench/bench_*.py; do $(VPY) $$b || exit 1; done
+	. $(WS)/install/setup.sh && for b in bench/bench_*.py bench/profile_graph.py; do $(VPY) $$b || exit 1; done
 	$(MAKE) docs-sync
 
 # Figures from commands: each chapter's command writes docs/results/<name>.json/.md; docs-sync then
