@@ -8,14 +8,15 @@ split by where it is spent, calls into C (numpy, Pinocchio, rclpy's C++) counted
   * waiting: wall time the process used no CPU (the lockstep partner's turn, DDS latency, and the
     campaign's own work between runs: training, bag checks), as a share of the node's wall time;
     the other categories are shares of its busy (profiled) time:
-  * executor: the rest of the EventsExecutor's own C++ time (take, deserialise, dispatch);
+  * executor: the EventsExecutor's own C++ CPU time (wait set, take, deserialise, dispatch);
   * publish: rclpy's Publisher.publish (serialise + DDS write);
   * messages: the generated message classes (constructing and filling messages);
   * node: the node's own Python (callbacks, conversion, diagnostics; *_node.py, rosutil);
   * model: the algorithm modules (plant model, control law, filter, bag writer);
   * other: the rest of rclpy's and the standard library's Python.
 
-cProfile slows the Python parts, so the shares are a map, not a speed. Writes
+The profile's clock is CPU time (a wall clock would charge descheduled time on a loaded machine to
+the running function). cProfile slows the Python parts, so the shares are a map, not a speed. Writes
 docs/results/profile_graph.json/.md; the README's profile table is generated from it.
 """
 from __future__ import annotations
@@ -78,9 +79,9 @@ def breakdown(prof_file: Path, times: dict) -> dict:
         tot = sum(per.values())
         for k, v in per.items():
             cat[k] += tt * (v / tot if tot else 0.0)
-    idle = max(0.0, times["wall_s"] - times["cpu_s"])
-    cat["waiting"] = min(idle, spin_own)
-    cat["executor"] += max(0.0, spin_own - idle)
+    # the profile's timer is CPU time (rosutil.profiled): the executor's own time is its C++ work
+    cat["executor"] += spin_own
+    cat["waiting"] = max(0.0, times["wall_s"] - times["cpu_s"])
     return cat
 
 
@@ -111,7 +112,9 @@ def main() -> None:
             busy = sum(v for k, v in cat.items() if k != "waiting")
             # waiting: share of the wall time; the rest: shares of the busy (profiled CPU) time
             share = {k: (v / times["wall_s"] if k == "waiting" else v / busy) for k, v in cat.items()}
-            nodes[n] = {**times, "cpu_over_wall": times["cpu_s"] / times["wall_s"], "seconds": cat, "share": share}
+            top = sorted(pstats.Stats(str(prof / f"{n}.prof")).stats.items(), key=lambda kv: -kv[1][2])[:12]
+            nodes[n] = {**times, "cpu_over_wall": times["cpu_s"] / times["wall_s"], "seconds": cat, "share": share,
+                        "top_own_cpu_s": [[f"{Path(f).name}:{ln}({fn})", st[2]] for (f, ln, fn), st in top]}
     x_rt = [4.001 / m["wall_s"] for m in g["iterations"]]
     res = {"iterations": iterations, "campaign_wall_s": wall, "x_realtime_per_iteration_profiled": x_rt,
            "nodes": nodes,

@@ -346,7 +346,7 @@ def close_node(node) -> None:
 def profiled(label: str, fn, *args):
     """fn(*args); with $FLEXJOINT_PROFILE=DIR under cProfile, written at the end to DIR/<label>.prof
     with DIR/<label>.json (wall and CPU seconds of the spin): bench/profile_graph.py reads them.
-    Only the spinning thread is profiled."""
+    Only the spinning thread is profiled (other threads' CPU lands on its running function)."""
     import os
     out = os.environ.get("FLEXJOINT_PROFILE")
     if not out:
@@ -354,7 +354,9 @@ def profiled(label: str, fn, *args):
     import cProfile
     import json
     from pathlib import Path
-    prof = cProfile.Profile()
+    # CPU time, not wall time: on a loaded machine a wall-clock profile charges the time the process
+    # was descheduled to whatever function was running; the executor's own time is then its C++ work
+    prof = cProfile.Profile(time.process_time)
     w, c = time.perf_counter(), time.process_time()
     try:
         return prof.runcall(fn, *args)
