@@ -89,6 +89,43 @@ def campaign(tmp: Path, domain: int, iterations: int = 3) -> dict:
             "graph_whole_process_x_realtime": g["real_time_ratio"], "graph_start_s": first}
 
 
+def message_reuse(domain: int, n: int = 20000) -> dict:
+    """A JointState built per message vs one built once and refilled (the controller's command and
+    reference since issue 19), each published to a topic without subscribers: µs per message."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+    from builtin_interfaces.msg import Time
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node("speed_reuse", context=ctx)
+    pub = node.create_publisher(JointState, "/yardstick/reuse", 10)
+    names, stamp, held = ["joint1"], Time(sec=1, nanosec=2), JointState(name=["joint1"])
+
+    def fresh():
+        for k in range(n):
+            m = JointState(name=names, effort=[0.1 * k])
+            m.header.stamp = stamp
+            pub.publish(m)
+
+    def reuse():
+        m = held
+        for k in range(n):
+            m.effort = [0.1 * k]
+            m.header.stamp = stamp
+            pub.publish(m)
+    try:
+        t = {"built_per_message": [], "reused": []}
+        for _ in range(3):
+            for key, fn in (("built_per_message", fresh), ("reused", reuse)):
+                w = time.perf_counter()
+                fn()
+                t[key].append((time.perf_counter() - w) / n * 1e6)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    return {k: min(v) for k, v in t.items()}
+
+
 # -- FANUC step over its Pinocchio floor -------------------------------------------------------------
 def fanuc_step(steps: int = 2000, repeats: int = 5) -> dict:
     import numpy as np
@@ -310,6 +347,7 @@ def main() -> None:
             lock.append(lockstep_periods_per_s(domain, tmp))
         print("demo campaign on the graph and in the twin, 3 iterations ...", flush=True)
         camp = campaign(tmp, domain)
+        reuse = message_reuse(domain)
         for m in pp:                               # the yardstick once more after the campaign
             pp[m].append(pingpong(m, domain))
         print("FANUC step and its Pinocchio floor ...", flush=True)
@@ -331,7 +369,7 @@ def main() -> None:
         # a campaign iteration needs 4001 lockstep periods: the rate it reached over the ping-pong's
         "campaign_periods_per_s_over_typed": camp["graph_x_realtime"] * 1000.0 / typed,
         "campaign_over_twin": camp["graph_x_realtime"] / camp["twin_x_realtime"],
-        "fanuc": fan, "replay": rep, "cli": cli,
+        "fanuc": fan, "replay": rep, "cli": cli, "message_us": reuse,
     })
     res["met"] = {"lockstep_over_typed": res["lockstep_over_typed"] >= GOALS["lockstep_over_typed"],
                   "campaign_x_realtime": camp["graph_x_realtime"] >= GOALS["campaign_x_realtime"],
@@ -354,6 +392,8 @@ def main() -> None:
          + f"); {res['campaign_periods_per_s_over_typed']:.2f}× typed ping-pong; "
            f"{res['campaign_over_twin']:.2f}× the in-process twin ({camp['twin_x_realtime']:.1f}× real time); "
            f"graph start {camp['graph_start_s']:.1f} s"],
+        ["publish a JointState: built per message / built once and refilled (the controller since issue 19)",
+         f"{reuse['built_per_message']:.1f} / {reuse['reused']:.1f} µs per message"],
         ["FANUC plant step (sense + RK4 2 × 0.5 ms) over its Pinocchio floor "
          f"({fan['aba_calls_in_floor']} aba + kinematics + frames)",
          f"{fan['step_us']:.0f} / {fan['floor_us']:.0f} µs = **{fan['step_over_floor']:.1f}×** "

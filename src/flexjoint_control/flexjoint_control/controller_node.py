@@ -118,6 +118,10 @@ class ControllerNode(Node):
 
         self.pub_cmd = advertise(self, JointState, ifc.COMMAND, qos_recorded())
         self.pub_ref = advertise(self, JointState, ifc.CONTROLLER_REFERENCE, qos_recorded())
+        # built once and refilled per sample (publish serialises at once): a JointState built per
+        # message cost more than the control law (bench_speed: message_reuse)
+        self.m_cmd = JointState(name=self.joint_names)
+        self.m_ref = JointState(name=self.joint_names)
         # depth 1: only the newest state waits, never a queue of stale ones (issue 12 §4)
         subscribe(self, JointState, ifc.JOINT_STATES, self.on_state, qos_sensor(1))
         subscribe(self, JointTrajectory, ifc.PLAN, self.on_plan, qos_latched())
@@ -407,7 +411,8 @@ class ControllerNode(Node):
                                              f"over {tables.ramp_samples * self.Ts:.3f} s")
 
     def _publish_cmd(self, stamp, u):
-        cmd = JointState(name=self.joint_names, effort=np.asarray(u, dtype=float).tolist())
+        cmd = self.m_cmd
+        cmd.effort = np.asarray(u, dtype=float).tolist()
         cmd.header.stamp = stamp
         self.pub_cmd.publish(cmd)
 
@@ -472,8 +477,9 @@ class ControllerNode(Node):
         self.dr_resync = False
         out = self.ctrl.step(j, th, dth)
         self._publish_cmd(msg.header.stamp, out.u)
-        ref = JointState(name=self.joint_names, position=(out.q_md / self.N).tolist(),
-                         velocity=(out.dq_md / self.N).tolist(), effort=np.asarray(out.tau_ln, dtype=float).tolist())
+        ref = self.m_ref
+        ref.position, ref.velocity = (out.q_md / self.N).tolist(), (out.dq_md / self.N).tolist()
+        ref.effort = np.asarray(out.tau_ln, dtype=float).tolist()
         ref.header.stamp = msg.header.stamp
         self.pub_ref.publish(ref)
         if np.any(out.saturated):
