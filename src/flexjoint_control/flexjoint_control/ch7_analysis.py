@@ -23,10 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .disturbance import arc_matched_gains, q_filter_tf, tau_s_rule
-from flexjoint_sim.lazy import LazyModule
 from flexjoint_sim.model.twomass import plant_tf, rigid_equivalent
 
-control = LazyModule("control")            # python-control (imports matplotlib.pyplot)
 
 SETTINGS = ("PID", "PID+DOB", "PID+ARC")
 
@@ -58,6 +56,7 @@ class JointLoop:
 
 
 def _s():
+    import control          # python-control (it imports matplotlib.pyplot): here, not at import
     return control.tf("s")
 
 
@@ -67,11 +66,13 @@ def pid_tf(j: JointLoop):
 
 
 def q_tf(j: JointLoop):
+    import control          # python-control (it imports matplotlib.pyplot): here, not at import
     return control.tf(*q_filter_tf(j.tau_s))
 
 
 def controller(j: JointLoop, setting: str):
     """H(s) from q_m to the motor torque (negative feedback), see the module docstring."""
+    import control          # python-control (it imports matplotlib.pyplot): here, not at import
     s, C = _s(), pid_tf(j)
     if setting == "PID":
         return C
@@ -86,11 +87,13 @@ def controller(j: JointLoop, setting: str):
 
 
 def rigid_plant(j: JointLoop):
+    import control          # python-control (it imports matplotlib.pyplot): here, not at import
     return control.tf([1.0], [j.Jn, j.Dn, 0.0])
 
 
 def two_mass_plant(nom, i: int, Jl_scale: float = 1.0):
     """P_mu of joint i (Eq. 2.31a) with the load inertia scaled (workspace inertia variation)."""
+    import control          # python-control (it imports matplotlib.pyplot): here, not at import
     from dataclasses import replace
     Jl = np.array(nom.Jl, dtype=float)
     Jl[i] *= Jl_scale
@@ -111,6 +114,7 @@ def closed_form_e_over_d(j: JointLoop, setting: str):
 
 def loop_maps(H, P) -> dict:
     """L = H P, S = 1/(1+L), T = L/(1+L), e/d = -P S (d at the plant input, e = r - q_m)."""
+    import control          # python-control (it imports matplotlib.pyplot): here, not at import
     L = control.minreal(H * P, verbose=False)
     S = control.minreal(control.feedback(1, L), verbose=False)
     return {"L": L, "S": S, "T": control.minreal(1 - S, verbose=False),
@@ -123,6 +127,7 @@ def _mag(sys, w) -> np.ndarray:
 
 def loop_numbers(H, P, w=None) -> dict:
     """Margins, crossover, bandwidth, peak |S|, closed-loop poles of one loop."""
+    import control          # python-control (it imports matplotlib.pyplot): here, not at import
     m = loop_maps(H, P)
     w = np.logspace(-2, 3.5, 2000) if w is None else w
     gm, pm, _, wpc, wgc, _ = control.stability_margins(m["L"], returnall=False)
