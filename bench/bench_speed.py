@@ -287,12 +287,12 @@ def _node_start(exe: Path, env: dict, domain: int) -> float:
     t = time.perf_counter()
     p = subprocess.Popen([str(exe)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        end = t + 30
+        end = t + 15
         while not seen and time.perf_counter() < end and p.poll() is None:
             ex.spin_once(timeout_sec=0.005)
-        if not seen:
-            raise RuntimeError(f"{exe.name}: no diagnostics within 30 s (exit {p.poll()})")
-        return seen[0] - t
+        if p.poll() is not None:
+            raise RuntimeError(f"{exe.name}: exited ({p.poll()}) at start")
+        return seen[0] - t if seen else None           # None: no diagnostics while idle (ee_estimator)
     finally:
         p.terminate()
         try:
@@ -318,8 +318,9 @@ def cli_start(domain: int, repeats: int = 3) -> dict:
         h = min(_wall([str(exe), "--help"], env, timeout=60) for _ in range(repeats))
         out[name] = {"package": pkg, "help_s": h, "help_over_import_rclpy": h / rclpy_s}
         if name.endswith("_node"):
-            out[name]["start_s"] = min(_node_start(exe, env, domain) for _ in range(repeats))
-    nodes = [k for k in out if "start_s" in out[k]]
+            st = [_node_start(exe, env, domain) for _ in range(repeats)]
+            out[name]["start_s"] = None if None in st else min(st)
+    nodes = [k for k in out if out[k].get("start_s") is not None]
     return {"import_rclpy_s": rclpy_s, "python_bare_s": python_s, "scripts": out,
             "slowest_help": max(out, key=lambda k: out[k]["help_s"]),
             "max_help_s": max(v["help_s"] for v in out.values()),
@@ -417,7 +418,8 @@ def main() -> None:
          + " / ".join(f"{x:.1f}" for x in res["load_average_after"])],
     ]
     cli_rows = [[f"`{k}`", v["package"], f"{v['help_s']:.2f}", f"{v['help_over_import_rclpy']:.1f}×",
-                 f"{v['start_s']:.2f}" if "start_s" in v else "–"]
+                 (f"{v['start_s']:.2f}" if v["start_s"] is not None else "no diagnostics while idle")
+                 if "start_s" in v else "–"]
                 for k, v in sorted(cli["scripts"].items(), key=lambda kv: -kv[1]["help_s"])]
     prof_rows = [[k, f"{100 * v:.0f} %", f"{fan['profile_us_per_step'][k]:.1f}"]
                  for k, v in fan["profile_share"].items()]
