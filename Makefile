@@ -34,6 +34,8 @@ build: $(BUILT)
 $(BUILT): $(STAMP) $(SRC)
 	cd $(WS) && ../$(VENV)/bin/colcon --log-base log build --symlink-install --base-paths ../src \
 		--event-handlers console_cohesion- 2>&1 | tail -n 3
+	@# the offline replay's numba kernels into the user cache now, not on the first `replay offline` (issue 19)
+	. $(WS)/install/setup.sh && $(VPY) -m flexjoint_estimation.precompile
 	@touch $@
 
 # lint and the suite both run; either failing fails the target (the suite's summary prints last)
@@ -79,7 +81,7 @@ demo: build
 	. $(WS)/install/setup.sh && $(WS)/install/flexjoint_ilc/lib/flexjoint_ilc/campaign --name demo $(DEMO_ARGS)
 
 bench: build
-	. $(WS)/install/setup.sh && for b in bench/bench_*.py; do $(VPY) $$b || exit 1; done
+	. $(WS)/install/setup.sh && for b in bench/bench_*.py bench/profile_graph.py; do $(VPY) $$b || exit 1; done
 	$(MAKE) docs-sync
 
 # Figures from commands: each chapter's command writes docs/results/<name>.json/.md; docs-sync then

@@ -343,6 +343,45 @@ def close_node(node) -> None:
     rclpy.try_shutdown()
 
 
+def profiled(label: str, fn, *args):
+    """fn(*args); with $FLEXJOINT_PROFILE=DIR under cProfile, written at the end to DIR/<label>.prof
+    with DIR/<label>.json (wall and CPU seconds of the spin): bench/profile_graph.py reads them.
+    Only the spinning thread is profiled (other threads' CPU lands on its running function)."""
+    import os
+    out = os.environ.get("FLEXJOINT_PROFILE")
+    if not out:
+        return fn(*args)
+    import cProfile
+    import json
+    from pathlib import Path
+    # CPU time, not wall time: on a loaded machine a wall-clock profile charges the time the process
+    # was descheduled to whatever function was running; the executor's own time is then its C++ work
+    prof = cProfile.Profile(time.process_time)
+    w, c = time.perf_counter(), time.process_time()
+    try:
+        return prof.runcall(fn, *args)
+    finally:
+        wall, cpu = time.perf_counter() - w, time.process_time() - c
+        Path(out).mkdir(parents=True, exist_ok=True)
+        prof.dump_stats(str(Path(out) / f"{label}.prof"))
+        (Path(out) / f"{label}.json").write_text(json.dumps({"wall_s": wall, "cpu_s": cpu}))
+
+
+def help_requested(doc: str | None, args=None) -> bool:
+    """`-h` / `--help` before any `--ros-args`: print the executable's usage (its module docstring)
+    and return True, so that the caller exits 0 without starting a node. ROS arguments after
+    `--ros-args` are never read as ours."""
+    import sys
+    argv = list(sys.argv[1:] if args is None else args[1:])
+    if "--ros-args" in argv:
+        argv = argv[:argv.index("--ros-args")]
+    if not ({"-h", "--help"} & set(argv)):
+        return False
+    print((doc or "").strip() + "\n\nROS arguments: --ros-args -p name:=value ... | --params-file FILE "
+          "| -r from:=to", flush=True)
+    return True
+
+
 def run_node(factory, label: str, args=None, executor: str | None = None) -> None:
     """main() of every node: configuration errors at construction give one clear line and exit
     code 2 (no traceback, no crash loop); errors while running are logged by rclpy per callback.
@@ -354,6 +393,8 @@ def run_node(factory, label: str, args=None, executor: str | None = None) -> Non
     import yaml
     from rclpy.exceptions import ParameterException
     from rclpy.qos_overriding_options import InvalidQosOverridesError
+    if help_requested(sys.modules[factory.__module__].__doc__, args):
+        return
     stop = init(args)
     node = None
     try:
@@ -368,7 +409,7 @@ def run_node(factory, label: str, args=None, executor: str | None = None) -> Non
         if unknown:
             node.get_logger().warning(f"parameters given but not declared by this node (misspelt?), ignored: "
                                       f"{', '.join(unknown)}")
-        spin(node, executor, stop)
+        profiled(label, spin, node, executor, stop)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass  # a normal stop, no traceback
     finally:
