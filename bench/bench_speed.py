@@ -37,6 +37,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 SIM_S = 4.001                                # the demo campaign's record (4001 samples at 1 kHz)
+START_WINDOW_S = 15.0                        # a node start is timed up to this; slower is reported as "> window"
 GOALS = {"lockstep_over_typed": 0.85, "campaign_x_realtime": 2.0, "fanuc_over_floor": 2.0,
          "replay_first_over_warm": 1.5, "cli_start_s": 0.6}
 
@@ -287,12 +288,12 @@ def _node_start(exe: Path, env: dict, domain: int) -> float:
     t = time.perf_counter()
     p = subprocess.Popen([str(exe)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        end = t + 15
+        end = t + START_WINDOW_S
         while not seen and time.perf_counter() < end and p.poll() is None:
             ex.spin_once(timeout_sec=0.005)
         if p.poll() is not None:
             raise RuntimeError(f"{exe.name}: exited ({p.poll()}) at start")
-        return seen[0] - t if seen else None           # None: no diagnostics while idle (ee_estimator)
+        return seen[0] - t if seen else None           # None: no diagnostics inside the window
     finally:
         p.terminate()
         try:
@@ -319,13 +320,16 @@ def cli_start(domain: int, repeats: int = 3) -> dict:
         out[name] = {"package": pkg, "help_s": h, "help_over_import_rclpy": h / rclpy_s}
         if name.endswith("_node"):
             st = [_node_start(exe, env, domain) for _ in range(repeats)]
-            out[name]["start_s"] = None if None in st else min(st)
-    nodes = [k for k in out if out[k].get("start_s") is not None]
+            # a start without diagnostics inside the window is slower than the window, not a missing figure
+            out[name]["start_timed_out"] = None in st
+            out[name]["start_s"] = START_WINDOW_S if None in st else min(st)
+    nodes = [k for k in out if "start_s" in out[k]]
+    slowest = max(nodes, key=lambda k: (out[k]["start_timed_out"], out[k]["start_s"]))
     return {"import_rclpy_s": rclpy_s, "python_bare_s": python_s, "scripts": out,
             "slowest_help": max(out, key=lambda k: out[k]["help_s"]),
             "max_help_s": max(v["help_s"] for v in out.values()),
-            "slowest_start": max(nodes, key=lambda k: out[k]["start_s"]),
-            "max_start_s": max(out[k]["start_s"] for k in nodes)}
+            "slowest_start": slowest, "max_start_s": out[slowest]["start_s"],
+            "slowest_start_timed_out": out[slowest]["start_timed_out"]}
 
 
 def _met(ok: bool) -> str:
@@ -410,15 +414,17 @@ def main() -> None:
          f"`python -c \"import rclpy\"` ({cli['import_rclpy_s']:.2f} s); goal ≤ {GOALS['cli_start_s']} s: "
          + _met(res["met"]["cli_help_s"])],
         ["slowest node start (spawn to its first /diagnostics)",
-         f"`{cli['slowest_start']}` **{cli['max_start_s']:.2f} s** = "
+         f"`{cli['slowest_start']}` **{'> ' if cli['slowest_start_timed_out'] else ''}{cli['max_start_s']:.2f} s**"
+         + (" (no diagnostics inside the window)" if cli["slowest_start_timed_out"] else "") + " = "
          f"{cli['max_start_s'] / cli['import_rclpy_s']:.1f}× `import rclpy`; goal ≤ {GOALS['cli_start_s']} s: "
          + _met(res["met"]["node_start_s"])],
-        ["load average 1 / 5 / 15 min, before → after (2 cores)",
+        [f"load average 1 / 5 / 15 min, before → after ({os.cpu_count()} cores)",
          " / ".join(f"{x:.1f}" for x in res["load_average_before"]) + " → "
          + " / ".join(f"{x:.1f}" for x in res["load_average_after"])],
     ]
     cli_rows = [[f"`{k}`", v["package"], f"{v['help_s']:.2f}", f"{v['help_over_import_rclpy']:.1f}×",
-                 (f"{v['start_s']:.2f}" if v["start_s"] is not None else "no diagnostics while idle")
+                 (f"> {v['start_s']:.2f} (no diagnostics inside the window)" if v["start_timed_out"]
+                  else f"{v['start_s']:.2f}")
                  if "start_s" in v else "–"]
                 for k, v in sorted(cli["scripts"].items(), key=lambda kv: -kv[1]["help_s"])]
     prof_rows = [[k, f"{100 * v:.0f} %", f"{fan['profile_us_per_step'][k]:.1f}"]

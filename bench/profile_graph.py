@@ -124,7 +124,7 @@ def main() -> None:
             for n, v in nodes.items()]
     table = md_table(["node", "CPU / wall", "waiting (of wall)"] + [f"{k} (of busy)" for k in CATS[1:]], rows)
     note = (f"\n{iterations} iterations under cProfile ({', '.join(f'{x:.2f}' for x in x_rt)}× real time per iteration "
-            f"while profiled); the four nodes together used {res['cores_used']:.2f} of 2 cores.\n")
+            f"while profiled); the four nodes together used {res['cores_used']:.2f} of {os.cpu_count()} cores.\n")
     print(table + note)
     write_result("profile_graph", res, {"readme": table + "\n" + note}, command="python bench/profile_graph.py",
                  volatile=True)

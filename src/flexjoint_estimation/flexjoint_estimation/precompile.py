@@ -1,12 +1,15 @@
-"""precompile: compile (or load) the offline-replay numba kernels into the cache; `make build` runs it.
+"""precompile: compile (or load) the numba kernels into the cache; `make build` runs it.
 
-The first `replay offline` after an install then loads machine code instead of compiling it
-(~8 s on a small machine). The cache is keyed by the kernels' source files, so an edit
-recompiles at the next build. Without numba (an optional extra) this does nothing.
+The first `replay offline` and the first ee_estimator_node start after an install then load
+machine code instead of compiling it (the end-effector kernels take the longest). The cache is
+keyed by the kernels' source files, so an edit recompiles at the next build, and this runs under
+the install's import path, the one the nodes use. Without numba (an optional extra) this does
+nothing.
 """
 from __future__ import annotations
 
 import sys
+import time
 
 
 def main(argv=None) -> int:
@@ -18,6 +21,11 @@ def main(argv=None) -> int:
     if took <= 2.0:
         print(f"numba replay kernels: in the cache ({batch.numba.config.CACHE_DIR}), loaded in {took:.1f} s",
               flush=True)
+    print("numba end-effector kernels (ee_estimator_node): compiling, or loading from the cache ...", flush=True)
+    t = time.perf_counter()
+    from .ee.stream import StreamSettings, warm_up
+    warm_up(StreamSettings())
+    print(f"numba end-effector kernels ready in {time.perf_counter() - t:.1f} s", flush=True)
     return 0
 
 
