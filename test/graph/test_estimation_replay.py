@@ -124,18 +124,57 @@ def test_live_run_equals_offline_replay(live):
     assert np.sqrt(np.mean((th - enc) ** 2)) < np.sqrt(np.mean((enc - enc.mean()) ** 2))   # tracks the load
 
 
+def lossless_replay(probe, bag, s, rate, attempts=3, **kw):
+    """replay_graph into the reset estimator until one run reaches it without an input lost in
+    transport. The estimator's best-effort inputs (a driver's sensor-data QoS) may drop or delay a
+    sample on a starved machine; the estimator counts every such sample and replay_graph reports
+    it (`input_losses`, exit 1 from the CLI), so the comparison below is made on a run the tool
+    itself calls the bag's answer. A lossy run whose estimates still equal offline would be fine;
+    one that differs and reports no loss fails the test."""
+    lossy = []
+    for _ in range(attempts):
+        assert probe.call(probe.client(Trigger, ifc.ESTIMATOR_RESET), Trigger.Request()).success
+        out = replay_graph(bag, s, rate=rate, wait_s=Probe.LIVENESS_S, timeout_s=Probe.LIVENESS_S, verbose=False,
+                           **kw)
+        assert out["input_losses"] is not None, "the estimator published no diagnostics"
+        if not out["input_losses"]:
+            return out
+        lossy.append(out["input_losses"])
+        print(f"\nreplay lost inputs in transport: {out['input_losses']}; replaying again")
+    pytest.fail(f"every replay lost inputs in transport: {lossy}")
+
+
 def test_graph_replay_equals_offline_to_1e9(live):
     tmp, bag, _, probe = live
     s = EstimatorSettings.from_mapping(PARAMS)
     off = replay_offline(bag, s)
-    assert probe.call(probe.client(Trigger, ifc.ESTIMATOR_RESET), Trigger.Request()).success
-    out = replay_graph(bag, s, rate=2.0, wait_s=Probe.LIVENESS_S, timeout_s=Probe.LIVENESS_S, verbose=False)
+    out = lossless_replay(probe, bag, s, 2.0)
     assert len(out["estimates"]) == N_LIVE
     a, b = arrays(off.estimates), arrays(out["estimates"])
     assert np.array_equal(a[0], b[0])
     for x, y in zip(a[1:], b[1:]):
         assert np.nanmax(np.abs(x - y)) < 1e-9
     assert {e.mode for e in out["estimates"]} == {"dkf_ag"}
+
+
+def test_replay_graph_reports_an_input_lost_in_transport(live, monkeypatch):
+    """What lossless_replay relies on: an input the bag holds but the estimator never got (here one
+    IMU message withheld by the publisher, as a lost best-effort sample) is reported, and the CLI
+    exits 1; a bag's own gap (offline sees it too) is not a transport loss."""
+    from flexjoint_estimation import replay as rp
+    tmp, bag, _, probe = live
+    s = EstimatorSettings.from_mapping(PARAMS)
+    play = rp.GraphReplayer.play
+
+    def drop_one_imu(self, items, rate, **kw):
+        i = next(i for i, it in enumerate(items) if it[2] == "imu1" and i > len(items) // 2)
+        return play(self, items[:i] + items[i + 1:], rate, **kw)
+    monkeypatch.setattr(rp.GraphReplayer, "play", drop_one_imu)
+    assert probe.call(probe.client(Trigger, ifc.ESTIMATOR_RESET), Trigger.Request()).success
+    out = replay_graph(bag, s, rate=3.0, wait_s=Probe.LIVENESS_S, timeout_s=Probe.LIVENESS_S, verbose=False)
+    assert out["input_losses"] == {"missing_sample": 1}
+    monkeypatch.setattr(rp, "replay_graph", lambda *a, **k: out)
+    assert rp.main(["graph", str(bag)]) == 1
 
 
 def test_bag_from_another_tool_replays_over_the_graph(live):
@@ -146,8 +185,7 @@ def test_bag_from_another_tool_replays_over_the_graph(live):
     s = EstimatorSettings.from_mapping(PARAMS)
     off = replay_offline(bag, s)
     assert len(off.estimates) == len(u) and not off.counts
-    assert probe.call(probe.client(Trigger, ifc.ESTIMATOR_RESET), Trigger.Request()).success
-    out = replay_graph(bag, s, rate=3.0, wait_s=Probe.LIVENESS_S, timeout_s=Probe.LIVENESS_S, verbose=False)
+    out = lossless_replay(probe, bag, s, 3.0)
     a, b = arrays(off.estimates), arrays(out["estimates"])
     assert np.array_equal(a[0], b[0])
     assert np.max(np.abs(a[1] - b[1])) < 1e-9 and np.nanmax(np.abs(a[3] - b[3])) < 1e-9

@@ -230,6 +230,12 @@ class GraphReplayer:
             qr = qos_recorded()
             self.node.create_subscription(JointState, ifc.LOAD_ESTIMATE, self._on_est, qr)
             self.node.create_subscription(JointState, ifc.ESTIMATOR_DEBUG, self._on_dbg, qr)
+            # the estimator's own counts of inputs it did not get in time: a best-effort sample
+            # lost in transport (or later than max_wait_s) changes the answer, so it must be seen
+            from diagnostic_msgs.msg import DiagnosticArray
+            self.est_counts: dict = {}           # cumulative count.<kind> of the estimator node
+            self.n_diag = 0
+            self.node.create_subscription(DiagnosticArray, ifc.DIAGNOSTICS, self._on_diag, qos_stream(500))
 
     @staticmethod
     def _t(m) -> int:
@@ -244,6 +250,20 @@ class GraphReplayer:
         t = self._t(m)
         if t in self.expected:
             self.dbg[t] = (m.header.frame_id, list(m.position))
+
+    def _on_diag(self, m):
+        for st in m.status:
+            if st.name.rsplit("/", 1)[-1].endswith("estimator"):
+                self.est_counts = {kv.key[6:]: int(kv.value) for kv in st.values if kv.key.startswith("count.")}
+                self.n_diag += 1
+
+    def fresh_counts(self, timeout: float) -> dict | None:
+        """The estimator's counts from a diagnostics message received after this call (its 1 s
+        tick), or None if none came within timeout."""
+        n0, end = self.n_diag, time.monotonic() + timeout
+        while self.n_diag == n0 and time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.05)
+        return dict(self.est_counts) if self.n_diag != n0 else None
 
     def wait_for_subscribers(self, timeout: float) -> bool:
         end = time.monotonic() + timeout
@@ -351,13 +371,22 @@ def replay_graph(bag, settings: EstimatorSettings | None = None, rate: float = 1
         if verbose:
             print(f"replaying {data.n_samples} samples of {bag} at "
                   f"{'max speed' if rate <= 0 else f'{rate:g}x'} real time", flush=True)
+        before = r.fresh_counts(wait_s)
         wall = r.play(data.items, rate, record=record)
         r.collect(data.n_samples, timeout_s,
                   n_debug=data.n_samples // settings.debug_every if settings.debug_every else 0)
         est = r.estimates()
         published_debug = [e.t_ns in r.dbg for e in est]
+        after = r.fresh_counts(timeout_s)
     finally:
         r.close()
+    if before is None or after is None:
+        losses = None                      # the estimator published no diagnostics: cannot tell
+    else:
+        # the bag's own gaps count the same offline: only what the graph added is transport
+        own = replay_offline(bag, settings, ns=ns, debug=False).counts
+        losses = {k: d for k in TRANSPORT_LOSSES
+                  if (d := after.get(k, 0) - before.get(k, 0) - own.get(k, 0)) > 0}
     if record_bag is not None:              # only the debug rows the node published (not invented)
         write_estimates_bag(record_bag, est, settings.joint_names, debug_mask=published_debug)
     if record_csv is not None:
@@ -366,7 +395,18 @@ def replay_graph(bag, settings: EstimatorSettings | None = None, rate: float = 1
         print(_summary(est, data, wall, "graph replay"))
         if len(est) != data.n_samples:
             print(f"  WARNING: {data.n_samples} samples published, {len(est)} estimates received")
-    return {"estimates": est, "published": data.n_samples, "wall_s": wall, "data": data}
+        if losses:
+            print(f"  WARNING: the estimator did not get every input in time ({_losses_text(losses)}): "
+                  "these estimates are not the bag's; replay slower (--rate) or with reliable inputs")
+    return {"estimates": est, "published": data.n_samples, "wall_s": wall, "data": data, "input_losses": losses}
+
+
+# estimator events that mean a published input did not reach the filter in time (pipeline.py)
+TRANSPORT_LOSSES = ("missing_sample", "late_sample", "lost_samples")
+
+
+def _losses_text(losses: dict) -> str:
+    return ", ".join(f"{n} {k}" for k, n in sorted(losses.items()))
 
 
 def cmd_graph(a) -> int:
@@ -380,6 +420,10 @@ def cmd_graph(a) -> int:
     if n < sent:            # never exit 0 on a partial answer (a slow or starved estimator, lost inputs)
         print(f"replay: incomplete: {n} estimates for {sent} samples published within --timeout {a.timeout:g} s",
               file=sys.stderr)
+        return 1
+    if out["input_losses"]:  # nor on inputs the estimator coasted over: not the bag's answer
+        print(f"replay: inputs lost in transport ({_losses_text(out['input_losses'])}); the estimates are not "
+              "the bag's: replay slower (--rate) or with reliable inputs", file=sys.stderr)
         return 1
     return 0
 
