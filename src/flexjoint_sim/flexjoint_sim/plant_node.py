@@ -456,6 +456,16 @@ class PlantNode(Node):
                         self._publish_sample()
                         self.awaiting_since = time.monotonic()
 
+    def destroy_node(self):
+        # the realtime thread publishes on its own: end its run and wait for it first, or its next
+        # publish meets a destroyed publisher (an InvalidHandle traceback at every shutdown)
+        with self.lock:
+            self._run_gen += 1
+        t = self._rt_thread
+        if t is not None and t.is_alive() and t is not threading.current_thread():
+            t.join(timeout=2.0)
+        return super().destroy_node()
+
     # -- realtime -----------------------------------------------------------------------
     def _realtime_loop(self, gen: int):
         Ts = self.sim.Ts
