@@ -36,3 +36,11 @@ def test_only_our_own_arguments_ask_for_help(capsys):
     assert not help_requested("usage", ["exe"])
     assert not help_requested("usage", ["exe", "--ros-args", "-p", "note:=--help"])     # a ROS argument's value
     assert not help_requested("usage", ["exe", "--ros-args", "-r", "-h:=x"])
+
+
+def test_ee_estimator_main_reads_args_as_rclpy_does(capsys):
+    """ee_estimator_node.main(args) takes args as rclpy.init / help_requested do (args[0] is the
+    program): help from its own arguments only, its parameter list printed."""
+    from flexjoint_estimation import ee_estimator_node
+    ee_estimator_node.main(["ee_estimator_node", "--help", "--ros-args", "-p", "x:=1"])
+    assert "offline_lag_ms" in capsys.readouterr().out

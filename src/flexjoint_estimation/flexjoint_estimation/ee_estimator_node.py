@@ -160,6 +160,10 @@ class EEEstimatorNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def on_joint_states(self, msg: JointState) -> None:
+        if self.core.started:                     # R0 is read once, at the start
+            if self._js:
+                self._js.clear()
+            return
         self._js.append((ns_from_stamp(msg.header.stamp), tuple(msg.name), np.asarray(msg.position, float)))
 
     def _orientation_at(self, t_ns: int):
@@ -236,7 +240,7 @@ class EEEstimatorNode(Node):
         a.accel.covariance = self._acc_cov.ravel()
         self.pub_acc.publish(a)
         if o.offline is not None:
-            self._fill(self.m_off, stamp_from_ns(self.core.t0 + o.offline.k * self.core.Ts_ns), o.offline)
+            self._fill(self.m_off, stamp_from_ns(o.offline_t_ns), o.offline)
             self.pub_off.publish(self.m_off)
 
     def _publish_diag(self) -> None:
@@ -283,7 +287,8 @@ def usage() -> str:
 
 def main(args=None):
     import sys
-    argv = sys.argv[1:] if args is None else list(args)
+    # args as rclpy.init takes them (and rosutil.help_requested reads them): argv[0] is the program
+    argv = list(sys.argv if args is None else args)[1:]
     own = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
     if "-h" in own or "--help" in own:
         print(usage())

@@ -397,8 +397,9 @@ class MDKKF:
         return {"po": Lv[:, 0:3], "vo": Lv[:, 3:6], "dx": Lv[:, 6:15], "Ro": LR, "Pdiag": LP}
 
     # -- Steps 1-2 ---------------------------------------------------------------------------
-    def imu(self, k: int, w, f) -> None:
-        """IMU sample (w~, f~) taken at step k = previous + 1 drives k-1 -> k (Eq. 4.7)."""
+    def imu(self, k: int, w, f) -> list:
+        """IMU sample (w~, f~) taken at step k = previous + 1 drives k-1 -> k (Eq. 4.7). Returns the
+        stamps of the samples waiting for this step (captured ahead of the IMU) fused now."""
         if self.k is None:
             raise RuntimeError("MDKKF.imu before start()")
         if k != self.k + 1:
@@ -417,10 +418,13 @@ class MDKKF:
                            self._W, use_ref, rPhi, rQd, rk0, pre, rM, *self._log):
             raise ValueError(f"MDKKF.imu: non-finite IMU sample at step {k}; sample rejected, state unchanged")
         self.k = k
+        fused = []
         if self._pending:
             for j in sorted(j for j in self._pending if j <= k):
                 z, V = self._pending.pop(j)
-                self.position(j, z, V)
+                if self.position(j, z, V) == FUSED:
+                    fused.append(j)
+        return fused
 
     # -- Step 3 + the delay procedure (4.16), Remark 4.2 -------------------------------------
     def position(self, j: int, z, V=None) -> str:

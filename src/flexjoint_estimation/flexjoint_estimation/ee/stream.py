@@ -3,19 +3,25 @@
 Spec 03 §9.3 ("mdkkf_estimator"): every decision is taken from the header stamps alone, so the node
 (ee_estimator_node, a thin converter) and a replay of the same messages give the same numbers.
 
-* IMU period measured from the first ``rate_samples`` stamps (median interval, every interval
-  within ``stamp_tolerance`` of it); the grid is t0 + k Ts and a sample's step is
-  k = round((t - t0) / Ts). Refused (counted): non-finite samples (the filter state is untouched),
-  stamps off the grid, duplicated or older than the newest step. A missing step is filled with
+* IMU period measured from the first ``rate_samples`` stamps (every interval within
+  ``stamp_tolerance`` of the median one; t0 and Ts by least squares over them). The grid is then
+  *tracked* on the accepted stamps (a phase-locked loop: alpha-beta update of the grid time and
+  period, ``grid_alpha``), so driver jitter (tens of us on 1 ms) and a clock a little off the
+  nominal rate (999.5 Hz) stay on the grid for hours; a sample's step is
+  k = last_k + round((t - t_grid(last_k)) / Ts). Refused (counted): non-finite samples (the filter
+  state is untouched), stamps more than ``stamp_tolerance`` off the tracked grid, duplicated or
+  older than the newest step. Outputs carry the sample's own stamp (a filled step: the grid time). A missing step is filled with
   the previous sample (spec §9.3); a gap longer than ``max_gap_s`` or a stamp jump back restarts
   the estimator (rate measured again).
 * Start (spec §5.8, as ``record.run_mdkkf``): at the first vision sample's stamp j, with p^o = z(j),
   R^o from ``orientation_at(t)`` (encoder FK at rest, or a parameter), v^o = 0, the IMU sample at j;
   the buffered IMU steps j+1..k are integrated and z(j) fused, as the offline pass does. The arm
   must be at rest there (mean gyro / specific force over the buffered samples), else it waits.
-* Vision: fused at its stamp's step whatever its delay (Eq. 4.16, the MDKKF re-run), out-of-order
-  samples too; counted and dropped when older than the horizon, duplicated (a stamp already
-  fused), non-finite, off the grid. The delay (newest IMU stamp at arrival - capture stamp) and
+* Vision: fused at the IMU step nearest its stamp, j = round(...) (spec §9.3; a tracker's clock
+  need not be phase-locked to the IMU's: the measured phase offset is reported, never refused),
+  whatever its delay (Eq. 4.16, the MDKKF re-run), out-of-order samples too, and a sample stamped
+  ahead of the IMU when the IMU gets there; counted and dropped when older than the horizon,
+  duplicated (a stamp already fused), non-finite. The delay (newest IMU stamp at arrival - capture stamp) and
   the period are measured and reported; a delay above ``delay_warn_s`` is reported as late.
   No fused sample for ``vision_timeout_s`` of stamp time: "vision_lost", the filter coasts on the
   IMU and its covariance (gain_mode online) grows; the first fused sample after it: "vision_back".
@@ -51,6 +57,16 @@ class StreamSettings:
     rest_gyro_max: float = 0.05                    # rad/s, norm of the mean gyro over the start window
     rest_accel_tol: float = 0.3                    # m/s^2, | |mean f| - |g| |
     rest_window: int = 50
+    grid_alpha: float = 0.02                       # IMU grid tracking gain (phase); period gain alpha^2/(2-alpha)
+
+    def __post_init__(self):
+        # the off-line output of k - lag is read from the filter's ring of horizon + 1 steps: a lag
+        # of the horizon or more would read another step's slot (or the real-time one)
+        if not (0.0 <= self.offline_lag_s < self.horizon_s):
+            raise ValueError(f"offline_lag_s = {self.offline_lag_s} must be >= 0 and below horizon_s = "
+                             f"{self.horizon_s} (the off-line output is recomputed inside the horizon)")
+        if not (0.0 < self.grid_alpha < 1.0):
+            raise ValueError(f"grid_alpha = {self.grid_alpha} must be in (0, 1)")
 
 
 @dataclass
@@ -59,6 +75,7 @@ class Output:
     t_ns: int
     rt: "Est"
     offline: Optional["Est"] = None
+    offline_t_ns: Optional[int] = None
 
 
 class EEStream:
@@ -72,6 +89,10 @@ class EEStream:
     # -- state -----------------------------------------------------------------------------
     def reset(self) -> None:
         self.t0 = self.Ts_ns = None
+        self._tg = self._Tsg = None               # tracked grid: time of step last_k, period (float ns)
+        self._stamps: dict = {}                   # k -> output stamp, the last horizon steps
+        self._vpending: dict = {}                 # j -> (t_ns, delay) vision waiting for the IMU
+        self._phase: deque = deque(maxlen=50)     # vision stamp - its IMU step (ns)
         self._rate: list = []                     # (t_ns, w, f) while the period is measured
         self.f: Optional[MDKKF] = None
         self.s: Optional[EESettings] = None
@@ -95,7 +116,9 @@ class EEStream:
         """Measured rate / delay and filter state for the diagnostics."""
         v = {"state": "running" if self.started else ("waiting for vision" if self.Ts_ns else "measuring IMU rate")}
         if self.Ts_ns:
-            v["imu_rate_hz"] = f"{1e9 / self.Ts_ns:.2f}"
+            v["imu_rate_hz"] = f"{1e9 / self._Tsg:.2f}"
+        if self._phase:
+            v["vision_phase_ms"] = f"{np.median(self._phase) * 1e-6:.3f}"
         if self.delays:
             d = np.asarray(self.delays)
             v["vision_delay_ms_median"] = f"{np.median(d) * 1e3:.2f}"
@@ -122,7 +145,7 @@ class EEStream:
         if self.Ts_ns is None:
             self._measure_rate(t_ns, w, f)
             return []
-        kf = (t_ns - self.t0) / self.Ts_ns
+        kf = self.last_k + (t_ns - self._tg) / self._Tsg
         k = int(round(kf))
         if abs(kf - k) > self.cfg.stamp_tolerance:
             self._event("imu_off_grid", "warn", f"IMU stamp {t_ns * 1e-9:.6f} s is {abs(kf - k):.2f} periods off "
@@ -153,7 +176,17 @@ class EEStream:
             w_prev, f_prev = self._prev
             steps = [(self.last_k + i + 1, w_prev, f_prev) for i in range(gap)]
         steps.append((k, w, f))
+        # phase-locked grid: alpha-beta update on the accepted stamp (n steps since the last)
+        n = k - self.last_k
+        a = self.cfg.grid_alpha
+        pred = self._tg + n * self._Tsg
+        e = t_ns - pred
         out = []
+        for kk, ww, ff in steps:
+            self._stamps[kk] = t_ns if kk == k else int(round(self._tg + (kk - self.last_k) * self._Tsg))
+            self._stamps.pop(kk - self.s.horizon_steps - 1, None)
+        self._tg = pred + a * e
+        self._Tsg += a * a / (2.0 - a) * e / n
         for kk, ww, ff in steps:
             self.last_k, self._prev = kk, (ww, ff)
             if not self.started:
@@ -161,7 +194,11 @@ class EEStream:
                 while len(self._hist) > self.s.horizon_steps + 1:
                     self._hist.popleft()
                 continue
-            self.f.imu(kk, ww, ff)
+            for j in self.f.imu(kk, ww, ff):          # vision stamped ahead, fused now
+                tj, dj = self._vpending.pop(j)
+                self._fused(j, tj, dj)
+            for j in [j for j in self._vpending if j <= kk]:
+                del self._vpending[j]                  # refused when fused (counted by the filter)
             out.append(self._output(kk))
         if not self.started and self._first is not None and self._first[0] <= self.last_k:
             self._try_start(*self._first)
@@ -178,29 +215,40 @@ class EEStream:
             return
         t = np.array([x[0] for x in r], dtype=np.int64)
         d = np.diff(t)
-        Ts = int(np.median(d))
+        Ts = float(np.median(d))
         if (np.abs(d - Ts) > self.cfg.stamp_tolerance * Ts).any():
             self._event("imu_rate_unsteady", "warn",
                         f"IMU stamp intervals {int(d.min())}..{int(d.max())} ns are not one period: measuring again")
             del r[: len(r) // 2]
             return
+        # every interval one period: the grid by least squares over the window (in steps i)
+        i = np.arange(len(t), dtype=float)
+        y = (t - t[0]).astype(float)
+        Tsf = float(np.dot(i - i.mean(), y - y.mean()) / np.dot(i - i.mean(), i - i.mean()))
+        Ts = int(round(Tsf))
         self.Ts_ns, self.t0 = Ts, int(t[0])
+        self._Tsg, self._tg = Tsf, float(t[0]) + float(y.mean() - Tsf * i.mean()) - Tsf  # grid time of step -1
         self.s = EESettings(Ts=Ts * 1e-9, horizon_steps=max(1, int(round(self.cfg.horizon_s * 1e9 / Ts))),
                             gain_mode="online", **self.cfg.filter)
+        if int(round(self.cfg.offline_lag_s * 1e9 / Ts)) > self.s.horizon_steps:
+            raise ValueError(f"offline lag {self.cfg.offline_lag_s} s is beyond the horizon of "
+                             f"{self.s.horizon_steps} IMU steps")
         self.f = MDKKF(self.s)
         self._Sw, self._Sf = np.ascontiguousarray(self.s.gyro_cov), np.ascontiguousarray(self.s.accel_cov)
         self.last_k = -1
-        self._event("imu_rate", "ok", f"IMU period measured from {len(t)} stamps: {Ts * 1e-6:.4f} ms")
+        self._event("imu_rate", "ok", f"IMU period measured from {len(t)} stamps: {Tsf * 1e-6:.4f} ms")
+        r = list(r)
+        self._rate.clear()
         for ti, wi, fi in r:
             self.imu(ti, wi, fi)
-        r.clear()
 
     def _output(self, k) -> Output:
         c = self.cfg
-        o = Output(k, self.t0 + k * self.Ts_ns, self._est(k))
+        o = Output(k, self._stamps[k], self._est(k))
         lag = int(round(c.offline_lag_s * 1e9 / self.Ts_ns))
         if lag > 0 and k - lag >= self.f.k_start:
             o.offline = self._est(k - lag)
+            o.offline_t_ns = self._stamps[k - lag]
         self.outputs += 1
         if self.last_vision_k is not None and not self.coasting and \
                 (k - self.last_vision_k) * self.Ts_ns * 1e-9 > c.vision_timeout_s:
@@ -229,12 +277,9 @@ class EEStream:
         if self.Ts_ns is None:
             self._event("vision_before_rate", "ok", "vision sample before the IMU period is known: dropped")
             return "too_early"
-        jf = (t_ns - self.t0) / self.Ts_ns
-        j = int(round(jf))
-        if abs(jf - j) > self.cfg.stamp_tolerance:
-            self._event("vision_off_grid", "warn", f"vision stamp {t_ns * 1e-9:.6f} s is {abs(jf - j):.2f} IMU periods "
-                                                   "off the IMU grid: refused")
-            return "off_grid"
+        jf = self.last_k + (t_ns - self._tg) / self._Tsg
+        j = int(round(jf))                         # the nearest IMU step; its phase is reported
+        self._phase.append((jf - j) * self._Tsg)
         delay = (self.last_k - j) * self.Ts_ns * 1e-9
         if not self.started:
             self._first = (j, z)                  # the newest candidate
@@ -257,17 +302,19 @@ class EEStream:
             self._event("vision_before_start", "warn", f"vision stamped {t_ns * 1e-9:.6f} s before the filter's start: "
                                                        "dropped")
         elif st == "pending":
+            self._vpending[j] = (t_ns, delay)
             self._event("vision_ahead", "ok",
                         "vision stamped ahead of the newest IMU sample: fused when the IMU gets there")
         return st
 
     def _fused(self, j, t_ns, delay):
-        if delay >= 0:
-            self.delays.append(delay)
-            if delay > self.cfg.delay_warn_s:
-                self._event("vision_late", "warn",
-                            f"vision sample {delay * 1e3:.1f} ms late (measured from the stamps; warn above "
-                            f"{self.cfg.delay_warn_s * 1e3:g} ms): fused at its stamp")
+        # a sample stamped ahead of the IMU (fused when the IMU got there) has a negative delay:
+        # the IMU messages are the later ones; kept, it shows in the median
+        self.delays.append(delay)
+        if delay > self.cfg.delay_warn_s:
+            self._event("vision_late", "warn",
+                        f"vision sample {delay * 1e3:.1f} ms late (measured from the stamps; warn above "
+                        f"{self.cfg.delay_warn_s * 1e3:g} ms): fused at its stamp")
         self._vstamps.append(t_ns)
         if self.coasting and (self.last_vision_k is None or j > self.last_vision_k):
             self.coasting = False
@@ -291,7 +338,7 @@ class EEStream:
                         f"not at rest at the first vision sample (|mean gyro| {np.linalg.norm(wm):.3f} rad/s, "
                         f"|mean f| {np.linalg.norm(fm):.3f} m/s^2): waiting for the next")
             return "not_at_rest"
-        R0 = self.orientation_at(self.t0 + j * self.Ts_ns)
+        R0 = self.orientation_at(self._stamps.get(j, self.t0 + j * self.Ts_ns))
         if R0 is None:
             self._first = None
             self._event("no_initial_orientation", "warn", "no initial orientation yet (joint_states not received): "
@@ -305,9 +352,9 @@ class EEStream:
         self._hist.clear()
         self._first = None
         st = self.f.position(j, z)
-        self._fused(j, self.t0 + j * self.Ts_ns, (self.last_k - j) * self.Ts_ns * 1e-9)
+        self._fused(j, self._stamps[j], (self.last_k - j) * self.Ts_ns * 1e-9)
         self._event("started", "ok",
-                    f"filter started at the vision sample stamped {(self.t0 + j * self.Ts_ns) * 1e-9:.6f} s")
+                    f"filter started at the vision sample stamped {self._stamps[j] * 1e-9:.6f} s")
         return st
 
 
@@ -393,6 +440,8 @@ class Est:
         self.k, self.vec = k, vec
 
     def __getattr__(self, name):
+        if name not in SL:                         # AttributeError: hasattr / copy / pickle work
+            raise AttributeError(f"Est has no attribute {name!r}")
         a, b = SL[name]
         x = self.vec[a:b]
         return x.reshape(6, 6) if b - a == 36 else (x.reshape(3, 3) if b - a == 9 and name != "P_diag" else x)
