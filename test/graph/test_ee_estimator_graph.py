@@ -115,8 +115,13 @@ class Run:
                     probe.wait(lambda: odom and ns_from_stamp(odom[-1].header.stamp) >= t0_ns + (k - 200) * DT,
                                what=f"ee_estimator output up to step {k - 200}")
         end = t0_ns + (rec.T - 1) * DT
+        off = probe.inbox[ifc.EE_ODOM_OFFLINE]
         probe.wait(lambda: odom and ns_from_stamp(odom[-1].header.stamp) >= end, what="the last output")
-        probe.spin_for(1.2)                            # the node's 1 s diagnostics tick
+        probe.wait(lambda: off and ns_from_stamp(off[-1].header.stamp) >= end - LAG * DT,
+                   what="the last off-line output")
+        # the node's diagnostics (1 s tick) once they account for every output received
+        probe.wait(lambda: int(probe.diag.get(NODE, {}).get("outputs", -1)) == len(odom),
+                   what="ee_estimator diagnostics of the whole run")
         g.check_alive()
         self.rt = self._table(odom)
         self.off = self._table(probe.inbox[ifc.EE_ODOM_OFFLINE])
@@ -169,12 +174,18 @@ def one_per_step(table, rec):
 
 
 def test_live_estimates_equal_the_offline_core(node):
-    """Clean data: the node's real-time odometry equals the core run here on the same messages.
-    Same kernels, same order, float64 carried exactly by the ROS doubles: equal bit for bit is
-    expected (and printed); the bound, 1e-12 m, is a few ulps of the ~1 m positions, so a
-    difference in how the two processes round (none expected on one machine) shows as a failure
-    only when it is more than rounding. The off-line odometry, which does not depend on when within
-    the 50 ms lag a sample arrived, likewise. Rate and delay in the diagnostics: measured exactly."""
+    """Clean data against the core run here on the same messages (same kernels, float64 carried
+    exactly by the ROS doubles; 1e-12 m is a few ulps of the ~1 m positions).
+    * odom_offline, which does not depend on when within the 50 ms lag a sample arrived (the
+      recomputed estimate of k - 50 holds every sample captured by then): equal to 1e-12, always.
+    * odom (real time) depends on the cross-topic order in which the node took IMU and vision
+      messages (DDS and the executor do not order two topics). The node's diagnostics say it: the
+      steps between a sample's stamp and the IMU sample it was fused after (min, max). When both
+      are the publisher's 10, the order was the reference's: equal to 1e-12. Otherwise each
+      sample fused at another step than in the reference shifts the output by at most its own
+      correction, |L nu| <= |nu| (the position gain is at most one: Z <= M), and |nu| <= 6 sigma_nu
+      with sigma_nu^2 = tr(P_pp) + tr(V); at most ceil(spread / N_v) + 1 samples (N_v = 10 steps
+      apart) are in that state at any step: that bound, from the reference's largest P_pp."""
     rec = REC_SHORT
     r = Run(node, rec, clean(rec), 10**9)
     ref = in_process(rec, clean(rec))
@@ -182,14 +193,25 @@ def test_live_estimates_equal_the_offline_core(node):
     ks = r.rt["k"]
     assert ks[0] == min(ref)
     p_ref = np.array([ref[k].rt.p_tcp for k in ks])
-    d = np.abs(r.rt["p"] - p_ref).max(axis=1)
-    print(f"\nreal time: {int((d == 0).sum())}/{len(d)} steps bit-equal, max |dp| {d.max():.3g} m")
-    assert d.max() <= 1e-12
+    d = np.linalg.norm(r.rt["p"] - p_ref, axis=1)
+    dg = r.probe.diag[NODE]
+    lo, hi = int(dg["vision_delay_steps_min"]), int(dg["vision_delay_steps_max"])
+    if lo == hi == 10:
+        bound = 1e-12
+    else:
+        sig = np.sqrt(max(ref[k].rt.var_p for k in ks) + np.trace(S.position_cov))
+        bound = (math.ceil((hi - lo) / 10) + 1) * 6 * sig
+    print(f"\nreal time: fused {lo}..{hi} steps after the stamp; {int((d == 0).sum())}/{len(d)} steps "
+          f"bit-equal, max |dp| {d.max():.3g} m (bound {bound:.3g} m)")
+    assert d.max() <= bound
     ko = r.off["k"]
     po_ref = np.array([ref[k + LAG].offline.p_tcp for k in ko])
-    assert (ko == np.arange(ks[0] - 11, rec.T - LAG)).all() and np.abs(r.off["p"] - po_ref).max() <= 1e-12
+    print(f"off-line: steps {ko[0]}..{ko[-1]} ({len(ko)}), expected {ks[0] - 11}..{rec.T - LAG - 1}")
+    assert len(ko) == rec.T - LAG - ks[0] + 11 and (ko == np.arange(ks[0] - 11, rec.T - LAG)).all()
+    assert np.abs(r.off["p"] - po_ref).max() <= 1e-12              # order-independent: always bit-equal
     assert r.count("vision_stale") == r.count("vision_duplicate") == r.count("imu_nonfinite") == 0
-    assert float(r.probe.diag[NODE]["vision_delay_ms_median"]) == pytest.approx(10.0, abs=1e-6)
+    # the delay is measured from the stamps at the node: the publisher's 10 ms when taken in its order
+    assert lo <= float(dg["vision_delay_ms_median"]) <= hi and (lo != hi or lo == 10)
     assert float(r.probe.diag[NODE]["imu_rate_hz"]) == pytest.approx(1000.0, abs=1e-6)
 
 
@@ -203,7 +225,12 @@ def test_vision_30_ms_late(node):
     one_per_step(r.rt, rec)
     d = r.probe.diag[NODE]
     assert r.count("vision_late") >= 1 and r.count("vision_stale") == 0
-    assert float(d["vision_delay_ms_median"]) == pytest.approx(30.0, abs=1e-6)
+    # 30 ms, measured from the stamps (1 ms more or less per IMU message taken out of the
+    # publisher's order: the node reports the range it saw)
+    lo, hi = int(d["vision_delay_steps_min"]), int(d["vision_delay_steps_max"])
+    assert lo <= float(d["vision_delay_ms_median"]) <= hi
+    if lo == hi:
+        assert lo == 30 and float(d["vision_delay_ms_median"]) == pytest.approx(30.0, abs=1e-6)
     ref = in_process(rec, clean(rec))                                # 10 ms
     ks = r.rt["k"][r.rt["k"] >= 200]
     i = np.searchsorted(r.rt["k"], ks)
@@ -227,8 +254,11 @@ def test_five_seconds_without_vision_then_back(node):
     assert r.count("vision_lost") == 1 and r.count("vision_back") == 1
     k, var = r.rt["k"], r.rt["var_p"]
     # the last sample before the gap (stamped 0.99 s) arrives at 1.0 s and enters the output of the
-    # next IMU step; the first after it (6.0 s) arrives at 6.01 s
-    coast = (k >= 1001) & (k <= 6010)
+    # next IMU step; the first after it (6.0 s) arrives at 6.01 s. The node took them after the IMU
+    # sample lo..hi steps after their stamps (its diagnostics: the cross-topic order it saw)
+    dg = r.probe.diag[NODE]
+    lo, hi = int(dg["vision_delay_steps_min"]), int(dg["vision_delay_steps_max"])
+    coast = (k >= 991 + max(hi, 10)) & (k <= 6000 + min(lo, 10))
     assert (np.diff(var[coast]) > 0).all()
     assert var[coast][-1] > 1e3 * var[(k >= 500) & (k < 1000)].mean()
     ref = in_process(rec, clean(rec))

@@ -10,9 +10,9 @@ Spec 03 §9.3 ("mdkkf_estimator"): every decision is taken from the header stamp
   nominal rate (999.5 Hz) stay on the grid for hours; a sample's step is
   k = last_k + round((t - t_grid(last_k)) / Ts). Refused (counted): non-finite samples (the filter
   state is untouched), stamps more than ``stamp_tolerance`` off the tracked grid, duplicated or
-  older than the newest step. Outputs carry the sample's own stamp (a filled step: the grid time). A missing step is filled with
-  the previous sample (spec §9.3); a gap longer than ``max_gap_s`` or a stamp jump back restarts
-  the estimator (rate measured again).
+  older than the newest step. A missing step is filled with the previous sample (spec §9.3); a gap
+  longer than ``max_gap_s`` or a stamp jump back restarts the estimator (rate measured again).
+  Outputs carry the IMU sample's own stamp (a filled step: the grid time).
 * Start (spec §5.8, as ``record.run_mdkkf``): at the first vision sample's stamp j, with p^o = z(j),
   R^o from ``orientation_at(t)`` (encoder FK at rest, or a parameter), v^o = 0, the IMU sample at j;
   the buffered IMU steps j+1..k are integrated and z(j) fused, as the offline pass does. The arm
@@ -104,6 +104,7 @@ class EEStream:
         self.delays: deque = deque(maxlen=50)     # measured delays (s)
         self._vstamps: deque = deque(maxlen=50)
         self.outputs = 0
+        self.delay_steps = None                   # (min, max) IMU steps between stamp and fusion, since start
 
     @property
     def started(self) -> bool:
@@ -131,6 +132,11 @@ class EEStream:
             v["position_sigma_mm"] = f"{np.sqrt(np.trace(P[0:3, 0:3])) * 1e3:.4g}"
             v["coasting"] = str(self.coasting)
             v["fused"] = str(self.f.counts["fused"])
+            v["outputs"] = str(self.outputs)
+        if self.delay_steps is not None:
+            # the arrival order of vision and IMU at this node, in steps: a replay of the same
+            # messages in another cross-topic order fuses at other steps (a real-time difference)
+            v["vision_delay_steps_min"], v["vision_delay_steps_max"] = map(str, self.delay_steps)
         return v
 
     # -- IMU ---------------------------------------------------------------------------------
@@ -311,6 +317,9 @@ class EEStream:
         # a sample stamped ahead of the IMU (fused when the IMU got there) has a negative delay:
         # the IMU messages are the later ones; kept, it shows in the median
         self.delays.append(delay)
+        n = int(round(delay * 1e9 / self.Ts_ns))
+        self.delay_steps = (n, n) if self.delay_steps is None else (min(self.delay_steps[0], n),
+                                                                    max(self.delay_steps[1], n))
         if delay > self.cfg.delay_warn_s:
             self._event("vision_late", "warn",
                         f"vision sample {delay * 1e3:.1f} ms late (measured from the stamps; warn above "
