@@ -425,6 +425,9 @@ def cmd_graph(a) -> int:
         print(f"replay: inputs lost in transport ({_losses_text(out['input_losses'])}); the estimates are not "
               "the bag's: replay slower (--rate) or with reliable inputs", file=sys.stderr)
         return 1
+    if out["input_losses"] is None:
+        print("replay: WARNING: the estimator published no diagnostics during the replay, so inputs lost in "
+              "transport cannot be ruled out", file=sys.stderr)
     return 0
 
 
