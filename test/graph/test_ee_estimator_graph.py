@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 
@@ -213,6 +214,29 @@ def test_live_estimates_equal_the_offline_core(node):
     # the delay is measured from the stamps at the node: the publisher's 10 ms when taken in its order
     assert lo <= float(dg["vision_delay_ms_median"]) <= hi and (lo != hi or lo == 10)
     assert float(r.probe.diag[NODE]["imu_rate_hz"]) == pytest.approx(1000.0, abs=1e-6)
+    # spec 03 §9.2: the estimate's own frame, not the URDF's tcp
+    assert {m.child_frame_id for m in r.probe.inbox[ifc.EE_ODOM]} == {"tcp_est"}
+
+
+def test_output_qos_parameter(node, tmp_path):
+    """output_qos: the default writer is reliable + transient-local (recorders get every sample);
+    sensor_data gives §9.4's best-effort writer. Read from the graph (DDS endpoint info)."""
+    probe = node[1]
+    extra = NodeSpec("flexjoint_estimation", "ee_estimator_node",
+                     {**params(REC_SHORT), "output_qos": "sensor_data", "child_frame_id": "tool_est"},
+                     name="ee_estimator_be")
+
+    def writers():
+        return {i.node_name: i.qos_profile for i in probe.node.get_publishers_info_by_topic(ifc.EE_ODOM)}
+
+    with Graph([extra], tmp_path) as g:
+        probe.wait(lambda: {"ee_estimator", "ee_estimator_be"} <= set(writers()), what="both odometry writers")
+        w = writers()
+        g.check_alive()
+    assert w["ee_estimator"].reliability == ReliabilityPolicy.RELIABLE
+    assert w["ee_estimator"].durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert w["ee_estimator_be"].reliability == ReliabilityPolicy.BEST_EFFORT
+    assert w["ee_estimator_be"].durability == DurabilityPolicy.VOLATILE
 
 
 def test_vision_30_ms_late(node):

@@ -250,7 +250,7 @@ def test_ee_estimator_on_the_arm(graph_run):
     run = [m for m in ee if t0 <= _ns(m.header.stamp) < t0 + N_S * 1_000_000]
     k = np.array([(_ns(m.header.stamp) - t0) // 1_000_000 for m in run])
     assert len(k) > N_S - 200 and (np.diff(k) == 1).all() and k[-1] == N_S - 1, (len(k), k[:3])
-    assert all(m.header.frame_id == "world" and m.child_frame_id == "tcp" for m in run[:5])
+    assert all(m.header.frame_id == "world" and m.child_frame_id == "tcp_est" for m in run[:5])
     p = np.array([[m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z] for m in run])
     q = np.array([[m.pose.pose.orientation.x, m.pose.pose.orientation.y, m.pose.pose.orientation.z,
                    m.pose.pose.orientation.w] for m in run])

@@ -4,9 +4,10 @@ Thin ROS shell around ``flexjoint_estimation.ee.stream.EEStream`` (spec 03 §5, 
 ee/imu (sensor_msgs/Imu, frame ee_imu) and vision/tcp (geometry_msgs/PointStamped, frame world,
 stamped at capture) into plain numbers and publishes, per IMU sample,
 
-  ee/mdkkf/odom          nav_msgs/Odometry  world -> tcp: pose.pose = p^_TCP, quaternion of R^; twist in
-                         tcp axes (= IMU axes): linear R^T v^_TCP, angular the gyro; covariances
-                         (6x6 row-major, rotations as world small angles) from the MD-KKF's covariance
+  ee/mdkkf/odom          nav_msgs/Odometry  world -> tcp_est (parameter child_frame_id): pose.pose =
+                         p^_TCP, quaternion of R^; twist in tcp axes (= IMU axes): linear R^T v^_TCP,
+                         angular the gyro; covariances (6x6 row-major, rotations as world small
+                         angles) from the MD-KKF's covariance
   ee/mdkkf/odom_offline  the off-line (recomputed) estimate of the instant offline_lag_ms back
   ee/mdkkf/accel         geometry_msgs/AccelWithCovarianceStamped: linear acceleration of the IMU
                          point, world axes; the angular part is not estimated (0, variance 1e6)
@@ -94,6 +95,15 @@ SPECS = {s.name: s for s in (
          hi=20.0, read_only=True),
     Spec("imu_frame", "ee_imu", "frame_id the IMU samples must carry ('' : any)", read_only=True),
     Spec("vision_frame", "world", "frame_id the vision samples must carry ('' : any)", read_only=True),
+    # spec 03 §9.2: the estimate is its own frame, so a relay of the odometry to TF cannot fight
+    # robot_state_publisher's world -> ... -> tcp (the URDF link)
+    Spec("child_frame_id", "tcp_est", "child_frame_id of the odometry: the estimated TCP", read_only=True,
+         check=lambda v: "" if v.strip() and v.strip() == v else "must be a non-empty frame name"),
+    # spec 03 §9.4 asks sensor-data QoS for the 1 kHz outputs; a reliable writer serves best-effort
+    # readers too (DDS request/offered rule), and a recorder subscribing reliable gets every sample
+    Spec("output_qos", "reliable", "QoS of the outputs: reliable (transient-local, depth 5000: every reader, "
+         "recorders get every sample) or sensor_data (best effort, depth 100: best-effort readers only)",
+         choices=("reliable", "sensor_data"), read_only=True),
 )}
 
 
@@ -129,7 +139,7 @@ class EEEstimatorNode(Node):
         self._js = deque(maxlen=2000)            # (stamp_ns, names, positions) for R0
         self._kin = None
         q = qos_sensor()
-        qr = qos_recorded()
+        qr = qos_recorded() if v["output_qos"] == "reliable" else qos_sensor(100)
         self.pub_odom = advertise(self, Odometry, ifc.EE_ODOM, qr)
         self.pub_off = advertise(self, Odometry, ifc.EE_ODOM_OFFLINE, qr)
         self.pub_acc = advertise(self, AccelWithCovarianceStamped, ifc.EE_ACCEL, qr)
@@ -141,7 +151,7 @@ class EEEstimatorNode(Node):
         self.m_odom, self.m_off = Odometry(), Odometry()
         for m in (self.m_odom, self.m_off):
             m.header.frame_id = "world"
-            m.child_frame_id = "tcp"
+            m.child_frame_id = v["child_frame_id"]
         self.m_acc = AccelWithCovarianceStamped()
         self.m_acc.header.frame_id = "world"
         self._acc_cov = np.zeros((6, 6))

@@ -106,7 +106,7 @@ ARM_SAMPLE_TOPICS = ARM_SAMPLE_TOPICS + (GROUND_TRUTH_TCP_TWIST,)
 ARM_EXTRA_TOPICS = {**ARM_EXTRA_TOPICS, GROUND_TRUTH_TCP_TWIST: TYPES[GROUND_TRUTH_TCP_TWIST]}
 
 # appended by flexjoint_estimation (spec 03 §9.2): the end-effector estimator (ee_estimator_node)
-# Odometry: real-time MD-KKF TCP pose (world) and twist (TCP axes), covariances; child_frame_id tcp
+# Odometry: real-time MD-KKF TCP pose (world) and twist (TCP axes), covariances; child_frame_id tcp_est (parameter)
 EE_ODOM = "ee/mdkkf/odom"
 # Odometry: the off-line (recomputed) estimate of an instant offline_lag_ms back, stamped with that instant
 EE_ODOM_OFFLINE = "ee/mdkkf/odom_offline"

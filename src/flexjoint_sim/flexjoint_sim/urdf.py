@@ -41,10 +41,11 @@ from .params import load_single_joint_config
 __all__ = ["fanuc_urdf", "single_joint_urdf", "ROBOTS", "PUBLISHED_FRAMES", "frame_ids", "urdf_difference", "main"]
 
 #: the frame_id (and child_frame_id) of every message the nodes publish (plant_node,
-#: ee_estimator_node: Odometry world -> tcp), by robot: the URDF tree must hold each
-#: (test/fanuc/test_urdf.py greps the nodes for them to keep this complete)
+#: ee_estimator_node), by robot: the URDF tree must hold each (test/fanuc/test_urdf.py greps the
+#: nodes for them to keep this complete). The ee estimate's child frame (tcp_est, a parameter) is
+#: deliberately no URDF link: it names the estimate, beside the encoders' tcp (spec 03 §9.1).
 PUBLISHED_FRAMES = {
-    "fanuc_m16ib": ("world", "ee_imu", "tcp"),
+    "fanuc_m16ib": ("world", "ee_imu"),
     "single_joint": ("load_accel_1", "load_accel_2"),
 }
 

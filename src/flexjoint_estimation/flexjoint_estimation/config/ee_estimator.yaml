@@ -18,3 +18,5 @@ ee_estimator:
     rest_accel_tol: 0.3
     imu_frame: ee_imu
     vision_frame: world
+    child_frame_id: tcp_est
+    output_qos: reliable
