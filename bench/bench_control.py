@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import statistics
 import tempfile
 import time
@@ -126,7 +125,8 @@ def main() -> None:
     print("controller core step cost per compensator (closed loop, SJ-1, 3rd execution) ...", flush=True)
     costs = step_costs()
     n = 3000
-    domain = random.Random(os.getpid()).randint(100, 200)
+    from flexjoint_ilc.launch import private_domain
+    domain = private_domain()        # probed free, in 1..101 (DDS ports below the ephemeral range)
     configs = {"none": ("none", {}, False),
                "hybrid (KKF-AG in controller)": ("hybrid", {}, False),
                "hybrid (load_estimate from estimator node)": ("hybrid", {"load_angle_source": "load_estimate"}, True)}

@@ -12,7 +12,6 @@ Writes bench/results_estimation.json; docs/estimation.md quotes these numbers.
 from __future__ import annotations
 
 import json
-import math
 import tempfile
 import time
 from pathlib import Path
@@ -21,7 +20,7 @@ import numpy as np
 
 from flexjoint_estimation.bagreplay import replay_offline
 from flexjoint_estimation.pipeline import EstimatorCore, EstimatorSettings, build_filter, model_from_settings
-from flexjoint_control.repro_ch3 import scenario_settings, simulate_chirp
+from flexjoint_control.repro_ch3 import simulate_chirp
 
 SECONDS = 20.0
 

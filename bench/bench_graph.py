@@ -79,7 +79,7 @@ def main() -> None:
         print(f"{'  update ' + k + ' (s)':44s} {v:.4f}")
     print(f"{'plant core sense+step (us)':44s} {out['plant_sense_step_us']:.1f}")
     Path(__file__).with_name("results_graph.json").write_text(json.dumps(out, indent=2))
-    from flexjoint_sim.results import fmt, md_table, write_result
+    from flexjoint_sim.results import md_table, write_result
     ps = per_setting
     rows = [["lockstep ROS graph, ILC campaign (plant, controller, estimator, recorder as processes)",
              f"{out['graph_lockstep_x_realtime']:.2f}× real time"],

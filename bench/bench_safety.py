@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
 import statistics
 import subprocess
 import sys
@@ -176,7 +175,8 @@ def main() -> None:
     from flexjoint_sim.results import write_result
     from flexjoint_sim.rosutil import set_realtime_priority
     timeout = SPECS["state_timeout_s"].default
-    domain = random.Random(os.getpid()).randint(100, 200)
+    from flexjoint_ilc.launch import private_domain
+    domain = private_domain()        # probed free, in 1..101 (DDS ports below the ephemeral range)
     res, driver_sched = {}, "SCHED_FIFO 60"
     rt = {"realtime_priority": 50}
     configs = {"latency_default": ({}, latency), "latency_default_rt": (rt, latency),

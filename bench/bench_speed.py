@@ -25,7 +25,6 @@ import cProfile
 import json
 import os
 import pstats
-import random
 import statistics
 import subprocess
 import sys
@@ -338,7 +337,8 @@ def _met(ok: bool) -> str:
 
 def main() -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    domain = random.Random(os.getpid()).randint(100, 200)
+    from flexjoint_ilc.launch import private_domain
+    domain = private_domain()        # probed free, in 1..101 (DDS ports below the ephemeral range)
     from flexjoint_sim.results import loadavg
     res: dict = {"ros_domain_id": domain, "goals": GOALS, "load_average_before": loadavg()}
     pp = {m: [] for m in ("typed", "raw", "bytes")}

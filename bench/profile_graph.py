@@ -24,7 +24,6 @@ from __future__ import annotations
 import json
 import os
 import pstats
-import random
 import re
 import tempfile
 import time
@@ -89,7 +88,8 @@ def main() -> None:
     from flexjoint_ilc.campaign import CampaignConfig, run_graph_campaign
     from flexjoint_sim.results import md_table, write_result
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    domain = random.Random(os.getpid() + 1).randint(100, 200)
+    from flexjoint_ilc.launch import private_domain
+    domain = private_domain()        # probed free, in 1..101 (DDS ports below the ephemeral range)
     iterations = 2
     with tempfile.TemporaryDirectory() as tmp:
         prof = Path(tmp) / "prof"

@@ -4,7 +4,6 @@ and ROS isolation for the tests that start nodes."""
 import functools
 import json
 import os
-import random
 
 import numpy as np
 import pytest
@@ -22,12 +21,9 @@ TRAINED = (ifc.LOAD_ENCODER, ifc.JOINT_STATES, ifc.COMMAND)     # what the defau
 
 @pytest.fixture(scope="module")
 def ros_isolated():
-    """A private ROS domain for the module's nodes, discovery on localhost only."""
-    with pytest.MonkeyPatch.context() as mp:
-        domain = random.Random(os.getpid() * 7 + 3).randint(120, 199)
-        mp.setenv("ROS_DOMAIN_ID", str(domain))
-        mp.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        yield domain
+    """The session's private ROS domain (test/faults/conftest.py), discovery on localhost only."""
+    assert os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST"
+    yield int(os.environ["ROS_DOMAIN_ID"])
 
 
 @functools.lru_cache(maxsize=2)

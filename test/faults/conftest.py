@@ -15,4 +15,4 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "graph"))   # probe
 
 @pytest.fixture(scope="session", autouse=True)
 def ros_isolation():
-    yield from private_ros_domain(7, 101, 199)
+    yield from private_ros_domain(7, 60, 79)

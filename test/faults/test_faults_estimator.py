@@ -6,7 +6,6 @@ replays run); the parameter rows start the installed node (start-up) or build it
 """
 import math
 import os
-import random
 import subprocess
 import sys
 
@@ -93,8 +92,8 @@ def ros_env():
     except FileNotFoundError as e:
         pytest.skip(str(e))
     env = sourced_env(inst)
-    env.update(ROS_DOMAIN_ID=str(random.Random(os.getpid() + 11).randint(100, 200)),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    # the session's private domain (test/faults/conftest.py)
+    env.update(ROS_DOMAIN_ID=os.environ["ROS_DOMAIN_ID"], ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     return inst, env
 
 

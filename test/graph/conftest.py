@@ -20,4 +20,4 @@ def _built():
 
 @pytest.fixture(scope="session", autouse=True)
 def ros_isolation():
-    yield from private_ros_domain(0, 20, 99, check=_built)
+    yield from private_ros_domain(0, 20, 59, check=_built)

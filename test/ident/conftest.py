@@ -2,23 +2,14 @@
 
 The in-process nodes of test_identified_yaml.py get their own ROS domain (DESIGN.md isolation).
 """
-import os
-import random
-
 import pytest
+
+from _ros_isolation import private_ros_domain
 
 
 @pytest.fixture(scope="session", autouse=True)
 def ros_isolation():
-    old = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
-    os.environ["ROS_DOMAIN_ID"] = str(random.Random(os.getpid() + 20).randint(101, 199))
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    yield
-    for k, v in old.items():
-        if v is None:
-            os.environ.pop(k, None)
-        else:
-            os.environ[k] = v
+    yield from private_ros_domain(20, 90, 99)
 
 
 @pytest.fixture(scope="session")

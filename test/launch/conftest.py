@@ -7,4 +7,4 @@ from _ros_isolation import private_ros_domain
 
 @pytest.fixture(scope="session", autouse=True)
 def ros_isolation():
-    yield from private_ros_domain(18, 102, 199)
+    yield from private_ros_domain(18, 80, 89)
