@@ -95,6 +95,10 @@ def graph_run(plan, tmp_path_factory, ros_isolation):
             orch.call(orch.cli_run, orch.SetBool.Request(data=True), "plant/run", graph)
             orch.spin_until(lambda: st.get("/recorder", {}).get("state") == "closed", "bag to close", graph=graph)
             wall = time.monotonic() - wall
+            # the ee estimator's outputs are not in the bag: drain until its output of the last step
+            end_ns = t0 + (N_S - 1) * 1_000_000
+            orch.spin_until(lambda: any(_ns(m.header.stamp) >= end_ns for m in ee[-50:]),
+                            "ee estimator's output of the last step", graph=graph)
             rec = dict(st["/recorder"])
             plant_diag = dict(st["/plant"])
             tool = _run_arm_trajectory(graph, orch, tcp)
