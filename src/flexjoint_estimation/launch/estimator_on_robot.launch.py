@@ -6,7 +6,7 @@
 Inputs are best-effort by default (they match a driver's sensor-data QoS); the filter and its
 tuning are the params file's (default: share/flexjoint_estimation/config/estimator.yaml).
 """
-from flexjoint_sim.launch_util import node_on_robot
+from flexjoint_estimation.launch_util import node_on_robot
 
 # (our topic name, launch argument, what the driver must publish there)
 INPUTS = (
