@@ -253,10 +253,15 @@ def lockstep_problems(rec) -> str:
     sample j must equal it, or be its unsaturated value (same sign, larger magnitude). A lockstep
     timeout shows as an applied 0 where the late command is recorded."""
     try:
-        applied = rec.streams[ifc.JOINT_STATES]["effort"][1:]
-        cmd = rec.streams[ifc.COMMAND]["effort"][:-1]
+        effort, command = rec.streams[ifc.JOINT_STATES]["effort"], rec.streams[ifc.COMMAND]["effort"]
     except KeyError:
         return f"{ifc.JOINT_STATES}.effort or {ifc.COMMAND}.effort missing: the applied torques cannot be checked"
+    return applied_torque_problems(effort, command)
+
+
+def applied_torque_problems(effort: np.ndarray, command: np.ndarray) -> str:
+    """lockstep_problems on the arrays: effort = joint_states.effort, command = effort_command.effort (N_s, n)."""
+    applied, cmd = effort[1:], command[:-1]
     if applied.shape != cmd.shape:
         return f"applied torques {applied.shape} and commands {cmd.shape} differ in shape"
     saturated = (np.abs(applied) < np.abs(cmd)) & (np.sign(applied) == np.sign(cmd))
@@ -273,8 +278,10 @@ class GraphRunner:
     """Runs iterations on the ROS graph; each iteration is recorded to a bag and read back."""
 
     name = "graph"
+    NODES = ("plant", "controller", "estimator", "recorder")     # awaited on diagnostics; estimator reset if present
 
-    def __init__(self, cfg: CampaignConfig, folder: Path, N_s: int, Ts: float, verbose: bool = True):
+    def __init__(self, cfg: CampaignConfig, folder: Path, N_s: int, Ts: float, verbose: bool = True, nodes=None):
+        """nodes: the graph's NodeSpecs (default graph_nodes(cfg, N_s), the single joint's)."""
         from .launch import Graph, private_domain
         self.cfg, self.folder, self.N_s, self.Ts = cfg, folder, N_s, Ts
         self.logs = folder / "logs"
@@ -283,11 +290,11 @@ class GraphRunner:
         if verbose:
             print(f"ROS domain {self.domain} ({'--domain-id' if cfg.domain_id is not None else 'private, free'}); "
                   f"node logs in {self.logs}/", flush=True)
-        self.graph = Graph(graph_nodes(cfg, N_s), self.logs, self.domain).start()
+        self.graph = Graph(graph_nodes(cfg, N_s) if nodes is None else nodes, self.logs, self.domain).start()
         try:
             self.orch = Orchestrator(cfg.timeout_s, self.domain)
             st = self.orch.status
-            self.orch.spin_until(lambda: all(f"/{n}" in st for n in ("plant", "controller", "estimator", "recorder")),
+            self.orch.spin_until(lambda: all(f"/{n}" in st for n in self.NODES),
                                  "all nodes to report on diagnostics", graph=self.graph)
         except BaseException as e:
             self.graph.stop()
@@ -310,7 +317,8 @@ class GraphRunner:
         resp = orch.call(orch.cli_reset, orch.Trigger.Request(), "plant/reset", g)
         t0 = json.loads(resp.message)["t_ns"]
         meta = dict(meta, plant_seed=json.loads(resp.message)["seed"])   # the seed the plant really used
-        orch.call(orch.cli_est_reset, orch.Trigger.Request(), "estimator/reset", g)
+        if "estimator" in self.NODES:
+            orch.call(orch.cli_est_reset, orch.Trigger.Request(), "estimator/reset", g)
         bag = self.folder / f"iter_{k:03d}"
         meta = dict(meta, t0_ns=t0, bag_path=str(bag.resolve()))
         names = meta["joint_names"]
@@ -323,12 +331,16 @@ class GraphRunner:
                         and st["/recorder"].get("iteration_k") == str(k)
                         and st["/recorder"].get("unmatched") == "", "recorder to open the bag and match every stream",
                         graph=g)
+        self._recorder_opened(k)
         orch.check_isolation(self.domain)
         orch.call(orch.cli_run, orch.SetBool.Request(data=True), "plant/run", g)
         orch.spin_until(lambda: st.get("/recorder", {}).get("state") == "closed"
                         and st["/recorder"].get("iteration_k") == str(k), f"iteration {k} bag to close", graph=g)
         orch.check_isolation(self.domain)
         return bag
+
+    def _recorder_opened(self, k: int) -> None:
+        """Hook after the recorder opened iteration k's bag, before plant/run (the arm settles discovery)."""
 
     def _lockstep_timeouts(self) -> int:
         """The plant's lockstep-timeout count as its last diagnostics reported it."""
@@ -339,7 +351,7 @@ class GraphRunner:
 
     def read(self, bag, streams):
         try:
-            rec = read_iteration(bag, streams=tuple(set(streams) | {ifc.JOINT_STATES, ifc.COMMAND}))
+            rec = self._read_record(bag, streams)
         except BagError as e:
             # a stalled controller answers only the newest state when it resumes (fresh states
             # only), so its missed commands show as a gap: name the plant's timeouts as the cause
@@ -347,10 +359,16 @@ class GraphRunner:
             why = (f"; the plant reported {n} lockstep timeout(s) in this iteration (a node stalled past "
                    f"lockstep_timeout_s)") if n > 0 else ""
             raise IterationRefused(f"{e}{why}; node logs in {self.logs}/") from e
-        bad = lockstep_problems(rec)
+        bad = self._lockstep_problems(rec)
         if bad:
             raise IterationRefused(f"{bag}: {bad}; node logs in {self.logs}/")
         return rec
+
+    def _read_record(self, bag, streams):
+        return read_iteration(bag, streams=tuple(set(streams) | {ifc.JOINT_STATES, ifc.COMMAND}))
+
+    def _lockstep_problems(self, rec) -> str:
+        return lockstep_problems(rec)
 
     def close(self):
         try:
@@ -383,6 +401,22 @@ class TwinRunner:
 
     def close(self):
         pass
+
+
+def run_refusing(run, k: int, desired, plan, meta: dict, streams, retries: int, refusals: list):
+    """Run iteration k and read its record back; a refused record (IterationRefused) is never learned
+    from: the same plan runs again (up to `retries` times), the refused bag kept beside for inspection."""
+    for attempt in range(retries + 1):
+        bag = run.run_iteration(k, desired, plan, meta)
+        try:
+            return run.read(bag, streams)
+        except IterationRefused as e:
+            kept = bag.with_name(f"{bag.name}.refused{attempt + 1}")
+            bag.rename(kept)
+            print(f"iteration {k} REFUSED (attempt {attempt + 1}, bag kept as {kept}): {e}", flush=True)
+            refusals.append({"k": k, "attempt": attempt + 1, "reason": str(e), "bag": str(kept)})
+            if attempt == retries:
+                raise RuntimeError(f"iteration {k} refused {attempt + 1} times, last: {e}") from e
 
 
 def run_campaign(cfg: CampaignConfig, runner: str = "graph", verbose: bool = True, write: bool = True) -> dict:
@@ -419,20 +453,7 @@ def run_campaign(cfg: CampaignConfig, runner: str = "graph", verbose: bool = Tru
                     "disturbances": cfg.plant_overrides(), "plant_seed": cfg.base_seed + k,
                     "trainer": cfg.trainer.to_dict(), "learner_state": plan.learner_state,
                     "plan_digest": plan.digest(), "plan_parent": plan.info.get("parent_bag", "")}
-            for attempt in range(cfg.refused_retries + 1):
-                bag = run.run_iteration(k, desired, plan, meta)
-                try:
-                    rec = run.read(bag, streams)
-                    break
-                except IterationRefused as e:
-                    # never learned from: the record is not what happened. Same plan once more; the
-                    # refused bag is kept beside for inspection.
-                    kept = bag.with_name(f"{bag.name}.refused{attempt + 1}")
-                    bag.rename(kept)
-                    print(f"iteration {k} REFUSED (attempt {attempt + 1}, bag kept as {kept}): {e}", flush=True)
-                    refusals.append({"k": k, "attempt": attempt + 1, "reason": str(e), "bag": str(kept)})
-                    if attempt == cfg.refused_retries:
-                        raise RuntimeError(f"iteration {k} refused {attempt + 1} times, last: {e}") from e
+            rec = run_refusing(run, k, desired, plan, meta, streams, cfg.refused_retries, refusals)
             m = iteration_metrics(rec)
             try:
                 nxt = train(rec, cfg.trainer)

@@ -77,32 +77,53 @@ def _gear_ratios():
     return robot_model("fanuc_m16ib").nominal.N
 
 
-def _imu_on_grid(path, meta: dict, namespace) -> tuple:
-    """ee/imu as (f_a, omega_g) (N_s, 3) on the iteration grid; BagError if a slot is empty."""
+def _vectors_on_grid(path, meta: dict, namespace, topic: str, fields: tuple, why: str) -> list:
+    """Per field (a function msg -> 3-vector), an (N_s, 3) array of `topic` on the iteration grid;
+    BagError if the stream is absent (`why` says who needs it) or a slot is empty."""
     from rosbags.highlevel import AnyReader
 
     from ..bagio import valid_stamp_ns
     from flexjoint_sim.topic_names import match_topics
     N_s, t0, Ts_ns = int(meta["N_s"]), int(meta["t0_ns"]), round(float(meta["Ts"]) * 1e9)
-    f_a, w_g = np.full((N_s, 3), np.nan), np.full((N_s, 3), np.nan)
+    out = [np.full((N_s, 3), np.nan) for _ in fields]
     with AnyReader([Path(path)], default_typestore=TYPESTORE) as r:
-        m = match_topics([c.topic for c in r.connections], [ifc.EE_IMU], namespace)
-        conns = [c for c in r.connections if c.topic == m.topics.get(ifc.EE_IMU)]
+        m = match_topics([c.topic for c in r.connections], [topic], namespace)
+        conns = [c for c in r.connections if c.topic == m.topics.get(topic)]
         if not conns:
-            raise BagError(f"{path}: no {ifc.EE_IMU} stream: the arm trainer needs the tool accelerometer")
+            raise BagError(f"{path}: no {topic} stream: {why}")
         for c, _t, raw in r.messages(connections=conns):
             t = valid_stamp_ns(bytes(raw))
             if t is None or t < t0 or (t - t0) % Ts_ns or (t - t0) // Ts_ns >= N_s:
                 continue
             j = (t - t0) // Ts_ns
             msg = TYPESTORE.deserialize_cdr(bytes(raw), c.msgtype)
-            a, g = msg.linear_acceleration, msg.angular_velocity
-            f_a[j], w_g[j] = (a.x, a.y, a.z), (g.x, g.y, g.z)
-    missing = np.flatnonzero(~np.isfinite(f_a).all(axis=1))
+            for a, f in zip(out, fields):
+                v = f(msg)
+                a[j] = (v.x, v.y, v.z)
+    missing = np.flatnonzero(~np.isfinite(out[0]).all(axis=1))
     if missing.size:
-        raise BagError(f"iteration bag {path} is incomplete: {ifc.EE_IMU}: {N_s - missing.size} of {N_s} samples "
+        raise BagError(f"iteration bag {path} is incomplete: {topic}: {N_s - missing.size} of {N_s} samples "
                        f"(first missing j={int(missing[0])})")
+    return out
+
+
+def _imu_on_grid(path, meta: dict, namespace) -> tuple:
+    """ee/imu as (f_a, omega_g) (N_s, 3) on the iteration grid; BagError if a slot is empty."""
+    f_a, w_g = _vectors_on_grid(path, meta, namespace, ifc.EE_IMU,
+                                (lambda m: m.linear_acceleration, lambda m: m.angular_velocity),
+                                "the arm trainer needs the tool accelerometer")
     return f_a, w_g
+
+
+def read_arm_truth(path, meta: dict, namespace: str | None = None) -> dict:
+    """The simulator's ground truth of a graph iteration bag, for evaluation only (TCP RMS, IMU RMS)
+    and never for learning: {q_l, dq_l (N_s, n) from ground_truth/joint_states, tcp (N_s, 3) from
+    ground_truth/tcp_pose}. A robot's bag has none: BagError."""
+    rec = read_iteration(path, streams=(ifc.GROUND_TRUTH,), namespace=namespace)
+    gt = rec.streams[ifc.GROUND_TRUTH]
+    (tcp,) = _vectors_on_grid(path, meta, namespace, ifc.GROUND_TRUTH_TCP, (lambda m: m.pose.position,),
+                              "the evaluation (TCP RMS) needs the simulator's TCP truth")
+    return {"q_l": gt["position"], "dq_l": gt["velocity"], "tcp": tcp}
 
 
 def read_arm_iteration(path, namespace: str | None = None, iteration: int | None = None) -> ArmIterationRecord:
