@@ -213,3 +213,53 @@ def test_arm_bag_missing_imu_samples_is_refused(record0, tmp_path):
     bag = write_arm_bag(short, tmp_path / "iter_bad")
     with pytest.raises(BagError, match="ee/imu: 1999 of 2000 samples .first missing j=700"):
         read_arm_iteration(bag)
+
+
+# -- the graph campaign's refusals (no graph needed) -------------------------------------------------
+def test_arm_record_with_a_lockstep_timeout_is_refused(record0):
+    """The arm graph runner's check: joint_states.effort at j+1 must be the recorded command of j
+    (or its saturated value); a safe 0 the plant applied after a late command is caught."""
+    from flexjoint_ilc.campaign import applied_torque_problems
+    assert applied_torque_problems(record0.sensors.tau_m, record0.command) == ""
+    tau = record0.sensors.tau_m.copy()
+    tau[501] = 0.0                                     # period 500: the plant stepped on with the safe torque
+    msg = applied_torque_problems(tau, record0.command)
+    assert "at 1 samples (first j=500" in msg and "not learned from" in msg
+
+
+def test_truth_reader_refuses_a_bag_without_ground_truth(record0, tmp_path):
+    """read_arm_truth (evaluation of a graph iteration) on a robot-like bag: no truth, a clear BagError."""
+    from flexjoint_ilc.arm.bagio import read_arm_iteration, read_arm_truth, write_arm_bag
+    bag = write_arm_bag(record0, tmp_path / "iter_000")
+    with pytest.raises(BagError, match="ground_truth"):
+        read_arm_truth(bag, read_arm_iteration(bag).meta)
+
+
+def test_refused_iteration_reruns_the_same_plan_and_is_never_learned_from(tmp_path):
+    """campaign.run_refusing (shared by the single-joint and the arm graph campaigns): a refused
+    record is kept beside as iter_k.refusedN, the same plan runs again; refused every time -> a
+    RuntimeError that names the last reason."""
+    from flexjoint_ilc.campaign import IterationRefused, run_refusing
+
+    class Runner:
+        def __init__(self, refuse):
+            self.refuse, self.plans = refuse, []
+
+        def run_iteration(self, k, desired, plan, meta):
+            self.plans.append(plan)
+            bag = tmp_path / f"iter_{k:03d}"
+            bag.mkdir()
+            return bag
+
+        def read(self, bag, streams):
+            if len(self.plans) <= self.refuse:
+                raise IterationRefused(f"{bag}: joint_states: 1999 of 2000 samples")
+            return "record"
+
+    refused: list = []
+    run = Runner(refuse=1)
+    assert run_refusing(run, 0, None, "plan0", {}, (), 2, refused) == "record"
+    assert run.plans == ["plan0", "plan0"] and len(refused) == 1
+    assert refused[0]["attempt"] == 1 and (tmp_path / "iter_000.refused1").is_dir()
+    with pytest.raises(RuntimeError, match="iteration 1 refused 3 times, last: .*1999 of 2000"):
+        run_refusing(Runner(refuse=9), 1, None, "plan0", {}, (), 2, [])
