@@ -57,7 +57,7 @@ class ArmCampaignConfig:
     # graph runner only (as the single joint's CampaignConfig)
     domain_id: int | None = None      # None: a free private domain, probed
     timeout_s: float = 300.0          # liveness bound of each wait on the graph
-    lockstep_timeout_s: float = 10.0  # plant's wall-time wait for a command (long: a loaded machine stalls, not steps on)
+    lockstep_timeout_s: float = 10.0  # plant waits this long for a command (long: a loaded machine stalls)
     refused_retries: int = 2          # re-runs of an iteration whose record is refused
 
     @property
