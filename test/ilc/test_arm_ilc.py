@@ -182,13 +182,25 @@ def test_hybrid_learning_from_the_estimate_reduces_tcp_and_imu_error(short_runs)
     assert all(m["train_time_s"] > 0 for m in it)
 
 
+def test_in_memory_campaign_follows_the_bag_campaign_to_the_bit(short_runs, tmp_path):
+    """The twin learning from its records in memory (reproduce_ch9) and from its bags (campaign
+    --twin, which the graph equals): the same plans and figures in every iteration. Before
+    as_recorded() the plans parted at k = 1 (one motor encoder count flipped by a 1e-11 N m plan
+    difference) and the (9.12) schedule then picked other gains."""
+    bags = run_arm_campaign(ArmCampaignConfig(path=PATH, iterations=3, trainer=ArmTrainerConfig(
+        setting=ARM_HYBRID, reject_growth_factor=math.inf), bags_dir=tmp_path, write_bags=True), verbose=False)
+    for a, b in zip(short_runs[ARM_HYBRID]["iterations"], bags["iterations"], strict=True):
+        assert a["plan_digest"] == b["plan_digest"] and a["record_hash"] == b["record_hash"], a["k"]
+        assert a["tcp_rms"] == b["tcp_rms"] and a["gamma_r"] == b["gamma_r"], a["k"]
+
+
 # -- iteration bags ------------------------------------------------------------------------------------
 def test_arm_bag_round_trip_gives_the_same_update(record0, tmp_path):
     """Record -> MCAP iteration bag -> record: the trainer computes the same plan from the bag
     alone (joint_states in load-side scale: motor angles to rounding)."""
     from rosbags.highlevel import AnyReader
 
-    from flexjoint_ilc.arm.bagio import read_arm_iteration, write_arm_bag
+    from flexjoint_ilc.arm.bagio import as_recorded, read_arm_iteration, write_arm_bag
     bag = write_arm_bag(record0, tmp_path / "iter_000")
     with AnyReader([bag]) as r:                                 # an independent reader sees the streams
         counts = {c.topic: c.msgcount for c in r.connections}
@@ -198,8 +210,15 @@ def test_arm_bag_round_trip_gives_the_same_update(record0, tmp_path):
     assert np.array_equal(back.desired, record0.desired) and np.array_equal(back.plan_effort, record0.plan_effort)
     assert np.array_equal(back.sensors.f_a, record0.sensors.f_a) and np.array_equal(back.command, record0.command)
     assert np.allclose(back.sensors.q_m, record0.sensors.q_m, rtol=1e-15, atol=1e-12)
-    a, b = train_arm(record0, ArmTrainerConfig()), train_arm(back, ArmTrainerConfig())
-    assert np.allclose(a.positions, b.positions, rtol=0, atol=1e-9) and np.allclose(a.effort, b.effort, atol=1e-9)
+    # the in-memory campaign learns from as_recorded(): bit-equal to the bag read back, so learning
+    # from memory and from bags follow one path (the loop is chaotic at the encoder resolution)
+    mem = as_recorded(record0)
+    for f in ("q_m", "dq_m", "tau_m", "f_a", "omega_g"):
+        assert np.array_equal(getattr(mem.sensors, f), getattr(back.sensors, f)), f
+    assert not np.array_equal(mem.sensors.q_m, record0.sensors.q_m)     # else this test shows nothing
+    a, b = train_arm(mem, ArmTrainerConfig()), train_arm(back, ArmTrainerConfig())
+    assert a.digest() == b.digest()
+    assert np.array_equal(a.positions, b.positions) and np.array_equal(a.effort, b.effort)
     with pytest.raises(BagError, match="a robot never does"):
         train_arm(back, ArmTrainerConfig(learning_signal="truth"))
 

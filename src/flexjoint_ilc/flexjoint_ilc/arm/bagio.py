@@ -72,6 +72,18 @@ def write_arm_bag(rec: ArmIterationRecord, path, t0_ns: int = 1_000_000_000) -> 
     return Path(path)
 
 
+def as_recorded(rec: ArmIterationRecord) -> ArmIterationRecord:
+    """The record as a bag carries it back: joint_states hold the motor encoders in load-side
+    scale (q_m / N), and the reader multiplies by N, which moves q_m and dq_m by an ulp or so. The
+    arm loop is chaotic at the encoder resolution (docs/ilc.md, "Rounding"), so learning from the
+    in-memory record and from its bag would part after one iteration: the in-memory campaign learns
+    from this instead, bit-equal to read_arm_iteration(write_arm_bag(rec))."""
+    from dataclasses import replace
+    N = np.asarray(_gear_ratios(), float)
+    s = rec.sensors
+    return replace(rec, sensors=replace(s, q_m=(s.q_m / N) * N, dq_m=(s.dq_m / N) * N))
+
+
 def _gear_ratios():
     from flexjoint_sim.model.nominal import robot_model
     return robot_model("fanuc_m16ib").nominal.N

@@ -264,6 +264,9 @@ def _iteration(cfg: ArmCampaignConfig, k: int, rec, ref, kin, on_graph: bool) ->
         truth = rec.truth if cfg.trainer.learning_signal == "truth" else {}   # RB-B: the twin's, labelled
         rec = replace(read_arm_iteration(bag), truth=truth)
         m["bag"] = str(bag)
+    else:
+        from .bagio import as_recorded
+        rec = as_recorded(rec)                      # what the bag would carry back, to the bit
     m["_rec"] = rec
     m["record_hash"] = rec.content_hash()           # of what the trainer learns from
     return m
