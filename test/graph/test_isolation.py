@@ -2,29 +2,38 @@
 another process runs nodes, and refuses, naming them, when every candidate is busy; the test
 folders' own domains stay in 1..101, where the DDS ports sit below Linux's ephemeral range."""
 import os
+import random
 
 import pytest
 
 from _ros_isolation import pick_domain
-from flexjoint_ilc.launch import domain_participants, private_domain
+from flexjoint_ilc.launch import private_domain
 
 from probe import Probe
 
 pytestmark = pytest.mark.graph
 
-LISTEN_S = 3.0           # discovery on localhost takes milliseconds; the margin is for a loaded machine
+LISTEN_S = 5.0           # discovery on localhost takes milliseconds; the margin is for a loaded machine
 
 
 def test_private_domain_skips_a_busy_domain_and_refuses_when_all_are(monkeypatch):
     busy = int(os.environ["ROS_DOMAIN_ID"])          # the session's domain, with our foreign node on it
     probe = Probe("foreign_graph_node")
     try:
-        free = next(d for d in range(20, 60) if d != busy and not domain_participants(d, 0.5))
         monkeypatch.delenv("ROS_DOMAIN_ID")          # private_domain() would skip the caller's own domain
-        others = set(range(1, 102)) - {busy, free}
-        assert private_domain(tries=2, listen_s=LISTEN_S, avoid=others) == free
+        # the busy domain is probed first, then domains no test folder draws from (1..19: campaigns,
+        # benches, which probe too); other sessions on this host may hold some of them
+        spare = [d for d in range(1, 20) if d != busy]
+        cands = [busy] + spare
+        monkeypatch.setattr(random.Random, "sample", lambda self, pop, k: [d for d in cands if d in pop][:k])
+        others = set(range(1, 102)) - set(cands)
+        try:
+            got = private_domain(tries=len(cands), listen_s=LISTEN_S, avoid=others)
+            assert got != busy and got in spare
+        except RuntimeError as e:                    # every spare busy too: then busy must be named
+            assert f"{busy}: " in str(e) and "foreign_graph_node" in str(e), str(e)
         with pytest.raises(RuntimeError, match=rf"{busy}: .*foreign_graph_node"):
-            private_domain(tries=1, listen_s=LISTEN_S, avoid=others | {free})
+            private_domain(tries=1, listen_s=LISTEN_S, avoid=set(range(1, 102)) - {busy})
     finally:
         probe.close()
 
