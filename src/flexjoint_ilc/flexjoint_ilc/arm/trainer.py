@@ -20,6 +20,7 @@ tau_nl (per joint, a fraction of the torque limit), non-finite data refused.
 """
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -98,9 +99,21 @@ def default_cutoffs(nom: NominalJoints) -> tuple:
     return tuple(float(v) for v in np.sqrt(np.asarray(nom.kj) / np.asarray(nom.Jl)) / (2 * np.pi))
 
 
+_NOMINAL: dict = {}
+
+
 def arm_nominal(meta: dict) -> tuple:
-    rn = nominal_for_robot("fanuc_m16ib", None, parse_scale(meta.get("nominal_scale", "")))
-    return rn.nominal, np.asarray(rn.torque_limit, float)
+    """(nominal joints, torque limits) of the record's nominal_scale. Parsing the arm YAML and building
+    the decoupled model costs ~0.1 s, so it is cached, keyed by the YAML's bytes: an edited file is re-read."""
+    from flexjoint_sim.fanuc.config import DEFAULT_CONFIG
+    key = (hashlib.sha256(DEFAULT_CONFIG.read_bytes()).hexdigest(), meta.get("nominal_scale", ""))
+    if key not in _NOMINAL:
+        rn = nominal_for_robot("fanuc_m16ib", None, parse_scale(key[1]))
+        tau_lim = np.asarray(rn.torque_limit, float).copy()
+        tau_lim.flags.writeable = False                         # shared between updates: read-only
+        _NOMINAL.clear()
+        _NOMINAL[key] = rn.nominal, tau_lim
+    return _NOMINAL[key]
 
 
 # -- initialisation (9.4)-(9.5) -------------------------------------------------------------------
