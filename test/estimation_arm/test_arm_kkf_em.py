@@ -153,3 +153,32 @@ def test_online_hook_is_eq_5_24_5_25():
         Rn = np.diag((1 - 1 / 9.0) * np.diag(R) + (r * r + np.diag(C @ kf.Z @ C.T)) / 9.0)
         np.testing.assert_allclose(kf.Q, Qn, rtol=1e-9, atol=1e-9 * np.abs(Qn).max())
         np.testing.assert_allclose(kf.R, Rn, rtol=1e-12)
+
+
+@pytest.mark.parametrize("order", [2, 1])
+def test_covariance_memo_is_bit_identical(order):
+    """The E-step's memo (em module docstring: copy a step whose covariance inputs equal, bit for bit,
+    those p samples earlier) changes no bit: array_equal with the memo off and with the project's
+    batch.kf_pass / rts_pass, over EM iterations whose Q, R, P1 move."""
+    from flexjoint_estimation import batch
+    A, B, C, y, u, _ = _data(T=3000, seed=5, order=order)
+    cov = _cov0(order)
+    engaged = 0
+    for _ in range(4):
+        s = E.smooth(A, B, C, y, u, cov, lag=True)
+        s0 = E.smooth(A, B, C, y, u, cov, lag=True, period_max=0)
+        assert s0["period"] == 0
+        engaged += s["period"] > 0
+        for k in ("X", "Z", "XO", "M", "Xs", "Ps", "ll", "SQ", "SR", "lag"):
+            assert np.array_equal(s[k], s0[k]), k
+        Y, U = E._check(y, u)
+        T, n = len(y), order
+        X, Zd, XO, Z, M = np.empty((T, n)), np.empty((T, n)), np.empty((T, n)), np.empty((T, n, n)), np.empty((T, n, n))
+        assert batch.kf_pass(A, np.ascontiguousarray(B[:, 0]), C, np.ascontiguousarray(cov.Q), np.array([[cov.R]]),
+                             np.array(cov.x1), np.array(cov.P1), Y, U, False, 0.0, 0, U, 0.0, X, Zd, XO, Z, M,
+                             np.empty(0), np.empty((0, 1)))[0] == 0
+        Xs, Ps = batch.rts_pass(A, X, Z, XO, M)
+        for k, ref in (("X", X), ("Z", Z), ("XO", XO), ("M", M), ("Xs", Xs), ("Ps", Ps)):
+            assert np.array_equal(s[k], ref), k
+        cov = E.m_step(A, B, C, y, u, s, 1e-16, ("x1", "P1", "Q", "R"), cov)
+    assert engaged >= 2, "the covariance recursion never cycled: the memo was not exercised"

@@ -43,7 +43,7 @@ except ImportError:                       # numba is an optional extra: the fast
         return f
 
 __all__ = ["run_clean", "grid_reason", "ensure_compiled", "rts_pass", "no_full", "kkf_measurements", "HAVE_NUMBA",
-           "kf_pass", "prefilter_pass"]
+           "kf_pass", "prefilter_pass", "rts_memo"]
 
 
 @_njit
@@ -111,6 +111,43 @@ def _cho_solve(L, B, out):
 
 
 @_njit
+def _gain(Cd, M, R, zmn, CM, S, L, Kt) -> bool:
+    """CM = C M, S = C M C^T + R = L L^T, Kt = S^-1 C M (L^T of Eq. 3.11a); False if S is not
+    positive definite."""
+    _mm(Cd, M, zmn, CM)
+    _mm(CM, Cd.T, R, S)
+    if not _cholesky(S, L):
+        return False
+    _cho_solve(L, CM, Kt)
+    return True
+
+
+@_njit
+def _correct_cov(M, CM, Kt, Z):
+    """Z = M - (C M)^T Kt, Eq. (3.11c)."""
+    n, m = M.shape[0], CM.shape[0]
+    for i in range(n):
+        for j in range(n):
+            s = M[i, j]
+            for l in range(m):
+                s -= CM[l, i] * Kt[l, j]
+            Z[i, j] = s
+
+
+@_njit
+def _predict_cov(Ad, BQBt, zn, Z, AZ, Mn):
+    """Symmetrise Z, then M(k+1) = A Z A^T + B_w Q B_w^T."""
+    n = Z.shape[0]
+    for i in range(n):
+        for j in range(i + 1, n):
+            v = 0.5 * (Z[i, j] + Z[j, i])
+            Z[i, j] = v
+            Z[j, i] = v
+    _mm(Ad, Z, zn, AZ)
+    _mm(AZ, Ad.T, BQBt, Mn)
+
+
+@_njit
 def kf_pass(Ad, bu, Cd, BQBt, R0, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_tol, X, Zd, XO, Zf, Mf,
             r11, NE):
     """Eqs. (3.10)-(3.11) over all T samples (correct with Y[k], predict with U[k]).
@@ -159,11 +196,8 @@ def kf_pass(Ad, bu, Cd, BQBt, R0, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_
                 s -= Cd[i, j] * xo[j]
             innov[i] = s
         if not frozen:
-            _mm(Cd, M, zmn, CM)                              # C M
-            _mm(CM, Cd.T, R, S)                               # S = C M C^T + R
-            if not _cholesky(S, L):                          # S = L L^T
+            if not _gain(Cd, M, R, zmn, CM, S, L, Kt):       # S not positive definite
                 return 2, k
-            _cho_solve(L, CM, Kt)                            # Kt = S^-1 C M  (L^T of Eq. 3.11a)
             if joseph:                                       # Z = (I-KC) M (I-KC)^T + K R K^T
                 for i in range(n):
                     for j in range(n):
@@ -180,20 +214,9 @@ def kf_pass(Ad, bu, Cd, BQBt, R0, xo0, M0, Y, U, joseph, sst, chk_i, chk_v, chk_
                         KRK[i, j] = s
                 _mm(IKC, M, zn, tmp)
                 _mm(tmp, IKC.T, KRK, Z)
-            else:                                            # Z = M - (C M)^T Kt, Eq. (3.11c)
-                for i in range(n):
-                    for j in range(n):
-                        s = M[i, j]
-                        for l in range(m):
-                            s -= CM[l, i] * Kt[l, j]
-                        Z[i, j] = s
-            for i in range(n):                               # symmetrise
-                for j in range(i + 1, n):
-                    v = 0.5 * (Z[i, j] + Z[j, i])
-                    Z[i, j] = v
-                    Z[j, i] = v
-            _mm(Ad, Z, zn, AZ)                               # M(k+1) = A Z A^T + B_w Q B_w^T
-            _mm(AZ, Ad.T, BQBt, Mn)
+            else:
+                _correct_cov(M, CM, Kt, Z)
+            _predict_cov(Ad, BQBt, zn, Z, AZ, Mn)
         if want_ne:
             for i in range(m):
                 NE[k, i] = innov[i] / math.sqrt(S[i, i])
@@ -278,9 +301,20 @@ def rts_pass(A, X, Z, XO, M):
     x_{k|T} = x_k + G_k (x_{k+1|T} - x^o_{k+1}), P_{k|T} = Z_k + G_k (P_{k+1|T} - M_{k+1}) G_k^T.
     XO[k], M[k] are the priors predicted after sample k. Returns (Xs, Ps); Ps[k] is NaN-filled
     if M_{k+1} is not positive definite (the caller checks)."""
-    T, n = X.shape
     Xs = np.empty_like(X)
     Ps = np.empty_like(Z)
+    rts_memo(A, X, Z, XO, M, Xs, Ps, np.zeros(0, np.int64), np.zeros(X.shape[0], np.int64), 0)
+    return Xs, Ps
+
+
+@_njit
+def rts_memo(A, X, Z, XO, M, Xs, Ps, F, G, p):
+    """rts_pass into Xs, Ps, with the memo of a filter whose covariances cycle with period p
+    (arm.em: F[j] = p where the filter copied sample j's Z_j, M_j+1 from sample j-p; p = 0: none):
+    G_k is G_k+p when F[k+p] = p, and P_k|T is P_k+p|T when P_k+1|T also equals P_k+p+1|T, the
+    same bits as computing them. G[k] = 1 where P_k|T was copied. False (Xs, Ps NaN-filled from k
+    down) if M_k+1 is not positive definite."""
+    T, n = X.shape
     Xs[T - 1] = X[T - 1]
     Ps[T - 1] = Z[T - 1]
     L = np.zeros((n, n))
@@ -290,14 +324,27 @@ def rts_pass(A, X, Z, XO, M):
     GD = np.empty((n, n))
     zn = np.zeros((n, n))
     d = np.empty(n)
+    ring = np.empty((max(p, 1), n, n))                  # G_j^T of the last p samples, slot j % p
+    G[T - 1] = 0
     for k in range(T - 2, -1, -1):
         Mk = M[k]
-        if not _cholesky(Mk, L):                             # M = L L^T
-            Ps[:k + 1] = np.nan
-            Xs[:k + 1] = np.nan
-            return Xs, Ps
-        _mm(A, Z[k], zn, AZ)
-        _cho_solve(L, AZ, Gt)                                # Gt = M^-1 (A Z_k)
+        same = p > 0 and k + p <= T - 2 and F[k + p] == p
+        G[k] = 0
+        if same:
+            for i in range(n):
+                for j in range(n):
+                    Gt[i, j] = ring[k % p, i, j]
+        else:
+            if not _cholesky(Mk, L):                         # M = L L^T
+                Ps[:k + 1] = np.nan
+                Xs[:k + 1] = np.nan
+                return False
+            _mm(A, Z[k], zn, AZ)
+            _cho_solve(L, AZ, Gt)                            # Gt = M^-1 (A Z_k)
+            if p > 0:
+                for i in range(n):
+                    for j in range(n):
+                        ring[k % p, i, j] = Gt[i, j]
         for i in range(n):
             d[i] = Xs[k + 1, i] - XO[k, i]
         for i in range(n):                                   # x_{k|T} = x_k + G d, G = Gt^T
@@ -305,6 +352,12 @@ def rts_pass(A, X, Z, XO, M):
             for l in range(n):
                 s += Gt[l, i] * d[l]
             Xs[k, i] = s
+        if same and (G[k + 1] == 1 or equal2(Ps[k + 1], Ps[k + 1 + p])):
+            G[k] = 1
+            for i in range(n):
+                for j in range(n):
+                    Ps[k, i, j] = Ps[k + p, i, j]
+            continue
         for i in range(n):
             for j in range(n):
                 D[i, j] = Ps[k + 1, i, j] - Mk[i, j]
@@ -327,7 +380,17 @@ def rts_pass(A, X, Z, XO, M):
                     v = 0.5 * (v + Z[k, j, i] + s2)
                 Ps[k, i, j] = v
                 Ps[k, j, i] = v
-    return Xs, Ps
+    return True
+
+
+@_njit
+def equal2(a, b) -> bool:
+    """a == b element by element (small 2-D arrays)."""
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            if a[i, j] != b[i, j]:
+                return False
+    return True
 
 
 def grid_reason(t_js, streams: dict) -> Optional[str]:
