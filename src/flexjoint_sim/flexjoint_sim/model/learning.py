@@ -11,6 +11,7 @@ F1       (num, den) of F1 = P_mu P_lu^-1 (8.3a), and F1_inv, for RefILC(M).
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,9 +34,19 @@ class LearningModel:
 
 
 def plant_zoh(num, den, Ts: float):
-    """(b_z, a_z) of a strictly proper continuous model, ZOH (spec 06 §2.4: q_p = P_u mu)."""
+    """(b_z, a_z) of a strictly proper continuous model, ZOH (spec 06 §2.4: q_p = P_u mu).
+    Cached on the coefficients: the arm trainer asks for the same six joints every update."""
+    num, den = np.asarray(num, float), np.asarray(den, float)
+    if num.ndim != 1 or den.ndim != 1:
+        return _plant_zoh.__wrapped__(num, den, float(Ts))
+    bz, az = _plant_zoh(tuple(num.tolist()), tuple(den.tolist()), float(Ts))
+    return bz.copy(), az.copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _plant_zoh(num, den, Ts: float):
     from scipy import signal          # here, not at import: ~1 s of every CLI's start
-    bz, az, _ = signal.cont2discrete((num, den), Ts, method="zoh")
+    bz, az, _ = signal.cont2discrete((np.asarray(num, float), np.asarray(den, float)), Ts, method="zoh")
     return np.ravel(bz), az
 
 
