@@ -3,6 +3,7 @@
   * one update for 6 joints x 5 s (the ch5 square, record k = 0 of the twin), the ch5 offline
     estimator included (stages A-C + EM <= 50 iterations + RTS), hybrid RefILC(L)+TrqILC(L);
   * the same update learning from the true states (no estimator), i.e. the laws' own cost;
+  * the estimator alone with its E-step memo on and off (flexjoint_estimation.arm.em: the same bits);
   * yardstick: one 5 s closed-loop iteration of the twin (plant + controller) in the same run.
 Goal (issue 17): update with the estimator <= 0.5 s.
 Writes docs/results/bench_arm_ilc.json/.md (volatile: date and load recorded).
@@ -12,8 +13,12 @@ from __future__ import annotations
 import sys
 import time
 
+import numpy as np
+
 from bench_arm import best as timed          # (min, median) wall time of repeated calls, bench/bench_arm.py
 
+from flexjoint_estimation.arm.estimator import ArmSettings, estimate
+from flexjoint_estimation.arm.model import ArmKinematics, StageANominal, load_config
 from flexjoint_ilc.arm.campaign import task
 from flexjoint_ilc.arm.trainer import ArmTrainerConfig, train_arm
 from flexjoint_ilc.arm.twin import ArmTwin
@@ -32,15 +37,28 @@ def main() -> int:
     eb, em = timed(lambda: train_arm(rec, est), 5)
     tb, tm = timed(lambda: train_arm(rec, truth), 5)
     info = train_arm(rec, est).info
+    mcfg = load_config()
+    kin, snom = ArmKinematics(mcfg), StageANominal.from_config(mcfg)
+    s_on = ArmSettings(mode="offline", sensor_config="accel", dt=rec.Ts, em_max_iter=est.em_max_iter)
+    s_off = s_on.replace(em_memo=False)
+    print("estimator, E-step memo on / off ...", flush=True)
+    mb, mm = timed(lambda: estimate(rec.sensors, s_on, snom, kin), 5)
+    ob, om = timed(lambda: estimate(rec.sensors, s_off, snom, kin), 5)
+    a, b = estimate(rec.sensors, s_on, snom, kin), estimate(rec.sensors, s_off, snom, kin)
+    same = all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("q", "dq", "ddq", "var_q", "var_dq"))
     out = {"update_with_estimator_s_best": eb, "update_with_estimator_s_median": em,
            "update_truth_s_best": tb, "update_truth_s_median": tm, "estimator_s": info["estimate_s"],
-           "em_iterations": info["em_iterations"], "twin_iteration_s": sim_s, "record_s": rec.N_s * rec.Ts}
+           "em_iterations": info["em_iterations"], "twin_iteration_s": sim_s, "record_s": rec.N_s * rec.Ts,
+           "estimator_memo_s_best": mb, "estimator_memo_s_median": mm, "estimator_no_memo_s_best": ob,
+           "estimator_no_memo_s_median": om, "memo_same_bits": same}
     from flexjoint_sim.results import fmt, md_table, write_result
     rows = [["trainer update, 6 joints x 5 s, ch5 offline estimator included (s, best / median)",
              f"{fmt(eb)} / {fmt(em)}", "≤ 0.5", f"estimator alone {fmt(info['estimate_s'])} s, EM iterations "
              + "/".join(str(i) for i in info["em_iterations"])],
             ["same update from the true states, no estimator (s, best / median)", f"{fmt(tb)} / {fmt(tm)}", "–",
-             f"one 5 s twin iteration (plant + controller) {fmt(sim_s)} s"]]
+             f"one 5 s twin iteration (plant + controller) {fmt(sim_s)} s"],
+            ["ch5 offline estimator alone, E-step memo on / off (s, best)", f"{fmt(mb)} / {fmt(ob)}", "–",
+             f"off / on {fmt(ob / mb)}; estimates equal to the bit: {'yes' if same else 'NO'}"]]
     tab = md_table(["measure", "measured", "goal", "side by side"], rows)
     write_result("bench_arm_ilc", out, {"speed": tab}, command="python bench/bench_arm_ilc.py", volatile=True)
     print(tab)

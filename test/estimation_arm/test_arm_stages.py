@@ -181,6 +181,19 @@ def test_sensor_variants_are_parameters_of_one_estimator(noisy_record, kin):
             assert np.isfinite(e.ddq).all() and np.isfinite(e.dq).all()
 
 
+@pytest.mark.parametrize("mode", ["offline", "online_fix"])
+def test_e_step_memo_leaves_the_estimate_bit_identical(noisy_record, kin, mode):
+    """em_memo (arm.em: covariance steps copied once they cycle) changes no bit of the estimate."""
+    rec, _, cfg = noisy_record
+    nom = StageANominal.from_config(cfg)
+    s = AE.ArmSettings(mode=mode, sensor_config="accel", em_max_iter=8)
+    a, b = AE.estimate(rec, s, nom, kin), AE.estimate(rec, s.replace(em_memo=False), nom, kin)
+    for k in ("q", "dq", "ddq", "var_q", "var_dq"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+    if mode == "offline":
+        assert a.info["em"] == b.info["em"]
+
+
 def test_bad_input_is_refused_with_a_clear_message(noisy_record, kin):
     rec, _, cfg = noisy_record
     nom = StageANominal.from_config(cfg)

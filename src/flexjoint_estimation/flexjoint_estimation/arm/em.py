@@ -340,17 +340,17 @@ class EMResult:
 
 
 def em(A, B, C, Y, U, cov0: JointCov, max_iter: int = 200, rel_tol: float = 1e-6, floor: float = 1e-16,
-       fit=("x1", "P1", "Q", "R")) -> EMResult:
+       fit=("x1", "P1", "Q", "R"), period_max: int = PERIOD_MAX) -> EMResult:
     """EM of spec §8.3 for one joint: E-step = smooth(), M-step = Eq. (5.23); stop when the
     log-likelihood rises by less than rel_tol |ll| or after max_iter M-steps. The returned
-    passes are the smoother run with the returned parameters."""
+    passes are the smoother run with the returned parameters. period_max: smooth()'s memo."""
     cov = cov0.copy()
     res = EMResult(cov)
-    s = smooth(A, B, C, Y, U, cov, lag=False)
+    s = smooth(A, B, C, Y, U, cov, lag=False, period_max=period_max)
     res.ll.append(s["ll"])
     for it in range(int(max_iter)):
         cov = m_step(A, B, C, Y, U, s, floor, fit, cov)
-        s = smooth(A, B, C, Y, U, cov, lag=False)
+        s = smooth(A, B, C, Y, U, cov, lag=False, period_max=period_max)
         res.ll.append(s["ll"])
         res.iterations = it + 1
         if res.ll[-1] - res.ll[-2] < rel_tol * abs(res.ll[-1]):

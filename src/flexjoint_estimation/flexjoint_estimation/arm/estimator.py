@@ -46,6 +46,7 @@ class ArmSettings:
     em_rel_tol: float = 1e-6
     em_max_iter: int = 200
     em_floor: float = 1e-16
+    em_memo: bool = True                      # copy the E-step's covariance steps once they cycle (arm.em; same bits)
     dls_sigma0: float = DLS_SIGMA0
     dls_lambda_max: float = DLS_LAMBDA_MAX
     accel_bias_calibration: bool = False
@@ -68,6 +69,11 @@ class ArmSettings:
     def order(self) -> int:
         """Per-joint state dimension: 2 (q, qd) with the accelerometer, 1 for the gyro variant."""
         return 1 if self.sensor_config == "gyro" else 2
+
+    @property
+    def period_max(self) -> int:
+        """The E-step memo's longest covariance cycle (arm.em.PERIOD_MAX), 0 with em_memo off."""
+        return _em.PERIOD_MAX if self.em_memo else 0
 
     @property
     def lpf_hz(self) -> float:
@@ -217,7 +223,8 @@ def _front(rec: ArmRecord, s: ArmSettings, nom: StageANominal, kin: ArmKinematic
 
 def _em_all(q_o, U, covs, s: ArmSettings):
     A, B, C = _em.kinematic_model(s.dt, s.order)
-    res = [_em.em(A, B, C, q_o[:, i], U[:, i], covs[i], s.em_max_iter, s.em_rel_tol, s.em_floor)
+    res = [_em.em(A, B, C, q_o[:, i], U[:, i], covs[i], s.em_max_iter, s.em_rel_tol, s.em_floor,
+                  period_max=s.period_max)
            for i in range(q_o.shape[1])]
     return res, [{"ll": r.ll, "iterations": r.iterations, "converged": r.converged} for r in res]
 
@@ -260,7 +267,7 @@ def estimate(rec: ArmRecord, s: ArmSettings, nom: StageANominal, kin: ArmKinemat
         covs = [r.cov for r in res]
     elif s.mode == "online_fix":
         for i in range(n):
-            p = _em.smooth(A, B, C, q_o[:, i], U[:, i], covs[i], lag=False)
+            p = _em.smooth(A, B, C, q_o[:, i], U[:, i], covs[i], lag=False, period_max=s.period_max)
             X[:, i], V[:, i] = p["X"], np.einsum("kjj->kj", p["Z"])
     else:                                                                             # online (5.24)-(5.25)
         kf = stacked_filter(dt, covs, order, adapt=True, N_Q=s.N_Q, N_R=s.N_R)
