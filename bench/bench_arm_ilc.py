@@ -42,8 +42,13 @@ def main() -> int:
     s_on = ArmSettings(mode="offline", sensor_config="accel", dt=rec.Ts, em_max_iter=est.em_max_iter)
     s_off = s_on.replace(em_memo=False)
     print("estimator, E-step memo on / off ...", flush=True)
-    mb, mm = timed(lambda: estimate(rec.sensors, s_on, snom, kin), 5)
-    ob, om = timed(lambda: estimate(rec.sensors, s_off, snom, kin), 5)
+    t_on, t_off = [], []
+    for _ in range(5):                          # interleaved: a load change hits both alike
+        for s, ts in ((s_on, t_on), (s_off, t_off)):
+            t = time.perf_counter()
+            estimate(rec.sensors, s, snom, kin)
+            ts.append(time.perf_counter() - t)
+    (mb, mm), (ob, om) = [(min(ts), float(np.median(ts))) for ts in (t_on, t_off)]
     a, b = estimate(rec.sensors, s_on, snom, kin), estimate(rec.sensors, s_off, snom, kin)
     same = all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("q", "dq", "ddq", "var_q", "var_dq"))
     out = {"update_with_estimator_s_best": eb, "update_with_estimator_s_median": em,
