@@ -58,8 +58,8 @@ def main() -> int:
            "estimator_no_memo_s_median": om, "memo_same_bits": same}
     from flexjoint_sim.results import fmt, md_table, write_result
     rows = [["trainer update, 6 joints x 5 s, ch5 offline estimator included (s, best / median)",
-             f"{fmt(eb)} / {fmt(em)}", "≤ 0.5", f"estimator alone {fmt(info['estimate_s'])} s, EM iterations "
-             + "/".join(str(i) for i in info["em_iterations"])],
+             f"{fmt(eb)} / {fmt(em)}", "≤ 0.5", "EM iterations per joint "
+             + "/".join(str(i) for i in info["em_iterations"]) + " (cap 50); the estimator alone: next row"],
             ["same update from the true states, no estimator (s, best / median)", f"{fmt(tb)} / {fmt(tm)}", "–",
              f"one 5 s twin iteration (plant + controller) {fmt(sim_s)} s"],
             ["ch5 offline estimator alone, E-step memo on / off (s, best)", f"{fmt(mb)} / {fmt(ob)}", "–",
