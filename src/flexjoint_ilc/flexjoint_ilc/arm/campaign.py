@@ -31,6 +31,8 @@ from dataclasses import asdict, dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 
+import numpy as np
+
 from ..bagio import BagError
 from ..campaign import GraphRunner, _divergence, track_best
 from ..trainer import UpdateRejected
@@ -59,6 +61,9 @@ class ArmCampaignConfig:
     timeout_s: float = 300.0          # liveness bound of each wait on the graph
     lockstep_timeout_s: float = 10.0  # plant waits this long for a command (long: a loaded machine stalls)
     refused_retries: int = 2          # re-runs of an iteration whose record is refused
+    # rounding probe (arm.rounding, as reproduce_ch8's): plan 0 scaled by (1 + n eps), a last-bit
+    # change like another CPU's or BLAS's rounding; 0 in normal use
+    plan_perturbation_ulps: int = 0
 
     @property
     def folder(self) -> Path:
@@ -177,6 +182,9 @@ def run_arm_campaign(cfg: ArmCampaignConfig, verbose: bool = True, keep_signals:
     graph = ArmGraphRunner(cfg, desired[0], desired.shape[0], twin.Ts, verbose) if runner == "graph" else None
     refused: list = []
     plan = plan0
+    if cfg.plan_perturbation_ulps:
+        f = 1.0 + cfg.plan_perturbation_ulps * np.finfo(float).eps
+        plan = replace(plan0, positions=plan0.positions * f, effort=plan0.effort * f, info=dict(plan0.info))
     best = (math.inf, plan)
     since_best: list = []
     rollbacks: dict = {}
@@ -269,7 +277,13 @@ def _iteration(cfg: ArmCampaignConfig, k: int, rec, ref, kin, on_graph: bool) ->
         rec = as_recorded(rec)                      # what the bag would carry back, to the bit
     m["_rec"] = rec
     m["record_hash"] = rec.content_hash()           # of what the trainer learns from
+    m["q_m_digest"] = _digest(rec.sensors.q_m)      # the motor encoders alone (arm.rounding: first flip)
     return m
+
+
+def _digest(a) -> str:
+    import hashlib
+    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()[:16]
 
 
 def _g(v):

@@ -1,6 +1,7 @@
 """The seed's ch. 9 experiment on the arm (spec 06 §9, §10.2, §12.2 RB-A / RB-B) in one command.
 
     reproduce_ch9 [--seeds 3] [--iterations 10] [--path ch5_square] [--workers 2] [--name ch9_arm]
+    reproduce_ch9 --rounding-probes [--settings ...]   (arm.rounding: writes ch9_rounding instead)
     experiments --robot fanuc_m16ib ...       (the same)
 
 RB-A: the four settings of spec 06 §5.6 (RefILC(L), TrqILC(L), RefILC(L)+TrqILC(L),
@@ -232,6 +233,10 @@ def main(argv=None) -> int:
     ap.add_argument("--name", default="ch9_arm")
     ap.add_argument("--results", default=None, help="result folder (default docs/results)")
     ap.add_argument("--no-plots", action="store_true")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--rounding-probes" in argv:              # a separate result (ch9_rounding), never ch9_arm
+        from .rounding import main as rounding_main
+        return rounding_main([x for x in argv if x != "--rounding-probes"])
     a = ap.parse_args(argv)
     from flexjoint_sim.results import results_dir, write_result
     t = time.monotonic()

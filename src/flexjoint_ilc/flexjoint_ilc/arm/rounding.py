@@ -1,0 +1,164 @@
+"""Rounding probes of the ch. 9 arm campaign (docs/ilc_arm.md, "Rounding"; as reproduce_ch8's).
+
+    reproduce_ch9 --rounding-probes [--settings ...] [--iterations 10] [--workers 2]
+    python -m flexjoint_ilc.arm.rounding (the same)
+
+Each §10.2 setting runs the 10-iteration twin campaign at noise seed 0 with plan 0 scaled by
+(1 + n eps), n in PROBES: a last-bit change like another CPU's or BLAS's rounding. Reported per
+setting: TCP RMS at the last iteration as median (min–max) over the probes, the first iteration
+whose motor encoder record differs from the unperturbed probe's, and the first (9.12) gain that
+differs (joint, gamma_r / gamma_u, the branch of (9.12a) taken). A result that moves with these
+probes moves between machines. Writes docs/results/<name>.json/.md (default ch9_rounding), never
+ch9_arm.json.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .campaign import ArmCampaignConfig, run_arm_campaign
+from .trainer import ARM_SETTINGS, ArmTrainerConfig
+
+PROBES = (0, 1, -1, 3, -3)       # ulps on plan 0, as reproduce_ch8's rounding probes
+GAIN_TOL = 1e-6                  # two gains "differ" above this (they are continuous in the data)
+MATERIAL = 0.05                  # a spread (max/min - 1) above 5 % of the last TCP RMS is material
+
+
+def _job(args):
+    setting, n, iterations, path, overrides = args
+    tr = ArmTrainerConfig(setting=setting, reject_growth_factor=math.inf, **overrides)
+    cfg = ArmCampaignConfig(name=f"round_{setting}_{n}", path=path, iterations=iterations, base_seed=0,
+                            trainer=tr, plan_perturbation_ulps=n)
+    s = run_arm_campaign(cfg, verbose=True)
+    keep = ("k", "tcp_rms", "gamma_r", "gamma_u", "ep_settled", "ep2", "q_m_digest", "plan_digest")
+    return setting, n, [{k: m[k] for k in keep if k in m} for m in s["iterations"]]
+
+
+def branch_u(g_u: float, settled: bool) -> str:
+    """Which branch of (9.12a) gave gamma_u: the latch, the cap 1, the floor 0.2 or the ratio."""
+    if settled:
+        return "latch"
+    if math.isclose(g_u, 1.0, abs_tol=GAIN_TOL):
+        return "cap"
+    if math.isclose(g_u, 0.2, abs_tol=GAIN_TOL):
+        return "floor"
+    return "ratio"
+
+
+def first_difference(ref: list, other: list) -> dict:
+    """First k where the encoder record differs and first k / joint / gain where (9.12) differs."""
+    out = {"record_k": None, "gain_k": None}
+    for a, b in zip(ref, other):
+        if out["record_k"] is None and a.get("q_m_digest") != b.get("q_m_digest"):
+            out["record_k"] = a["k"]
+        if out["gain_k"] is None and "gamma_r" in a and "gamma_r" in b:
+            for name in ("gamma_u", "gamma_r"):
+                d = np.abs(np.subtract(a[name], b[name]))
+                if d.max() > GAIN_TOL:
+                    i = int(np.argmax(d))
+                    st_a, st_b = (a.get("ep_settled") or [False] * len(d))[i], (b.get("ep_settled") or [False] * len(d))[i]
+                    out.update(gain_k=a["k"], joint=i + 1, gain=name, ref=float(a[name][i]), probe=float(b[name][i]),
+                               branch_ref=branch_u(a["gamma_u"][i], st_a), branch_probe=branch_u(b["gamma_u"][i], st_b))
+                    break
+    return out
+
+
+def run(settings, iterations: int = 10, path: str = "ch5_square", workers: int = 1, probes=PROBES,
+        **overrides) -> dict:
+    """{setting: {probe n: per-iteration metrics}}; overrides go to ArmTrainerConfig."""
+    jobs = [(s, n, iterations, path, overrides) for s in settings for n in probes]
+    if workers > 1:
+        import multiprocessing as mp
+        with mp.get_context("spawn").Pool(workers) as pool:
+            done = pool.map(_job, jobs, chunksize=1)
+    else:
+        done = [_job(j) for j in jobs]
+    runs: dict = {}
+    for s, n, its in done:
+        runs.setdefault(s, {})[n] = its
+    return runs
+
+
+def summarise(runs: dict) -> dict:
+    out = {}
+    for s, probes in runs.items():
+        last = {n: probes[n][-1]["tcp_rms"] for n in probes}
+        v = list(last.values())
+        diffs = {n: first_difference(probes[0], probes[n]) for n in probes if n != 0}
+        out[s] = {"tcp_last": last, "median": statistics.median(v), "min": min(v), "max": max(v),
+                  "spread": max(v) / min(v) - 1.0, "material": max(v) / min(v) - 1.0 > MATERIAL,
+                  "first_difference": diffs}
+    return out
+
+
+def orderings_per_probe(summary: dict) -> dict:
+    """The §10.2 order of the settings by last TCP RMS in every probe (does it flip?)."""
+    probes = sorted({n for s in summary.values() for n in s["tcp_last"]})
+    orders = {n: [s for s, _ in sorted(((s, d["tcp_last"][n]) for s, d in summary.items()), key=lambda x: x[1])]
+              for n in probes}
+    return {"per_probe": {str(n): o for n, o in orders.items()}, "flips": len({tuple(o) for o in orders.values()}) > 1}
+
+
+def tables(runs: dict, summary: dict) -> dict:
+    from flexjoint_sim.results import fmt, md_table
+    rows = []
+    for s, d in summary.items():
+        fd = [f for f in d["first_difference"].values() if f["gain_k"] is not None]
+        rk = [f["record_k"] for f in d["first_difference"].values() if f["record_k"] is not None]
+        first = min(fd, key=lambda f: f["gain_k"]) if fd else None
+        gtxt = ("–" if first is None else f"k = {first['gain_k']}: J{first['joint']} {first['gain']} {fmt(first['ref'])} "
+                f"({first['branch_ref']}) vs {fmt(first['probe'])} ({first['branch_probe']})")
+        rows.append([s, fmt(d["tcp_last"][0] * 1e3), f"{fmt(d['median'] * 1e3)} ({fmt(d['min'] * 1e3)}–"
+                     f"{fmt(d['max'] * 1e3)})", f"{d['spread']:.1%}", "–" if not rk else f"k = {min(rk)}", gtxt])
+    main = md_table(["setting", "TCP RMS k = 9, unperturbed (mm)", f"over {len(PROBES)} probes: median (min–max)",
+                     "spread (max/min − 1)", "encoders first differ", "first (9.12) gain that differs"], rows)
+    grows = []
+    for s, probes in runs.items():
+        if ARM_SETTINGS[s][2] != "ch9_eq912":
+            continue
+        for n, its in probes.items():
+            gr = " · ".join("/".join(f"{x:.2f}" for x in m["gamma_r"]) for m in its if "gamma_r" in m)
+            grows.append([s, f"{n:+d}", gr, f"{its[-1]['tcp_rms'] * 1e3:.3f}"])
+    gains = md_table(["setting", "probe [ulp]", "γ_r J1/…/J6 per update k = 0 · 1 · …", "TCP RMS k = 9 (mm)"], grows)
+    return {"spread": main, "gains": gains}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="reproduce_ch9 --rounding-probes", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--settings", nargs="+", default=list(ARM_SETTINGS), choices=list(ARM_SETTINGS))
+    ap.add_argument("--iterations", type=int, default=10)
+    ap.add_argument("--path", default="ch5_square")
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--name", default="ch9_rounding")
+    ap.add_argument("--results", default=None, help="result folder (default docs/results)")
+    a = ap.parse_args(argv)
+    from flexjoint_sim.results import results_dir, write_result
+    t = time.monotonic()
+    runs = run(a.settings, a.iterations, a.path, a.workers)
+    summary = summarise(runs)
+    order = orderings_per_probe(summary)
+    data = {"runs": {s: {str(n): v for n, v in p.items()} for s, p in runs.items()},
+            "summary": {s: dict(d, tcp_last={str(n): v for n, v in d["tcp_last"].items()},
+                                first_difference={str(n): v for n, v in d["first_difference"].items()})
+                        for s, d in summary.items()},
+            "orderings": order, "probes_ulp": list(PROBES), "path": a.path, "iterations": a.iterations,
+            "material_spread": MATERIAL}
+    root = Path(a.results) if a.results else results_dir()
+    path = write_result(a.name, data, tables(runs, summary),
+                        command="reproduce_ch9 --rounding-probes" + ("" if not argv else " " + " ".join(argv)),
+                        seeds=[0], root=root)
+    print(f"wrote {path} ({time.monotonic() - t:.0f} s)")
+    for s, d in summary.items():
+        print(f"  {s}: spread {d['spread']:.1%}{' (material)' if d['material'] else ''}")
+    print(f"  ordering flips between probes: {order['flips']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
