@@ -18,7 +18,7 @@ SRC    := $(shell find src -name '*.py' -o -name '*.yaml' -o -name 'package.xml'
 DEMO_ARGS ?= --iterations 10 --disturbances --overwrite
 
 .PHONY: all setup build test test-stress lint test-jazzy-deps demo bench clean reproduce reproduce-ch2 \
-	reproduce-ch3 reproduce-ch4 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 reproduce-ch8-load reproduce-ch9 reproduce-fanuc \
+	reproduce-ch3 reproduce-ch4 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 reproduce-ch8-load reproduce-ch9 reproduce-ch9-rounding reproduce-fanuc \
 	reproduce-ident docs-sync
 
 all: test
@@ -114,6 +114,12 @@ reproduce-ch8-load: build
 # of the 5 s square on the twin, two workers -> docs/results/ch9_arm.{json,md,/}
 reproduce-ch9: build
 	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch9 --workers 2 $(CH9_ARGS)
+	$(MAKE) docs-sync
+
+# the arm's rounding probes: each (9.12) setting at seed 0 with plan 0 x (1 + n eps), n = 0, ±1, ±3
+# -> docs/results/ch9_rounding.{json,md} (~15 min on 2 cores); ch9_arm.json is not touched
+reproduce-ch9-rounding: build
+	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch9 --rounding-probes --workers 2 $(CH9R_ARGS)
 	$(MAKE) docs-sync
 
 reproduce-fanuc: build

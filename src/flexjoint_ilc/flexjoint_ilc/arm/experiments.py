@@ -51,14 +51,18 @@ def _job(args):
     return name, seed, s
 
 
+def map_jobs(fn, jobs: list, workers: int = 1) -> list:
+    """fn over jobs, in order; `workers` > 1 spawns a process pool (each campaign is independent)."""
+    if workers <= 1:
+        return [fn(j) for j in jobs]
+    import multiprocessing as mp
+    with mp.get_context("spawn").Pool(workers) as pool:
+        return pool.map(fn, jobs, chunksize=1)
+
+
 def run(seeds: int = 3, iterations: int = 10, path: str = "ch5_square", workers: int = 1) -> dict:
     jobs = [(s, seed, iterations, path) for seed in range(seeds) for s in RB_A + (RB_B, M_LITERAL)]
-    if workers > 1:
-        import multiprocessing as mp
-        with mp.get_context("spawn").Pool(workers) as pool:
-            done = pool.map(_job, jobs, chunksize=1)
-    else:
-        done = [_job(j) for j in jobs]
+    done = map_jobs(_job, jobs, workers)
     runs: dict = {}
     for name, seed, s in done:
         runs.setdefault(name, {})[seed] = s

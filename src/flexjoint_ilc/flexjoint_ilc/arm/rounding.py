@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .campaign import ArmCampaignConfig, run_arm_campaign
+from .experiments import map_jobs
 from .trainer import ARM_SETTINGS, ArmTrainerConfig
 
 PROBES = (0, 1, -1, 3, -3)       # ulps on plan 0, as reproduce_ch8's rounding probes
@@ -62,9 +63,11 @@ def first_difference(ref: list, other: list) -> dict:
                 d = np.abs(np.subtract(a[name], b[name]))
                 if d.max() > GAIN_TOL:
                     i = int(np.argmax(d))
-                    st_a, st_b = (a.get("ep_settled") or [False] * len(d))[i], (b.get("ep_settled") or [False] * len(d))[i]
+                    none = [False] * len(d)
+                    st_a, st_b = (a.get("ep_settled") or none)[i], (b.get("ep_settled") or none)[i]
                     out.update(gain_k=a["k"], joint=i + 1, gain=name, ref=float(a[name][i]), probe=float(b[name][i]),
-                               branch_ref=branch_u(a["gamma_u"][i], st_a), branch_probe=branch_u(b["gamma_u"][i], st_b))
+                               branch_ref=branch_u(a["gamma_u"][i], st_a), branch_probe=branch_u(b["gamma_u"][i], st_b),
+                               joints_differing=[int(j) + 1 for j in np.flatnonzero(d > GAIN_TOL)])
                     break
     return out
 
@@ -73,12 +76,7 @@ def run(settings, iterations: int = 10, path: str = "ch5_square", workers: int =
         **overrides) -> dict:
     """{setting: {probe n: per-iteration metrics}}; overrides go to ArmTrainerConfig."""
     jobs = [(s, n, iterations, path, overrides) for s in settings for n in probes]
-    if workers > 1:
-        import multiprocessing as mp
-        with mp.get_context("spawn").Pool(workers) as pool:
-            done = pool.map(_job, jobs, chunksize=1)
-    else:
-        done = [_job(j) for j in jobs]
+    done = map_jobs(_job, jobs, workers)
     runs: dict = {}
     for s, n, its in done:
         runs.setdefault(s, {})[n] = its
@@ -112,8 +110,10 @@ def tables(runs: dict, summary: dict) -> dict:
         fd = [f for f in d["first_difference"].values() if f["gain_k"] is not None]
         rk = [f["record_k"] for f in d["first_difference"].values() if f["record_k"] is not None]
         first = min(fd, key=lambda f: f["gain_k"]) if fd else None
-        gtxt = ("–" if first is None else f"k = {first['gain_k']}: J{first['joint']} {first['gain']} {fmt(first['ref'])} "
-                f"({first['branch_ref']}) vs {fmt(first['probe'])} ({first['branch_probe']})")
+        gtxt = "–" if first is None else (
+            f"k = {first['gain_k']}: J{first['joint']} {first['gain']} {fmt(first['ref'])} ({first['branch_ref']}) "
+            f"vs {fmt(first['probe'])} ({first['branch_probe']}); joints differing "
+            + ",".join(f"J{j}" for j in first["joints_differing"]))
         rows.append([s, fmt(d["tcp_last"][0] * 1e3), f"{fmt(d['median'] * 1e3)} ({fmt(d['min'] * 1e3)}–"
                      f"{fmt(d['max'] * 1e3)})", f"{d['spread']:.1%}", "–" if not rk else f"k = {min(rk)}", gtxt])
     main = md_table(["setting", "TCP RMS k = 9, unperturbed (mm)", f"over {len(PROBES)} probes: median (min–max)",
@@ -123,9 +123,13 @@ def tables(runs: dict, summary: dict) -> dict:
         if ARM_SETTINGS[s][2] != "ch9_eq912":
             continue
         for n, its in probes.items():
-            gr = " · ".join("/".join(f"{x:.2f}" for x in m["gamma_r"]) for m in its if "gamma_r" in m)
-            grows.append([s, f"{n:+d}", gr, f"{its[-1]['tcp_rms'] * 1e3:.3f}"])
-    gains = md_table(["setting", "probe [ulp]", "γ_r J1/…/J6 per update k = 0 · 1 · …", "TCP RMS k = 9 (mm)"], grows)
+            gr, gu = (" · ".join("/".join(f"{x:.2f}" for x in m[g]) for m in its[:4] if g in m)
+                      for g in ("gamma_r", "gamma_u"))
+            latch = [next((m["k"] for m in its if (m.get("ep_settled") or [False] * 6)[i]), None) for i in range(6)]
+            grows.append([s, f"{n:+d}", gu, gr, "/".join("–" if k is None else str(k) for k in latch),
+                          f"{its[-1]['tcp_rms'] * 1e3:.3f}"])
+    gains = md_table(["setting", "probe [ulp]", "γ_u J1/…/J6, updates k = 0 · 1 · 2 · 3",
+                      "γ_r J1/…/J6, updates k = 0 · 1 · 2 · 3", "latched at k, J1/…/J6", "TCP RMS k = 9 (mm)"], grows)
     return {"spread": main, "gains": gains}
 
 
