@@ -282,3 +282,32 @@ def test_refused_iteration_reruns_the_same_plan_and_is_never_learned_from(tmp_pa
     assert refused[0]["attempt"] == 1 and (tmp_path / "iter_000.refused1").is_dir()
     with pytest.raises(RuntimeError, match="iteration 1 refused 3 times, last: .*1999 of 2000"):
         run_refusing(Runner(refuse=9), 1, None, "plan0", {}, (), 2, [])
+
+
+# -- rounding probes (flexjoint_ilc.arm.rounding) ------------------------------------------------------
+def test_rounding_probe_scales_plan_0_by_n_ulps_and_0_is_the_plain_campaign():
+    from flexjoint_ilc.trainer import Plan
+    _, plan0, _, _, _, _ = task(PATH)
+    runs = {n: run_arm_campaign(ArmCampaignConfig(path=PATH, iterations=1, plan_perturbation_ulps=n,
+                                                  trainer=ArmTrainerConfig(reject_growth_factor=math.inf)),
+                                verbose=False)["iterations"][0] for n in (0, 3)}
+    plain = run_arm_campaign(ArmCampaignConfig(path=PATH, iterations=1, trainer=ArmTrainerConfig(
+        reject_growth_factor=math.inf)), verbose=False)["iterations"][0]
+    assert runs[0]["plan_digest"] == plain["plan_digest"] == plan0.digest()
+    assert runs[0]["q_m_digest"] == plain["q_m_digest"]
+    f = 1 + 3 * np.finfo(float).eps
+    assert runs[3]["plan_digest"] == Plan(plan0.positions * f, plan0.effort * f, [], Ts).digest() != plan0.digest()
+    assert np.isclose(runs[3]["tcp_rms"], runs[0]["tcp_rms"], rtol=1e-3)        # last bits, same run
+
+
+def test_rounding_first_difference_names_the_joint_gain_and_branch():
+    from flexjoint_ilc.arm.rounding import branch_u, first_difference
+    base = [{"k": 0, "q_m_digest": "a", "gamma_u": [1.0, 1.0], "gamma_r": [0.2, 0.2], "ep_settled": [False, False]},
+            {"k": 1, "q_m_digest": "b", "gamma_u": [0.2, 0.5], "gamma_r": [0.84, 0.6], "ep_settled": [True, False]}]
+    same = [dict(m) for m in base]
+    assert first_difference(base, same) == {"record_k": None, "gain_k": None}
+    other = [dict(base[0], q_m_digest="a2"), dict(base[1], gamma_u=[0.2, 1.0], gamma_r=[0.84, 0.2])]
+    fd = first_difference(base, other)
+    assert fd["record_k"] == 0 and fd["gain_k"] == 1 and fd["joint"] == 2 and fd["gain"] == "gamma_u"
+    assert (fd["branch_ref"], fd["branch_probe"], fd["joints_differing"]) == ("ratio", "cap", [2])
+    assert branch_u(0.2, True) == "latch" and branch_u(0.2, False) == "floor" and branch_u(0.7, False) == "ratio"

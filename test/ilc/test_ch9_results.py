@@ -60,3 +60,35 @@ def test_what_stands_of_rb_a_and_rb_b(res):
         assert np.all(tcp[s][:, -1] > tcp[s].min(axis=1)), s
     # the literal motor-side target q_md unlearns the gravity deflection: worse than the qbar_md0 target
     assert np.all(tcp[M_LITERAL][:, -1] > tcp["RefILC(M)+TrqILC(M)"][:, -1])
+
+
+# -- rounding probes (docs/results/ch9_rounding.json, `make reproduce-ch9-rounding`) ----------------------
+@pytest.fixture(scope="module")
+def rounding():
+    try:
+        return load_result("ch9_rounding")
+    except FileNotFoundError:
+        pytest.skip("docs/results/ch9_rounding.json not written yet (make reproduce-ch9-rounding)")
+
+
+def test_rounding_summary_is_what_the_stored_runs_give(rounding):
+    """Spread, first differences and the per-probe ordering re-derived from the stored iterations."""
+    from flexjoint_ilc.arm.rounding import PROBES, orderings_per_probe, summarise
+    d = rounding["data"]
+    runs = {s: {int(n): its for n, its in p.items()} for s, p in d["runs"].items()}
+    assert all(sorted(p) == sorted(PROBES) and all(len(v) == d["iterations"] for v in p.values())
+               for p in runs.values())
+    again = summarise(runs)
+    for s, a in again.items():
+        st = d["summary"][s]
+        assert a["median"] == st["median"] and a["spread"] == st["spread"] and a["material"] == st["material"], s
+        assert {str(n): v for n, v in a["first_difference"].items()} == st["first_difference"], s
+    assert orderings_per_probe(again)["flips"] == d["orderings"]["flips"]
+
+
+def test_rounding_probes_start_from_the_same_initial_run(rounding):
+    """A last-bit change of plan 0 leaves the initial TCP RMS equal to the fourth digit (the loop is
+    chaotic at the encoder resolution, not the tracking): what spreads later is learning."""
+    for s, p in rounding["data"]["runs"].items():
+        k0 = np.array([its[0]["tcp_rms"] for its in p.values()])
+        assert np.all(np.abs(k0 / k0[0] - 1) < 1e-3), (s, k0)

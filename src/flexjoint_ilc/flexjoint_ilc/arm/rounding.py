@@ -105,6 +105,7 @@ def orderings_per_probe(summary: dict) -> dict:
 
 def tables(runs: dict, summary: dict) -> dict:
     from flexjoint_sim.results import fmt, md_table
+    kl = len(next(iter(next(iter(runs.values())).values()))) - 1       # the last iteration
     rows = []
     for s, d in summary.items():
         fd = [f for f in d["first_difference"].values() if f["gain_k"] is not None]
@@ -116,7 +117,7 @@ def tables(runs: dict, summary: dict) -> dict:
             + ",".join(f"J{j}" for j in first["joints_differing"]))
         rows.append([s, fmt(d["tcp_last"][0] * 1e3), f"{fmt(d['median'] * 1e3)} ({fmt(d['min'] * 1e3)}–"
                      f"{fmt(d['max'] * 1e3)})", f"{d['spread']:.1%}", "–" if not rk else f"k = {min(rk)}", gtxt])
-    main = md_table(["setting", "TCP RMS k = 9, unperturbed (mm)", f"over {len(PROBES)} probes: median (min–max)",
+    main = md_table(["setting", f"TCP RMS k = {kl}, unperturbed (mm)", f"over {len(PROBES)} probes: median (min–max)",
                      "spread (max/min − 1)", "encoders first differ", "first (9.12) gain that differs"], rows)
     grows = []
     for s, probes in runs.items():
@@ -126,10 +127,13 @@ def tables(runs: dict, summary: dict) -> dict:
             gr, gu = (" · ".join("/".join(f"{x:.2f}" for x in m[g]) for m in its[:4] if g in m)
                       for g in ("gamma_r", "gamma_u"))
             latch = [next((m["k"] for m in its if (m.get("ep_settled") or [False] * 6)[i]), None) for i in range(6)]
-            grows.append([s, f"{n:+d}", gu, gr, "/".join("–" if k is None else str(k) for k in latch),
+            rho1 = np.divide(its[1]["ep2"], its[0]["ep2"]) if len(its) > 1 else []
+            grows.append([s, f"{n:+d}", "/".join(f"{x:.3g}" for x in its[0]["ep2"]), "/".join(f"{x:.2f}" for x in rho1),
+                          gu, gr, "/".join("–" if k is None else str(k) for k in latch),
                           f"{its[-1]['tcp_rms'] * 1e3:.3f}"])
-    gains = md_table(["setting", "probe [ulp]", "γ_u J1/…/J6, updates k = 0 · 1 · 2 · 3",
-                      "γ_r J1/…/J6, updates k = 0 · 1 · 2 · 3", "latched at k, J1/…/J6", "TCP RMS k = 9 (mm)"], grows)
+    gains = md_table(["setting", "probe [ulp]", "‖e_p,0‖₂ J1/…/J6", "ρ_1 = ‖e_p,1‖₂/‖e_p,0‖₂",
+                      "γ_u J1/…/J6, updates k = 0 · 1 · 2 · 3", "γ_r J1/…/J6, updates k = 0 · 1 · 2 · 3",
+                      "latched at k, J1/…/J6", f"TCP RMS k = {kl} (mm)"], grows)
     return {"spread": main, "gains": gains}
 
 
