@@ -134,7 +134,11 @@ def tables(runs: dict, summary: dict) -> dict:
     gains = md_table(["setting", "probe [ulp]", "‖e_p,0‖₂ J1/…/J6", "ρ_1 = ‖e_p,1‖₂/‖e_p,0‖₂",
                       "γ_u J1/…/J6, updates k = 0 · 1 · 2 · 3", "γ_r J1/…/J6, updates k = 0 · 1 · 2 · 3",
                       "latched at k, J1/…/J6", f"TCP RMS k = {kl} (mm)"], grows)
-    return {"spread": main, "gains": gains}
+    order = orderings_per_probe(summary)
+    orows = [[f"{int(n):+d}", " < ".join(f"{s} ({fmt(summary[s]['tcp_last'][int(n)] * 1e3)})" for s in o)]
+             for n, o in order["per_probe"].items()]
+    orders = md_table(["probe [ulp]", f"settings by TCP RMS at k = {kl} (mm), lowest first"], orows)
+    return {"spread": main, "gains": gains, "order": orders}
 
 
 def main(argv=None) -> int:
