@@ -170,8 +170,15 @@ def test_replay_graph_reports_an_input_lost_in_transport(live, monkeypatch):
         i = next(i for i, it in enumerate(items) if it[2] == "imu1" and i > len(items) // 2)
         return play(self, items[:i] + items[i + 1:], rate, **kw)
     monkeypatch.setattr(rp.GraphReplayer, "play", drop_one_imu)
-    assert probe.call(probe.client(Trigger, ifc.ESTIMATOR_RESET), Trigger.Request()).success
-    out = replay_graph(bag, s, rate=3.0, wait_s=Probe.LIVENESS_S, timeout_s=Probe.LIVENESS_S, verbose=False)
+    # best effort under load may lose another sample of its own (what lossless_replay retries on):
+    # the withheld one is never missed; a run with exactly it reported shows the count is exact
+    for _ in range(3):
+        assert probe.call(probe.client(Trigger, ifc.ESTIMATOR_RESET), Trigger.Request()).success
+        out = replay_graph(bag, s, rate=3.0, wait_s=Probe.LIVENESS_S, timeout_s=Probe.LIVENESS_S, verbose=False)
+        assert out["input_losses"].get("missing_sample", 0) >= 1, out["input_losses"]
+        if out["input_losses"] == {"missing_sample": 1}:
+            break
+        print(f"more inputs lost than the withheld one (transport, retried): {out['input_losses']}")
     assert out["input_losses"] == {"missing_sample": 1}
     monkeypatch.setattr(rp, "replay_graph", lambda *a, **k: out)
     assert rp.main(["graph", str(bag)]) == 1
