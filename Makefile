@@ -18,7 +18,7 @@ SRC    := $(shell find src -name '*.py' -o -name '*.yaml' -o -name 'package.xml'
 DEMO_ARGS ?= --iterations 10 --disturbances --overwrite
 
 .PHONY: all setup build test test-stress lint test-jazzy-deps demo bench clean reproduce reproduce-ch2 \
-	reproduce-ch3 reproduce-ch4 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 reproduce-ch8-load reproduce-ch9 reproduce-ch9-rounding reproduce-fanuc \
+	reproduce-ch3 reproduce-ch4 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 reproduce-ch8-load reproduce-ch9 reproduce-ch9-rounding reproduce-ch9-map reproduce-fanuc \
 	reproduce-ident docs-sync
 
 all: test
@@ -92,7 +92,7 @@ RUN := . $(WS)/install/setup.sh && ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 LIB := $(WS)/install
 
 reproduce: reproduce-ch2 reproduce-ch3 reproduce-ch4 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 \
-	reproduce-ch8-load reproduce-ch9 reproduce-fanuc reproduce-ident
+	reproduce-ch8-load reproduce-ch9 reproduce-ch9-rounding reproduce-ch9-map reproduce-fanuc reproduce-ident
 	$(MAKE) docs-sync
 
 reproduce-ch2: build
@@ -120,6 +120,13 @@ reproduce-ch9: build
 # -> docs/results/ch9_rounding.{json,md} (~15 min on 2 cores); ch9_arm.json is not touched
 reproduce-ch9-rounding: build
 	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch9 --rounding-probes --workers 2 $(CH9R_ARGS)
+	$(MAKE) docs-sync
+
+# the arm ILC's iteration map measured on the twin (24 perturbed runs around plan 0, truth signal): its
+# spectral radius per setting against the decoupled beta -> docs/results/ch9_iteration_map.{json,md,/}
+# (~2 min); reads ch9_arm.json for the campaigns' observed growth, so it runs after reproduce-ch9
+reproduce-ch9-map: build
+	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch9 --iteration-map $(CH9M_ARGS)
 	$(MAKE) docs-sync
 
 reproduce-fanuc: build

@@ -2,6 +2,7 @@
 
     reproduce_ch9 [--seeds 3] [--iterations 10] [--path ch5_square] [--workers 2] [--name ch9_arm]
     reproduce_ch9 --rounding-probes [--settings ...]   (arm.rounding: writes ch9_rounding instead)
+    reproduce_ch9 --iteration-map [--path ...]         (arm.iteration_map: writes ch9_iteration_map)
     experiments --robot fanuc_m16ib ...       (the same)
 
 RB-A: the four settings of spec 06 §5.6 (RefILC(L), TrqILC(L), RefILC(L)+TrqILC(L),
@@ -241,6 +242,9 @@ def main(argv=None) -> int:
     if "--rounding-probes" in argv:              # a separate result (ch9_rounding), never ch9_arm
         from .rounding import main as rounding_main
         return rounding_main([x for x in argv if x != "--rounding-probes"])
+    if "--iteration-map" in argv:                # a separate result (ch9_iteration_map), never ch9_arm
+        from .iteration_map import main as map_main
+        return map_main([x for x in argv if x != "--iteration-map"])
     a = ap.parse_args(argv)
     from flexjoint_sim.results import results_dir, write_result
     t = time.monotonic()

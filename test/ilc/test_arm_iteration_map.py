@@ -1,0 +1,74 @@
+"""The measured iteration map of the arm ILC (flexjoint_ilc.arm.iteration_map, docs/ilc_arm.md
+"Why the load-side reference stage grows")."""
+import numpy as np
+import pytest
+
+from flexjoint_ilc.arm import iteration_map as M
+from flexjoint_ilc.laws import QFilterConfig
+
+
+def _synthetic(G, cut=(10.0, 12.0), Ts=1e-3):
+    """A map whose reference correction is R = Q(-G) (G: (n, n, f) closed-loop plan -> q_l) and no torque path."""
+    n, _, nf = G.shape
+    f = np.linspace(0.5, 30.0, nf)
+    Q = np.array([QFilterConfig(c).magnitude(2 * np.pi * f, Ts) for c in cut])
+    R = np.zeros((n, 2 * n, nf), complex)
+    R[:, :n, :] = -Q[:, None, :] * G
+    return {"f": f, "R": R, "U": np.zeros_like(R), "Q": Q, "n": n, "cutoffs_hz": list(cut),
+            "nonlinearity": np.zeros((2, 2 * n)), "du_max_over_limit": np.zeros(2 * n)}
+
+
+def test_decoupled_map_gives_the_single_joint_rate():
+    """Diagonal G: the spectral radius of RefILC(L)'s map is max_i |Q_i (1 - G_ii)| (the beta_r of (8.13))."""
+    nf = 60
+    f = np.linspace(0.5, 30.0, nf)
+    g = np.stack([1.0 / (1.0 + 1j * f / 8.0), 1.0 / (1.0 + 1j * f / 20.0)])      # two first-order lags
+    G = np.zeros((2, 2, nf), complex)
+    G[0, 0], G[1, 1] = g
+    m = _synthetic(G)
+    r = M.spectral(M.iteration_matrix(m, 1.0, 0.0))
+    expect = np.maximum(np.max(np.abs(m["Q"] * (1.0 - g)), axis=0), np.max(m["Q"], axis=0))
+    np.testing.assert_allclose(r, expect, rtol=1e-10)
+
+
+def test_coupling_alone_can_make_the_map_diverge():
+    """Exact diagonals (G_ii = 1: beta_r = 0 on every joint alone) and a strong cross term: the
+    decoupled check sees 0, the map's radius is the coupling's (|Q| sqrt(c12 c21))."""
+    nf = 40
+    G = np.zeros((2, 2, nf), complex)
+    G[0, 0] = G[1, 1] = 1.0
+    G[0, 1], G[1, 0] = 3.0, 2.0
+    m = _synthetic(G)
+    a = M.analyse(m)
+    assert all(j["ref_decoupled_max"] < 1e-12 for j in a["joints"])
+    Qmin = m["Q"].min(axis=0)
+    r = M.spectral(M.iteration_matrix(m, 1.0, 0.0))
+    assert np.all(r >= Qmin * np.sqrt(6.0) * 0.99)
+    assert a["settings"]["RefILC(L)"]["max_radius"] > 1.0
+    assert a["settings"]["RefILC(L)"]["band_above_1_hz"]
+
+
+def test_excitation_is_band_limited_and_at_rest_at_both_ends():
+    from scipy import signal
+    x = M.excitation(5000, 1e-3, 40.0, 1e-4, np.random.default_rng(0))
+    assert np.sqrt(np.mean(x ** 2)) == pytest.approx(1e-4, rel=1e-9)
+    assert abs(x[0]) < 1e-9 and abs(x[-1]) < 1e-9
+    f, p = signal.welch(x, fs=1000.0, nperseg=1024)
+    assert p[f > 80.0].sum() < 1e-4 * p.sum()
+
+
+def test_friction_is_what_makes_the_learning_map_nonlinear():
+    """Real twin runs (2 s square), J2's plan position perturbed by +x and -x: without friction the
+    response is odd in x (linear: the map describes the learning); with the arm's LuGre friction the
+    even part is a large share of it (docs/ilc_arm.md, "Why the load-side reference stage grows")."""
+    from flexjoint_ilc.arm.twin import ArmTwinSetup
+    cfg = M.MapConfig(path="ch5_square_2s", nperseg=512)
+    ms = {p: M.measure(cfg, columns=[1], verbose=False, twin_setup=ArmTwinSetup(config_overrides=o))
+          for p, o in M.PLANTS.items()}
+    assert ms["no friction"]["nonlinearity"][0, 1] < 0.05
+    assert ms["default"]["nonlinearity"][0, 1] > 0.2
+    m = ms["no friction"]
+    f = m["f"]
+    low = (f > 0.5) & (f < 3.0)
+    # a slow plan offset reaches the load (G_22 -> 1), so the reference stage removes it: |Q + R_22| << 1
+    assert np.all(np.abs(m["Q"][1] + m["R"][1, 1])[low] < 0.3)
