@@ -23,8 +23,8 @@ is the simulator's truth (the RB-B signal): this isolates the plant and the laws
 A spectral radius of T above 1 at a frequency means the learning diverges there geometrically,
 whatever the decoupled beta says. The map is only as good as the linearisation: each input's
 nonlinearity |d(+x) + d(-x)| / |d(+x) - d(-x)| is reported beside it. The command measures the arm
-as configured and the same arm without friction (LuGre off), and runs each load-side setting's
-campaign (truth signal) on both as the check (docs/ilc_arm.md reads the outcome).
+as configured, with the spec's passive load-friction option and without friction, and runs each
+load-side setting's campaign (truth signal) on each as the check (docs/ilc_arm.md reads the outcome).
 """
 from __future__ import annotations
 
@@ -182,8 +182,11 @@ def _above(f, r) -> list:
     return [] if hit.size == 0 else [float(hit.min()), float(hit.max())]
 
 
-# the two plants compared: the arm's YAML as it is, and the same arm without friction (LuGre off)
-PLANTS = {"default": {}, "no friction": {"friction": {"enabled": False}}}
+# the plants compared: the arm's YAML as it is (load friction r_l F at the motor velocity, seed (2.21),
+# spec 01 §3.4 default), the spec's passive option (a second LuGre at the load velocity), no friction
+PLANTS = {"default": {},
+          "load friction at load velocity": {"drive": {"load_friction_velocity": "load"}},
+          "no friction": {"friction": {"enabled": False}}}
 CAMPAIGN_SETTINGS = ("RefILC(L)", "TrqILC(L)", "RefILC(L)+TrqILC(L)")
 LINEAR = 0.1        # nonlinearity below this: the linear map describes the learning
 
@@ -272,7 +275,7 @@ def plot(ms: dict, camps: dict, path: Path, band=MapConfig.band_hz) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4))
-    for ls, (plant, m) in zip(("-", "--"), ms.items()):
+    for ls, (plant, m) in zip(("-", "--", ":"), ms.items()):
         f = m["f"]
         sel = (f >= band[0]) & (f <= band[1])
         for c, (name, (g_r, g_u)) in zip("C0 C1 C2 C3".split(), MAP_SETTINGS.items()):
@@ -282,7 +285,7 @@ def plot(ms: dict, camps: dict, path: Path, band=MapConfig.band_hz) -> Path:
     ax.set_ylabel("spectral radius of the iteration map T(f)")
     ax.legend(fontsize=6)
     ax.grid(alpha=0.3)
-    for ls, plant in zip(("-", "--"), ms):
+    for ls, plant in zip(("-", "--", ":"), ms):
         for c, name in zip("C0 C1 C2".split(), CAMPAIGN_SETTINGS):
             if (plant, name) in camps:
                 v = np.asarray(camps[(plant, name)]["tcp_rms"]) * 1e3
