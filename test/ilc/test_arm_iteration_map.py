@@ -72,3 +72,21 @@ def test_friction_is_what_makes_the_learning_map_nonlinear():
     low = (f > 0.5) & (f < 3.0)
     # a slow plan offset reaches the load (G_22 -> 1), so the reference stage removes it: |Q + R_22| << 1
     assert np.all(np.abs(m["Q"][1] + m["R"][1, 1])[low] < 0.3)
+
+
+def test_campaign_plant_overrides_reach_the_twin_and_the_graph_refuses_them():
+    import math
+
+    from flexjoint_ilc.arm.campaign import ArmCampaignConfig, run_arm_campaign
+    from flexjoint_ilc.arm.experiments import FRICTION_PLANTS
+    from flexjoint_ilc.arm.trainer import ArmTrainerConfig
+    tr = ArmTrainerConfig(setting="RefILC(L)", learning_signal="truth", reject_growth_factor=math.inf)
+    cfgs = {p: ArmCampaignConfig(name=f"t_{p}", path="ch5_square_2s", iterations=1, trainer=tr, plant_overrides=o)
+            for p, o in FRICTION_PLANTS.items()}
+    from dataclasses import replace
+    with pytest.raises(ValueError, match="plant_overrides"):     # before any node starts
+        run_arm_campaign(replace(cfgs["load"], trainer=ArmTrainerConfig(setting="RefILC(L)")), verbose=False,
+                         runner="graph")
+    tcp = {p: run_arm_campaign(c, verbose=False)["iterations"][0]["tcp_rms"] for p, c in cfgs.items()}
+    assert tcp["motor"] != tcp["load"]
+    assert all(math.isfinite(v) and 0 < v < 0.01 for v in tcp.values())

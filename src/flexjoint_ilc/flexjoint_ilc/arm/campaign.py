@@ -64,6 +64,9 @@ class ArmCampaignConfig:
     # rounding probe (arm.rounding, as reproduce_ch8's): plan 0 scaled by (1 + n eps), a last-bit
     # change like another CPU's or BLAS's rounding; 0 in normal use
     plan_perturbation_ulps: int = 0
+    # the simulated arm's YAML overrides (the true robot, not the learner's nominal model), twin only:
+    # e.g. {"drive": {"load_friction_velocity": "load"}}, the spec's passive load friction (docs/ilc_arm.md)
+    plant_overrides: dict = field(default_factory=dict)
 
     @property
     def folder(self) -> Path:
@@ -171,13 +174,17 @@ def run_arm_campaign(cfg: ArmCampaignConfig, verbose: bool = True, keep_signals:
     if runner == "graph" and cfg.trainer.learning_signal == "truth":
         raise ValueError("learning_signal 'truth' (RB-B) runs on the twin only: the graph's ground_truth/joint_states "
                          "carries no load acceleration ddq_l; pass --twin")
+    if runner == "graph" and cfg.plant_overrides:
+        raise ValueError("plant_overrides change the twin's simulated arm; the graph's plant_node reads its own "
+                         "parameters: run with the twin")
     beta = check_convergence(cfg)
     bad = refusals(beta, cfg.trainer.setting, "path")
     if bad and not cfg.force:
         raise ValueError(f"convergence check failed for {cfg.trainer.setting}: {', '.join(bad)} >= 1 "
                          "(spec 06 §6, §9.2); lower that joint's Q cut-off, fix the nominal model or pass --force")
     ap, plan0, ref, kin, _, _ = task(cfg.path)
-    twin = ArmTwin(ArmTwinSetup(nominal_scale=parse_scale(cfg.nominal_scale), nominal_scale_text=cfg.nominal_scale))
+    twin = ArmTwin(ArmTwinSetup(config_overrides=dict(cfg.plant_overrides),
+                                nominal_scale=parse_scale(cfg.nominal_scale), nominal_scale_text=cfg.nominal_scale))
     desired = ap.q
     graph = ArmGraphRunner(cfg, desired[0], desired.shape[0], twin.Ts, verbose) if runner == "graph" else None
     refused: list = []

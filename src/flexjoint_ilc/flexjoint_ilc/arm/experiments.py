@@ -38,14 +38,20 @@ LATE_RISE = 1.10             # "trends upward late": the last iteration 10 % abo
 SUBSTANTIAL = 0.80           # "no substantial TCP improvement": the last run keeps >= 80 % of the initial RMS
 
 
+# --load-friction-velocity: the simulated arm's load friction (spec 01 §3.4): 'motor' = r_l F(v_m), the seed's
+# (2.21) and the YAML default; 'load' = the spec's passive option, a second LuGre at the load velocity
+FRICTION_PLANTS = {"motor": {}, "load": {"drive": {"load_friction_velocity": "load"}}}
+
+
 def _job(args):
-    name, seed, iterations, path = args
+    name, seed, iterations, path, plant = args
     special = {RB_B: (ARM_HYBRID, "truth", "qbar_md0"), M_LITERAL: ("RefILC(M)+TrqILC(M)", "estimate", "q_md")}
     setting, signal, target = special.get(name, (name, "estimate", "qbar_md0"))
     cfg = ArmCampaignConfig(name=f"ch9_{setting}_{signal}_{seed}", path=path, iterations=iterations,
                             base_seed=SEED_STRIDE * seed,
                             trainer=ArmTrainerConfig(setting=setting, learning_signal=signal, motor_target=target,
-                                                     reject_growth_factor=math.inf))
+                                                     reject_growth_factor=math.inf),
+                            plant_overrides=FRICTION_PLANTS[plant])
     s = run_arm_campaign(cfg, verbose=True, keep_signals=True)
     sig = s.pop("signals")
     s["signals"] = {"initial": sig[0], "last": sig[-1]}
@@ -61,8 +67,12 @@ def map_jobs(fn, jobs: list, workers: int = 1) -> list:
         return pool.map(fn, jobs, chunksize=1)
 
 
-def run(seeds: int = 3, iterations: int = 10, path: str = "ch5_square", workers: int = 1) -> dict:
-    jobs = [(s, seed, iterations, path) for seed in range(seeds) for s in RB_A + (RB_B, M_LITERAL)]
+def run(seeds: int = 3, iterations: int = 10, path: str = "ch5_square", workers: int = 1,
+        load_friction_velocity: str = "motor") -> dict:
+    if load_friction_velocity not in FRICTION_PLANTS:
+        raise ValueError(f"load_friction_velocity must be one of {sorted(FRICTION_PLANTS)}")
+    jobs = [(s, seed, iterations, path, load_friction_velocity) for seed in range(seeds)
+            for s in RB_A + (RB_B, M_LITERAL)]
     done = map_jobs(_job, jobs, workers)
     runs: dict = {}
     for name, seed, s in done:
@@ -235,7 +245,10 @@ def main(argv=None) -> int:
     ap.add_argument("--iterations", type=int, default=10)
     ap.add_argument("--path", default="ch5_square")
     ap.add_argument("--workers", type=int, default=1)
-    ap.add_argument("--name", default="ch9_arm")
+    ap.add_argument("--load-friction-velocity", choices=sorted(FRICTION_PLANTS), default="motor",
+                    help="the simulated arm's load friction: motor = r_l F(v_m) (seed Eq. 2.21, the default), "
+                         "load = the spec's passive option; writes ch9_arm_load_friction unless --name is given")
+    ap.add_argument("--name", default=None, help="result name (default ch9_arm)")
     ap.add_argument("--results", default=None, help="result folder (default docs/results)")
     ap.add_argument("--no-plots", action="store_true")
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -248,11 +261,15 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     from flexjoint_sim.results import results_dir, write_result
     t = time.monotonic()
-    runs = run(a.seeds, a.iterations, a.path, a.workers)
+    if a.name is None:
+        a.name = "ch9_arm" if a.load_friction_velocity == "motor" else "ch9_arm_load_friction"
+    runs = run(a.seeds, a.iterations, a.path, a.workers, a.load_friction_velocity)
     tcp, imu = series(runs, "tcp_rms"), series(runs, "imu_rms")
     order = orderings(tcp, imu)
     data = {"runs": data_of(runs), "orderings": order, "path": a.path, "iterations": a.iterations,
             "seeds": list(range(a.seeds)), "seed_stride": SEED_STRIDE}
+    if a.load_friction_velocity != "motor":          # ch9_arm's data stay as they were
+        data["plant_overrides"] = FRICTION_PLANTS[a.load_friction_velocity]
     root = Path(a.results) if a.results else results_dir()
     path = write_result(a.name, data, tables(runs, order), command="reproduce_ch9" + ("" if not argv else " "
                         + " ".join(argv)), seeds=[SEED_STRIDE * s for s in range(a.seeds)], root=root)
