@@ -3,8 +3,8 @@
 #   make test   set up, build, run the test suite
 #   make bench  speed figures (graph vs twin vs real time, trainer time) -> docs/results/bench_*
 #   make reproduce   every figure README and docs quote -> docs/results/, then the documents' tables
-#                    (per chapter: reproduce-ch2, -ch3, -ch4, -ch5, -ch6, -ch7, -ch8, -ch9, -fanuc, -ident; then
-#                    `make docs-sync`)
+#                    (per chapter: reproduce-ch2, -ch3, -ch4, -ch5, -ch6, -ch7, -ch8, -ch8-load, -ch9, -ch9-rounding,
+#                    -ch9-map, -ch9-load-friction, -fanuc, -ident; then `make docs-sync`)
 #   make test-stress the graph tests under two busy-loop CPU hogs
 #   make lint   ament_flake8 + ament_pep257 of every package under colcon test (make test runs it)
 #   make test-jazzy-deps  the unit tests in a second venv with Ubuntu 24.04's numpy / scipy, no numba, no filterpy
@@ -18,7 +18,7 @@ SRC    := $(shell find src -name '*.py' -o -name '*.yaml' -o -name 'package.xml'
 DEMO_ARGS ?= --iterations 10 --disturbances --overwrite
 
 .PHONY: all setup build test test-stress lint test-jazzy-deps demo bench clean reproduce reproduce-ch2 \
-	reproduce-ch3 reproduce-ch4 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 reproduce-ch8-load reproduce-ch9 reproduce-ch9-rounding reproduce-ch9-map reproduce-fanuc \
+	reproduce-ch3 reproduce-ch4 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 reproduce-ch8-load reproduce-ch9 reproduce-ch9-rounding reproduce-ch9-map reproduce-ch9-load-friction reproduce-fanuc \
 	reproduce-ident docs-sync
 
 all: test
@@ -92,7 +92,8 @@ RUN := . $(WS)/install/setup.sh && ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 LIB := $(WS)/install
 
 reproduce: reproduce-ch2 reproduce-ch3 reproduce-ch4 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 \
-	reproduce-ch8-load reproduce-ch9 reproduce-ch9-rounding reproduce-ch9-map reproduce-fanuc reproduce-ident
+	reproduce-ch8-load reproduce-ch9 reproduce-ch9-rounding reproduce-ch9-map reproduce-ch9-load-friction \
+	reproduce-fanuc reproduce-ident
 	$(MAKE) docs-sync
 
 reproduce-ch2: build
@@ -122,9 +123,19 @@ reproduce-ch9-rounding: build
 	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch9 --rounding-probes --workers 2 $(CH9R_ARGS)
 	$(MAKE) docs-sync
 
+# the ch. 9 experiment and its rounding probes on the simulated arm with the spec's passive load friction
+# (spec 01 §3.4 option load_friction_velocity=load) -> docs/results/ch9_arm_load_friction and
+# ch9_rounding_load_friction (~25 min on 2 cores); the default-plant results are not touched
+reproduce-ch9-load-friction: build
+	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch9 --workers 2 --load-friction-velocity load
+	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch9 --rounding-probes --workers 2 \
+		--load-friction-velocity load
+	$(MAKE) docs-sync
+
 # the arm ILC's iteration map measured on the twin (24 perturbed runs around plan 0, truth signal): its
-# spectral radius per setting against the decoupled beta -> docs/results/ch9_iteration_map.{json,md,/}
-# (~2 min); reads ch9_arm.json for the campaigns' observed growth, so it runs after reproduce-ch9
+# spectral radius per setting and its linearity, on the arm as configured, with the passive load friction and
+# without friction, beside each load-side setting's truth-signal campaign on each
+# -> docs/results/ch9_iteration_map.{json,md,/} (~10 min on 2 cores)
 reproduce-ch9-map: build
 	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch9 --iteration-map $(CH9M_ARGS)
 	$(MAKE) docs-sync

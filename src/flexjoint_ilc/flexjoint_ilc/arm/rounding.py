@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .campaign import ArmCampaignConfig, run_arm_campaign
-from .experiments import map_jobs
+from .experiments import FRICTION_PLANTS, map_jobs
 from .trainer import ARM_SETTINGS, ArmTrainerConfig
 
 PROBES = (0, 1, -1, 3, -3)       # ulps on plan 0, as reproduce_ch8's rounding probes
@@ -32,10 +32,10 @@ MATERIAL = 0.05                  # a spread (max/min - 1) above 5 % of the last 
 
 
 def _job(args):
-    setting, n, iterations, path, overrides = args
+    setting, n, iterations, path, overrides, plant = args
     tr = ArmTrainerConfig(setting=setting, reject_growth_factor=math.inf, **overrides)
     cfg = ArmCampaignConfig(name=f"round_{setting}_{n}", path=path, iterations=iterations, base_seed=0,
-                            trainer=tr, plan_perturbation_ulps=n)
+                            trainer=tr, plan_perturbation_ulps=n, plant_overrides=FRICTION_PLANTS[plant])
     s = run_arm_campaign(cfg, verbose=True)
     keep = ("k", "tcp_rms", "gamma_r", "gamma_u", "ep_settled", "ep2", "q_m_digest", "plan_digest")
     return setting, n, [{k: m[k] for k in keep if k in m} for m in s["iterations"]]
@@ -73,9 +73,12 @@ def first_difference(ref: list, other: list) -> dict:
 
 
 def run(settings, iterations: int = 10, path: str = "ch5_square", workers: int = 1, probes=PROBES,
-        **overrides) -> dict:
-    """{setting: {probe n: per-iteration metrics}}; overrides go to ArmTrainerConfig."""
-    jobs = [(s, n, iterations, path, overrides) for s in settings for n in probes]
+        load_friction_velocity: str = "motor", **overrides) -> dict:
+    """{setting: {probe n: per-iteration metrics}}; overrides go to ArmTrainerConfig, the friction
+    variant to the simulated arm (experiments.FRICTION_PLANTS)."""
+    if load_friction_velocity not in FRICTION_PLANTS:
+        raise ValueError(f"load_friction_velocity must be one of {sorted(FRICTION_PLANTS)}")
+    jobs = [(s, n, iterations, path, overrides, load_friction_velocity) for s in settings for n in probes]
     done = map_jobs(_job, jobs, workers)
     runs: dict = {}
     for s, n, its in done:
@@ -147,12 +150,17 @@ def main(argv=None) -> int:
     ap.add_argument("--iterations", type=int, default=10)
     ap.add_argument("--path", default="ch5_square")
     ap.add_argument("--workers", type=int, default=1)
-    ap.add_argument("--name", default="ch9_rounding")
+    ap.add_argument("--load-friction-velocity", choices=sorted(FRICTION_PLANTS), default="motor",
+                    help="the simulated arm's load friction (reproduce_ch9 --help); load writes "
+                         "ch9_rounding_load_friction unless --name is given")
+    ap.add_argument("--name", default=None, help="result name (default ch9_rounding)")
     ap.add_argument("--results", default=None, help="result folder (default docs/results)")
     a = ap.parse_args(argv)
+    if a.name is None:
+        a.name = "ch9_rounding" if a.load_friction_velocity == "motor" else "ch9_rounding_load_friction"
     from flexjoint_sim.results import results_dir, write_result
     t = time.monotonic()
-    runs = run(a.settings, a.iterations, a.path, a.workers)
+    runs = run(a.settings, a.iterations, a.path, a.workers, load_friction_velocity=a.load_friction_velocity)
     summary = summarise(runs)
     order = orderings_per_probe(summary)
     data = {"runs": {s: {str(n): v for n, v in p.items()} for s, p in runs.items()},
@@ -161,6 +169,8 @@ def main(argv=None) -> int:
                         for s, d in summary.items()},
             "orderings": order, "probes_ulp": list(PROBES), "path": a.path, "iterations": a.iterations,
             "material_spread": MATERIAL}
+    if a.load_friction_velocity != "motor":          # ch9_rounding's data stay as they were
+        data["plant_overrides"] = FRICTION_PLANTS[a.load_friction_velocity]
     root = Path(a.results) if a.results else results_dir()
     path = write_result(a.name, data, tables(runs, summary),
                         command="reproduce_ch9 --rounding-probes" + ("" if not argv else " " + " ".join(argv)),
