@@ -29,6 +29,10 @@ def test_decoupled_map_gives_the_single_joint_rate():
     r = M.spectral(M.iteration_matrix(m, 1.0, 0.0))
     expect = np.maximum(np.max(np.abs(m["Q"] * (1.0 - g)), axis=0), np.max(m["Q"], axis=0))
     np.testing.assert_allclose(r, expect, rtol=1e-10)
+    # the learning block alone (the held torque stage only passes its Q): the single-joint beta_r
+    ra = M.spectral(M.active(M.iteration_matrix(m, 1.0, 0.0), 1.0, 0.0))
+    np.testing.assert_allclose(ra, np.max(np.abs(m["Q"] * (1.0 - g)), axis=0), rtol=1e-10)
+    assert M.analyse(m)["settings"]["RefILC(L)"]["max_radius"] == pytest.approx(ra.max(), rel=1e-12)
 
 
 def test_coupling_alone_can_make_the_map_diverge():

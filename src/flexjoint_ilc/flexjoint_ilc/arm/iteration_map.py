@@ -145,6 +145,17 @@ def iteration_matrix(m: dict, g_r: float, g_u: float) -> np.ndarray:
     return T
 
 
+def active(T: np.ndarray, g_r: float, g_u: float) -> np.ndarray:
+    """The block of the stage(s) that learn: with one gain 0 the map is block-triangular and the held
+    stage only contributes its Q_i (X_{k+1} = Q X_k, eigenvalues Q_i(f) -> 1 at low f: held, not grown)."""
+    n = T.shape[-1] // 2
+    if g_u == 0.0:
+        return T[..., :n, :n]
+    if g_r == 0.0:
+        return T[..., n:, n:]
+    return T
+
+
 def spectral(T: np.ndarray) -> np.ndarray:
     return np.max(np.abs(np.linalg.eigvals(T)), axis=1)
 
@@ -156,11 +167,13 @@ def analyse(m: dict, band=MapConfig.band_hz) -> dict:
     sel = (f >= band[0]) & (f <= band[1])
     out = {"settings": {}, "joints": []}
     for name, (g_r, g_u) in MAP_SETTINGS.items():
-        T = iteration_matrix(m, g_r, g_u)[sel]
+        T = active(iteration_matrix(m, g_r, g_u)[sel], g_r, g_u)
         r = spectral(T)
         k = int(np.argmax(r))
         w, V = np.linalg.eig(T[k])
         v = np.abs(V[:, int(np.argmax(np.abs(w)))])
+        if T.shape[-1] < 2 * m["n"]:                  # one stage: pad the mode to rho_1..n, tau_1..n
+            v = np.concatenate([v, np.zeros(m["n"])] if g_u == 0.0 else [np.zeros(m["n"]), v])
         out["settings"][name] = {"gamma_r": g_r, "gamma_u": g_u, "max_radius": float(r[k]),
                                  "f_at_max_hz": float(f[sel][k]),
                                  "band_above_1_hz": _above(f[sel], r),
@@ -188,7 +201,6 @@ PLANTS = {"default": {},
           "load friction at load velocity": {"drive": {"load_friction_velocity": "load"}},
           "no friction": {"friction": {"enabled": False}}}
 CAMPAIGN_SETTINGS = ("RefILC(L)", "TrqILC(L)", "RefILC(L)+TrqILC(L)")
-LINEAR = 0.1        # nonlinearity below this: the linear map describes the learning
 
 
 def campaign(path: str, setting: str, iterations: int, seed: int, setup=None) -> dict:
@@ -229,12 +241,13 @@ def tables(maps: dict, camps: dict, beta_path: list | None, cfg: MapConfig) -> d
     linear = md_table(["plant", "max", "median"] + kind, lin_rows)
     srows = []
     for plant, a in maps.items():
-        valid = max(a["own_nonlinearity"]) < LINEAR
+        nl = max(a["own_nonlinearity"])
         for name, s in a["settings"].items():
-            srows.append([plant, name, f"**{s['max_radius']:.3f}**" if valid else f"{s['max_radius']:.3f} (not valid)",
-                          f"{s['f_at_max_hz']:.1f}", _band(s["band_above_1_hz"]), _mode(s["mode"])])
-    settings = md_table(["plant", "setting (γ_r, γ_u)", f"max spectral radius of T, {lo:g}–{hi:g} Hz", "at (Hz)",
-                         "radius > 1 over (Hz)", "dominant mode there (|v| ≥ 0.3)"], srows)
+            srows.append([plant, f"{nl:.2f}", name, f"**{s['max_radius']:.3f}**", f"{s['f_at_max_hz']:.1f}",
+                          _band(s["band_above_1_hz"]), _mode(s["mode"])])
+    settings = md_table(["plant", "max nonlinearity (linear map valid if ≪ 1)", "setting (γ_r, γ_u)",
+                         f"max spectral radius of T, {lo:g}–{hi:g} Hz", "at (Hz)", "radius > 1 over (Hz)",
+                         "dominant mode there (|v| ≥ 0.3)"], srows)
     jrows = []
     for i in range(n):
         row = [f"J{i + 1}", "–" if beta_path is None else f"{beta_path[i]['beta_r_L']:.3f}"]
@@ -279,7 +292,8 @@ def plot(ms: dict, camps: dict, path: Path, band=MapConfig.band_hz) -> Path:
         f = m["f"]
         sel = (f >= band[0]) & (f <= band[1])
         for c, (name, (g_r, g_u)) in zip("C0 C1 C2 C3".split(), MAP_SETTINGS.items()):
-            ax.plot(f[sel], spectral(iteration_matrix(m, g_r, g_u))[sel], ls, color=c, label=f"{name} [{plant}]")
+            r = spectral(active(iteration_matrix(m, g_r, g_u), g_r, g_u))[sel]
+            ax.plot(f[sel], r, ls, color=c, label=f"{name} [{plant}]")
     ax.axhline(1.0, color="k", lw=0.8)
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("spectral radius of the iteration map T(f)")
@@ -345,7 +359,7 @@ def main(argv=None) -> int:
             print(f"    TCP RMS {c['tcp_rms'][0] * 1e3:.3f} -> {c['tcp_rms'][-1] * 1e3:.3f} mm", flush=True)
     beta_path = check_convergence(ArmCampaignConfig(path=cfg.path))["path"]     # the decoupled prediction
     data = {"config": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__}, "plants": PLANTS, "maps": maps,
-            "campaigns": {f"{pl} | {nm}": c for (pl, nm), c in camps.items()}, "linear_below": LINEAR}
+            "campaigns": {f"{pl} | {nm}": c for (pl, nm), c in camps.items()}}
     path = write_result(a.name, data, tables(maps, camps, beta_path, cfg),
                         command="reproduce_ch9 --iteration-map" + ("" if not argv else " " + " ".join(argv)),
                         seeds=[cfg.seed], root=root)
