@@ -247,7 +247,7 @@ def tables(maps: dict, camps: dict, beta_path: list | None, cfg: MapConfig) -> d
                           _band(s["band_above_1_hz"]), _mode(s["mode"])])
     settings = md_table(["plant", "max nonlinearity (linear map valid if ≪ 1)", "setting (γ_r, γ_u)",
                          f"max spectral radius of T, {lo:g}–{hi:g} Hz", "at (Hz)", "radius > 1 over (Hz)",
-                         "dominant mode there (|v| ≥ 0.3)"], srows)
+                         "dominant mode there (abs(v) ≥ 0.3, largest first)"], srows)
     jrows = []
     for i in range(n):
         row = [f"J{i + 1}", "–" if beta_path is None else f"{beta_path[i]['beta_r_L']:.3f}"]
