@@ -10,12 +10,22 @@ from flexjoint_ilc.arm.experiments import ARM_HYBRID, M_LITERAL, RB_A, RB_B, ord
 from flexjoint_sim.results import load_result
 
 
+def _load(name, target):
+    try:
+        return load_result(name)
+    except FileNotFoundError:
+        pytest.skip(f"docs/results/{name}.json not written yet (make {target})")
+
+
 @pytest.fixture(scope="module")
 def res():
-    try:
-        return load_result("ch9_arm")
-    except FileNotFoundError:
-        pytest.skip("docs/results/ch9_arm.json not written yet (make reproduce-ch9)")
+    return _load("ch9_arm", "reproduce-ch9")
+
+
+# the generic checks hold on both plants: the seed's load friction (ch9_arm) and the passive option
+@pytest.fixture(scope="module", params=["ch9_arm", "ch9_arm_load_friction"])
+def any_res(request):
+    return _load(request.param, "reproduce-ch9" if request.param == "ch9_arm" else "reproduce-ch9-load-friction")
 
 
 def _series(runs, key):
@@ -23,8 +33,8 @@ def _series(runs, key):
             for n in runs}
 
 
-def test_stored_orderings_are_what_the_stored_numbers_give(res):
-    d = res["data"]
+def test_stored_orderings_are_what_the_stored_numbers_give(any_res):
+    d = any_res["data"]
     runs = d["runs"]
     assert set(RB_A) | {RB_B, M_LITERAL} <= set(runs)
     assert len(d["seeds"]) >= 3 and all(len(runs[n]) == len(d["seeds"]) for n in runs)
@@ -34,15 +44,15 @@ def test_stored_orderings_are_what_the_stored_numbers_give(res):
         assert o["holds"] == d["orderings"][k]["holds"], k
 
 
-def test_initial_run_identical_for_every_setting(res):
-    runs = res["data"]["runs"]
-    for s in res["data"]["seeds"]:
+def test_initial_run_identical_for_every_setting(any_res):
+    runs = any_res["data"]["runs"]
+    for s in any_res["data"]["seeds"]:
         k0 = {n: runs[n][str(s)]["iterations"][0]["tcp_rms"] for n in runs}
         assert len(set(k0.values())) == 1, k0
 
 
-def test_learning_signal_is_labelled(res):
-    runs = res["data"]["runs"]
+def test_learning_signal_is_labelled(any_res):
+    runs = any_res["data"]["runs"]
     for n in runs:
         sig = {r["learning_signal"] for r in runs[n].values()}
         assert sig == ({"truth"} if n == RB_B else {"estimate"}), n
@@ -60,6 +70,18 @@ def test_what_stands_of_rb_a_and_rb_b(res):
         assert np.all(tcp[s][:, -1] > tcp[s].min(axis=1)), s
     # the literal motor-side target q_md unlearns the gravity deflection: worse than the qbar_md0 target
     assert np.all(tcp[M_LITERAL][:, -1] > tcp["RefILC(M)+TrqILC(M)"][:, -1])
+
+
+def test_passive_friction_plant_rb_b_converges_and_rb_a_does_not():
+    """docs/ilc_arm.md, "Why the load-side reference stage grows": with the passive load friction the
+    hybrid learning from the true load states ends well below the initial run and lowest of the
+    rows; learning from the ch. 5 estimate it ends above its initial run on every seed."""
+    d = _load("ch9_arm_load_friction", "reproduce-ch9-load-friction")["data"]
+    assert d["plant_overrides"] == {"drive": {"load_friction_velocity": "load"}}
+    tcp = _series(d["runs"], "tcp_rms")
+    assert np.all(tcp[RB_B][:, -1] < 0.8 * tcp[RB_B][:, 0])
+    assert all(np.median(tcp[RB_B][:, -1]) < np.median(tcp[n][:, -1]) for n in tcp if n != RB_B)
+    assert np.all(tcp[ARM_HYBRID][:, -1] > tcp[ARM_HYBRID][:, 0])
 
 
 # -- rounding probes (docs/results/ch9_rounding.json, `make reproduce-ch9-rounding`) ----------------------
