@@ -16,6 +16,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from .. import batch as _batch
 from . import em as _em
 from .model import ArmKinematics, StageANominal
 from .online import blocks, stacked_filter
@@ -290,31 +291,59 @@ def estimate(rec: ArmRecord, s: ArmSettings, nom: StageANominal, kin: ArmKinemat
 class ArmEstimator:
     """Live (per-sample) estimator, modes online / online_fix, sensor configs accel, gyro, imu."""
 
-    def __init__(self, s: ArmSettings, nom: StageANominal, kin: ArmKinematics):
+    def __init__(self, s: ArmSettings, nom: StageANominal, kin: ArmKinematics, engine: str = "auto"):
+        """engine: 'compiled' (arm.live's numba kernels), 'python' (the numpy reference classes
+        below), 'auto' = compiled where numba is installed."""
         if s.mode == "offline":
             raise ValueError("the live estimator runs 'online' or 'online_fix' (offline needs the whole record)")
         if s.sensor_config not in ("accel", "gyro", "imu"):
             raise ValueError("the live estimator runs sensor_config accel, gyro or imu")
+        if engine not in ("auto", "compiled", "python"):
+            raise ValueError(f"engine must be 'auto', 'compiled' or 'python', got {engine!r}")
+        if engine == "compiled" and not _batch.HAVE_NUMBA:
+            raise ValueError("engine 'compiled' needs numba (not installed)")
+        self.engine = "python" if engine == "python" or not _batch.HAVE_NUMBA else "compiled"
         self.s, self.nom, self.kin = s, nom, kin
         self.n = len(nom.N)
-        self.rough = RoughEstimator(nom, s.dt, s.stage_a_lpf_hz, s.lpf_order)
-        self.lp_v, self.lp_a, self.lp_g = (LowPass(s.lpf_online_hz, s.dt, s.lpf_order) for _ in range(3))
         self.use_acc = s.sensor_config in ("accel", "imu")
         self.use_gyr = s.sensor_config in ("gyro", "imu")
-        self.sb = StageB(kin, s.dt, self.use_acc, self.use_gyr, s.dls_sigma0, s.dls_lambda_max)
-        self.kf = None
-        self.k = 0
+        self.reset()
+
+    def _covs(self):
+        s = self.s
+        return s.covariances if s.covariances is not None else spec_initial_covariances(self.n, s.dt, s.order)
 
     def reset(self):
-        self.rough.reset()
-        for f in (self.lp_v, self.lp_a, self.lp_g):
-            f.reset()
-        self.sb.reset()
-        self.kf = None
+        s = self.s
         self.k = 0
+        self.kf = None
+        if self.engine == "compiled":
+            from .live import LiveKernels
+            self._live = LiveKernels(s, self.nom, self.kin, self._covs())
+            return
+        self.rough = RoughEstimator(self.nom, s.dt, s.stage_a_lpf_hz, s.lpf_order)
+        self.lp_v, self.lp_a, self.lp_g = (LowPass(s.lpf_online_hz, s.dt, s.lpf_order) for _ in range(3))
+        self.sb = StageB(self.kin, s.dt, self.use_acc, self.use_gyr, s.dls_sigma0, s.dls_lambda_max)
+
+    def covariances(self) -> Optional[tuple]:
+        """(Q (n, m, m), R (n,)) the joint filters use next (adapted in mode online); None before
+        the first sample."""
+        if self.k == 0:
+            return None
+        if self.engine == "compiled":
+            return self._live.cov[:, 3].copy(), self._live.Rv.copy()
+        return blocks(self.kf.Q, self.s.order), np.diag(self.kf.R).copy()
 
     def step(self, q_m, dq_m, tau_m, ddq_m=None, f_a=None, omega_g=None):
         """One sample; returns (q, dq, ddq) load side (ddq NaN for the gyro variant)."""
+        if self.engine == "compiled":
+            if (self.use_acc and f_a is None) or (self.use_gyr and omega_g is None) or \
+                    (ddq_m is None and self.s.qdd_m_source == "desired"):
+                raise ValueError(f"sensor_config {self.s.sensor_config!r} / qdd_m_source {self.s.qdd_m_source!r}: "
+                                 "a needed input is missing")
+            out = self._live.step(q_m, dq_m, tau_m, ddq_m, f_a, omega_g)
+            self.k += 1
+            return out
         s = self.s
         q_o, dq_o = self.rough.step(q_m, dq_m, tau_m, ddq_m if s.qdd_m_source == "desired" else None)
         dq_f = self.lp_v(dq_o)
@@ -324,8 +353,7 @@ class ArmEstimator:
         order = s.order
         u = qdd if order == 2 else vel
         if self.kf is None:
-            covs = s.covariances if s.covariances is not None else spec_initial_covariances(self.n, s.dt, order)
-            covs = _initial(covs, q_o[None], vel[None], order)
+            covs = _initial(self._covs(), q_o[None], vel[None], order)
             self.kf = stacked_filter(s.dt, covs, order, adapt=s.mode == "online", N_Q=s.N_Q, N_R=s.N_R)
         x = self.kf.step(q_o, u).reshape(self.n, order)
         self.k += 1

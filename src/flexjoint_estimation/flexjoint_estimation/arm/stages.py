@@ -254,6 +254,36 @@ class StageB:
 
 
 @_njit
+def idk_sample(Ak, bk, d, sigma0, lambda_max, r, out):
+    """Eq. (5.15) at one sample, compiled (the arithmetic of idk_accel): out = d + Ak^T z,
+    (Ak Ak^T [+ lambda^2 I]) z = bk - Ak d; r is an m-vector of scratch. Shared by _solve_pass
+    (offline) and the live kernels (arm.live)."""
+    m, n = Ak.shape
+    G = Ak @ Ak.T
+    if lambda_max > 0:
+        tr = 0.0
+        for i in range(m):
+            tr += G[i, i]
+        if not (m == 3 and np.linalg.det(G) / (0.25 * tr * tr) >= sigma0 * sigma0):
+            s2 = np.linalg.eigvalsh(G)[0]
+            if s2 < sigma0 * sigma0:
+                lam = lambda_max * lambda_max * (1.0 - s2 / (sigma0 * sigma0))
+                for i in range(m):
+                    G[i, i] += lam
+    for i in range(m):
+        acc = bk[i]
+        for j in range(n):
+            acc -= Ak[i, j] * d[j]
+        r[i] = acc
+    z = np.linalg.solve(G, r)
+    for j in range(n):
+        acc = d[j]
+        for i in range(m):
+            acc += Ak[i, j] * z[i]
+        out[j] = acc
+
+
+@_njit
 def _solve_pass(A, b, v, dt, sigma0, lambda_max, accumulate):
     """Eq. (5.15) at every sample (compiled twin of StageB.step's arithmetic): with accumulate,
     d_k = (v_k - qd_hat_{k-1}) / dt and qd_hat_k = qd_hat_{k-1} + qdd_k dt (5.12), qd_hat(0-) = v_0;
@@ -264,33 +294,12 @@ def _solve_pass(A, b, v, dt, sigma0, lambda_max, accumulate):
     d = np.empty(n)
     r = np.empty(m)
     for k in range(T):
-        Ak = A[k]
         for i in range(n):
             d[i] = (v[k, i] - dq[i]) / dt if accumulate else v[k, i]
-        G = Ak @ Ak.T
-        if lambda_max > 0:
-            tr = 0.0
-            for i in range(m):
-                tr += G[i, i]
-            if not (m == 3 and np.linalg.det(G) / (0.25 * tr * tr) >= sigma0 * sigma0):
-                s2 = np.linalg.eigvalsh(G)[0]
-                if s2 < sigma0 * sigma0:
-                    lam = lambda_max * lambda_max * (1.0 - s2 / (sigma0 * sigma0))
-                    for i in range(m):
-                        G[i, i] += lam
-        for i in range(m):
-            acc = b[k, i]
+        idk_sample(A[k], b[k], d, sigma0, lambda_max, r, out[k])
+        if accumulate:
             for j in range(n):
-                acc -= Ak[i, j] * d[j]
-            r[i] = acc
-        z = np.linalg.solve(G, r)
-        for j in range(n):
-            acc = d[j]
-            for i in range(m):
-                acc += Ak[i, j] * z[i]
-            out[k, j] = acc
-            if accumulate:
-                dq[j] += acc * dt
+                dq[j] += out[k, j] * dt
     return out
 
 
