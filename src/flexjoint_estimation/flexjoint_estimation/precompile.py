@@ -26,6 +26,10 @@ def main(argv=None) -> int:
     from .ee.stream import StreamSettings, warm_up
     warm_up(StreamSettings())
     print(f"numba end-effector kernels ready in {time.perf_counter() - t:.1f} s", flush=True)
+    t = time.perf_counter()
+    from .arm.live import warm_up as arm_warm_up
+    arm_warm_up()
+    print(f"numba arm live-step kernels (ArmEstimator) ready in {time.perf_counter() - t:.1f} s", flush=True)
     return 0
 
 

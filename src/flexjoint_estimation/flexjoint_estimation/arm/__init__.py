@@ -15,6 +15,7 @@ Spec: ../shared/spec/04-multijoint-load-estimation.md (all equations cited by nu
   online.py      stage C online: the six joint filters as one block-diagonal
                  kalman.DiscreteKalmanFilter with the one-step maximisation + exponential moving
                  average of §8.4 (Eqs. 5.24-5.25) as its adaptation hook; covariance defaults.
+  live.py        the live step (ArmEstimator.step) as compiled kernels around the Pinocchio call.
   estimator.py   ArmEstimator: the settings of §11.5 (offline, online, online_fix, motor) and the
                  sensor variants V0-V4 of §10 as parameters of one estimator; batch and live step.
   reproduce.py   `reproduce_arm`: §13 scenarios S0 / S0-U, metrics M1-M5, Table 5.1 analogue.
