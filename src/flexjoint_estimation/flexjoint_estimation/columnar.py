@@ -120,6 +120,8 @@ def _read_mcap_files(files, wanted) -> dict:
                 continue
             fh.seek(0)
             buf = fh.read()
+        whole = np.frombuffer(buf, dtype=np.uint8)
+        pending: dict = {}
         counts = {cid: 0 for cid in chans}
         for ci in summary.chunk_indexes:
             o = ci.chunk_start_offset
@@ -142,7 +144,12 @@ def _read_mcap_files(files, wanted) -> dict:
                 raise ValueError(f"{fpath.name}: chunk at byte {o} has {len(recs)} bytes, index says {usize}")
             if crc and zlib.crc32(recs) != crc:
                 raise ValueError(f"{fpath.name}: chunk at byte {o} fails its CRC (corrupt bag)")
-            arr = np.frombuffer(recs, dtype=np.uint8)
+            # an uncompressed chunk's records lie in the file buffer: offsets into it, one gather per
+            # topic over all such chunks (no per-chunk copies to concatenate)
+            base = p + 8 if comp == "" else 0
+            arr = whole if comp == "" else np.frombuffer(recs, dtype=np.uint8)
+            size = len(recs)                 # = usize (checked above)
+            lim = base + size
             # message offsets per channel: from the MessageIndex records, or (a writer that
             # skipped them) by walking the chunk's records once
             offsets = _scan_chunk(recs, chans) if not ci.message_index_offsets else {}
@@ -162,8 +169,9 @@ def _read_mcap_files(files, wanted) -> dict:
                     off = offsets[cid]
                 if not len(off):
                     continue
-                if off.max() + 31 > arr.size:
+                if off.min() < 0 or off.max() + 31 > size:
                     raise NotColumnar(f"{fpath.name}: message index outside its chunk")
+                off = off + base
                 head = np.lib.stride_tricks.sliding_window_view(arr, 31)[off]   # record header
                 if not (head[:, 0] == 0x05).all():
                     raise NotColumnar(f"{fpath.name}: message index does not point at messages")
@@ -175,12 +183,21 @@ def _read_mcap_files(files, wanted) -> dict:
                 L = int(lens[0]) - 22
                 if L < 12:
                     raise NotColumnar(f"{topic}: {L}-byte messages cannot hold a header")
-                if off.max() + 31 + L > arr.size:
+                if off.max() + 31 + L > lim:
                     raise NotColumnar(f"{fpath.name}: message runs past its chunk")
-                data = np.lib.stride_tricks.sliding_window_view(arr, L)[off + 31]   # row copies
                 log = head[:, 15:23].copy().view("<u8").ravel().astype(np.int64)
-                parts.setdefault(topic, []).append((log, data))
+                if comp == "":
+                    pending.setdefault(topic, []).append((log, off + 31, L))
+                else:
+                    data = np.lib.stride_tricks.sliding_window_view(arr, L)[off + 31]   # row copies
+                    parts.setdefault(topic, []).append((log, data))
                 counts[cid] += len(off)
+        for topic, runs in pending.items():          # this file's uncompressed chunks: one gather per length
+            for L in sorted({r[2] for r in runs}):
+                sel = [r for r in runs if r[2] == L]
+                off = np.concatenate([r[1] for r in sel]) if len(sel) > 1 else sel[0][1]
+                log = np.concatenate([r[0] for r in sel]) if len(sel) > 1 else sel[0][0]
+                parts.setdefault(topic, []).append((log, np.lib.stride_tricks.sliding_window_view(whole, L)[off]))
         stats = summary.statistics
         if stats is None:              # nothing to prove that the indexes list every message
             raise NotColumnar(f"{fpath.name}: MCAP summary without statistics")
@@ -264,7 +281,9 @@ def read_raw_topics(path, wanted) -> dict:
     import yaml
     path = Path(path)
     try:                                   # rosbag2's metadata.yaml: storage + file list
-        info = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        # libyaml's parser where PyYAML has it (the same SafeConstructor, ~10x faster than the Python one)
+        loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+        info = yaml.load((path / "metadata.yaml").read_text(), Loader=loader)["rosbag2_bagfile_information"]
         storage = info["storage_identifier"]
         files = [path / p for p in info["relative_file_paths"]]
     except Exception as e:
@@ -386,10 +405,11 @@ def _crosscheck(lay: Layout, first: bytes, cols: dict) -> None:
         raise NotColumnar(f"{lay.msgtype}: columnar layout disagrees with rosbags on the first message")
 
 
-def decode(raw: RawTopic) -> dict:
+def decode(raw: RawTopic, fields=None) -> dict:
     """Columns of a fixed-layout JointState / Imu topic:
     stamp_ns (int64 header stamps), frame_id, names (JointState), and one (n, count) float64
-    array per numeric field. Raises NotColumnar if any message differs in layout."""
+    array per numeric field (fields: only these; None = all). Raises NotColumnar if any message
+    differs in layout; the layout is cross-checked on every field of the first message."""
     n = len(raw.log_ns)
     if n == 0:
         raise NotColumnar(f"{raw.topic}: no messages")
@@ -406,7 +426,11 @@ def decode(raw: RawTopic) -> dict:
     cols = {"stamp_ns": sec * 1_000_000_000 + nsec, "log_ns": raw.log_ns, "frame_id": lay.frame_id}
     if raw.msgtype == _JS:
         cols["names"] = lay.names
+    if fields is not None and set(fields) - set(lay.arrays):
+        raise ValueError(f"{raw.msgtype} has no fields {sorted(set(fields) - set(lay.arrays))}")
     for f, (o, c) in lay.arrays.items():
-        cols[f] = np.ascontiguousarray(d[:, o:o + 8 * c]).view("<f8").reshape(n, c)
-    _crosscheck(lay, d[0].tobytes(), cols)
+        if fields is None or f in fields:
+            cols[f] = np.ascontiguousarray(d[:, o:o + 8 * c]).view("<f8").reshape(n, c)
+    first = {f: d[:1, o:o + 8 * c].copy().view("<f8") for f, (o, c) in lay.arrays.items()}
+    _crosscheck(lay, d[0].tobytes(), {**first, "stamp_ns": cols["stamp_ns"]})
     return cols

@@ -44,7 +44,8 @@ def read_arm_bag(path, joint_names: Sequence[str], N, ns: str = "") -> ArmBag:
     if missing:
         raise ValueError(f"{path}: no {', '.join(missing)} topic (topics: {sorted(raw)})")
     try:
-        js, imu = columnar.decode(raw[want[ifc.JOINT_STATES]]), columnar.decode(raw[want[ifc.EE_IMU]])
+        js = columnar.decode(raw[want[ifc.JOINT_STATES]], ("position", "velocity", "effort"))
+        imu = columnar.decode(raw[want[ifc.EE_IMU]], ("angular_velocity", "linear_acceleration"))
     except columnar.NotColumnar as e:
         raise ValueError(f"{path}: {e}") from None
     names = list(js["names"])
@@ -54,8 +55,8 @@ def read_arm_bag(path, joint_names: Sequence[str], N, ns: str = "") -> ArmBag:
             raise ValueError(f"{path}: joint {j!r} not in joint_states (names: {names})")
         idx.append(names.index(j))
     t = js["stamp_ns"]
-    order = np.argsort(t, kind="stable")
-    t = t[order]
+    order = None if (np.diff(t) > 0).all() else np.argsort(t, kind="stable")     # None: in order already
+    t = t if order is None else t[order]
     if len(t) < 3 or not (np.diff(t) > 0).all():
         raise ValueError(f"{path}: joint_states stamps are not strictly increasing")
     dts = np.diff(t)
@@ -63,15 +64,20 @@ def read_arm_bag(path, joint_names: Sequence[str], N, ns: str = "") -> ArmBag:
     if np.abs(dts - dt_ns).max() > 0.01 * dt_ns:
         raise ValueError(f"{path}: joint_states is not on one sample grid (periods {dts.min()}..{dts.max()} ns)")
     N = np.asarray(N, float)
-    pos, vel, eff = (js[f][order][:, idx] for f in ("position", "velocity", "effort"))
+    pos, vel, eff = (js[f][:, idx] if order is None else js[f][order][:, idx]
+                     for f in ("position", "velocity", "effort"))
     ti = imu["stamp_ns"]
-    io = np.argsort(ti, kind="stable")
-    ti = ti[io]
-    k = np.searchsorted(ti, t)
-    ok = (k < len(ti)) & (ti[np.minimum(k, len(ti) - 1)] == t)
-    if not ok.all():
-        raise ValueError(f"{path}: {int((~ok).sum())} joint_states samples have no ee/imu sample with the same stamp")
-    f_a = imu["linear_acceleration"][io][k]
-    w_g = imu["angular_velocity"][io][k]
+    if np.array_equal(ti, t):                          # the IMU on the joint_states stamps, in order
+        f_a, w_g = imu["linear_acceleration"], imu["angular_velocity"]
+    else:
+        io = np.argsort(ti, kind="stable")
+        ti = ti[io]
+        k = np.searchsorted(ti, t)
+        ok = (k < len(ti)) & (ti[np.minimum(k, len(ti) - 1)] == t)
+        if not ok.all():
+            raise ValueError(f"{path}: {int((~ok).sum())} joint_states samples have no ee/imu sample with the "
+                             "same stamp")
+        f_a = imu["linear_acceleration"][io][k]
+        w_g = imu["angular_velocity"][io][k]
     rec = ArmRecord(pos * N, vel * N, eff, None, f_a, w_g)
     return ArmBag(rec, t, dt_ns * 1e-9, tuple(joint_names), dict(want))

@@ -88,6 +88,23 @@ class ArmKinematics:
         pin.computeJointJacobians(m, d)
         return pin.getFrameJacobian(m, d, f, _LWA), jdqd, R
 
+    def sensor_series(self, Q, dQ):
+        """sensor() along a record: (J (T, 6, n), J_p' q' (T, 3), R_a (T, 3, 3)); the same Pinocchio
+        calls, without the per-sample method call and tuple (the offline stage B's hot loop)."""
+        T, n = Q.shape
+        J, jd, R = np.empty((T, 6, n)), np.empty((T, 3)), np.empty((T, 3, 3))
+        m, d, f = self.model, self.data, self.fs
+        fk, place, acc = pin.forwardKinematics, pin.updateFramePlacement, pin.getFrameClassicalAcceleration
+        jac, fjac = pin.computeJointJacobians, pin.getFrameJacobian
+        z = self._zero
+        for q, v, Jk, ak, Rk in zip(Q, dQ, J, jd, R):
+            fk(m, d, q, v, z)
+            Rk[...] = place(m, d, f).rotation
+            ak[...] = acc(m, d, f, _LWA).linear
+            jac(m, d)
+            Jk[...] = fjac(m, d, f, _LWA)
+        return J, jd, R
+
     def point(self, q, frame: Optional[int] = None):
         """(position (3,), J_p (3, n)) of the sensor point (or frame id) at q."""
         m, d = self.model, self.data

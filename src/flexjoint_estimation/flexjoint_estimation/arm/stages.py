@@ -305,11 +305,7 @@ def _solve_pass(A, b, v, dt, sigma0, lambda_max, accumulate):
 
 def sensor_series(kin: ArmKinematics, Q, dQ):
     """(J (T, 6, n), J_p' q' (T, 3), R_a (T, 3, 3)) of the sensor point along a record."""
-    T, n = Q.shape
-    J, jd, R = np.empty((T, 6, n)), np.empty((T, 3)), np.empty((T, 3, 3))
-    for k in range(T):
-        J[k], jd[k], R[k] = kin.sensor(Q[k], dQ[k])
-    return J, jd, R
+    return kin.sensor_series(np.asarray(Q, float), np.asarray(dQ, float))
 
 
 def stage_b(kin: ArmKinematics, q_o, dq_o, f_a, omega_g, dt, use_accel=True, use_gyro=False,
