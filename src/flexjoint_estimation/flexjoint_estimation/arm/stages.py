@@ -254,6 +254,36 @@ class StageB:
 
 
 @_njit
+def idk_sample(Ak, bk, d, sigma0, lambda_max, r, out):
+    """Eq. (5.15) at one sample, compiled (the arithmetic of idk_accel): out = d + Ak^T z,
+    (Ak Ak^T [+ lambda^2 I]) z = bk - Ak d; r is an m-vector of scratch. Shared by _solve_pass
+    (offline) and the live kernels (arm.live)."""
+    m, n = Ak.shape
+    G = Ak @ Ak.T
+    if lambda_max > 0:
+        tr = 0.0
+        for i in range(m):
+            tr += G[i, i]
+        if not (m == 3 and np.linalg.det(G) / (0.25 * tr * tr) >= sigma0 * sigma0):
+            s2 = np.linalg.eigvalsh(G)[0]
+            if s2 < sigma0 * sigma0:
+                lam = lambda_max * lambda_max * (1.0 - s2 / (sigma0 * sigma0))
+                for i in range(m):
+                    G[i, i] += lam
+    for i in range(m):
+        acc = bk[i]
+        for j in range(n):
+            acc -= Ak[i, j] * d[j]
+        r[i] = acc
+    z = np.linalg.solve(G, r)
+    for j in range(n):
+        acc = d[j]
+        for i in range(m):
+            acc += Ak[i, j] * z[i]
+        out[j] = acc
+
+
+@_njit
 def _solve_pass(A, b, v, dt, sigma0, lambda_max, accumulate):
     """Eq. (5.15) at every sample (compiled twin of StageB.step's arithmetic): with accumulate,
     d_k = (v_k - qd_hat_{k-1}) / dt and qd_hat_k = qd_hat_{k-1} + qdd_k dt (5.12), qd_hat(0-) = v_0;
@@ -264,43 +294,18 @@ def _solve_pass(A, b, v, dt, sigma0, lambda_max, accumulate):
     d = np.empty(n)
     r = np.empty(m)
     for k in range(T):
-        Ak = A[k]
         for i in range(n):
             d[i] = (v[k, i] - dq[i]) / dt if accumulate else v[k, i]
-        G = Ak @ Ak.T
-        if lambda_max > 0:
-            tr = 0.0
-            for i in range(m):
-                tr += G[i, i]
-            if not (m == 3 and np.linalg.det(G) / (0.25 * tr * tr) >= sigma0 * sigma0):
-                s2 = np.linalg.eigvalsh(G)[0]
-                if s2 < sigma0 * sigma0:
-                    lam = lambda_max * lambda_max * (1.0 - s2 / (sigma0 * sigma0))
-                    for i in range(m):
-                        G[i, i] += lam
-        for i in range(m):
-            acc = b[k, i]
+        idk_sample(A[k], b[k], d, sigma0, lambda_max, r, out[k])
+        if accumulate:
             for j in range(n):
-                acc -= Ak[i, j] * d[j]
-            r[i] = acc
-        z = np.linalg.solve(G, r)
-        for j in range(n):
-            acc = d[j]
-            for i in range(m):
-                acc += Ak[i, j] * z[i]
-            out[k, j] = acc
-            if accumulate:
-                dq[j] += acc * dt
+                dq[j] += out[k, j] * dt
     return out
 
 
 def sensor_series(kin: ArmKinematics, Q, dQ):
     """(J (T, 6, n), J_p' q' (T, 3), R_a (T, 3, 3)) of the sensor point along a record."""
-    T, n = Q.shape
-    J, jd, R = np.empty((T, 6, n)), np.empty((T, 3)), np.empty((T, 3, 3))
-    for k in range(T):
-        J[k], jd[k], R[k] = kin.sensor(Q[k], dQ[k])
-    return J, jd, R
+    return kin.sensor_series(np.asarray(Q, float), np.asarray(dQ, float))
 
 
 def stage_b(kin: ArmKinematics, q_o, dq_o, f_a, omega_g, dt, use_accel=True, use_gyro=False,
