@@ -227,7 +227,31 @@ def campaign(path: str, setting: str, iterations: int, seed: int, setup=None) ->
             "growth_per_iteration": float((tcp[-1] / tcp[lo]) ** (1.0 / (iterations - 1 - lo)))}
 
 
-def tables(maps: dict, camps: dict, beta_path: list | None, cfg: MapConfig) -> dict:
+def estimate_errors(path: str, iterations: int, seed: int, setup=None) -> dict:
+    """The hybrid learning from the ch. 5 estimate (RB-A): per iteration each joint's true learning
+    error q_ld - q_l and the estimate's error q_hat - q_l (RMS), the signal the reference stage reads."""
+    import math
+
+    from .campaign import task
+    from .record import iteration_metrics
+    from .trainer import ARM_HYBRID, ArmTrainerConfig, load_side_signal, train_arm
+    from .twin import ArmTwin
+    ap, plan, ref, kin, _, _ = task(path)
+    twin = ArmTwin(setup)
+    tr = ArmTrainerConfig(setting=ARM_HYBRID, reject_growth_factor=math.inf)
+    rms = lambda x: np.sqrt(np.mean(x ** 2, axis=0)).tolist()     # noqa: E731
+    out = {"tcp_rms": [], "e_true": [], "e_estimate": []}
+    for k in range(iterations):
+        rec = twin.run_iteration(k, seed + k, ap.q, plan)
+        q_hat, _, _ = load_side_signal(rec, tr)
+        out["tcp_rms"].append(iteration_metrics(rec, ref, kin)["tcp_rms"])
+        out["e_true"].append(rms(ap.q - rec.truth["q_l"]))
+        out["e_estimate"].append(rms(q_hat - rec.truth["q_l"]))
+        plan = train_arm(rec, tr)
+    return out
+
+
+def tables(maps: dict, camps: dict, beta_path: list | None, cfg: MapConfig, est: dict | None = None) -> dict:
     from flexjoint_sim.results import md_table
     lo, hi = cfg.band_hz
     n = len(beta_path) if beta_path else 6
@@ -269,7 +293,16 @@ def tables(maps: dict, camps: dict, beta_path: list | None, cfg: MapConfig) -> d
     camp_t = md_table(["plant", "setting (truth signal)", "TCP RMS k = 0 (mm)", "lowest (mm)", f"k = {kl} (mm)",
                        f"growth per iteration, k = {kg} → {kl}"]
                       + [f"J{i + 1} e RMS k = 0 → {kl} (µrad)" for i in range(n)], crows)
-    return {"linearity": linear, "spectral_radius": settings, "joints": joints, "campaigns": camp_t}
+    out = {"linearity": linear, "spectral_radius": settings, "joints": joints, "campaigns": camp_t}
+    if est:
+        erows = []
+        for plant, e in est.items():
+            for k in range(len(e["tcp_rms"])):
+                erows.append([plant, k, f"{e['tcp_rms'][k] * 1e3:.3f}"]
+                             + [f"{a * 1e6:.0f} / {b * 1e6:.0f}" for a, b in zip(e["e_true"][k], e["e_estimate"][k])])
+        out["estimate"] = md_table(["plant", "k", "TCP RMS (mm)"]
+                                   + [f"J{i + 1}: e / estimate error RMS (µrad)" for i in range(n)], erows)
+    return out
 
 
 def _band(b) -> str:
@@ -357,10 +390,14 @@ def main(argv=None) -> int:
             camps[(plant, name)] = campaign(cfg.path, name, a.iterations, cfg.seed, setup)
             c = camps[(plant, name)]
             print(f"    TCP RMS {c['tcp_rms'][0] * 1e3:.3f} -> {c['tcp_rms'][-1] * 1e3:.3f} mm", flush=True)
+    est = {}
+    for plant in ("load friction at load velocity",):       # where RB-B converges and RB-A does not
+        print(f"[{plant}] the hybrid learning from the ch. 5 estimate (RB-A): its error per iteration ...", flush=True)
+        est[plant] = estimate_errors(cfg.path, a.iterations, cfg.seed, ArmTwinSetup(config_overrides=PLANTS[plant]))
     beta_path = check_convergence(ArmCampaignConfig(path=cfg.path))["path"]     # the decoupled prediction
     data = {"config": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__}, "plants": PLANTS, "maps": maps,
-            "campaigns": {f"{pl} | {nm}": c for (pl, nm), c in camps.items()}}
-    path = write_result(a.name, data, tables(maps, camps, beta_path, cfg),
+            "campaigns": {f"{pl} | {nm}": c for (pl, nm), c in camps.items()}, "estimate_errors": est}
+    path = write_result(a.name, data, tables(maps, camps, beta_path, cfg, est),
                         command="reproduce_ch9 --iteration-map" + ("" if not argv else " " + " ".join(argv)),
                         seeds=[cfg.seed], root=root)
     print(f"wrote {path} ({time.monotonic() - t:.0f} s)")
