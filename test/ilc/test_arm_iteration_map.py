@@ -94,3 +94,31 @@ def test_campaign_plant_overrides_reach_the_twin_and_the_graph_refuses_them():
     tcp = {p: run_arm_campaign(c, verbose=False)["iterations"][0]["tcp_rms"] for p, c in cfgs.items()}
     assert tcp["motor"] != tcp["load"]
     assert all(math.isfinite(v) and 0 < v < 0.01 for v in tcp.values())
+
+
+def test_what_docs_read_from_the_committed_iteration_map():
+    """docs/ilc_arm.md, "Why the load-side reference stage grows", from docs/results/ch9_iteration_map.json."""
+    from flexjoint_sim.results import load_result
+    try:
+        d = load_result("ch9_iteration_map")["data"]
+    except FileNotFoundError:
+        pytest.skip("docs/results/ch9_iteration_map.json not written yet (make reproduce-ch9-map)")
+    c = d["campaigns"]
+    for s in ("RefILC(L)", "RefILC(L)+TrqILC(L)"):
+        assert c[f"default | {s}"]["tcp_rms"][-1] > 1.5 * c[f"default | {s}"]["tcp_rms"][0], s
+        for plant in ("load friction at load velocity", "no friction"):
+            t = c[f"{plant} | {s}"]["tcp_rms"]
+            assert t[-1] < 0.5 * t[0], (plant, s)
+    for plant in M.PLANTS:
+        t = c[f"{plant} | TrqILC(L)"]["tcp_rms"]
+        assert t[-1] > t[0], plant                                  # rises on every plant
+    for plant in ("load friction at load velocity", "no friction"):  # the hybrid does not beat RefILC(L)
+        assert c[f"{plant} | RefILC(L)+TrqILC(L)"]["tcp_rms"][-1] >= c[f"{plant} | RefILC(L)"]["tcp_rms"][-1]
+    lin = {p: max(v["own_nonlinearity"]) for p, v in d["maps"].items()}
+    assert lin["no friction"] < 0.2 and lin["default"] > 1.0 and lin["load friction at load velocity"] > 1.0
+    assert d["maps"]["no friction"]["settings"]["RefILC(L)"]["max_radius"] < 1.0
+    assert d["maps"]["default"]["settings"]["RefILC(L)"]["max_radius"] < 1.0      # diverges all the same
+    e = d["estimate_errors"]["load friction at load velocity"]
+    assert e["e_estimate"][0][0] > e["e_true"][0][0]               # J1: the estimate's error > the error to learn
+    assert e["e_estimate"][0][3] > 0.9 * e["e_true"][0][3]         # J4: as large
+    assert e["e_estimate"][-1][0] > 2 * e["e_estimate"][0][0]      # J1's grows as the plan changes
