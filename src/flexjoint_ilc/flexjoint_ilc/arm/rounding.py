@@ -155,6 +155,7 @@ def main(argv=None) -> int:
                          "ch9_rounding_load_friction unless --name is given")
     ap.add_argument("--name", default=None, help="result name (default ch9_rounding)")
     ap.add_argument("--results", default=None, help="result folder (default docs/results)")
+    argv = sys.argv[1:] if argv is None else list(argv)     # recorded in the result's command
     a = ap.parse_args(argv)
     if a.name is None:
         a.name = "ch9_rounding" if a.load_friction_velocity == "motor" else "ch9_rounding_load_friction"
