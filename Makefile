@@ -123,11 +123,13 @@ reproduce-ch9-rounding: build
 	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch9 --rounding-probes --workers 2 $(CH9R_ARGS)
 	$(MAKE) docs-sync
 
-# the ch. 9 experiment on the simulated arm with the spec's passive load friction (spec 01 §3.4 option
-# load_friction_velocity=load) -> docs/results/ch9_arm_load_friction (~8 min on 2 cores); ch9_arm is not
-# touched. (Its rounding probes: reproduce_ch9 --rounding-probes --load-friction-velocity load.)
+# the ch. 9 experiment and its rounding probes on the simulated arm with the spec's passive load friction
+# (spec 01 §3.4 option load_friction_velocity=load) -> docs/results/ch9_arm_load_friction and
+# ch9_rounding_load_friction (~15 min on 2 cores); ch9_arm and ch9_rounding are not touched
 reproduce-ch9-load-friction: build
 	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch9 --workers 2 --load-friction-velocity load
+	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch9 --rounding-probes --workers 2 \
+		--load-friction-velocity load
 	$(MAKE) docs-sync
 
 # the arm ILC's iteration map measured on the twin (24 perturbed runs around plan 0, truth signal): its
