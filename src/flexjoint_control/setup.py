@@ -22,14 +22,15 @@ setup(
                 'and controller node (seed ch. 6-7).',
     license='Apache-2.0',
     entry_points={
+        # flexjoint_control.cli: light parsers first, the heavy module after parsing (issue 19)
         'console_scripts': [
-            'controller_node = flexjoint_control.controller_node:main',
-            'repro_ch6 = flexjoint_control.repro_ch6:main',
+            'controller_node = flexjoint_control.cli:controller_node',
+            'repro_ch6 = flexjoint_control.cli:repro_ch6',
             # the estimation studies of ch. 3-5 close the loop with the baseline controller: they live here
-            'reproduce = flexjoint_control.repro_ch3:main',
-            'reproduce_ee = flexjoint_control.repro_ch4:main',
-            'reproduce_arm = flexjoint_control.repro_ch5:main',
-            'repro_ch7 = flexjoint_control.repro_ch7:main',
+            'reproduce = flexjoint_control.cli:reproduce',
+            'reproduce_ee = flexjoint_control.cli:reproduce_ee',
+            'reproduce_arm = flexjoint_control.cli:reproduce_arm',
+            'repro_ch7 = flexjoint_control.cli:repro_ch7',
         ],
     },
 )

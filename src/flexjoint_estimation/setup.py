@@ -22,10 +22,11 @@ setup(
     description='Load-side state estimators (KKF/DKF) and estimator node (seed ch. 3-5).',
     license='Apache-2.0',
     entry_points={
+        # flexjoint_estimation.cli: light parsers first, the heavy module after parsing (issue 19)
         'console_scripts': [
-            'estimator_node = flexjoint_estimation.estimator_node:main',
-            'ee_estimator_node = flexjoint_estimation.ee_estimator_node:main',
-            'replay = flexjoint_estimation.replay:main',
+            'estimator_node = flexjoint_estimation.cli:estimator_node',
+            'ee_estimator_node = flexjoint_estimation.cli:ee_estimator_node',
+            'replay = flexjoint_estimation.cli:replay',
             'replay_ee = flexjoint_estimation.ee.replay:main',
         ],
     },

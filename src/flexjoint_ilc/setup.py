@@ -22,19 +22,20 @@ setup(
     description='Iterative learning control: laws, bag recorder, trainer, learning campaigns (seed ch. 8-10).',
     license='Apache-2.0',
     entry_points={
+        # flexjoint_ilc.cli: light parsers first, the heavy module after parsing (issue 19)
         'console_scripts': [
-            'recorder_node = flexjoint_ilc.recorder_node:main',
-            'trainer = flexjoint_ilc.trainer:main',
+            'recorder_node = flexjoint_ilc.cli:recorder_node',
+            'trainer = flexjoint_ilc.cli:trainer',
             'recover = flexjoint_ilc.recover:main',
-            'campaign = flexjoint_ilc.campaign:main',
+            'campaign = flexjoint_ilc.cli:campaign',
             'beta = flexjoint_ilc.convergence:main',
             'experiments = flexjoint_ilc.experiments:main',
             'reproduce_ch8 = flexjoint_ilc.reproduce:main',
             'sweep = flexjoint_ilc.sweep:main',
             'reproduce_ident = flexjoint_ilc.reproduce_ident:main',
-            'excite = flexjoint_ilc.ident_runs:main',
-            'identify = flexjoint_ilc.identify:main',
-            'reproduce_ch9 = flexjoint_ilc.arm.experiments:main',
+            'excite = flexjoint_ilc.cli:excite',
+            'identify = flexjoint_ilc.cli:identify',
+            'reproduce_ch9 = flexjoint_ilc.cli:reproduce_ch9',
         ],
     },
 )

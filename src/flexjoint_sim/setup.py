@@ -25,9 +25,10 @@ setup(
                 '(seed ch. 2, App. A/B).',
     license='Apache-2.0',
     entry_points={
+        # flexjoint_sim.cli: a node's --help without importing the node (issue 19)
         'console_scripts': [
-            'plant_node = flexjoint_sim.plant_node:main',
-            'arm_trajectory = flexjoint_sim.arm_trajectory_node:main',
+            'plant_node = flexjoint_sim.cli:plant_node',
+            'arm_trajectory = flexjoint_sim.cli:arm_trajectory',
             'generate_urdf = flexjoint_sim.urdf:main',
         ],
     },

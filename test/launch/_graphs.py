@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import ast
+import importlib
 import json
 import os
 import subprocess
@@ -61,6 +62,14 @@ def console_scripts(package: str) -> dict:
                 if isinstance(k, ast.Constant) and k.value == "console_scripts":
                     return dict(tuple(x.strip() for x in e.value.split("=", 1)) for e in v.elts)
     return {}
+
+
+def node_module(package: str, executable: str) -> str:
+    """The module whose main() the node executable runs: its entry point names `<pkg>.cli:<executable>`,
+    which answers --help without importing the node and then runs the module cli.NODES names."""
+    module, fn = console_scripts(package)[executable].split(":")
+    assert (module, fn) == (f"{package}.cli", executable), f"{executable}: entry point {module}:{fn}"
+    return importlib.import_module(module).NODES[executable]
 
 
 def _yaml_value(v):

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from _graphs import LAUNCH_FILES, NODE_CLASSES, SRC, console_scripts, install_space, launched, problems
+from _graphs import LAUNCH_FILES, NODE_CLASSES, SRC, console_scripts, install_space, launched, node_module, problems
 
 NAMES = [p.name for p in LAUNCH_FILES]
 GRAPHS = {"demo.launch.py", "fanuc.launch.py"}      # our lockstep graphs (the estimator launch is for drivers)
@@ -38,8 +38,7 @@ def test_nodes_executables_and_params_files_exist(path):
         scripts = console_scripts(n.package)
         assert n.executable in scripts, f"{n.package} has no console script {n.executable}"
         assert (install / n.package / "lib" / n.package / n.executable).is_file()
-        mod = NODE_CLASSES[n.executable].split(":")[0]
-        assert scripts[n.executable] == f"{mod}:main", (n.executable, scripts[n.executable])
+        assert node_module(n.package, n.executable) == NODE_CLASSES[n.executable].split(":")[0], n.executable
         assert n.name, f"{n.executable}: every node is named (params file sections match by name)"
         for f in n.parameters:
             if isinstance(f, str):
@@ -156,6 +155,6 @@ def test_params_files_carry_no_model_numbers():
 
 def test_node_classes_cover_every_node_executable():
     for pkg in ("flexjoint_sim", "flexjoint_control", "flexjoint_estimation", "flexjoint_ilc"):
-        for name, target in console_scripts(pkg).items():
+        for name in console_scripts(pkg):
             if name.endswith("_node"):
-                assert NODE_CLASSES.get(name, "").split(":")[0] == target.split(":")[0], name
+                assert NODE_CLASSES.get(name, "").split(":")[0] == node_module(pkg, name), name

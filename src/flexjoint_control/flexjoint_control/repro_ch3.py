@@ -17,7 +17,6 @@ and PNG plots (errors, adapted R, bias estimates, S3 tracking error) to --out.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -28,6 +27,8 @@ import numpy as np
 
 from flexjoint_estimation.pipeline import (EstimatorSettings, ModelInfo, build_filter, deflection_noise,
                                            model_from_settings)
+
+from .cli import reproduce_parser
 
 # seed §7.1 (RMS, 1e-3 rad) and the spec §8.8 cross-check, for the side-by-side table
 SEED_71 = {"S1": dict(Torsion=0.327, **{"DKF-AG": 0.116, "DKF-A": 0.116, "KKF-AG": 0.105, "KKF-A": 0.181}),
@@ -495,26 +496,7 @@ def checks_md(cks) -> str:
 
 def main(argv=None) -> int:
     from .repro_ch3_plots import plots
-    ap = argparse.ArgumentParser(prog="reproduce", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seeds", type=int, default=5, help="Monte-Carlo seeds (spec §8.2: 5)")
-    ap.add_argument("--plants", default="L,NL")
-    ap.add_argument("--scenarios", default="S1,S2,S3")
-    ap.add_argument("--chirp-s", type=float, default=50.0, help="chirp duration (spec: 50 s)")
-    ap.add_argument("--out", default="estimation_repro")
-    ap.add_argument("--no-plots", action="store_true")
-    ap.add_argument("--result", default=None, metavar="NAME",
-                    help="also write docs/results/NAME.json/.md (flexjoint_sim.results), e.g. "
-                         "ch3_estimation; docs/estimation.md embeds its tables")
-    ap.add_argument("--steady-state-tol", type=float, default=0.0,
-                    help="freeze fixed-covariance gains (faster; 0 = the seed's exact form)")
-    ap.add_argument("--r-cap", default=None, choices=["envelope", "safe", "none"],
-                    help="S2/S3 R cap profile (default: the spec §8.4 'envelope'; §8.6 sensitivity run)")
-    ap.add_argument("-p", "--param", action="append", default=[],
-                    help="S2/S3 estimator parameter name:=value for the §8.6 sensitivity runs, e.g. "
-                         "nominal_scale:=Jl=0.8,kj=1.2, N_R:=200, adapt_mode:=diag (repeatable)")
-    ap.add_argument("--default-param", action="append", default=[],
-                    help="parameter name:=value of the 'KKF-AG default' row over the node's defaults, "
-                         "e.g. deflection_model:=gauss_markov (an opt-in mode; repeatable)")
+    ap = reproduce_parser()
     a = ap.parse_args(argv)
     plants = tuple(p.strip() for p in a.plants.split(",") if p.strip())
     scen = tuple(s.strip() for s in a.scenarios.split(",") if s.strip())

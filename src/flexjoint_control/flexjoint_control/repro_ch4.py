@@ -22,7 +22,6 @@ Writes docs/results/<name>.json/.md (flexjoint_sim.results) and the Figs. 4.3-4.
 """
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
@@ -36,6 +35,8 @@ from flexjoint_estimation.ee.mdkkf import Reference
 from flexjoint_estimation.ee.model import EESettings
 from flexjoint_estimation.ee.record import EERecord, Truth, metrics, run_baselines, run_history_replay, run_mdkkf
 from flexjoint_estimation.ee.sensors import psd_covariance, triangulate_two_markers
+
+from .cli import reproduce_ee_parser
 
 GAINS = dict(kp=25.0, kv=0.15, ki=0.5)          # bench_fanuc's scalar set (as reproduce_arm)
 VISION_SIGMA = 1.5e-4                           # §3.7.1 reading (a): Gaussian, 0.15 mm
@@ -506,11 +507,8 @@ def tables(st: dict) -> tuple[dict, dict]:
 
 
 def main(argv=None) -> int:
-    from flexjoint_sim.results import run_study, study_arguments
-    ap = argparse.ArgumentParser(prog="reproduce_ee", description=__doc__.split("\n")[0])
-    study_arguments(ap, "estimation_ee", 5, "noise realisations (spec §8.4: >= 5)")
-    ap.add_argument("--modes", default="R,K", help="R (robot in closed loop) and/or K (kinematic)")
-    ap.add_argument("--scenarios", default="S1,S2a,S2b,S3,S4,S5")
+    from flexjoint_sim.results import run_study
+    ap = reproduce_ee_parser()
     a = ap.parse_args(argv)
     modes = tuple(m.strip() for m in a.modes.split(",") if m.strip())
     groups = [g.strip() for g in a.scenarios.split(",") if g.strip()]

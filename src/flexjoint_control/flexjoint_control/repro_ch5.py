@@ -20,7 +20,6 @@ Writes docs/results/<name>.json/.md (flexjoint_sim.results) and the Figs. 5.3-5.
 """
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
@@ -30,6 +29,8 @@ import numpy as np
 
 from flexjoint_estimation.arm.estimator import ArmRecord, ArmSettings, estimate, fit_covariances, motor_baseline
 from flexjoint_estimation.arm.model import SCALE_S0U, ArmKinematics, StageANominal, load_config
+
+from .cli import reproduce_arm_parser
 
 SEED_TABLE_51 = {"KKF-Offline": (0.262, 34.638, 1641.400), "KKF-Online": (0.440, 37.832, 2729.828),
                  "KKF-OnlineFix": (0.476, 34.517, 2729.347), "Motor": (0.758, 67.652, 4843.979)}
@@ -449,11 +450,8 @@ def plots(st: dict, out: Path, scenario: str = "S0") -> list:
 
 
 def main(argv=None) -> int:
-    from flexjoint_sim.results import run_study, study_arguments
-    ap = argparse.ArgumentParser(prog="reproduce_arm", description=__doc__.split("\n")[0])
-    study_arguments(ap, "estimation_arm", 10, "noise realisations (spec §13.1: 10)")
-    ap.add_argument("--scenarios", default="S0,S0-U")
-    ap.add_argument("--no-extras", action="store_true", help="skip the V2/V3/V4 and §8.6-init rows")
+    from flexjoint_sim.results import run_study
+    ap = reproduce_arm_parser()
     a = ap.parse_args(argv)
     scen = tuple(s.strip() for s in a.scenarios.split(",") if s.strip())
     bad = set(scen) - {"S0", "S0-U"}

@@ -10,7 +10,6 @@ into --out.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -18,8 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
+from flexjoint_sim.results import ROUNDING_PROBES
+
 from .ch6 import (INDEX_NAMES, INDICES, TABLE_6_1, Ch6Runner, Ch6Setup, check_orderings, convergence,
                   improvements, plateau_execution)
+from .cli import repro_ch6_parser
 from .friction import FrictionConfig
 
 VARIANTS = (("S6-0", "none"), ("S6-1", "ff_coulomb"), ("S6-2", "fb_adaptive"), ("S6-3", "ff_adaptive"),
@@ -202,7 +204,7 @@ def report(res: dict[str, dict], title: str) -> list[str]:
 
 # results mode: every figure of docs/friction.md over REALISATIONS runs, realisation i = noise seed
 # i and rounding probe PROBES[i] (the plan x (1 + n eps)): median (min-max)
-PROBES = (0, 1, -1, 3, -3)
+PROBES = ROUNDING_PROBES
 # the main table over every realisation; the side studies over the first `n` (cost: one 10-execution
 # set of six variants is ~1 min of CPU on an idle core)
 SETS = {"project": dict(literal=False, overrides={}, executions=10, n=5),
@@ -328,24 +330,7 @@ def results_mode(realisations: int, jobs: int, root=None, argv=None, cache: Path
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="repro_ch6", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--executions", type=int, default=10, help="back-to-back executions of the trajectory (K)")
-    ap.add_argument("--trajectory", default="sj1", choices=["sj1", "sj0"])
-    ap.add_argument("--out", default="out/ch6", help="folder for summary.json and the PNGs")
-    ap.add_argument("--load-angle", default="both", choices=["both", "kkf", "truth"],
-                    help="hybrid theta_l_hat: KKF-AG (full system), true theta_l (unit level), or both")
-    ap.add_argument("--literal", action="store_true", help="also run S6-2L/3L/4L (seed laws: no gate, literal rule)")
-    ap.add_argument("--only-literal", action="store_true", help="run only the literal-seed set")
-    ap.add_argument("--load-friction-velocity", default="", choices=["", "motor", "load"],
-                    help="plant override of the load-friction velocity (default: the YAML's)")
-    ap.add_argument("--no-plots", action="store_true")
-    ap.add_argument("--results", action="store_true",
-                    help="write docs/results/ch6_friction (every docs/friction.md figure over --realisations runs: "
-                         "noise seed i, plan rounding probe i) instead of the single run")
-    ap.add_argument("--realisations", type=int, default=len(PROBES))
-    ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--reuse-runs", action="store_true", help="results mode: keep the raw runs in --out/runs.json "
-                                                              "and table from them when present")
+    ap = repro_ch6_parser()
     a = ap.parse_args(argv)
     if a.results:
         if not 1 <= a.realisations <= len(PROBES):

@@ -16,7 +16,6 @@ motor errors (Fig. 7.10), 3-D TCP paths (Fig. 7.9), spectra (Fig. 7.11), torques
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -26,6 +25,7 @@ import numpy as np
 
 from . import ch7 as C
 from . import ch7_analysis as A
+from .cli import repro_ch7_parser
 
 VARIANTS = (("S7-0", "PID", "none", None), ("S7-1", "DOB", "dob", "fade"), ("S7-2", "ARC", "arc", "fade"),
             ("S7-1h", "DOB hold", "dob", "hold"), ("S7-2h", "ARC hold", "arc", "hold"))
@@ -536,13 +536,7 @@ def _seed_job(args):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="repro_ch7", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seeds", default="0,1,2", help="encoder-phase seeds, comma separated")
-    ap.add_argument("--jobs", type=int, default=1, help="seeds run in parallel processes")
-    ap.add_argument("--out", default="out/ch7", help="folder for the PNGs")
-    ap.add_argument("--no-plots", action="store_true")
-    ap.add_argument("--no-result", action="store_true", help="do not write docs/results/ch7.*")
-    ap.add_argument("--quick", action="store_true", help="TCP-1 S7-0/1/2 only (smoke run; no result file)")
+    ap = repro_ch7_parser()
     a = ap.parse_args(argv)
     try:
         seeds = [int(s) for s in a.seeds.split(",") if s.strip()]

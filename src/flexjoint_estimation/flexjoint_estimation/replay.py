@@ -29,7 +29,6 @@ mapping) are the estimator node's parameters.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -39,6 +38,7 @@ from pathlib import Path
 import yaml
 
 from .bagreplay import read_bag, replay_offline, write_csv, write_estimates_bag
+from .cli import replay_parser
 from .pipeline import DEBUG_FIELDS, Estimate, EstimatorSettings
 
 
@@ -432,48 +432,10 @@ def cmd_graph(a) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="replay", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog=__doc__.split("\n\n", 1)[1])
-    sub = ap.add_subparsers(dest="mode", required=True)
-    for name in ("offline", "graph"):
-        p = sub.add_parser(name)
-        p.add_argument("bag", help="rosbag2 folder (MCAP or sqlite3)")
-        p.add_argument("-p", "--param", action="append", default=[],
-                       help="estimator parameter name:=value (repeatable)")
-        p.add_argument("--params-file", default=None)
-        p.add_argument("--ns", default="", help="namespace prefix of the bag's topics")
-        p.add_argument("--csv", default=None, help="CSV of the estimates")
-        if name == "offline":
-            p.add_argument("--out", default=None, help="output bag (default: BAG_estimates)")
-            p.add_argument("--no-debug", action="store_true", help="do not write load_estimate/debug "
-                           "(else every debug_every-th sample, as the node publishes it)")
-            p.add_argument("--no-csv", action="store_true", help="do not write the CSV")
-            p.add_argument("--plot", default=None,
-                           help="also write a PNG: estimate vs load encoder / Torsion, error, biases")
-            p.add_argument("--engine", choices=("auto", "fast", "exact"), default="auto",
-                           help="auto: compiled whole-record pass for clean records, else per-sample")
-            p.add_argument("--robot", choices=("single_joint", "fanuc_m16ib"), default="single_joint",
-                           help="fanuc_m16ib: the seed ch. 5 arm estimator over joint_states + ee/imu "
-                                "(flexjoint_estimation.arm.replay; writes a CSV per setting)")
-            p.add_argument("--modes", default=None, help="arm: settings to run, e.g. online,online_fix,offline")
-            p.add_argument("--covariances", default=None,
-                           help="arm: pre-tuned Q, R (JSON from an earlier arm replay) for online / online_fix")
-            p.add_argument("--reader", choices=("auto", "rosbags"), default="auto",
-                           help="exact engine's bag reader: auto (columnar when the bag allows) or rosbags")
-        else:
-            p.add_argument("--rate", type=float, default=1.0,
-                           help="x real time at most (it waits for an estimator more than 200 samples behind, "
-                                "whose best-effort inputs would overflow); 0: as fast as possible")
-            p.add_argument("--record", default=None, help="record the estimator's outputs to this bag")
-            p.add_argument("--wait", type=float, default=15.0, help="s to wait for the estimator")
-            p.add_argument("--timeout", type=float, default=60.0)
-            p.add_argument("--domain-id", type=int, default=None)
-    from . import fleet                         # replay batch: many bags, local pool or Ray
-    fleet.add_parser(sub)
-    a = ap.parse_args(argv)
+    a = replay_parser().parse_args(argv)
     try:
         if a.mode == "batch":
+            from . import fleet
             return fleet.cmd_batch(a)
         return cmd_offline(a) if a.mode == "offline" else cmd_graph(a)
     except (ValueError, FileExistsError, TimeoutError, OSError) as e:

@@ -14,7 +14,6 @@ plan) stops the campaign with exit code 3 and the best plan kept in best_plan.np
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import shutil
@@ -27,10 +26,11 @@ import numpy as np
 
 from flexjoint_sim import interfaces as ifc
 
+from .cli import campaign_parser
 from .bagio import BagError, read_iteration
 from .evaluation import EVAL_STREAMS, iteration_metrics
 from .laws import QFilterConfig
-from .trainer import HYBRID, SETTINGS, SIGNALS, Plan, TrainerConfig, train
+from .trainer import Plan, TrainerConfig, train
 
 
 @dataclass
@@ -552,31 +552,7 @@ def _summary(cfg, results, wall, sim_s, runner) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="campaign", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--name", default="demo")
-    ap.add_argument("--iterations", type=int, default=5)
-    ap.add_argument("--bags-dir", default="bags")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--nominal-scale", default="", help="nominal-model factors, e.g. Jl=1.15,kj=0.85")
-    ap.add_argument("--feedforward", default="exact", choices=["exact", "ch6"])
-    ap.add_argument("--q-cutoff-hz", type=float, default=30.0)
-    ap.add_argument("--signal", default=None, choices=sorted(SIGNALS) + ["truth"],
-                    help="single joint: load_encoder (default) | estimate | smoother; arm: estimate (default, the "
-                         "ch5 offline estimate) | truth (ground truth, RB-B only)")
-    ap.add_argument("--domain-id", type=int, default=None,
-                    help="ROS domain of the campaign's graph (default: a free private one, probed)")
-    ap.add_argument("--timeout", type=float, default=120.0)
-    ap.add_argument("--overwrite", action="store_true")
-    ap.add_argument("--twin", action="store_true", help="run the in-process twin instead of the ROS graph")
-    ap.add_argument("--setting", default=HYBRID, choices=list(SETTINGS),
-                    help="arm: RefILC(L), TrqILC(L), RefILC(L)+TrqILC(L), RefILC(M)+TrqILC(M)")
-    ap.add_argument("--disturbances", action="store_true", help="spec 06 §8.1: motor sinusoid + one-sided load spring")
-    ap.add_argument("--no-reject", action="store_true", help="never reject an update (pure law, for comparisons)")
-    ap.add_argument("--force", action="store_true", help="run even if the convergence check (beta >= 1) fails")
-    ap.add_argument("--gain-law", default="auto", choices=["auto", "fixed", "ch8_example", "ch9_eq912"])
-    ap.add_argument("--robot", default="single_joint", choices=["single_joint", "fanuc_m16ib"],
-                    help="fanuc_m16ib: the 6-DOF arm of seed ch. 9 (flexjoint_ilc.arm.campaign)")
-    ap.add_argument("--path", default="ch5_square", help="arm only: the task path (ch5_square, ch5_square_2s)")
+    ap = campaign_parser()
     a = ap.parse_args(argv)
     if a.robot == "fanuc_m16ib":
         from .arm.campaign import arm_main

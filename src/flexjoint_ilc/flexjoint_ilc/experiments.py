@@ -19,9 +19,8 @@ from pathlib import Path
 
 from flexjoint_sim.results import fmt
 
-from .campaign import CampaignConfig, run_campaign
 from .laws import QFilterConfig
-from .trainer import HYBRID, TrainerConfig
+from .settings import HYBRID
 
 SETTINGS = ("RefILC(L)", "RefILC(L)+TrqILC(M)", HYBRID, "TrqILC(L)", "NormOpt(L)")
 CASES = {"accurate": "", "15%": "Jl=1.15,kj=0.85"}
@@ -34,6 +33,8 @@ def run(out: Path, iterations: int = 10, runner: str = "graph", settings=SETTING
         jobs = experiments_jobs(iterations, (0,), settings, cases)
         res = run_jobs(jobs, workers, verbose=verbose, ray=ray)
         return {(j["case"], j["setting"]): {"iterations": res[_key(j)]["metrics"]} for j in jobs}
+    from .campaign import CampaignConfig, run_campaign      # after parsing: `experiments --help` stays light
+    from .trainer import TrainerConfig
     results = {}
     for case, scale in cases.items():
         for setting in settings:

@@ -14,7 +14,6 @@ static fit first (``--fs`` or ``--from`` an identified YAML).
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -25,6 +24,7 @@ import numpy as np
 from flexjoint_sim import interfaces as ifc
 from flexjoint_sim.ident.excitation import ExcitationPlan
 
+from .cli import excite_parser
 from .bagio import SCHEMA_VERSION, TYPESTORE, IterationRecord, serialize
 from .bagwrite import IterationRecorder
 
@@ -234,24 +234,7 @@ def build_plans(robot: str, joints=None, kinds=("frf", "friction_sweep"), *, con
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="excite", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--robot", default="single_joint", choices=["single_joint", "fanuc_m16ib"])
-    ap.add_argument("--out", default="bags/ident", help="folder for the bags (one per plan)")
-    ap.add_argument("--joints", nargs="*", help="joint names (default: all)")
-    ap.add_argument("--kinds", nargs="*", default=["frf", "friction_sweep"],
-                    choices=["frf", "friction_sweep", "sigma0"])
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--nominal-scale", default="", help="the controller's nominal model error, e.g. Jl=1.3,kj=0.7")
-    ap.add_argument("--config", help="the simulated robot's YAML (default: packaged)")
-    ap.add_argument("--duration", type=float, help="chirp length (s); default 50 (spec 01 §8.2 a)")
-    ap.add_argument("--speeds", type=int, default=15, help="speeds per direction (spec 01 §8.4: 15)")
-    ap.add_argument("--fs", nargs="*", help="JOINT=F_s for the sigma_0 plans (N m)")
-    ap.add_argument("--from", dest="fs_yaml", help="identified YAML to take F_s from for the sigma_0 plans")
-    ap.add_argument("--overwrite", action="store_true")
-    ap.add_argument("--graph", action="store_true",
-                    help="run the plans on the ROS graph (plant, controller, recorder nodes; single joint, "
-                         "closed-loop plans) instead of the in-process twin")
-    ap.add_argument("--domain-id", type=int, default=None, help="ROS domain for --graph (default: a free private one)")
+    ap = excite_parser()
     a = ap.parse_args(argv)
     if a.graph and a.robot != "single_joint":
         print("excite: --graph drives the single joint only", file=sys.stderr)

@@ -14,7 +14,6 @@ clipped torques, coherence < 0.5 over the band, not an identification bag, unrea
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -31,6 +30,7 @@ from flexjoint_sim.ident.friction_fit import fit_static, sigma0_tests, static_po
 from flexjoint_sim.ident.procedure import robot_setup
 from flexjoint_sim.ident.twomass_fit import fit_two_mass
 
+from .cli import identify_parser
 from .bagio import BagError, read_iteration
 
 __all__ = ["analyse_record", "identify", "main", "JointData"]
@@ -226,15 +226,7 @@ def _parse_jm(items) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="identify", description=__doc__.split("\n\n")[0])
-    ap.add_argument("bags", nargs="+", help="identification bags (rosbag2 folders)")
-    ap.add_argument("--out", "-o", help="identified robot YAML to write")
-    ap.add_argument("--report", help="folder for report.md, plots and identification.json")
-    ap.add_argument("--robot", choices=["single_joint", "fanuc_m16ib"], help="default: from the bags' metadata")
-    ap.add_argument("--base", help="the robot's base YAML (gear ratios, limits, sensors; default: packaged)")
-    ap.add_argument("--residual", default="dB", choices=["linear", "dB"],
-                    help="(B.2) residual: dB (default, better conditioned) or linear (the seed's), spec 01 §8.2 e")
-    ap.add_argument("--jm", nargs="*", help="known motor inertias JOINT=VALUE (kg m^2, datasheet); else estimated")
+    ap = identify_parser()
     a = ap.parse_args(argv)
     try:
         res = identify(a.bags, a.robot, a.base, a.out, a.report, a.residual, _parse_jm(a.jm))

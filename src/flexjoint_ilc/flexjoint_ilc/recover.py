@@ -16,14 +16,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .bagio import TYPESTORE
-from .mcapbag import RecoverError, recover_bag
-
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="recover", description=__doc__.split("\n\n")[0])
     ap.add_argument("bags", nargs="+", help="rosbag2 folders (MCAP storage)")
     a = ap.parse_args(argv)
+    from .bagio import TYPESTORE                  # after parsing: `recover --help` imports no rosbags
+    from .mcapbag import RecoverError, recover_bag
     rc = 0
     for bag in a.bags:
         try:

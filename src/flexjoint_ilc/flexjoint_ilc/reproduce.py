@@ -28,7 +28,7 @@ from pathlib import Path
 from flexjoint_sim.results import fmt, md_table, write_result
 
 from .experiments import CASES, SETTINGS, ordering_checks
-from .trainer import HYBRID
+from .settings import HYBRID
 
 PERTURBATIONS = (0, 1, -1, 3, -3)          # ulps on the initial plan; 0 = the reported run
 NOISE_SEEDS = (0, 1, 2, 3, 4)

@@ -21,7 +21,7 @@ from flexjoint_sim.results import fmt, md_table
 
 from .experiments import CASES, SETTINGS
 from .reproduce import _key, _rms, run_jobs, spread
-from .trainer import HYBRID
+from .settings import HYBRID
 
 
 def parse_seeds(text: str) -> list[int]:

@@ -19,7 +19,6 @@ finite or outliers; update rejected), with one line saying why; 1 bad configurat
 """
 from __future__ import annotations
 
-import argparse
 import hashlib
 import inspect
 import json
@@ -37,25 +36,14 @@ from flexjoint_sim import interfaces as ifc
 from flexjoint_sim.model.learning import learning_model
 from flexjoint_sim.model.nominal import robot_model
 
+from .cli import trainer_parser
 from .bagio import BagError, IterationRecord, read_iteration
 from .learning_data import DataLimits, TrainingRecord, check_angle, check_learning_data
 from .laws import (QFilterConfig, apply_QL, ch8_gains, ch9_gains, ep_norm, filter_columns, q_filter, simulate_zoh,
                    torque_stage_settled)
+from .settings import HYBRID, SETTINGS, SIGNALS
 
-# learning signal -> the topic it is read from (None: computed from the bag's sensors)
-SIGNALS = {"load_encoder": ifc.LOAD_ENCODER, "estimate": ifc.LOAD_ESTIMATE, "smoother": None}
 SMOOTHER_STREAMS = (ifc.JOINT_STATES, ifc.LOAD_IMU_1, ifc.LOAD_IMU_2)
-# setting -> (reference stage side, torque stage model)
-SETTINGS = {
-    "RefILC(L)": ("L", None),
-    "TrqILC(L)": (None, "Plu"),
-    "TrqILC(M)": (None, "Pmu"),
-    "RefILC(L)+TrqILC(L)": ("L", "Plu"),
-    "RefILC(L)+TrqILC(M)": ("L", "Pmu"),
-    "RefILC(M)+TrqILC(M)": ("M", "Pmu"),
-    "NormOpt(L)": (None, "normopt"),
-}
-HYBRID = "RefILC(L)+TrqILC(L)"
 
 
 class UpdateRejected(RuntimeError):
@@ -335,18 +323,7 @@ def train_from_bag(path, cfg: TrainerConfig | None = None, namespace: str | None
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="trainer", description="Compute ILC plan k+1 from iteration bag k.")
-    ap.add_argument("bag", help="iteration bag folder (rosbag2, MCAP)")
-    ap.add_argument("--out", required=True, help="output plan (.npz)")
-    ap.add_argument("--setting", default=HYBRID, choices=list(SETTINGS))
-    ap.add_argument("--q-cutoff-hz", type=float, default=30.0)
-    ap.add_argument("--q-order", type=int, default=2)
-    ap.add_argument("--signal", default="load_encoder", choices=sorted(SIGNALS))
-    ap.add_argument("--gain-law", default="auto", choices=["auto", "fixed", "ch8_example", "ch9_eq912"])
-    ap.add_argument("--bag-out", default="", help="also write the plan as a JointTrajectory rosbag2/MCAP folder")
-    ap.add_argument("--namespace", default=None,
-                    help="namespace of the bag's topics, e.g. /my_robot (default: detected from the bag)")
-    ap.add_argument("--iteration", type=int, default=None, help="iteration k, when one bag holds several")
+    ap = trainer_parser()
     a = ap.parse_args(argv)
     try:
         cfg = TrainerConfig(setting=a.setting, learning_signal=a.signal, q=QFilterConfig(a.q_cutoff_hz, a.q_order),

@@ -36,6 +36,8 @@ import time
 from pathlib import Path
 
 SCHEMA = 1
+# ulps n of the rounding probes (a plan x (1 + n eps)) a study runs beside its reported run (n = 0)
+ROUNDING_PROBES = (0, 1, -1, 3, -3)
 MARKER = re.compile(r"(<!-- result: *(?P<name>[\w.-]+)/(?P<table>[\w.-]+) *-->\n)(?P<body>.*?)(<!-- /result -->)",
                     re.S)
 

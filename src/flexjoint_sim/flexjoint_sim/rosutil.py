@@ -13,6 +13,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfile
 from rclpy.qos_overriding_options import QoSOverridingOptions
 
 from . import interfaces as ifc
+from .cliutil import help_requested
 from .paramspec import ConfigError, Spec
 
 NS_PER_S = 1_000_000_000
@@ -365,21 +366,6 @@ def profiled(label: str, fn, *args):
         Path(out).mkdir(parents=True, exist_ok=True)
         prof.dump_stats(str(Path(out) / f"{label}.prof"))
         (Path(out) / f"{label}.json").write_text(json.dumps({"wall_s": wall, "cpu_s": cpu}))
-
-
-def help_requested(doc: str | None, args=None) -> bool:
-    """`-h` / `--help` before any `--ros-args`: print the executable's usage (its module docstring)
-    and return True, so that the caller exits 0 without starting a node. ROS arguments after
-    `--ros-args` are never read as ours."""
-    import sys
-    argv = list(sys.argv[1:] if args is None else args[1:])
-    if "--ros-args" in argv:
-        argv = argv[:argv.index("--ros-args")]
-    if not ({"-h", "--help"} & set(argv)):
-        return False
-    print((doc or "").strip() + "\n\nROS arguments: --ros-args -p name:=value ... | --params-file FILE "
-          "| -r from:=to", flush=True)
-    return True
 
 
 def run_node(factory, label: str, args=None, executor: str | None = None) -> None:

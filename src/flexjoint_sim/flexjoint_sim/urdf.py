@@ -31,12 +31,14 @@ import math
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import TYPE_CHECKING, Optional, Sequence
 
 import numpy as np
 
-from . import fanuc
 from .params import load_single_joint_config
+
+if TYPE_CHECKING:
+    from .fanuc import FanucConfig
 
 __all__ = ["fanuc_urdf", "single_joint_urdf", "ROBOTS", "PUBLISHED_FRAMES", "frame_ids", "urdf_difference", "main"]
 
@@ -134,8 +136,9 @@ def _text(robot: ET.Element, src: str) -> str:
     return f'<?xml version="1.0"?>\n<!--{_HEADER.format(src=src)}-->\n{body}\n'
 
 
-def fanuc_urdf(cfg: Optional[fanuc.FanucConfig] = None) -> str:
+def fanuc_urdf(cfg: Optional[FanucConfig] = None) -> str:
     """URDF text of the FANUC M-16iB/20 from its FanucConfig (default: the packaged YAML)."""
+    from . import fanuc              # Pinocchio: here, so that `generate_urdf --help` does not import it
     cfg = cfg if cfg is not None else fanuc.load_config()
     lim = cfg.limits
     N = np.asarray(cfg.drive.N, dtype=float)

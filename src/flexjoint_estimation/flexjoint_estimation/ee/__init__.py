@@ -3,7 +3,8 @@ sensor -- the multi-rate delayed-measurement kinematic Kalman filter (MD-KKF).
 
 Spec: ../shared/spec/03-end-effector-mdkkf.md (equations cited by number below).
 
-  model.py       settings (§5.9, §9.4); SO(3) helpers; open loop (4.7); error model (4.12) and
+  settings.py    EESettings (§5.9, §9.4), numpy only (the node's parameter defaults).
+  model.py       SO(3) helpers; open loop (4.7); error model (4.12) and
                  its closed-form ZOH discretisation (4.13, §4.5); state recovery (4.17).
   mdkkf.py       MDKKF: Steps 1-4 of §5.2-5.6 per IMU sample, the delay procedure of Eq. (4.16) /
                  Remark 4.2 (real-time and off-line outputs), Variant B (§5.11), gains online or

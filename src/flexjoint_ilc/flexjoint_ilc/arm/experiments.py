@@ -16,7 +16,6 @@ Writes docs/results/<name>.json/.md and the Figs. 9.2-9.5 analogues in docs/resu
 """
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
@@ -24,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cli import reproduce_ch9_parser
+from ..settings import FRICTION_PLANTS
 from .campaign import ArmCampaignConfig, run_arm_campaign
 from .trainer import ARM_HYBRID, ArmTrainerConfig
 
@@ -36,11 +37,6 @@ SEED_STRIDE = 1000
 MONOTONE_TOL = 0.02          # "monotone non-increasing": no iteration above the previous by more than 2 %
 LATE_RISE = 1.10             # "trends upward late": the last iteration 10 % above the best of the run
 SUBSTANTIAL = 0.80           # "no substantial TCP improvement": the last run keeps >= 80 % of the initial RMS
-
-
-# --load-friction-velocity: the simulated arm's load friction (spec 01 §3.4): 'motor' = r_l F(v_m), the seed's
-# (2.21) and the YAML default; 'load' = the spec's passive option, a second LuGre at the load velocity
-FRICTION_PLANTS = {"motor": {}, "load": {"drive": {"load_friction_velocity": "load"}}}
 
 
 def _job(args):
@@ -240,17 +236,7 @@ def data_of(runs: dict) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="reproduce_ch9", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--iterations", type=int, default=10)
-    ap.add_argument("--path", default="ch5_square")
-    ap.add_argument("--workers", type=int, default=1)
-    ap.add_argument("--load-friction-velocity", choices=sorted(FRICTION_PLANTS), default="motor",
-                    help="the simulated arm's load friction: motor = r_l F(v_m) (seed Eq. 2.21, the default), "
-                         "load = the spec's passive option; writes ch9_arm_load_friction unless --name is given")
-    ap.add_argument("--name", default=None, help="result name (default ch9_arm)")
-    ap.add_argument("--results", default=None, help="result folder (default docs/results)")
-    ap.add_argument("--no-plots", action="store_true")
+    ap = reproduce_ch9_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     if "--rounding-probes" in argv:              # a separate result (ch9_rounding), never ch9_arm
         from .rounding import main as rounding_main
