@@ -26,8 +26,8 @@ import numpy as np
 
 from flexjoint_sim import interfaces as ifc
 
-from .cli import campaign_parser
 from .bagio import BagError, read_iteration
+from .cli import campaign_parser
 from .evaluation import EVAL_STREAMS, iteration_metrics
 from .laws import QFilterConfig
 from .trainer import Plan, TrainerConfig, train

@@ -24,9 +24,9 @@ import numpy as np
 from flexjoint_sim import interfaces as ifc
 from flexjoint_sim.ident.excitation import ExcitationPlan
 
-from .cli import excite_parser
 from .bagio import SCHEMA_VERSION, TYPESTORE, IterationRecord, serialize
 from .bagwrite import IterationRecorder
+from .cli import excite_parser
 
 __all__ = ["run_single_joint", "run_arm", "run_graph", "write_bag", "run_plan", "record_meta", "BAG_TOPICS", "T0_NS"]
 

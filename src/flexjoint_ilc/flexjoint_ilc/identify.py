@@ -30,8 +30,8 @@ from flexjoint_sim.ident.friction_fit import fit_static, sigma0_tests, static_po
 from flexjoint_sim.ident.procedure import robot_setup
 from flexjoint_sim.ident.twomass_fit import fit_two_mass
 
-from .cli import identify_parser
 from .bagio import BagError, read_iteration
+from .cli import identify_parser
 
 __all__ = ["analyse_record", "identify", "main", "JointData"]
 

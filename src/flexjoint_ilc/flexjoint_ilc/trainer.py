@@ -36,8 +36,8 @@ from flexjoint_sim import interfaces as ifc
 from flexjoint_sim.model.learning import learning_model
 from flexjoint_sim.model.nominal import robot_model
 
-from .cli import trainer_parser
 from .bagio import BagError, IterationRecord, read_iteration
+from .cli import trainer_parser
 from .learning_data import DataLimits, TrainingRecord, check_angle, check_learning_data
 from .laws import (QFilterConfig, apply_QL, ch8_gains, ch9_gains, ep_norm, filter_columns, q_filter, simulate_zoh,
                    torque_stage_settled)
