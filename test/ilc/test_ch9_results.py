@@ -85,12 +85,19 @@ def test_passive_friction_plant_rb_b_converges_and_rb_a_does_not():
 
 
 # -- rounding probes (docs/results/ch9_rounding.json, `make reproduce-ch9-rounding`) ----------------------
-@pytest.fixture(scope="module")
-def rounding():
-    try:
-        return load_result("ch9_rounding")
-    except FileNotFoundError:
-        pytest.skip("docs/results/ch9_rounding.json not written yet (make reproduce-ch9-rounding)")
+@pytest.fixture(scope="module", params=["ch9_rounding", "ch9_rounding_load_friction"])
+def rounding(request):
+    return _load(request.param, "reproduce-ch9-rounding" if request.param == "ch9_rounding"
+                 else "reproduce-ch9-load-friction")
+
+
+def test_passive_plant_rounding_what_docs_say():
+    """docs/ilc_arm.md: on the passive plant the reference-stage settings learning from the estimate
+    still spread materially; torque-only and motor-side do not."""
+    d = _load("ch9_rounding_load_friction", "reproduce-ch9-load-friction")["data"]
+    assert d["plant_overrides"] == {"drive": {"load_friction_velocity": "load"}}
+    m = {s: v["material"] for s, v in d["summary"].items()}
+    assert m == {"RefILC(L)": True, ARM_HYBRID: True, "TrqILC(L)": False, "RefILC(M)+TrqILC(M)": False}
 
 
 def test_rounding_summary_is_what_the_stored_runs_give(rounding):
