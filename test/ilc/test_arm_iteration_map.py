@@ -96,6 +96,25 @@ def test_campaign_plant_overrides_reach_the_twin_and_the_graph_refuses_them():
     assert all(math.isfinite(v) and 0 < v < 0.01 for v in tcp.values())
 
 
+def test_estimate_table_follows_the_rb_a_campaign_to_the_bit():
+    """estimate_errors keeps its own loop (it needs the estimate), so it must learn from what the
+    campaign learns from (the record as its bag carries it back): same TCP RMS in every iteration,
+    to the bit, on the passive plant its table is measured on. Learning from the in-memory record
+    instead parts after the first update (the chaotic loop, docs/ilc.md "Rounding")."""
+    import math
+
+    from flexjoint_ilc.arm.campaign import ArmCampaignConfig, run_arm_campaign
+    from flexjoint_ilc.arm.trainer import ARM_HYBRID, ArmTrainerConfig
+    over = M.PLANTS["load friction at load velocity"]
+    est = M.estimate_errors("ch5_square_2s", 3, 0, over)
+    cfg = ArmCampaignConfig(name="t_est", path="ch5_square_2s", iterations=3, plant_overrides=over,
+                            trainer=ArmTrainerConfig(setting=ARM_HYBRID, reject_growth_factor=math.inf))
+    ref = [m["tcp_rms"] for m in run_arm_campaign(cfg, verbose=False)["iterations"]]
+    assert est["tcp_rms"] == ref
+    assert len(est["e_estimate"]) == 3 and all(len(e) == 6 for e in est["e_estimate"])
+    assert all(0 < v < 0.05 for e in est["e_estimate"] for v in e), est["e_estimate"]
+
+
 def test_what_docs_read_from_the_committed_iteration_map():
     """docs/ilc_arm.md, "Why the load-side reference stage grows", from docs/results/ch9_iteration_map.json."""
     from flexjoint_sim.results import load_result

@@ -203,50 +203,51 @@ PLANTS = {"default": {},
 CAMPAIGN_SETTINGS = ("RefILC(L)", "TrqILC(L)", "RefILC(L)+TrqILC(L)")
 
 
-def campaign(path: str, setting: str, iterations: int, seed: int, setup=None) -> dict:
-    """One setting's twin campaign with the truth signal, no update rejected (the check beside the
-    map): per iteration TCP RMS and each joint's learning error RMS. Plant overrides via `setup`,
-    which run_arm_campaign does not take (it runs the arm as configured)."""
+def campaign(path: str, setting: str, iterations: int, seed: int, overrides: dict | None = None) -> dict:
+    """One setting's twin campaign with the truth signal and no update rejected (the check beside
+    the map): per iteration TCP RMS and each joint's learning error RMS. It is run_arm_campaign's own
+    loop (beta check, learning from the record as its bag carries it back), so the figures are those
+    of `campaign --twin` with the same options."""
     import math
 
-    from .campaign import task
-    from .record import iteration_metrics
-    from .trainer import ArmTrainerConfig, train_arm
-    from .twin import ArmTwin
-    ap, plan, ref, kin, _, _ = task(path)
-    twin = ArmTwin(setup)
-    tr = ArmTrainerConfig(setting=setting, learning_signal="truth", reject_growth_factor=math.inf)
-    tcp, e_joint = [], []
-    for k in range(iterations):
-        rec = twin.run_iteration(k, seed + k, ap.q, plan)
-        tcp.append(iteration_metrics(rec, ref, kin)["tcp_rms"])
-        plan = train_arm(rec, tr)
-        e_joint.append(plan.info["e_rms_joint"])
+    from .campaign import ArmCampaignConfig, run_arm_campaign
+    from .trainer import ArmTrainerConfig
+    cfg = ArmCampaignConfig(name="iteration_map", path=path, iterations=iterations, base_seed=seed,
+                            trainer=ArmTrainerConfig(setting=setting, learning_signal="truth",
+                                                     reject_growth_factor=math.inf),
+                            plant_overrides=dict(overrides or {}))
+    its = run_arm_campaign(cfg, verbose=False)["iterations"]
+    tcp = [m["tcp_rms"] for m in its]
     lo = min(4, iterations - 2)
-    return {"tcp_rms": tcp, "e_rms_joint": e_joint, "growth_from_k": lo,
+    return {"tcp_rms": tcp, "e_rms_joint": [m["e_rms_joint"] for m in its], "growth_from_k": lo,
             "growth_per_iteration": float((tcp[-1] / tcp[lo]) ** (1.0 / (iterations - 1 - lo)))}
 
 
-def estimate_errors(path: str, iterations: int, seed: int, setup=None) -> dict:
+def estimate_errors(path: str, iterations: int, seed: int, overrides: dict | None = None) -> dict:
     """The hybrid learning from the ch. 5 estimate (RB-A): per iteration each joint's true learning
-    error q_ld - q_l and the estimate's error q_hat - q_l (RMS), the signal the reference stage reads."""
+    error q_ld - q_l and the estimate's error q_hat - q_l (RMS), the signal the reference stage reads.
+    Its own loop, since run_arm_campaign does not keep the estimate; like it, it learns from the
+    record as the bag carries it back (as_recorded), so it follows the RB-A campaign to the bit."""
     import math
 
+    from .bagio import as_recorded
     from .campaign import task
     from .record import iteration_metrics
     from .trainer import ARM_HYBRID, ArmTrainerConfig, load_side_signal, train_arm
-    from .twin import ArmTwin
+    from .twin import ArmTwin, ArmTwinSetup
     ap, plan, ref, kin, _, _ = task(path)
-    twin = ArmTwin(setup)
+    twin = ArmTwin(ArmTwinSetup(config_overrides=dict(overrides or {})))
     tr = ArmTrainerConfig(setting=ARM_HYBRID, reject_growth_factor=math.inf)
     rms = lambda x: np.sqrt(np.mean(x ** 2, axis=0)).tolist()     # noqa: E731
     out = {"tcp_rms": [], "e_true": [], "e_estimate": []}
     for k in range(iterations):
         rec = twin.run_iteration(k, seed + k, ap.q, plan)
-        q_hat, _, _ = load_side_signal(rec, tr)
         out["tcp_rms"].append(iteration_metrics(rec, ref, kin)["tcp_rms"])
-        out["e_true"].append(rms(ap.q - rec.truth["q_l"]))
-        out["e_estimate"].append(rms(q_hat - rec.truth["q_l"]))
+        q_l = rec.truth["q_l"]
+        rec = as_recorded(rec)
+        q_hat, _, _ = load_side_signal(rec, tr)
+        out["e_true"].append(rms(ap.q - q_l))
+        out["e_estimate"].append(rms(q_hat - q_l))
         plan = train_arm(rec, tr)
     return out
 
@@ -387,13 +388,13 @@ def main(argv=None) -> int:
         maps[plant] = res
         for name in CAMPAIGN_SETTINGS:
             print(f"[{plant}] {name} campaign, truth signal, {a.iterations} iterations ...", flush=True)
-            camps[(plant, name)] = campaign(cfg.path, name, a.iterations, cfg.seed, setup)
+            camps[(plant, name)] = campaign(cfg.path, name, a.iterations, cfg.seed, over)
             c = camps[(plant, name)]
             print(f"    TCP RMS {c['tcp_rms'][0] * 1e3:.3f} -> {c['tcp_rms'][-1] * 1e3:.3f} mm", flush=True)
     est = {}
     for plant in ("load friction at load velocity",):       # where RB-B converges and RB-A does not
         print(f"[{plant}] the hybrid learning from the ch. 5 estimate (RB-A): its error per iteration ...", flush=True)
-        est[plant] = estimate_errors(cfg.path, a.iterations, cfg.seed, ArmTwinSetup(config_overrides=PLANTS[plant]))
+        est[plant] = estimate_errors(cfg.path, a.iterations, cfg.seed, PLANTS[plant])
     beta_path = check_convergence(ArmCampaignConfig(path=cfg.path))["path"]     # the decoupled prediction
     data = {"config": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__}, "plants": PLANTS, "maps": maps,
             "campaigns": {f"{pl} | {nm}": c for (pl, nm), c in camps.items()}, "estimate_errors": est}
