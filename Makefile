@@ -18,7 +18,7 @@ SRC    := $(shell find src -name '*.py' -o -name '*.yaml' -o -name 'package.xml'
 DEMO_ARGS ?= --iterations 10 --disturbances --overwrite
 
 .PHONY: all setup build test test-stress lint test-jazzy-deps demo bench clean reproduce reproduce-ch2 \
-	reproduce-ch3 reproduce-ch4 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 reproduce-ch8-load reproduce-ch9 reproduce-ch9-rounding reproduce-ch9-map reproduce-ch9-load-friction reproduce-fanuc \
+	reproduce-ch3 reproduce-ch4 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 reproduce-ch8-load reproduce-ch9 reproduce-ch9-rounding reproduce-ch9-map reproduce-ch9-load-friction reproduce-ch9-lugre reproduce-fanuc \
 	reproduce-ident docs-sync
 
 all: test
@@ -93,6 +93,7 @@ LIB := $(WS)/install
 
 reproduce: reproduce-ch2 reproduce-ch3 reproduce-ch4 reproduce-ch5 reproduce-ch6 reproduce-ch7 reproduce-ch8 \
 	reproduce-ch8-load reproduce-ch9 reproduce-ch9-rounding reproduce-ch9-map reproduce-ch9-load-friction \
+	reproduce-ch9-lugre \
 	reproduce-fanuc reproduce-ident
 	$(MAKE) docs-sync
 
@@ -129,6 +130,15 @@ reproduce-ch9-rounding: build
 reproduce-ch9-load-friction: build
 	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch9 --workers 2 --load-friction-velocity load
 	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch9 --rounding-probes --workers 2 \
+		--load-friction-velocity load
+	$(MAKE) docs-sync
+
+# the ch. 9 experiment with the learning estimate's stage A reading friction as the nominal LuGre
+# (--stage-a-friction lugre; the seed's (5.3) Coulomb term is the default) on both simulated arms
+# -> docs/results/ch9_arm_lugre and ch9_arm_load_friction_lugre (~20 min on 2 cores)
+reproduce-ch9-lugre: build
+	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch9 --workers 2 --stage-a-friction lugre
+	$(RUN) nice -n 10 $(LIB)/flexjoint_ilc/lib/flexjoint_ilc/reproduce_ch9 --workers 2 --stage-a-friction lugre \
 		--load-friction-velocity load
 	$(MAKE) docs-sync
 

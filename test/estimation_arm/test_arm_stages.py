@@ -218,3 +218,68 @@ def test_joint4_is_static_in_the_commanded_square():
     cfg = load_config()
     pl = cartesian.arm_plan(cartesian.ch5_square(), cfg, feedforward="gravity")
     assert np.ptp(pl.q[:, 3]) < 1e-9 and np.ptp(pl.q[:, 1]) > 1e-3
+
+
+# ---- stage A's LuGre friction option (stage_a_friction 'lugre') ---------------------------------
+
+def test_lugre_friction_is_the_simulators_lugre():
+    """The compiled bristle recursion equals flexjoint_sim.lugre's exact step and semi-implicit
+    force, with the motor share of Table B.1's set, on a velocity record through reversals and rest."""
+    from flexjoint_sim import lugre
+    from flexjoint_sim.params import LuGreParams
+    nom = StageANominal.from_config()
+    dt, T = 1e-3, 1500
+    t = np.arange(T) * dt
+    v = np.column_stack([np.sin(2 * np.pi * (0.7 + 0.3 * i) * t) * (0.5 + 3 * i) for i in range(6)])
+    v[400:700] = 0.0                                     # a stop: the bristles hold their state
+    F = S.lugre_friction(v, nom, dt)
+    for i in range(6):
+        fp = LuGreParams(Fc=nom.Fmc[i], Fs=nom.Fms[i], vs=nom.vs[i], sigma0=nom.sigma0m[i], sigma1=0.0,
+                         sigma2=nom.Dm[i])
+        z, ref = 0.0, np.empty(T)
+        for k in range(T):
+            zn = float(lugre.z_exact_step(z, v[k, i], dt, fp))
+            ref[k] = float(lugre.friction_force(z, zn, v[k, i], dt, fp))
+            z = zn
+        np.testing.assert_allclose(F[:, i], ref, rtol=1e-12, atol=1e-12 * nom.Fms[i])
+    assert np.all(F[401:700] == F[400]) and np.any(F[400] != 0.0)      # held, not sgn(0) = 0
+
+
+def test_lugre_stage_a_recovers_the_load_under_friction_where_coulomb_does_not():
+    """Noise-free sensors, exact nominal parameters, friction on: (5.3)'s Coulomb term cannot know
+    the torque the bristles hold at low speed and reversals, the LuGre reading can. Its error must
+    be a small fraction of the Coulomb reading's on every joint (measured: 1e-6 against 2.5e-4 rad)."""
+    cfg = load_config(overrides=_merge(QUIET, EXACT))
+    d = _run(cfg, T=800, f=1.5, amp=0.05)
+    nom = StageANominal.from_config(cfg)
+    err = {fr: np.sqrt(np.mean((S.rough_estimate(d["q_m"], d["dq_m"], d["tau_m"], nom, cfg.sim.dt,
+                                                 friction=fr)[0] - d["q_l"])[100:] ** 2, axis=0))
+           for fr in S.STAGE_A_FRICTION}
+    assert np.all(err["lugre"] < 0.05 * err["coulomb"]), err
+
+
+def test_lugre_stage_a_streaming_equals_batch_and_the_live_engines():
+    rng = np.random.default_rng(2)
+    nom = StageANominal.from_config()
+    tau = rng.standard_normal((300, 6))
+    q_m, dq_m = np.cumsum(rng.standard_normal((300, 6)), 0) * 1e-3, rng.standard_normal((300, 6))
+    dq_m[100:150] = 0.0
+    ra = S.RoughEstimator(nom, 1e-3, 50.0, friction="lugre")
+    live = np.array([ra.step(q_m[k], dq_m[k], tau[k])[0] for k in range(300)])
+    batch, _ = S.rough_estimate(q_m, dq_m, tau, nom, 1e-3, None, 50.0, zero_phase=False, friction="lugre")
+    np.testing.assert_allclose(live, batch, rtol=0, atol=1e-12)
+    coul, _ = S.rough_estimate(q_m, dq_m, tau, nom, 1e-3, None, 50.0, zero_phase=False)
+    assert np.abs(coul - batch).max() > 1e-6               # the option changes the estimate
+
+
+def test_lugre_stage_a_options_are_checked(kin):
+    s = AE.ArmSettings(mode="online_fix", stage_a_friction="lugre")
+    with pytest.raises(ValueError, match="Coulomb stage A only"):
+        AE.ArmEstimator(s, StageANominal.from_config(), kin, engine="compiled")
+    assert AE.ArmEstimator(s, StageANominal.from_config(), kin).engine == "python"
+    with pytest.raises(ValueError, match="stage_a_friction"):
+        AE.ArmSettings(stage_a_friction="stribeck")
+    from dataclasses import replace
+    bare = replace(StageANominal.from_config(), Fms=None)
+    with pytest.raises(ValueError, match="LuGre set"):
+        S.rough_estimate(np.zeros((5, 6)), np.zeros((5, 6)), np.zeros((5, 6)), bare, 1e-3, friction="lugre")

@@ -140,6 +140,24 @@ def test_truth_signal_is_an_explicit_option_and_refused_without_truth(record0):
     assert ArmTrainerConfig().learning_signal == "estimate"
 
 
+def test_stage_a_friction_option_reaches_the_learning_estimate(record0):
+    """stage_a_friction 'lugre' (the nominal LuGre in (5.3), docs/ilc_arm.md): the estimate the
+    trainer learns from moves, and on the resting wrist J4, where friction holds torque, it is
+    closer to the true load angle; the default stays the seed's Coulomb term."""
+    from flexjoint_ilc.arm.trainer import load_side_signal
+    assert ArmTrainerConfig().stage_a_friction == "coulomb"
+    err = {}
+    for fr in ("coulomb", "lugre"):
+        q_hat, _, info = load_side_signal(record0, ArmTrainerConfig(stage_a_friction=fr))
+        err[fr] = np.sqrt(np.mean((q_hat - record0.truth["q_l"]) ** 2, axis=0))
+        assert info["stage_a"].shape == q_hat.shape
+    assert err["lugre"][3] < 0.6 * err["coulomb"][3], err
+    p = train_arm(record0, ArmTrainerConfig(stage_a_friction="lugre"))
+    assert p.info["trainer"]["stage_a_friction"] == "lugre" and "stage_a" not in p.info
+    with pytest.raises(ValueError, match="stage_a_friction"):
+        ArmTrainerConfig(stage_a_friction="stribeck")
+
+
 def test_trainer_refuses_bad_records_and_rejects_growth(record0):
     bad = replace(record0, command=record0.command.copy())
     bad.command[100, 2] = np.nan

@@ -137,7 +137,15 @@ def test_what_docs_read_from_the_committed_iteration_map():
     assert lin["no friction"] < 0.2 and lin["default"] > 1.0 and lin["load friction at load velocity"] > 1.0
     assert d["maps"]["no friction"]["settings"]["RefILC(L)"]["max_radius"] < 1.0
     assert d["maps"]["default"]["settings"]["RefILC(L)"]["max_radius"] < 1.0      # diverges all the same
-    e = d["estimate_errors"]["load friction at load velocity"]
+    e = d["estimate_errors"]["load friction at load velocity | coulomb"]
     assert e["e_estimate"][0][0] > e["e_true"][0][0]               # J1: the estimate's error > the error to learn
     assert e["e_estimate"][0][3] > 0.9 * e["e_true"][0][3]         # J4: as large
     assert e["e_estimate"][-1][0] > 2 * e["e_estimate"][0][0]      # J1's grows as the plan changes
+    for k in range(len(e["tcp_rms"])):                              # below 2 Hz the estimate is stage A's
+        for j in (0, 3):
+            assert abs(e["e_estimate_low"][k][j] / e["e_stage_a_low"][k][j] - 1) < 0.05, (k, j)
+    g = d["estimate_errors"]["load friction at load velocity | lugre"]
+    assert g["tcp_rms"][0] == e["tcp_rms"][0]                       # the same initial run
+    assert g["e_estimate"][0][3] < 0.5 * e["e_estimate"][0][3]      # J4: the held friction torque
+    assert g["e_estimate"][0][0] < e["e_estimate"][0][0]            # J1
+    assert g["tcp_rms"][-1] < 0.6 * e["tcp_rms"][-1]                # and RB-A's hybrid learns better from it

@@ -23,9 +23,13 @@ def res():
 
 
 # the generic checks hold on both plants: the seed's load friction (ch9_arm) and the passive option
-@pytest.fixture(scope="module", params=["ch9_arm", "ch9_arm_load_friction"])
+_TARGET = {"ch9_arm": "reproduce-ch9", "ch9_arm_load_friction": "reproduce-ch9-load-friction",
+           "ch9_arm_lugre": "reproduce-ch9-lugre", "ch9_arm_load_friction_lugre": "reproduce-ch9-lugre"}
+
+
+@pytest.fixture(scope="module", params=sorted(_TARGET))
 def any_res(request):
-    return _load(request.param, "reproduce-ch9" if request.param == "ch9_arm" else "reproduce-ch9-load-friction")
+    return _load(request.param, _TARGET[request.param])
 
 
 def _series(runs, key):

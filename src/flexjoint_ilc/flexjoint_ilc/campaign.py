@@ -560,6 +560,10 @@ def main(argv=None) -> int:
     if a.signal == "truth":
         print("campaign: --signal truth exists for the arm's RB-B comparison only", file=sys.stderr)
         return 1
+    if a.stage_a_friction != "coulomb":
+        print("campaign: --stage-a-friction is the arm estimator's (--robot fanuc_m16ib); the single joint's "
+              "learning signal is its load encoder or KKF", file=sys.stderr)
+        return 1
     tr = TrainerConfig(setting=a.setting, learning_signal=a.signal or "load_encoder", q=QFilterConfig(a.q_cutoff_hz),
                        reject_growth_factor=math.inf if a.no_reject else 2.0, gain_law=a.gain_law)
     cfg = CampaignConfig(a.name, a.iterations, a.bags_dir, a.seed, a.nominal_scale, a.feedforward, tr,

@@ -60,6 +60,9 @@ def campaign_parser() -> argparse.ArgumentParser:
     ap.add_argument("--robot", default="single_joint", choices=["single_joint", "fanuc_m16ib"],
                     help="fanuc_m16ib: the 6-DOF arm of seed ch. 9 (flexjoint_ilc.arm.campaign)")
     ap.add_argument("--path", default="ch5_square", help="arm only: the task path (ch5_square, ch5_square_2s)")
+    ap.add_argument("--stage-a-friction", default="coulomb", choices=["coulomb", "lugre"],
+                    help="arm only: the learning estimate's (5.3) friction term, coulomb (the seed's) or lugre "
+                         "(the nominal LuGre, which holds the torque friction carries at rest; docs/ilc_arm.md)")
     return ap
 
 
@@ -110,6 +113,9 @@ def reproduce_ch9_parser() -> argparse.ArgumentParser:
     ap.add_argument("--load-friction-velocity", choices=sorted(FRICTION_PLANTS), default="motor",
                     help="the simulated arm's load friction: motor = r_l F(v_m) (seed Eq. 2.21, the default), "
                          "load = the spec's passive option; writes ch9_arm_load_friction unless --name is given")
+    ap.add_argument("--stage-a-friction", choices=["coulomb", "lugre"], default="coulomb",
+                    help="the learning estimate's (5.3) friction term: coulomb (the seed's, default) or lugre "
+                         "(the nominal LuGre, docs/ilc_arm.md); lugre adds _lugre to the result name")
     ap.add_argument("--name", default=None, help="result name (default ch9_arm)")
     ap.add_argument("--results", default=None, help="result folder (default docs/results)")
     ap.add_argument("--no-plots", action="store_true")

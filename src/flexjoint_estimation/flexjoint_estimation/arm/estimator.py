@@ -20,8 +20,8 @@ from .. import batch as _batch
 from . import em as _em
 from .model import ArmKinematics, StageANominal
 from .online import blocks, stacked_filter
-from .stages import (DLS_LAMBDA_MAX, DLS_SIGMA0, LowPass, RoughEstimator, StageB, ik_position, lowpass,
-                     rough_estimate, stage_b)
+from .stages import (DLS_LAMBDA_MAX, DLS_SIGMA0, STAGE_A_FRICTION, LowPass, RoughEstimator, StageB, ik_position,
+                     lowpass, rough_estimate, stage_b)
 
 __all__ = ["ArmSettings", "ArmRecord", "ArmEstimate", "estimate", "ArmEstimator", "motor_baseline",
            "MODES", "SENSORS", "spec_initial_covariances", "fit_covariances"]
@@ -42,6 +42,7 @@ class ArmSettings:
     lpf_order: int = 2
     stage_a_lpf_hz: float = 50.0              # tau_J low-pass of stage A [Impl] (stages.rough_estimate)
     qdd_m_source: str = "encoder"             # motor acceleration in (5.3): 'encoder' | 'desired' (record.ddq_m)
+    stage_a_friction: str = "coulomb"         # (5.3) friction term: coulomb (seed) | lugre (stages.lugre_friction)
     N_Q: float = 500.0
     N_R: float = 500.0
     em_rel_tol: float = 1e-6
@@ -65,6 +66,8 @@ class ArmSettings:
             raise ValueError(f"qdd_m_source must be 'encoder' or 'desired', got {self.qdd_m_source!r}")
         if self.lpf_order < 1:
             raise ValueError("lpf_order must be >= 1")
+        if self.stage_a_friction not in STAGE_A_FRICTION:
+            raise ValueError(f"stage_a_friction must be one of {STAGE_A_FRICTION}, got {self.stage_a_friction!r}")
 
     @property
     def order(self) -> int:
@@ -202,7 +205,7 @@ def _front(rec: ArmRecord, s: ArmSettings, nom: StageANominal, kin: ArmKinematic
     _finite(rec, sc)
     zp = s.mode == "offline"
     q_o, dq_o = rough_estimate(rec.q_m, rec.dq_m, rec.tau_m, nom, dt, _ddq_m(rec, s), s.stage_a_lpf_hz, zp,
-                               s.lpf_order)                                            # stage A
+                               s.lpf_order, s.stage_a_friction)                        # stage A
     dq_f = lowpass(dq_o, s.lpf_hz, dt, zp, s.lpf_order)                               # §6.3
     info = {"q_o": q_o, "dq_o": dq_o}
     use_acc = sc in ("accel", "imu")
@@ -250,7 +253,7 @@ def estimate(rec: ArmRecord, s: ArmSettings, nom: StageANominal, kin: ArmKinemat
         if rec.p_e is None:
             raise ValueError("sensor_config 'position' needs the measured TCP position p_e")
         q_o, _ = rough_estimate(rec.q_m, rec.dq_m, rec.tau_m, nom, dt, _ddq_m(rec, s), s.stage_a_lpf_hz,
-                                s.mode == "offline", s.lpf_order)
+                                s.mode == "offline", s.lpf_order, s.stage_a_friction)
         q = np.array([ik_position(kin, rec.p_e[k], q_o[k], kin.ft) for k in range(rec.T)])
         nan = np.full_like(q, np.nan)
         return ArmEstimate(q, nan, nan, nan.copy(), nan.copy(), [], {"q_o": q_o})
@@ -302,7 +305,11 @@ class ArmEstimator:
             raise ValueError(f"engine must be 'auto', 'compiled' or 'python', got {engine!r}")
         if engine == "compiled" and not _batch.HAVE_NUMBA:
             raise ValueError("engine 'compiled' needs numba (not installed)")
-        self.engine = "python" if engine == "python" or not _batch.HAVE_NUMBA else "compiled"
+        if engine == "compiled" and s.stage_a_friction != "coulomb":
+            raise ValueError("engine 'compiled' runs (5.3)'s Coulomb stage A only; stage_a_friction "
+                             f"{s.stage_a_friction!r} runs on engine 'python' (or 'auto')")
+        self.engine = ("python" if engine == "python" or not _batch.HAVE_NUMBA or s.stage_a_friction != "coulomb"
+                       else "compiled")
         self.s, self.nom, self.kin = s, nom, kin
         self.n = len(nom.N)
         self.use_acc = s.sensor_config in ("accel", "imu")
@@ -321,7 +328,7 @@ class ArmEstimator:
             from .live import LiveKernels
             self._live = LiveKernels(s, self.nom, self.kin, self._covs())
             return
-        self.rough = RoughEstimator(self.nom, s.dt, s.stage_a_lpf_hz, s.lpf_order)
+        self.rough = RoughEstimator(self.nom, s.dt, s.stage_a_lpf_hz, s.lpf_order, s.stage_a_friction)
         self.lp_v, self.lp_a, self.lp_g = (LowPass(s.lpf_online_hz, s.dt, s.lpf_order) for _ in range(3))
         self.sb = StageB(self.kin, s.dt, self.use_acc, self.use_gyr, s.dls_sigma0, s.dls_lambda_max)
 

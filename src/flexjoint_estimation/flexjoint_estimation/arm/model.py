@@ -28,7 +28,11 @@ class StageANominal:
     Fmc / Dm are the Coulomb level and viscous slope of the motor-side share of the friction:
     the plant splits the LuGre friction F into (1 - r_l/N) F on the motor and r_l F on the load
     (spec 01 §3.4), so the exact-nominal case S0 uses that share of Table B.1's F_c and sigma_2
-    (spec 04 §11.1 [Impl], here with the project's split)."""
+    (spec 04 §11.1 [Impl], here with the project's split).
+
+    Fms, vs, sigma0m: the same share of Table B.1's breakaway level F_s, its Stribeck velocity and
+    its bristle stiffness sigma_0, for the LuGre reading of the friction term (stage_a_friction
+    'lugre', stages.lugre_friction); None when the model has no LuGre set."""
 
     N: np.ndarray
     KJ: np.ndarray
@@ -36,6 +40,9 @@ class StageANominal:
     Mm: np.ndarray
     Dm: np.ndarray
     Fmc: np.ndarray
+    Fms: Optional[np.ndarray] = None
+    vs: Optional[np.ndarray] = None
+    sigma0m: Optional[np.ndarray] = None
 
     @classmethod
     def from_config(cls, cfg: Optional[FanucConfig] = None, scale: Optional[Mapping[str, float]] = None):
@@ -51,7 +58,9 @@ class StageANominal:
         return cls(N=N, KJ=np.array(d.KJ, float) * scale.get("KJ", 1.0),
                    DJ=np.array(d.DJ, float) * scale.get("DJ", 1.0),
                    Mm=np.array(d.Mm, float) * scale.get("Mm", 1.0),
-                   Dm=share * np.asarray(fr.sigma2, float) * f, Fmc=share * np.asarray(fr.Fc, float) * f)
+                   Dm=share * np.asarray(fr.sigma2, float) * f, Fmc=share * np.asarray(fr.Fc, float) * f,
+                   Fms=share * np.asarray(fr.Fs, float) * f, vs=np.array(fr.vs, float),
+                   sigma0m=share * np.asarray(fr.sigma0, float))
 
     def scaled(self, **factors) -> "StageANominal":
         return replace(self, **{k: getattr(self, k) * v for k, v in factors.items()})

@@ -4,6 +4,9 @@ Stage A, Eq. (5.3) in the deflection form of spec §3.2 [Derived]: with the tran
     tau_J = N (tau_m - M_m qdd_m - D_m qd_m - F_mc sgn(qd_m))
 the rough load position is q_l^o = q_m / N - (D_J s + K_J)^-1 tau_J, discretised by backward
 Euler and started from the static deflection (spec §3.2 [Impl]); qd_l^o is its Euler difference.
+The friction term D_m qd_m + F_mc sgn(qd_m) is (5.3)'s ('coulomb', the default); 'lugre' replaces
+it by the nominal model's LuGre friction driven by the encoder velocity (lugre_friction), which
+also holds the torque friction carries while the motor sticks (docs/estimation_arm.md).
 
 Stage B, Eq. (5.15): qdd = d + A^T (A A^T)^-1 (b - A d), A = J_p(q^o), b = R_a f_a + g_s - J_p' q',
 d = (qd^o_k - qd_hat_{k-1}) / dt, qd_hat the running sum (5.12) of the stage-B accelerations;
@@ -23,8 +26,9 @@ from .model import ArmKinematics, StageANominal
 
 signal = LazyModule("scipy.signal")
 
-__all__ = ["rough_estimate", "encoder_acceleration", "RoughEstimator", "LowPass", "lowpass", "idk_accel",
-           "idk_velocity", "ik_position", "stage_b", "StageB", "DLS_SIGMA0", "DLS_LAMBDA_MAX"]
+__all__ = ["rough_estimate", "lugre_friction", "STAGE_A_FRICTION", "encoder_acceleration", "RoughEstimator",
+           "LowPass", "lowpass", "idk_accel", "idk_velocity", "ik_position", "stage_b", "StageB", "DLS_SIGMA0",
+           "DLS_LAMBDA_MAX"]
 
 DLS_SIGMA0 = 0.05         # m/rad, spec §5.6 [Impl]
 DLS_LAMBDA_MAX = 0.05     # m/rad
@@ -34,8 +38,54 @@ DLS_LAMBDA_MAX = 0.05     # m/rad
 # stage A
 # --------------------------------------------------------------------------------------------
 
-def _tau_J(nom: StageANominal, dq_m, tau_m, ddq_m):
-    return nom.N * (tau_m - nom.Mm * ddq_m - nom.Dm * dq_m - nom.Fmc * np.sign(dq_m))
+STAGE_A_FRICTION = ("coulomb", "lugre")
+
+
+def _tau_J(nom: StageANominal, dq_m, tau_m, ddq_m, fric=None):
+    """Transmitted torque of (5.3); fric: the motor friction torque (None: (5.3)'s D_m qd_m + F_mc sgn)."""
+    if fric is None:
+        fric = nom.Dm * dq_m + nom.Fmc * np.sign(dq_m)
+    return nom.N * (tau_m - nom.Mm * ddq_m - fric)
+
+
+def _lugre_params(nom: StageANominal):
+    if nom.Fms is None or nom.vs is None or nom.sigma0m is None:
+        raise ValueError("stage_a_friction 'lugre' needs the nominal model's LuGre set (F_s, v_s, sigma_0); "
+                         "this StageANominal has none")
+    return (np.asarray(nom.Fmc, float), np.asarray(nom.Fms, float), np.asarray(nom.vs, float),
+            np.asarray(nom.sigma0m, float), np.asarray(nom.Dm, float))
+
+
+@_njit
+def _lugre_step(z, v, Fc, Fs, vs, s0, s2, dt, F):
+    """One step of the LuGre bristle (2.17a), solved exactly with v held (lugre.z_exact_step), and
+    the force sigma0 z+ + sigma2 v (2.17c, sigma1 = 0 as Table B.1; semi-implicit as the plant)."""
+    for i in range(z.shape[0]):
+        av = abs(v[i])
+        if s0[i] > 0.0 and av > 0.0:
+            g = Fc[i] + (Fs[i] - Fc[i]) * np.exp(-(v[i] / vs[i]) ** 2)
+            zs = g / s0[i] if v[i] > 0.0 else -g / s0[i]
+            z[i] = zs + (z[i] - zs) * np.exp(-s0[i] * av / g * dt)
+        F[i] = s0[i] * z[i] + s2[i] * v[i]
+
+
+@_njit
+def _lugre_pass(dq_m, Fc, Fs, vs, s0, s2, dt):
+    T, n = dq_m.shape
+    F = np.empty((T, n))
+    z = np.zeros(n)
+    for k in range(T):
+        _lugre_step(z, dq_m[k], Fc, Fs, vs, s0, s2, dt, F[k])
+    return F
+
+
+def lugre_friction(dq_m, nom: StageANominal, dt: float):
+    """Motor friction torque along a record from the nominal LuGre model (the motor's share of
+    Table B.1's set) driven by the encoder velocity, bristles relaxed at the first sample (rest).
+    Unlike sgn(qd_m), the bristle state keeps the torque friction holds while the motor sticks,
+    which (5.3)'s Coulomb term reads as 0 and passes into the deflection (docs/estimation_arm.md)."""
+    Fc, Fs, vs, s0, s2 = _lugre_params(nom)
+    return _lugre_pass(np.ascontiguousarray(dq_m, dtype=float), Fc, Fs, vs, s0, s2, float(dt))
 
 
 def encoder_acceleration(dq_m, dt: float):
@@ -59,7 +109,7 @@ def _deflection(tJ, nom: StageANominal, dt: float):
 
 
 def rough_estimate(q_m, dq_m, tau_m, nom: StageANominal, dt: float, ddq_m=None, lpf_hz: float = 50.0,
-                   zero_phase: bool = True, order: int = 2):
+                   zero_phase: bool = True, order: int = 2, friction: str = "coulomb"):
     """Eq. (5.3) over a record (rows = samples, motor side; tau_m[k] = the torque applied over
     [t_{k-1}, t_k], the JointState.effort of sample k). Returns (q_l^o, qd_l^o) load side,
     qd^o_0 = 0 (the record starts at rest).
@@ -70,10 +120,14 @@ def rough_estimate(q_m, dq_m, tau_m, nom: StageANominal, dt: float, ddq_m=None, 
     motor-acceleration error e into a deflection error N M_m e / K_J -- with the desired
     acceleration of an exact-inverse feedforward that is tens of mrad at 150 Hz on J4; with the
     encoder's acceleration it is its quantisation noise. Low-passing tau_J keeps the deflection,
-    which lives at the 9-20 Hz joint resonances and below, and drops that noise. 0 / None = off."""
+    which lives at the 9-20 Hz joint resonances and below, and drops that noise. 0 / None = off.
+    friction: 'coulomb' ((5.3)) or 'lugre' (lugre_friction)."""
+    if friction not in STAGE_A_FRICTION:
+        raise ValueError(f"stage A friction must be one of {STAGE_A_FRICTION}, got {friction!r}")
     q_m, dq_m, tau_m = (np.asarray(a, float) for a in (q_m, dq_m, tau_m))
     dd = encoder_acceleration(dq_m, dt) if ddq_m is None else np.asarray(ddq_m, float)
-    tJ = lowpass(_tau_J(nom, dq_m, tau_m, dd), lpf_hz, dt, zero_phase, order)
+    fric = lugre_friction(dq_m, nom, dt) if friction == "lugre" else None
+    tJ = lowpass(_tau_J(nom, dq_m, tau_m, dd, fric), lpf_hz, dt, zero_phase, order)
     q_o = q_m / nom.N - _deflection(tJ, nom, dt)
     dq_o = np.zeros_like(q_o)
     dq_o[1:] = np.diff(q_o, axis=0) / dt
@@ -83,8 +137,12 @@ def rough_estimate(q_m, dq_m, tau_m, nom: StageANominal, dt: float, ddq_m=None, 
 class RoughEstimator:
     """Per-sample (causal) twin of :func:`rough_estimate` (live estimator)."""
 
-    def __init__(self, nom: StageANominal, dt: float, lpf_hz: float = 50.0, order: int = 2):
+    def __init__(self, nom: StageANominal, dt: float, lpf_hz: float = 50.0, order: int = 2,
+                 friction: str = "coulomb"):
+        if friction not in STAGE_A_FRICTION:
+            raise ValueError(f"stage A friction must be one of {STAGE_A_FRICTION}, got {friction!r}")
         self.nom, self.dt = nom, float(dt)
+        self._lugre = _lugre_params(nom) if friction == "lugre" else None
         c = nom.DJ / dt
         self._a = c / (c + nom.KJ)
         self._b = 1.0 / (c + nom.KJ)
@@ -95,13 +153,18 @@ class RoughEstimator:
         self._delta = None
         self._q_prev = None
         self._dq_prev = None
+        self._z = np.zeros(len(self.nom.N))
         self.lp.reset()
 
     def step(self, q_m, dq_m, tau_m, ddq_m=None):
         if ddq_m is None:                  # encoder acceleration (backward difference)
             ddq_m = np.zeros_like(dq_m) if self._dq_prev is None else (dq_m - self._dq_prev) / self.dt
             self._dq_prev = np.array(dq_m, float)
-        tJ = self.lp(_tau_J(self.nom, dq_m, tau_m, ddq_m))
+        fric = None
+        if self._lugre is not None:
+            fric = np.empty(self._z.shape[0])
+            _lugre_step(self._z, np.asarray(dq_m, float), *self._lugre, self.dt, fric)
+        tJ = self.lp(_tau_J(self.nom, dq_m, tau_m, ddq_m, fric))
         if self._delta is None:
             self._delta = tJ / self.nom.KJ                 # static deflection (spec §3.2 [Impl])
         else:

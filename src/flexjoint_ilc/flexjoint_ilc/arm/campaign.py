@@ -307,7 +307,8 @@ def arm_main(a) -> int:
         return 1
     try:
         tr = ArmTrainerConfig(setting=a.setting, learning_signal=a.signal or "estimate",
-                              reject_growth_factor=math.inf if a.no_reject else 2.0)
+                              reject_growth_factor=math.inf if a.no_reject else 2.0,
+                              stage_a_friction=a.stage_a_friction)
         cfg = ArmCampaignConfig(a.name, a.path, a.iterations, a.seed, a.nominal_scale, tr, a.force, a.bags_dir,
                                 write_bags=True, domain_id=a.domain_id, timeout_s=a.timeout)
         if cfg.folder.exists() and any(cfg.folder.iterdir()) and not a.overwrite:

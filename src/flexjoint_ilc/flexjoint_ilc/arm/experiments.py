@@ -40,13 +40,13 @@ SUBSTANTIAL = 0.80           # "no substantial TCP improvement": the last run ke
 
 
 def _job(args):
-    name, seed, iterations, path, plant = args
+    name, seed, iterations, path, plant, friction = args
     special = {RB_B: (ARM_HYBRID, "truth", "qbar_md0"), M_LITERAL: ("RefILC(M)+TrqILC(M)", "estimate", "q_md")}
     setting, signal, target = special.get(name, (name, "estimate", "qbar_md0"))
     cfg = ArmCampaignConfig(name=f"ch9_{setting}_{signal}_{seed}", path=path, iterations=iterations,
                             base_seed=SEED_STRIDE * seed,
                             trainer=ArmTrainerConfig(setting=setting, learning_signal=signal, motor_target=target,
-                                                     reject_growth_factor=math.inf),
+                                                     reject_growth_factor=math.inf, stage_a_friction=friction),
                             plant_overrides=FRICTION_PLANTS[plant])
     s = run_arm_campaign(cfg, verbose=True, keep_signals=True)
     sig = s.pop("signals")
@@ -64,10 +64,10 @@ def map_jobs(fn, jobs: list, workers: int = 1) -> list:
 
 
 def run(seeds: int = 3, iterations: int = 10, path: str = "ch5_square", workers: int = 1,
-        load_friction_velocity: str = "motor") -> dict:
+        load_friction_velocity: str = "motor", stage_a_friction: str = "coulomb") -> dict:
     if load_friction_velocity not in FRICTION_PLANTS:
         raise ValueError(f"load_friction_velocity must be one of {sorted(FRICTION_PLANTS)}")
-    jobs = [(s, seed, iterations, path, load_friction_velocity) for seed in range(seeds)
+    jobs = [(s, seed, iterations, path, load_friction_velocity, stage_a_friction) for seed in range(seeds)
             for s in RB_A + (RB_B, M_LITERAL)]
     done = map_jobs(_job, jobs, workers)
     runs: dict = {}
@@ -248,14 +248,17 @@ def main(argv=None) -> int:
     from flexjoint_sim.results import results_dir, write_result
     t = time.monotonic()
     if a.name is None:
-        a.name = "ch9_arm" if a.load_friction_velocity == "motor" else "ch9_arm_load_friction"
-    runs = run(a.seeds, a.iterations, a.path, a.workers, a.load_friction_velocity)
+        a.name = ("ch9_arm" if a.load_friction_velocity == "motor" else "ch9_arm_load_friction") \
+            + ("" if a.stage_a_friction == "coulomb" else f"_{a.stage_a_friction}")
+    runs = run(a.seeds, a.iterations, a.path, a.workers, a.load_friction_velocity, a.stage_a_friction)
     tcp, imu = series(runs, "tcp_rms"), series(runs, "imu_rms")
     order = orderings(tcp, imu)
     data = {"runs": data_of(runs), "orderings": order, "path": a.path, "iterations": a.iterations,
             "seeds": list(range(a.seeds)), "seed_stride": SEED_STRIDE}
     if a.load_friction_velocity != "motor":          # ch9_arm's data stay as they were
         data["plant_overrides"] = FRICTION_PLANTS[a.load_friction_velocity]
+    if a.stage_a_friction != "coulomb":
+        data["stage_a_friction"] = a.stage_a_friction
     root = Path(a.results) if a.results else results_dir()
     path = write_result(a.name, data, tables(runs, order), command="reproduce_ch9" + ("" if not argv else " "
                         + " ".join(argv)), seeds=[SEED_STRIDE * s for s in range(a.seeds)], root=root)

@@ -223,12 +223,19 @@ def campaign(path: str, setting: str, iterations: int, seed: int, overrides: dic
             "growth_per_iteration": float((tcp[-1] / tcp[lo]) ** (1.0 / (iterations - 1 - lo)))}
 
 
-def estimate_errors(path: str, iterations: int, seed: int, overrides: dict | None = None) -> dict:
+LOW_BAND_HZ = 2.0      # below: the estimate's own low band (the IMU informs accelerations only)
+
+
+def estimate_errors(path: str, iterations: int, seed: int, overrides: dict | None = None,
+                    stage_a_friction: str = "coulomb") -> dict:
     """The hybrid learning from the ch. 5 estimate (RB-A): per iteration each joint's true learning
-    error q_ld - q_l and the estimate's error q_hat - q_l (RMS), the signal the reference stage reads.
-    Its own loop, since run_arm_campaign does not keep the estimate; like it, it learns from the
-    record as the bag carries it back (as_recorded), so it follows the RB-A campaign to the bit."""
+    error q_ld - q_l and the estimate's error q_hat - q_l (RMS), the signal the reference stage reads,
+    and below LOW_BAND_HZ the estimate's error beside stage A's (q_l^o - q_l). Its own loop, since
+    run_arm_campaign does not keep the estimate; like it, it learns from the record as the bag
+    carries it back (as_recorded), so it follows the RB-A campaign to the bit."""
     import math
+
+    from flexjoint_estimation.arm.stages import lowpass
 
     from .bagio import as_recorded
     from .campaign import task
@@ -237,17 +244,21 @@ def estimate_errors(path: str, iterations: int, seed: int, overrides: dict | Non
     from .twin import ArmTwin, ArmTwinSetup
     ap, plan, ref, kin, _, _ = task(path)
     twin = ArmTwin(ArmTwinSetup(config_overrides=dict(overrides or {})))
-    tr = ArmTrainerConfig(setting=ARM_HYBRID, reject_growth_factor=math.inf)
+    tr = ArmTrainerConfig(setting=ARM_HYBRID, reject_growth_factor=math.inf, stage_a_friction=stage_a_friction)
     rms = lambda x: np.sqrt(np.mean(x ** 2, axis=0)).tolist()     # noqa: E731
-    out = {"tcp_rms": [], "e_true": [], "e_estimate": []}
+    out = {"stage_a_friction": stage_a_friction, "low_band_hz": LOW_BAND_HZ, "tcp_rms": [], "e_true": [],
+           "e_estimate": [], "e_estimate_low": [], "e_stage_a_low": []}
     for k in range(iterations):
         rec = twin.run_iteration(k, seed + k, ap.q, plan)
         out["tcp_rms"].append(iteration_metrics(rec, ref, kin)["tcp_rms"])
         q_l = rec.truth["q_l"]
         rec = as_recorded(rec)
-        q_hat, _, _ = load_side_signal(rec, tr)
+        q_hat, _, sig = load_side_signal(rec, tr)
+        low = lambda x: lowpass(x - q_l, LOW_BAND_HZ, rec.Ts, True)     # noqa: E731  zero phase
         out["e_true"].append(rms(ap.q - q_l))
         out["e_estimate"].append(rms(q_hat - q_l))
+        out["e_estimate_low"].append(rms(low(q_hat)))
+        out["e_stage_a_low"].append(rms(low(sig["stage_a"])))
         plan = train_arm(rec, tr)
     return out
 
@@ -296,13 +307,20 @@ def tables(maps: dict, camps: dict, beta_path: list | None, cfg: MapConfig, est:
                       + [f"J{i + 1} e RMS k = 0 → {kl} (µrad)" for i in range(n)], crows)
     out = {"linearity": linear, "spectral_radius": settings, "joints": joints, "campaigns": camp_t}
     if est:
-        erows = []
-        for plant, e in est.items():
+        erows, lrows = [], []
+        for label, e in est.items():
+            plant, fr = label.split(" | ")
             for k in range(len(e["tcp_rms"])):
-                erows.append([plant, k, f"{e['tcp_rms'][k] * 1e3:.3f}"]
+                erows.append([plant, fr, k, f"{e['tcp_rms'][k] * 1e3:.3f}"]
                              + [f"{a * 1e6:.0f} / {b * 1e6:.0f}" for a, b in zip(e["e_true"][k], e["e_estimate"][k])])
-        out["estimate"] = md_table(["plant", "k", "TCP RMS (mm)"]
+                lrows.append([plant, fr, k] + [f"{a * 1e6:.0f} / {b * 1e6:.0f}"
+                                               for a, b in zip(e["e_estimate_low"][k], e["e_stage_a_low"][k])])
+        out["estimate"] = md_table(["plant", "stage A friction", "k", "TCP RMS (mm)"]
                                    + [f"J{i + 1}: e / estimate error RMS (µrad)" for i in range(n)], erows)
+        lo_hz = next(iter(est.values()))["low_band_hz"]
+        out["estimate_low_band"] = md_table(
+            ["plant", "stage A friction", "k"]
+            + [f"J{i + 1}: estimate / stage A error below {lo_hz:g} Hz (µrad)" for i in range(n)], lrows)
     return out
 
 
@@ -392,9 +410,11 @@ def main(argv=None) -> int:
             c = camps[(plant, name)]
             print(f"    TCP RMS {c['tcp_rms'][0] * 1e3:.3f} -> {c['tcp_rms'][-1] * 1e3:.3f} mm", flush=True)
     est = {}
-    for plant in ("load friction at load velocity",):       # where RB-B converges and RB-A does not
-        print(f"[{plant}] the hybrid learning from the ch. 5 estimate (RB-A): its error per iteration ...", flush=True)
-        est[plant] = estimate_errors(cfg.path, a.iterations, cfg.seed, PLANTS[plant])
+    plant = "load friction at load velocity"                # where RB-B converges and RB-A does not
+    for fr in ("coulomb", "lugre"):                          # (5.3)'s friction term, and the LuGre reading
+        print(f"[{plant}] the hybrid learning from the ch. 5 estimate (RB-A, stage A friction {fr}): its error "
+              "per iteration ...", flush=True)
+        est[f"{plant} | {fr}"] = estimate_errors(cfg.path, a.iterations, cfg.seed, PLANTS[plant], fr)
     beta_path = check_convergence(ArmCampaignConfig(path=cfg.path))["path"]     # the decoupled prediction
     data = {"config": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__}, "plants": PLANTS, "maps": maps,
             "campaigns": {f"{pl} | {nm}": c for (pl, nm), c in camps.items()}, "estimate_errors": est}

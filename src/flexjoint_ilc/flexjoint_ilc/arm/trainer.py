@@ -67,6 +67,7 @@ class ArmTrainerConfig:
     tau_nl_fraction: float = 0.8             # |tau_nl,i| <= fraction x joint i's torque limit
     em_max_iter: int = 50                    # EM cap of the offline estimator (docs/ilc_arm.md: cost vs benefit)
     motor_target: str = "qbar_md0"           # (M) reference error target: qbar_md0 | q_md (motor_target())
+    stage_a_friction: str = "coulomb"        # the estimator's (5.3) friction term: coulomb (seed) | lugre (ArmSettings)
 
     def __post_init__(self):
         if self.setting not in ARM_SETTINGS:
@@ -79,6 +80,8 @@ class ArmTrainerConfig:
             raise ValueError(f"motor_target must be qbar_md0 or q_md, got {self.motor_target!r}")
         if not self.rho_limit > 0:
             raise ValueError("rho_limit must be > 0")
+        if self.stage_a_friction not in ("coulomb", "lugre"):
+            raise ValueError(f"stage_a_friction must be coulomb or lugre, got {self.stage_a_friction!r}")
 
     @property
     def stages(self):
@@ -209,7 +212,8 @@ def load_side_signal(rec: ArmIterationRecord, cfg: ArmTrainerConfig) -> tuple:
         return rec.truth["q_l"], rec.truth["ddq_l"], {"signal": "ground truth (RB-B), not available on a robot"}
     kin, snom = _kinematics()
     t = time.perf_counter()
-    s = ArmSettings(mode="offline", sensor_config="accel", dt=rec.Ts, em_max_iter=cfg.em_max_iter)
+    s = ArmSettings(mode="offline", sensor_config="accel", dt=rec.Ts, em_max_iter=cfg.em_max_iter,
+                    stage_a_friction=cfg.stage_a_friction)
     try:
         est = estimate(rec.sensors, s, snom, kin)
     except ValueError as e:
@@ -217,7 +221,8 @@ def load_side_signal(rec: ArmIterationRecord, cfg: ArmTrainerConfig) -> tuple:
     if not (np.all(np.isfinite(est.q)) and np.all(np.isfinite(est.ddq))):
         raise ArmDataError(f"{rec.path}: the offline estimate is not finite")
     return est.q, est.ddq, {"signal": "ch5 KKF-Offline estimate", "estimate_s": time.perf_counter() - t,
-                            "em_iterations": [d["iterations"] for d in est.info.get("em", [])]}
+                            "em_iterations": [d["iterations"] for d in est.info.get("em", [])],
+                            "stage_a": est.info["q_o"]}
 
 
 def check_record(rec: ArmIterationRecord, n: int, torque_limit: np.ndarray) -> None:
@@ -253,6 +258,7 @@ def train_arm(rec: ArmIterationRecord, cfg: ArmTrainerConfig) -> Plan:
     load_side = ref_side == "L" or trq_model == "Plu_s2"
     if load_side:
         q_hat, qdd_hat, sig = load_side_signal(rec, cfg)
+        sig.pop("stage_a", None)                    # stage A's q_l^o (arrays) is for diagnostics, not the plan
         info.update(sig)
     q_m = np.asarray(rec.sensors.q_m, float)
     # e_k (reference stage error, position): load side or motor side (spec 06 §7 table)
