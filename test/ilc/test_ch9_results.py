@@ -88,6 +88,45 @@ def test_passive_friction_plant_rb_b_converges_and_rb_a_does_not():
     assert np.all(tcp[ARM_HYBRID][:, -1] > tcp[ARM_HYBRID][:, 0])
 
 
+def test_lugre_stage_a_what_docs_say():
+    """docs/ilc_arm.md, "The estimate's error is stage A's friction": with the LuGre reading of
+    (5.3) the RB-A settings that learn the reference stage from the estimate end lower on the
+    passive plant on every seed (the estimator's cost against RB-B at least halves; RefILC(L) now
+    ends below its initial run), and on the seed's default plant, where learning on the true
+    states diverges too, it does not help: the hybrid ends higher than with the Coulomb term."""
+    runs = {(pl, fr): _load(n, _TARGET[n])["data"] for (pl, fr), n in {
+        ("default", "coulomb"): "ch9_arm", ("passive", "coulomb"): "ch9_arm_load_friction",
+        ("default", "lugre"): "ch9_arm_lugre", ("passive", "lugre"): "ch9_arm_load_friction_lugre"}.items()}
+    for (pl, fr), d in runs.items():
+        assert d.get("stage_a_friction", "coulomb") == fr
+        assert ("plant_overrides" in d) == (pl == "passive")
+    tcp = {k: _series(d["runs"], "tcp_rms") for k, d in runs.items()}
+    for n in ("RefILC(L)", ARM_HYBRID):
+        assert np.all(tcp["passive", "lugre"][n][:, -1] < tcp["passive", "coulomb"][n][:, -1]), n
+    cost = {k: runs[k]["orderings"]["rbb_no_worse"]["estimator_cost_mm"] for k in runs}
+    assert cost["passive", "lugre"] < 0.5 * cost["passive", "coulomb"], cost
+    r = tcp["passive", "lugre"]["RefILC(L)"]
+    assert np.median(r[:, -1]) < np.median(r[:, 0])
+    for n in (RB_B, "RefILC(M)+TrqILC(M)"):          # they never read stage A: the same numbers
+        for pl in ("default", "passive"):
+            assert np.array_equal(tcp[pl, "lugre"][n], tcp[pl, "coulomb"][n]), (pl, n)
+    hy = {fr: np.median(tcp["default", fr][ARM_HYBRID][:, -1]) for fr in ("coulomb", "lugre")}
+    assert hy["lugre"] > hy["coulomb"], hy
+
+
+@pytest.mark.parametrize("friction,name", [("coulomb", "ch9_arm_load_friction"),
+                                           ("lugre", "ch9_arm_load_friction_lugre")])
+def test_iteration_map_estimate_table_is_the_committed_rb_a_campaign(friction, name):
+    """The map's estimate table (ch9_iteration_map) reruns RB-A's hybrid on the passive plant at seed
+    0; written by another command at another commit, it must follow the committed ch. 9 run to the
+    bit. The arm loop is chaotic at the last bit, so this fails on any change of the estimate's
+    arithmetic (a reordered sum in stage A did), which `results same` alone would not name."""
+    m = _load("ch9_iteration_map", "reproduce-ch9-map")["data"]["estimate_errors"]
+    e = m[f"load friction at load velocity | {friction}"]
+    runs = _load(name, _TARGET[name])["data"]["runs"][ARM_HYBRID]["0"]["iterations"]
+    assert e["tcp_rms"] == [it["tcp_rms"] for it in runs]
+
+
 # -- rounding probes (docs/results/ch9_rounding.json, `make reproduce-ch9-rounding`) ----------------------
 @pytest.fixture(scope="module", params=["ch9_rounding", "ch9_rounding_load_friction"])
 def rounding(request):

@@ -43,8 +43,8 @@ STAGE_A_FRICTION = ("coulomb", "lugre")
 
 def _tau_J(nom: StageANominal, dq_m, tau_m, ddq_m, fric=None):
     """Transmitted torque of (5.3); fric: the motor friction torque (None: (5.3)'s D_m qd_m + F_mc sgn)."""
-    if fric is None:
-        fric = nom.Dm * dq_m + nom.Fmc * np.sign(dq_m)
+    if fric is None:     # this order of operations, bit for bit: the arm loop is chaotic at the last bit
+        return nom.N * (tau_m - nom.Mm * ddq_m - nom.Dm * dq_m - nom.Fmc * np.sign(dq_m))
     return nom.N * (tau_m - nom.Mm * ddq_m - fric)
 
 
