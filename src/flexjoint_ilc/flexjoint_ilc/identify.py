@@ -94,7 +94,7 @@ def analyse_record(rec, rs, *, residual: str = "dB", Jm=None, sigma2=None, npers
         w_ar, w_r = fit.model.frequencies_undamped()
         checks.require_two_mass(w_ar / (2 * np.pi), w_r / (2 * np.pi), fit.picks["f_ar_hz"], fit.picks["f_r_hz"],
                                 band, d.joint)
-        return {"kind": kind, "joint": d.joint, "frf": frf, "fit": fit}
+        return {"kind": kind, "joint": d.joint, "frf": frf, "fit": fit, "posture": ident.get("posture")}
     if kind == "friction_sweep":
         segs = ident["segments"]
         j0, j1 = min(int(s["j0"]) for s in segs), max(int(s["j1"]) for s in segs)
@@ -201,7 +201,9 @@ def summarise(robot, rs, joints) -> dict:
             if robot == "fanuc_m16ib":
                 from flexjoint_sim.fanuc import FanucRobot, load_config
                 rob = FanucRobot(load_config())
-                out["Ml_ii_at_posture"] = float(rob.M_l(rs.postures[name])[rs.index(name), rs.index(name)])
+                q = j["frf"].get("posture")            # the recipe's (any §8.1 rule), else the F26 default
+                q = rs.postures[name] if q is None else np.asarray(q, float)
+                out["Ml_ii_at_posture"] = float(rob.M_l(q)[rs.index(name), rs.index(name)])
         if "friction_sweep" in j:
             f = j["friction_sweep"]["fit"]
             out["friction"] = f.to_dict()

@@ -122,7 +122,7 @@ def campaign_final(scale: str, seed: int, iterations: int, ulps: int = 0) -> dic
             "rms_best": min(m["rms_truth"] for m in its), "beta_peaks": s["beta_peaks"]}
 
 
-def arm_reference(joint: str) -> dict:
+def arm_reference(joint: str, posture=None) -> dict:
     """What the arm itself has at the §8.1 posture: the undamped anti-resonance and resonance of its
     braked linearised response (procedure.braked_arm_modes) that dominate it, i.e. the modes nearest
     to the notch and peak its damped response shows by the rule a measured FRF is read with; and
@@ -133,15 +133,15 @@ def arm_reference(joint: str) -> dict:
     from flexjoint_sim.ident.models import TwoMass
     from flexjoint_sim.ident.twomass_fit import pick_notch_peak
     cfg = load_config()
-    rs = P.robot_setup("fanuc_m16ib")
-    i = rs.index(joint)
+    i = list(cfg.joint_names).index(joint)
+    q = np.asarray(P.FANUC_ID_POSTURES[f"joint{i + 1}"] if posture is None else posture, float)
     f = np.linspace(0.5, 50.0, 19801)                       # 2.5 mHz grid over the chirp band
-    G = P.braked_arm_response(None, joint, f)
+    G = P.braked_arm_response(None, joint, f, posture=q)
     one = np.ones(f.size)
     notch, peak = pick_notch_peak(FRF(f, G, one, one, 1, f.size, (0.5, 50.0)))
-    zeros, poles = P.braked_arm_modes(None, joint)
+    zeros, poles = P.braked_arm_modes(None, joint, posture=q)
     f_ar, f_r = float(zeros[np.argmin(np.abs(zeros - notch))]), float(poles[np.argmin(np.abs(poles - peak))])
-    Jl = float(FanucRobot(cfg).M_l(rs.postures[joint])[i, i])
+    Jl = float(FanucRobot(cfg).M_l(q)[i, i])
     w_ar, w_r = TwoMass(N=float(cfg.drive.N[i]), Jm=float(cfg.drive.Mm[i]), Jl=Jl, kj=float(cfg.drive.KJ[i]),
                         dj=0.0, dm=0.0, dl=0.0).frequencies_undamped()
     return {"f_ar_true": f_ar, "f_r_true": f_r, "notch_damped": notch, "peak_damped": peak, "Jl_posture": Jl,
@@ -149,18 +149,20 @@ def arm_reference(joint: str) -> dict:
             "f_r_211": w_r / (2 * np.pi)}
 
 
-def arm_joint(joint: str, seed: int, duration=None) -> dict:
-    """One arm joint's chirp at its §8.1 posture, the other motors braked, identified from the
-    record -> f_ar, f_r against the arm's own (arm_reference)."""
+def arm_joint(joint: str, seed: int, duration=None, rs=None) -> dict:
+    """One arm joint's chirp at its §8.1 posture (``rs``: a procedure.robot_setup, default F26), the
+    other motors braked, identified from the record -> f_ar, f_r against the arm's own at that
+    posture (arm_reference)."""
     from flexjoint_sim.ident import procedure as P
 
     from flexjoint_sim.ident.checks import IdentRefused
 
     from .ident_runs import run_arm
     from .identify import identify
-    rs = P.robot_setup("fanuc_m16ib")
+    rs = rs or P.robot_setup("fanuc_m16ib")
     plan = P.frf_plan(rs, joint, **({"duration": duration} if duration else {}))
-    ref = arm_reference(joint)
+    ref = arm_reference(joint, rs.postures[joint])
+    ref["posture"] = [float(v) for v in rs.postures[joint]]
     try:
         res = identify([], robot="fanuc_m16ib", records=[run_arm(plan, seed, brakes=True)], verbose=False)
     except IdentRefused as e:
@@ -171,6 +173,14 @@ def arm_joint(joint: str, seed: int, duration=None) -> dict:
             "err_f_ar": f_ar / ref["f_ar_true"] - 1, "err_f_r": f_r / ref["f_r_true"] - 1,
             "Jl": tm["params"]["Jl"], "kj": tm["params"]["kj"], "Jm": tm["params"]["Jm"],
             "median_coherence": float(np.median(res["joints"][joint]["frf"]["coherence"]))}
+
+
+def _search_summary(s) -> dict:
+    """A posture.PostureSearch as JSON: where it went and how decoupled the joint is there."""
+    c = s.coupling
+    return {"posture_deg": [float(np.degrees(v)) for v in s.posture], "c_span": s.c_span, "c_max": s.c_max,
+            "f_rigid_span_hz": s.f_rigid_span, "span_rad": s.span, "accepted": s.accepted, "Jl": c.Jl,
+            "c": c.c, "f_ar_modes": c.f_ar, "f_r_modes": c.f_r, "evaluations": s.evaluations}
 
 
 def _stats(xs):
@@ -217,28 +227,40 @@ def tables(data: dict) -> dict:
         t["round_trip"] = md_table(["nominal model of controller + trainer", "seeds",
                                     f"final RMS on truth after {rt['iterations']} iterations (µrad): "
                                     f"median (min – max)"], rr)
-    arm = data.get("arm")
-    if arm:
-        ar = []
-        for joint in dict.fromkeys(a["joint"] for a in arm):
-            js = [a for a in arm if a["joint"] == joint]
-            refused = [a["refused"] for a in js if "refused" in a]
-            if refused:
-                ar.append([joint, fmt(js[0]["Jl_posture"], 4),
-                           f"{fmt(js[0]['f_ar_211'], 4)} / {fmt(js[0]['f_r_211'], 4)}", fmt(js[0]["f_ar_true"], 4),
-                           f"refused ({len(refused)} of {len(js)} seeds): " + refused[0].replace("|", "/"), "–",
-                           fmt(js[0]["f_r_true"], 4), "–", "–", "**no** (refused)"])
-                continue
-            worst = max(max(abs(a["err_f_ar"]), abs(a["err_f_r"])) for a in js)
-            ar.append([joint, fmt(js[0]["Jl_posture"], 4), f"{fmt(js[0]['f_ar_211'], 4)} / {fmt(js[0]['f_r_211'], 4)}",
-                       fmt(js[0]["f_ar_true"], 4), _mmm([a["f_ar"] for a in js], 4),
-                       _mmm([a["err_f_ar"] for a in js], 2, pct=True), fmt(js[0]["f_r_true"], 4),
-                       _mmm([a["f_r"] for a in js], 4), _mmm([a["err_f_r"] for a in js], 2, pct=True),
-                       "yes" if worst <= ARM_BOUND else "**no**"])
-        t["arm"] = md_table(["joint", "[M_l(q)]_ii", "(2.11) with [M_l]_ii: f_ar / f_r Hz", "arm f_ar Hz",
-                             "f_ar identified", "error %", "arm f_r Hz", "f_r identified", "error %",
-                             f"within {fmt(100 * ARM_BOUND, 2)} %"], ar)
+    for key in ("arm", "arm_search"):
+        if data.get(key):
+            t[key] = _arm_table(data[key], data.get("search", {}) if key == "arm_search" else None)
     return t
+
+
+def _arm_table(arm, search=None) -> str:
+    """The per-joint table of one posture rule; ``search`` (joint -> search summary) adds the
+    searched posture and its coupling score."""
+    ar = []
+    for joint in dict.fromkeys(a["joint"] for a in arm):
+        js = [a for a in arm if a["joint"] == joint]
+        refused = [a["refused"] for a in js if "refused" in a]
+        if refused:
+            ar.append([joint, fmt(js[0]["Jl_posture"], 4),
+                       f"{fmt(js[0]['f_ar_211'], 4)} / {fmt(js[0]['f_r_211'], 4)}", fmt(js[0]["f_ar_true"], 4),
+                       f"refused ({len(refused)} of {len(js)} seeds): " + refused[0].replace("|", "/"), "–",
+                       fmt(js[0]["f_r_true"], 4), "–", "–", "**no** (refused)"])
+            continue
+        worst = max(max(abs(a["err_f_ar"]), abs(a["err_f_r"])) for a in js)
+        ar.append([joint, fmt(js[0]["Jl_posture"], 4), f"{fmt(js[0]['f_ar_211'], 4)} / {fmt(js[0]['f_r_211'], 4)}",
+                   fmt(js[0]["f_ar_true"], 4), _mmm([a["f_ar"] for a in js], 4),
+                   _mmm([a["err_f_ar"] for a in js], 2, pct=True), fmt(js[0]["f_r_true"], 4),
+                   _mmm([a["f_r"] for a in js], 4), _mmm([a["err_f_r"] for a in js], 2, pct=True),
+                   "yes" if worst <= ARM_BOUND else "**no**"])
+    head = ["joint", "[M_l(q)]_ii", "(2.11) with [M_l]_ii: f_ar / f_r Hz", "arm f_ar Hz", "f_ar identified",
+            "error %", "arm f_r Hz", "f_r identified", "error %", f"within {fmt(100 * ARM_BOUND, 2)} %"]
+    if search is not None:
+        head[1:1] = ["searched posture q2..q6 (deg)", "coupling c over the drift (bound)"]
+        for row in ar:
+            s = search[row[0]]
+            row[1:1] = [" / ".join(fmt(v, 4) for v in s["posture_deg"][1:]),
+                        f"{fmt(s['c_span'], 3)} ({fmt(s['c_max'], 2)}){'' if s['accepted'] else ': **not met**'}"]
+    return md_table(head, ar)
 
 
 PROBES = (0, 1, -1, 3, -3)      # ulps on the initial plan, as reproduce_ch8's rounding probes
@@ -280,6 +302,10 @@ def main(argv=None) -> int:
     ap.add_argument("--iterations", type=int, default=8, help="ILC iterations of each round-trip campaign")
     ap.add_argument("--arm", action="store_true", help="the FANUC joints instead (writes ident_arm)")
     ap.add_argument("--arm-joints", nargs="*", help="FANUC joints (default: all six)")
+    ap.add_argument("--posture", choices=("f26", "search", "both"), default="both",
+                    help="FANUC postures (spec 01 §8.1): the F26 defaults, the searched ones, or both tables")
+    ap.add_argument("--arm-amplitude", type=float, default=None,
+                    help="FANUC chirp amplitude as a fraction of each joint's torque limit (default: the plan's 0.1)")
     ap.add_argument("--quick", action="store_true", help="short chirp, 5 speeds (a smoke run, not the figures)")
     ap.add_argument("--round-trip-probes", action="store_true",
                     help="the round trip over rounding probes with the identified model of docs/results/ident.json "
@@ -304,19 +330,42 @@ def main(argv=None) -> int:
         return 0
     if a.arm:
         from flexjoint_sim.fanuc import load_config
+        from flexjoint_sim.ident import procedure as P
         joints = a.arm_joints or list(load_config().joint_names)
-        data = {"arm": [], "bound": ARM_BOUND, "quick": a.quick, "seeds_planned": list(a.seeds)}
+        rules = ("f26", "search") if a.posture == "both" else (a.posture,)
+        data = {"bound": ARM_BOUND, "quick": a.quick, "seeds_planned": list(a.seeds), "posture_rules": list(rules)}
+        setups = {}
+        for rule in rules:
+            t = time.monotonic()
+            setups[rule] = P.robot_setup("fanuc_m16ib", posture=rule, joints=joints)
+            if a.arm_amplitude is not None:
+                setups[rule] = P.with_overrides(setups[rule],
+                                                chirp_amplitude=a.arm_amplitude * setups[rule].torque_limit)
+            data["arm" if rule == "f26" else "arm_search"] = []
+            if rule == "search":
+                data["search"] = {j: _search_summary(s) for j, s in setups[rule].posture_search.items()}
+                for j, s in data["search"].items():
+                    print(f"search {j}: q {[round(v, 1) for v in s['posture_deg']]} deg, [M_l]_ii {s['Jl']:.4g}, "
+                          f"coupling over the drift {s['c_span']:.4f} (bound {s['c_max']}, "
+                          f"{'met' if s['accepted'] else 'NOT met'})", flush=True)
+                print(f"posture search: {time.monotonic() - t:.0f} s", flush=True)
+        rs0 = setups[rules[0]]
+        data["chirp_amplitude_Nm"] = [float(v) for v in rs0.chirp_amplitude]
+        data["chirp_amplitude_of_torque_limit"] = float(rs0.chirp_amplitude[0] / rs0.torque_limit[0])
         done = []
         for seed in a.seeds:
-            for joint in joints:
-                t = time.monotonic()
-                r = arm_joint(joint, seed, 20.0 if a.quick else None)
-                data["arm"].append(r)
-                if "refused" in r:
-                    print(f"arm {joint} seed {seed}: refused: {r['refused']}", flush=True)
-                    continue
-                print(f"arm {joint} seed {seed}: f_ar {r['f_ar']:.3f} ({100 * r['err_f_ar']:+.2f} %), f_r "
-                      f"{r['f_r']:.3f} ({100 * r['err_f_r']:+.2f} %) ({time.monotonic() - t:.0f} s)", flush=True)
+            for rule in rules:
+                key = "arm" if rule == "f26" else "arm_search"
+                for joint in joints:
+                    t = time.monotonic()
+                    r = arm_joint(joint, seed, 20.0 if a.quick else None, setups[rule])
+                    data[key].append(r)
+                    if "refused" in r:
+                        print(f"arm ({rule}) {joint} seed {seed}: refused: {r['refused']}", flush=True)
+                        continue
+                    print(f"arm ({rule}) {joint} seed {seed}: f_ar {r['f_ar']:.3f} ({100 * r['err_f_ar']:+.2f} %), "
+                          f"f_r {r['f_r']:.3f} ({100 * r['err_f_r']:+.2f} %) ({time.monotonic() - t:.0f} s)",
+                          flush=True)
             done.append(seed)         # written after every seed: a stopped run keeps the seeds it finished
             data["complete"] = done == list(a.seeds)
             path = write_result("ident_arm", data, tables(data), command=cmd, seeds=done, root=a.results)

@@ -9,14 +9,14 @@ run open loop (J1, J4, J5, J6, §8.5).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .excitation import FANUC_ID_POSTURES, chirp_plan, friction_sweep_plan, log_speeds, sigma0_plan
 
-__all__ = ["RobotSetup", "robot_setup", "frf_plan", "sweep_plan", "small_motion_plan", "braked_arm_response",
-           "braked_arm_modes", "ROBOTS"]
+__all__ = ["RobotSetup", "robot_setup", "POSTURE_RULES", "frf_plan", "sweep_plan", "small_motion_plan",
+           "braked_arm_response", "braked_arm_modes", "braked_matrices", "ROBOTS"]
 
 ROBOTS = ("single_joint", "fanuc_m16ib")
 
@@ -40,6 +40,8 @@ class RobotSetup:
     speed_range_motor: np.ndarray      # (n, 2) motor rad/s
     hold_torque: object = None         # q -> (n,) gravity hold torque for the plan effort, or None
     q_limits: np.ndarray | None = None  # (n, 2) load rad, for placing the drift of the chirp plan
+    posture_rule: str = "f26"          # spec 01 §8.1: "f26" defaults or "search"
+    posture_search: dict = field(default_factory=dict)   # joint -> posture.PostureSearch (rule "search")
 
     def index(self, joint: str) -> int:
         try:
@@ -48,9 +50,22 @@ class RobotSetup:
             raise ValueError(f"joint {joint!r} is not one of {list(self.joint_names)}") from None
 
 
-def robot_setup(robot: str, config_file=None) -> RobotSetup:
-    """Defaults for a robot from its YAML (the one parameter source)."""
+POSTURE_RULES = ("f26", "search")
+
+
+def robot_setup(robot: str, config_file=None, posture: str = "f26", joints=None) -> RobotSetup:
+    """Defaults for a robot from its YAML (the one parameter source).
+
+    ``posture`` (FANUC): "f26", the default postures of spec 01 §6.6 F26; or "search", the §8.1
+    rule searched on the braked arm model (posture.search_posture) for ``joints`` (default all),
+    the others keeping F26, with the chirp's drift reversing every posture.SPAN so that the joint
+    stays where the coupling was scored. A searched posture that does not meet the coupling bound
+    is still used (it is the best found) and the search result says so (``posture_search``)."""
+    if posture not in POSTURE_RULES:
+        raise ValueError(f"posture must be one of {POSTURE_RULES}, got {posture!r}")
     if robot == "single_joint":
+        if posture != "f26":
+            raise ValueError(f"posture {posture!r}: only the FANUC arm has postures to choose")
         from ..params import load_single_joint_config
         cfg = load_single_joint_config(config_file)
         p = cfg.plant
@@ -69,10 +84,18 @@ def robot_setup(robot: str, config_file=None) -> RobotSetup:
         postures = {n: np.array(FANUC_ID_POSTURES[f"joint{i + 1}"]) for i, n in enumerate(names)}
         hold = lambda q: rob.G(q) / N          # noqa: E731  gravity feedforward G(q)/N (spec 01 §5.2)
         v_max = 0.5 * N                        # load-scale 0.5 rad/s (Figs. B.3-B.4)
+        travel, searched = None, {}
+        if posture == "search":
+            from .posture import SPAN, BrakedArm, search_posture
+            arm = BrakedArm(config_file)
+            for j in joints or names:
+                searched[j] = search_posture(j, arm=arm)
+                postures[j] = searched[j].posture
+            travel = SPAN
         return RobotSetup("fanuc_m16ib", names, N, lim, float(cfg.sim.dt), cfg.sensors.encoder.resolution, postures,
                           (names[1], names[2]), (names[0], names[3], names[4], names[5]), 0.1 * lim,
-                          np.full(6, 0.04), None, np.column_stack([v_max / 25.0, v_max]), hold,
-                          np.column_stack([cfg.limits.q_min, cfg.limits.q_max]))
+                          np.full(6, 0.04), travel, np.column_stack([v_max / 25.0, v_max]), hold,
+                          np.column_stack([cfg.limits.q_min, cfg.limits.q_max]), posture, searched)
     raise ValueError(f"robot must be one of {ROBOTS}, got {robot!r}")
 
 
@@ -119,11 +142,16 @@ def _braked_arm_matrices(config_file, joint: str, posture=None, damped: bool = T
     """(M, D, K, B, N_i) of the linearised braked arm, coordinates [q_l (n), th_i] (see below)."""
     from ..fanuc import FanucRobot, load_config
     cfg = load_config(config_file)
-    rob = FanucRobot(cfg)
-    names = list(cfg.joint_names)
-    i = names.index(joint)
-    q = np.asarray(FANUC_ID_POSTURES[f"joint{i + 1}"] if posture is None else posture, float)
-    n = len(names)
+    i = list(cfg.joint_names).index(joint)
+    q = FANUC_ID_POSTURES[f"joint{i + 1}"] if posture is None else posture
+    return braked_matrices(cfg, FanucRobot(cfg), i, q, damped)
+
+
+def braked_matrices(cfg, rob, i: int, q, damped: bool = True):
+    """_braked_arm_matrices for a loaded config and its FanucRobot (joint by index): a posture search
+    evaluates many postures without reloading the YAML."""
+    q = np.asarray(q, float)
+    n = len(cfg.joint_names)
     N, Jm, KJ, DJ, Dm, Dl = (np.asarray(getattr(cfg.drive, k), float) for k in ("N", "Mm", "KJ", "DJ", "Dm", "Dl"))
     if not damped:
         DJ, Dm, Dl = np.zeros(n), np.zeros(n), np.zeros(n)
