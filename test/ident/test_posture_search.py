@@ -71,6 +71,25 @@ def test_posture_rule_argument():
         P.robot_setup("single_joint", posture="search")
     rs = P.robot_setup("fanuc_m16ib")
     assert rs.posture_rule == "f26" and rs.travel is None and not rs.posture_search
+    assert np.array_equal(rs.frf_posture("joint4"), rs.postures["joint4"])
+
+
+def test_searched_rule_moves_only_the_chirp(monkeypatch):
+    """posture="search": the chirp runs at the searched posture, drift reversing every SPAN; the
+    friction sweep stays at F26 (gravity-free for J5 as §8.1 asks of the friction tests)."""
+    from flexjoint_sim.ident import posture as PS
+    real = PS.search_posture
+    monkeypatch.setattr(PS, "search_posture", lambda j, **kw: real(j, **kw, **BUDGET))
+    rs = P.robot_setup("fanuc_m16ib", posture="search", joints=["joint5"])
+    s = rs.posture_search["joint5"]
+    assert list(rs.posture_search) == ["joint5"] and rs.travel == PS.SPAN
+    frf = P.frf_plan(rs, "joint5", duration=2.0)
+    assert np.allclose(frf.positions[0], s.posture)
+    i = rs.index("joint5")
+    assert np.all(np.abs(frf.positions[:, i] - s.posture[i]) <= PS.SPAN / 2 + 1e-9)
+    sweep = P.sweep_plan(rs, "joint5", count=2)
+    assert np.allclose(np.delete(sweep.positions[0], i), np.delete(FANUC_ID_POSTURES["joint5"], i))
+    assert np.array_equal(rs.frf_posture("joint4"), rs.postures["joint4"])
 
 
 @pytest.mark.slow
@@ -81,9 +100,15 @@ def test_searched_posture_identifies_joint5_within_3_percent(arm, j5):
     from flexjoint_ilc.reproduce_ident import arm_joint
     from flexjoint_sim.ident.posture import SPAN
     rs = P.robot_setup("fanuc_m16ib")
-    searched = P.with_overrides(rs, postures={**rs.postures, "joint5": j5.posture}, travel=SPAN)
+    searched = P.with_overrides(rs, frf_postures={"joint5": j5.posture}, travel=SPAN)
     r = arm_joint("joint5", 0, 20.0, searched)
     assert "refused" not in r, r.get("refused")
     assert abs(r["err_f_ar"]) <= 0.03 and abs(r["err_f_r"]) <= 0.03, (r["err_f_ar"], r["err_f_r"])
     assert r["posture"] == pytest.approx(list(j5.posture))
     assert "refused" in arm_joint("joint5", 0, 20.0, rs)
+
+
+def test_excite_refuses_a_posture_rule_for_the_single_joint(capsys):
+    from flexjoint_ilc.ident_runs import main
+    assert main(["--robot", "single_joint", "--posture", "search", "--out", "unused"]) == 1
+    assert "only the FANUC arm" in capsys.readouterr().err

@@ -207,10 +207,16 @@ def _fs_from_yaml(robot: str, path, joint: str) -> float:
 
 
 def build_plans(robot: str, joints=None, kinds=("frf", "friction_sweep"), *, config_file=None, duration=None,
-                speeds_count: int = 15, Fs: dict | None = None, fs_yaml=None) -> list:
-    """The plans of spec 01 §8 for the chosen joints (default: all) and kinds."""
+                speeds_count: int = 15, Fs: dict | None = None, fs_yaml=None, posture: str = "f26") -> list:
+    """The plans of spec 01 §8 for the chosen joints (default: all) and kinds; ``posture`` as
+    procedure.robot_setup (the chirp's posture rule)."""
     from flexjoint_sim.ident import procedure as P
-    rs = P.robot_setup(robot, config_file)
+    search = posture == "search" and "frf" in kinds
+    rs = P.robot_setup(robot, config_file, posture if search else "f26", joints)
+    for j, s in rs.posture_search.items():
+        print(f"{j}: searched chirp posture {np.degrees(s.posture).round(1).tolist()} deg, [M_l]_ii "
+              f"{s.coupling.Jl:.4g}, coupling over the drift {s.c_span:.4f} (bound {s.c_max}: "
+              f"{'met' if s.accepted else 'NOT met, best found'})", flush=True)
     plans = []
     for joint in joints or rs.joint_names:
         for kind in kinds:
@@ -242,7 +248,7 @@ def main(argv=None) -> int:
     try:
         fs = {k: float(v) for k, _, v in (s.partition("=") for s in (a.fs or []))}
         plans = build_plans(a.robot, a.joints, a.kinds, config_file=a.config, duration=a.duration,
-                            speeds_count=a.speeds, Fs=fs, fs_yaml=a.fs_yaml)
+                            speeds_count=a.speeds, Fs=fs, fs_yaml=a.fs_yaml, posture=a.posture)
     except ValueError as e:
         print(f"excite: {e}", file=sys.stderr)
         return 1

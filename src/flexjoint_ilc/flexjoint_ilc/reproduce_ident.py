@@ -161,8 +161,8 @@ def arm_joint(joint: str, seed: int, duration=None, rs=None) -> dict:
     from .identify import identify
     rs = rs or P.robot_setup("fanuc_m16ib")
     plan = P.frf_plan(rs, joint, **({"duration": duration} if duration else {}))
-    ref = arm_reference(joint, rs.postures[joint])
-    ref["posture"] = [float(v) for v in rs.postures[joint]]
+    ref = arm_reference(joint, rs.frf_posture(joint))
+    ref["posture"] = [float(v) for v in rs.frf_posture(joint)]
     try:
         res = identify([], robot="fanuc_m16ib", records=[run_arm(plan, seed, brakes=True)], verbose=False)
     except IdentRefused as e:

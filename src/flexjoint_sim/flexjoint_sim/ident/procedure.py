@@ -42,6 +42,11 @@ class RobotSetup:
     q_limits: np.ndarray | None = None  # (n, 2) load rad, for placing the drift of the chirp plan
     posture_rule: str = "f26"          # spec 01 §8.1: "f26" defaults or "search"
     posture_search: dict = field(default_factory=dict)   # joint -> posture.PostureSearch (rule "search")
+    frf_postures: dict | None = None   # the chirp's posture per joint where it is not ``postures`` (searched)
+
+    def frf_posture(self, joint: str) -> np.ndarray:
+        """Where the joint's chirp runs: the searched posture (rule "search"), else ``postures``."""
+        return (self.frf_postures or {}).get(joint, self.postures[joint])
 
     def index(self, joint: str) -> int:
         try:
@@ -56,11 +61,12 @@ POSTURE_RULES = ("f26", "search")
 def robot_setup(robot: str, config_file=None, posture: str = "f26", joints=None) -> RobotSetup:
     """Defaults for a robot from its YAML (the one parameter source).
 
-    ``posture`` (FANUC): "f26", the default postures of spec 01 §6.6 F26; or "search", the §8.1
-    rule searched on the braked arm model (posture.search_posture) for ``joints`` (default all),
-    the others keeping F26, with the chirp's drift reversing every posture.SPAN so that the joint
-    stays where the coupling was scored. A searched posture that does not meet the coupling bound
-    is still used (it is the best found) and the search result says so (``posture_search``)."""
+    ``posture`` (FANUC): "f26", the default postures of spec 01 §6.6 F26; or "search", the chirp's
+    posture by the §8.1 rule searched on the braked arm model (posture.search_posture) for
+    ``joints`` (default all), with the drift reversing every posture.SPAN so that the joint stays
+    where the coupling was scored. The friction and sigma_0 plans keep F26 (gravity-free for J1, J4,
+    J5, J6 as §8.1 requires; the search does not ask for that). A searched posture that does not
+    meet the coupling bound is still used (the best found) and ``posture_search`` says so."""
     if posture not in POSTURE_RULES:
         raise ValueError(f"posture must be one of {POSTURE_RULES}, got {posture!r}")
     if robot == "single_joint":
@@ -90,29 +96,30 @@ def robot_setup(robot: str, config_file=None, posture: str = "f26", joints=None)
             arm = BrakedArm(config_file)
             for j in joints or names:
                 searched[j] = search_posture(j, arm=arm)
-                postures[j] = searched[j].posture
             travel = SPAN
         return RobotSetup("fanuc_m16ib", names, N, lim, float(cfg.sim.dt), cfg.sensors.encoder.resolution, postures,
                           (names[1], names[2]), (names[0], names[3], names[4], names[5]), 0.1 * lim,
                           np.full(6, 0.04), travel, np.column_stack([v_max / 25.0, v_max]), hold,
-                          np.column_stack([cfg.limits.q_min, cfg.limits.q_max]), posture, searched)
+                          np.column_stack([cfg.limits.q_min, cfg.limits.q_max]), posture, searched,
+                          {j: s.posture for j, s in searched.items()} or None)
     raise ValueError(f"robot must be one of {ROBOTS}, got {robot!r}")
 
 
 def frf_plan(rs: RobotSetup, joint: str, **kw):
     """Chirp about the joint's posture (spec 01 §8.2(a), §8.3); keyword overrides go to chirp_plan."""
     i = rs.index(joint)
+    q_frf = rs.frf_posture(joint)
     args = dict(amplitude=float(rs.chirp_amplitude[i]), bias_velocity=float(rs.bias_load_speed[i] * rs.N[i]),
                 travel=rs.travel, hold_torque=rs.hold_torque)
     args.update(kw)
     if args.get("bias_velocity") and args.get("travel") is None and rs.q_limits is not None:
         # one-way drift over the whole run, centred on the posture, shifted inside the joint limits
         span = abs(args["bias_velocity"]) / rs.N[i] * (args.get("duration", 50.0) + 3.0)
-        q = rs.postures[joint][i]
+        q = q_frf[i]
         lo, hi = rs.q_limits[i] + np.array([0.05, -0.05])
         start = float(np.clip(q - span / 2, lo, max(hi - span, lo)))
         args.setdefault("start_offset", start - q)
-    return chirp_plan(joint, rs.joint_names, rs.postures[joint], float(rs.N[i]), rs.Ts, **args)
+    return chirp_plan(joint, rs.joint_names, q_frf, float(rs.N[i]), rs.Ts, **args)
 
 
 def sweep_plan(rs: RobotSetup, joint: str, count: int = 15, speeds=None, **kw):
