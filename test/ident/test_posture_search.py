@@ -112,3 +112,11 @@ def test_excite_refuses_a_posture_rule_for_the_single_joint(capsys):
     from flexjoint_ilc.ident_runs import main
     assert main(["--robot", "single_joint", "--posture", "search", "--out", "unused"]) == 1
     assert "only the FANUC arm" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("amp", [["0.1", "0.2"], ["-0.1"]])
+def test_reproduce_refuses_a_bad_amplitude_before_any_run(amp, capsys):
+    from flexjoint_ilc.reproduce_ident import main
+    with pytest.raises(SystemExit):
+        main(["--arm", "--arm-amplitude", *amp])
+    assert "--arm-amplitude takes one positive fraction or 6" in capsys.readouterr().err

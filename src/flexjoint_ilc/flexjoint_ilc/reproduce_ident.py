@@ -304,8 +304,9 @@ def main(argv=None) -> int:
     ap.add_argument("--arm-joints", nargs="*", help="FANUC joints (default: all six)")
     ap.add_argument("--posture", choices=("f26", "search", "both"), default="both",
                     help="FANUC postures (spec 01 §8.1): the F26 defaults, the searched ones, or both tables")
-    ap.add_argument("--arm-amplitude", type=float, default=None,
-                    help="FANUC chirp amplitude as a fraction of each joint's torque limit (default: the plan's 0.1)")
+    ap.add_argument("--arm-amplitude", type=float, nargs="+", default=None,
+                    help="FANUC chirp amplitude as a fraction of each joint's torque limit, one value or one per "
+                         "joint (default: the plan's 0.1)")
     ap.add_argument("--quick", action="store_true", help="short chirp, 5 speeds (a smoke run, not the figures)")
     ap.add_argument("--round-trip-probes", action="store_true",
                     help="the round trip over rounding probes with the identified model of docs/results/ident.json "
@@ -331,7 +332,10 @@ def main(argv=None) -> int:
     if a.arm:
         from flexjoint_sim.fanuc import load_config
         from flexjoint_sim.ident import procedure as P
-        joints = a.arm_joints or list(load_config().joint_names)
+        names = list(load_config().joint_names)
+        joints = a.arm_joints or names
+        if a.arm_amplitude is not None and (len(a.arm_amplitude) not in (1, len(names)) or min(a.arm_amplitude) <= 0):
+            ap.error(f"--arm-amplitude takes one positive fraction or {len(names)}, got {a.arm_amplitude}")
         rules = ("f26", "search") if a.posture == "both" else (a.posture,)
         data = {"bound": ARM_BOUND, "quick": a.quick, "seeds_planned": list(a.seeds), "posture_rules": list(rules)}
         setups = {}
@@ -339,8 +343,8 @@ def main(argv=None) -> int:
             t = time.monotonic()
             setups[rule] = P.robot_setup("fanuc_m16ib", posture=rule, joints=joints)
             if a.arm_amplitude is not None:
-                setups[rule] = P.with_overrides(setups[rule],
-                                                chirp_amplitude=a.arm_amplitude * setups[rule].torque_limit)
+                setups[rule] = P.with_overrides(setups[rule], chirp_amplitude=np.asarray(a.arm_amplitude)
+                                                * setups[rule].torque_limit)
             data["arm" if rule == "f26" else "arm_search"] = []
             if rule == "search":
                 data["search"] = {j: _search_summary(s) for j, s in setups[rule].posture_search.items()}
@@ -351,7 +355,7 @@ def main(argv=None) -> int:
                 print(f"posture search: {time.monotonic() - t:.0f} s", flush=True)
         rs0 = setups[rules[0]]
         data["chirp_amplitude_Nm"] = [float(v) for v in rs0.chirp_amplitude]
-        data["chirp_amplitude_of_torque_limit"] = float(rs0.chirp_amplitude[0] / rs0.torque_limit[0])
+        data["chirp_amplitude_of_torque_limit"] = [float(v) for v in rs0.chirp_amplitude / rs0.torque_limit]
         done = []
         for seed in a.seeds:
             for rule in rules:
