@@ -120,3 +120,14 @@ def test_reproduce_refuses_a_bad_amplitude_before_any_run(amp, capsys):
     with pytest.raises(SystemExit):
         main(["--arm", "--arm-amplitude", *amp])
     assert "--arm-amplitude takes one positive fraction or 6" in capsys.readouterr().err
+
+
+def test_searched_table_names_the_posture_and_an_unmet_bound():
+    from flexjoint_ilc.reproduce_ident import tables
+    row = {"joint": "joint3", "seed": 0, "Jl_posture": 23.0, "f_ar_211": 11.0, "f_r_211": 19.0, "f_ar_true": 11.0,
+           "f_r_true": 19.5, "f_ar": 11.1, "f_r": 19.4, "err_f_ar": 0.1 / 11, "err_f_r": -0.1 / 19.5}
+    search = {"joint3": {"posture_deg": [0.0, -5.9, -105.8, -90.3, 0.4, -89.7], "c_span": 0.0667, "c_max": 0.02,
+                         "accepted": False}}
+    t = tables({"arm": [row], "arm_search": [row], "search": search})
+    assert "not met" in t["arm_search"] and "-5.9 / -105.8 / -90.3 / 0.4 / -89.7" in t["arm_search"]
+    assert "searched posture" not in t["arm"] and t["arm"].count("| yes |") == 1

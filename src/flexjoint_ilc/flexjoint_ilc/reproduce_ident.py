@@ -259,7 +259,7 @@ def _arm_table(arm, search=None) -> str:
         for row in ar:
             s = search[row[0]]
             row[1:1] = [" / ".join(fmt(v, 4) for v in s["posture_deg"][1:]),
-                        f"{fmt(s['c_span'], 3)} ({fmt(s['c_max'], 2)}){'' if s['accepted'] else ': **not met**'}"]
+                        f"{fmt(s['c_span'], 4)} ({fmt(s['c_max'], 2)}){'' if s['accepted'] else ': **not met**'}"]
     return md_table(head, ar)
 
 
