@@ -111,6 +111,52 @@ def test_jdot_qdot_matches_finite_difference(kin):
         assert np.linalg.norm(jdqd - fd) <= 1e-6 * np.linalg.norm(jdqd)
 
 
+def _sensor_straightforward(kin, q, dq):
+    """The five Pinocchio calls of spec 04 §4.2 [Impl] per sample, as a reader would write them."""
+    import pinocchio as pin
+    m, d, f, L = kin.model, kin.model.createData(), kin.fs, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    pin.forwardKinematics(m, d, q, dq, np.zeros(kin.n))
+    R = pin.updateFramePlacement(m, d, f).rotation.copy()
+    jdqd = pin.getFrameClassicalAcceleration(m, d, f, L).linear.copy()
+    pin.computeJointJacobians(m, d)
+    return pin.getFrameJacobian(m, d, f, L).copy(), jdqd, R
+
+
+def test_sensor_series_equals_the_per_sample_pinocchio_calls_bit_for_bit(kin):
+    """The offline stage B's kinematics loop (ArmKinematics.sensor_series: no updateFramePlacement,
+    R_a read from data.oMf after getFrameJacobian) gives every bit the straightforward calls give,
+    also when other queries use the same data in between (the held oMf element stays live)."""
+    rng = np.random.default_rng(11)
+    Q = np.array(_postures(kin.cfg, 40, seed=12))
+    dQ = rng.standard_normal(Q.shape) * 2.0
+    dQ[:3] = 0.0                                                    # at rest too
+    ref = [np.array(x) for x in zip(*(_sensor_straightforward(kin, q, v) for q, v in zip(Q, dQ)))]
+    for _ in range(2):
+        got = kin.sensor_series(Q, dQ)
+        for name, a, b in zip(("J", "jdqd", "R"), got, ref):
+            assert a.shape == b.shape and np.array_equal(a, b), name
+        kin.tcp(Q[5], dQ[5], dQ[6])                                 # other frames' queries in between
+        kin.point(Q[7])
+        kin.sensor(Q[8], dQ[8])
+    J1, j1, R1 = kin.sensor_series(Q[:1], dQ[:1])
+    assert np.array_equal(J1[0], ref[0][0]) and np.array_equal(j1[0], ref[1][0]) and np.array_equal(R1[0], ref[2][0])
+    J, j, R = kin.sensor_series(Q[:0], dQ[:0])
+    assert J.shape == (0, 6, kin.n) and j.shape == (0, 3) and R.shape == (0, 3, 3)
+
+
+def test_cached_filter_designs_equal_scipy_and_stay_unchanged():
+    """stages caches the Butterworth and deflection-filter designs: the values scipy designs, a
+    writable copy per call (scipy's sosfilt needs one), and a caller's change does not reach the cache."""
+    from scipy import signal
+    a = S._butter(30.0, 1e-3, 2)
+    assert np.array_equal(a, signal.butter(2, 30.0, fs=1e3, output="sos"))
+    a[:] = 0.0
+    assert np.array_equal(S._butter(30.0, 1e-3, 2), signal.butter(2, 30.0, fs=1e3, output="sos"))
+    with pytest.raises(ValueError, match="cut-off"):
+        S._butter(600.0, 1e-3, 2)
+    assert np.array_equal(S._lfilter_zi1(0.25, -0.5), signal.lfilter_zi([0.25], [1.0, -0.5]))
+
+
 @pytest.mark.parametrize("k_scale", [1.0, 100.0])
 def test_rough_estimate_recovers_load_in_the_noise_free_exact_limit(k_scale):
     """§13.4.5: noise-free sensors, exact nominal parameters (friction off, so (5.3)'s Coulomb +

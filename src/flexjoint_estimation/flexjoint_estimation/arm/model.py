@@ -98,20 +98,25 @@ class ArmKinematics:
         return pin.getFrameJacobian(m, d, f, _LWA), jdqd, R
 
     def sensor_series(self, Q, dQ):
-        """sensor() along a record: (J (T, 6, n), J_p' q' (T, 3), R_a (T, 3, 3)); the same Pinocchio
-        calls, without the per-sample method call and tuple (the offline stage B's hot loop)."""
+        """sensor() along a record: (J (T, 6, n), J_p' q' (T, 3), R_a (T, 3, 3)), equal bit for bit
+        (test_arm_stages holds it): the same Pinocchio quantities without the per-sample method call
+        and tuple, and without updateFramePlacement -- getFrameJacobian already stores
+        oMf[frame] = oMi[parent] * placement, the product updateFramePlacement makes, so R_a is read
+        from that element (held once: indexing data.oMf per sample costs more than the call saved).
+        The offline stage B's hot loop: the Pinocchio calls are most of an arm replay."""
         T, n = Q.shape
         J, jd, R = np.empty((T, 6, n)), np.empty((T, 3)), np.empty((T, 3, 3))
         m, d, f = self.model, self.data, self.fs
-        fk, place, acc = pin.forwardKinematics, pin.updateFramePlacement, pin.getFrameClassicalAcceleration
+        fk, acc = pin.forwardKinematics, pin.getFrameClassicalAcceleration
         jac, fjac = pin.computeJointJacobians, pin.getFrameJacobian
         z = self._zero
+        oMf = d.oMf[f]                      # a reference into data (not a copy): updated in place
         for q, v, Jk, ak, Rk in zip(Q, dQ, J, jd, R):
             fk(m, d, q, v, z)
-            Rk[...] = place(m, d, f).rotation
             ak[...] = acc(m, d, f, _LWA).linear
             jac(m, d)
             Jk[...] = fjac(m, d, f, _LWA)
+            Rk[...] = oMf.rotation
         return J, jd, R
 
     def point(self, q, frame: Optional[int] = None):

@@ -15,6 +15,7 @@ damped least squares below sigma_0 (spec §5.6 [Impl]). Variants: the gyro veloc
 """
 from __future__ import annotations
 
+import functools
 from typing import Optional
 
 import numpy as np
@@ -97,13 +98,22 @@ def encoder_acceleration(dq_m, dt: float):
     return a
 
 
+@functools.lru_cache(maxsize=64)
+def _lfilter_zi1(b0: float, a1: float):
+    """signal.lfilter_zi of b0 / (1 + a1 z^-1), kept per coefficient pair: the same numbers every
+    replay of a robot, and its design costs more than the filter pass it starts."""
+    zi = signal.lfilter_zi([b0], [1.0, a1])
+    zi.flags.writeable = False
+    return zi
+
+
 def _deflection(tJ, nom: StageANominal, dt: float):
     c = nom.DJ / dt
     a = c / (c + nom.KJ)
     delta = np.empty_like(tJ)
     for i in range(tJ.shape[1]):          # delta_k = a delta_{k-1} + tau_J,k / (D/dt + K), from rest
         b = [1.0 / (c[i] + nom.KJ[i])]
-        zi = signal.lfilter_zi(b, [1.0, -a[i]]) * tJ[0, i]
+        zi = _lfilter_zi1(b[0], -a[i]) * tJ[0, i]
         delta[:, i] = signal.lfilter(b, [1.0, -a[i]], tJ[:, i], zi=zi)[0]
     return delta
 
@@ -179,11 +189,21 @@ class RoughEstimator:
 # §6.3 filters: 2nd-order Butterworth, zero-phase offline (30 Hz), causal online (100 Hz)
 # --------------------------------------------------------------------------------------------
 
-def _butter(fc_hz: float, dt: float, order: int):
+@functools.lru_cache(maxsize=32)
+def _butter_design(fc_hz: float, dt: float, order: int):
     fs = 1.0 / dt
     if not 0 < fc_hz < 0.5 * fs:
         raise ValueError(f"low-pass cut-off {fc_hz} Hz must lie in (0, {0.5 * fs}) Hz")
-    return signal.butter(order, fc_hz, fs=fs, output="sos")
+    sos = signal.butter(order, fc_hz, fs=fs, output="sos")
+    sos.flags.writeable = False
+    return sos
+
+
+def _butter(fc_hz: float, dt: float, order: int):
+    """Second-order sections of the Butterworth low-pass. The design is cached (a replay designs
+    the same few filters every time, and a design costs as much as filtering 5000 samples); a
+    writable copy, as scipy's sosfilt needs."""
+    return _butter_design(fc_hz, dt, order).copy()
 
 
 def lowpass(x, fc_hz: float, dt: float, zero_phase: bool, order: int = 2):
