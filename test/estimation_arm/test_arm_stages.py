@@ -144,6 +144,20 @@ def test_sensor_series_equals_the_per_sample_pinocchio_calls_bit_for_bit(kin):
     assert J.shape == (0, 6, kin.n) and j.shape == (0, 3) and R.shape == (0, 3, 3)
 
 
+def test_det3_of_the_damping_test_equals_lapack():
+    """idk_sample's damping test reads a written-out 3 x 3 determinant: it equals np.linalg.det to
+    rounding (random and rank-deficient Gram matrices, either sign)."""
+    rng = np.random.default_rng(5)
+    for k in range(200):
+        A = rng.standard_normal((3, 6)) * 10.0 ** rng.uniform(-3, 1)
+        if k % 4 == 0:
+            A[2] = A[0] + 1e-9 * A[1]                               # near-singular
+        for G in (A @ A.T, rng.standard_normal((3, 3))):
+            ref = np.linalg.det(G)
+            scale = np.prod(np.linalg.norm(G, axis=1))             # Hadamard bound of |det|
+            assert abs(S._det3(G) - ref) <= 1e-13 * scale, (k, ref)
+
+
 def test_cached_filter_designs_equal_scipy_and_stay_unchanged():
     """stages caches the Butterworth and deflection-filter designs: the values scipy designs, a
     writable copy per call (scipy's sosfilt needs one), and a caller's change does not reach the cache."""

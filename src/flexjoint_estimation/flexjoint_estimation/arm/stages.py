@@ -337,6 +337,15 @@ class StageB:
 
 
 @_njit
+def _det3(G):
+    """det of a 3 x 3 by cofactors. Only the damping test of idk_sample reads it (det / (tr/2)^2 is a
+    lower bound of lambda_min, so a pass skips the eigenvalue check): written out, since
+    np.linalg.det's LAPACK call and copies cost as much as the rest of the sample's closed form."""
+    return (G[0, 0] * (G[1, 1] * G[2, 2] - G[1, 2] * G[2, 1]) - G[0, 1] * (G[1, 0] * G[2, 2] - G[1, 2] * G[2, 0])
+            + G[0, 2] * (G[1, 0] * G[2, 1] - G[1, 1] * G[2, 0]))
+
+
+@_njit
 def idk_sample(Ak, bk, d, sigma0, lambda_max, r, out):
     """Eq. (5.15) at one sample, compiled (the arithmetic of idk_accel): out = d + Ak^T z,
     (Ak Ak^T [+ lambda^2 I]) z = bk - Ak d; r is an m-vector of scratch. Shared by _solve_pass
@@ -347,7 +356,7 @@ def idk_sample(Ak, bk, d, sigma0, lambda_max, r, out):
         tr = 0.0
         for i in range(m):
             tr += G[i, i]
-        if not (m == 3 and np.linalg.det(G) / (0.25 * tr * tr) >= sigma0 * sigma0):
+        if not (m == 3 and _det3(G) / (0.25 * tr * tr) >= sigma0 * sigma0):
             s2 = np.linalg.eigvalsh(G)[0]
             if s2 < sigma0 * sigma0:
                 lam = lambda_max * lambda_max * (1.0 - s2 / (sigma0 * sigma0))
