@@ -113,7 +113,7 @@ def _deflection(tJ, nom: StageANominal, dt: float):
     delta = np.empty_like(tJ)
     for i in range(tJ.shape[1]):          # delta_k = a delta_{k-1} + tau_J,k / (D/dt + K), from rest
         b = [1.0 / (c[i] + nom.KJ[i])]
-        zi = _lfilter_zi1(b[0], -a[i]) * tJ[0, i]
+        zi = _lfilter_zi1(float(b[0]), float(-a[i])) * tJ[0, i]
         delta[:, i] = signal.lfilter(b, [1.0, -a[i]], tJ[:, i], zi=zi)[0]
     return delta
 
@@ -203,7 +203,7 @@ def _butter(fc_hz: float, dt: float, order: int):
     """Second-order sections of the Butterworth low-pass. The design is cached (a replay designs
     the same few filters every time, and a design costs as much as filtering 5000 samples); a
     writable copy, as scipy's sosfilt needs."""
-    return _butter_design(fc_hz, dt, order).copy()
+    return _butter_design(float(fc_hz), float(dt), order).copy()
 
 
 def lowpass(x, fc_hz: float, dt: float, zero_phase: bool, order: int = 2):
