@@ -340,6 +340,13 @@ def test_lugre_stage_a_options_are_checked(kin):
     with pytest.raises(ValueError, match="stage_a_friction"):
         AE.ArmSettings(stage_a_friction="stribeck")
     from dataclasses import replace
+    off = StageANominal.from_config(scale={"friction": 0.0})           # every force parameter x 0
+    assert np.all(S.lugre_friction(np.ones((5, 6)), off, 1e-3) == 0.0)
+    half = StageANominal.from_config(scale={"friction": 0.5})           # f x the same bristle dynamics
+    v = np.sin(np.linspace(0, 6, 400))[:, None] * np.ones((1, 6))
+    full = S.lugre_friction(v, StageANominal.from_config(), 1e-3)
+    np.testing.assert_allclose(S.lugre_friction(v, half, 1e-3), 0.5 * full,
+                               rtol=1e-12, atol=1e-15)
     bare = replace(StageANominal.from_config(), Fms=None)
     with pytest.raises(ValueError, match="LuGre set"):
         S.rough_estimate(np.zeros((5, 6)), np.zeros((5, 6)), np.zeros((5, 6)), bare, 1e-3, friction="lugre")

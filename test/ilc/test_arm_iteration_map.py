@@ -96,7 +96,8 @@ def test_campaign_plant_overrides_reach_the_twin_and_the_graph_refuses_them():
     assert all(math.isfinite(v) and 0 < v < 0.01 for v in tcp.values())
 
 
-def test_estimate_table_follows_the_rb_a_campaign_to_the_bit():
+@pytest.mark.parametrize("friction", ["coulomb", "lugre"])
+def test_estimate_table_follows_the_rb_a_campaign_to_the_bit(friction):
     """estimate_errors keeps its own loop (it needs the estimate), so it must learn from what the
     campaign learns from (the record as its bag carries it back): same TCP RMS in every iteration,
     to the bit, on the passive plant its table is measured on. Learning from the in-memory record
@@ -106,9 +107,10 @@ def test_estimate_table_follows_the_rb_a_campaign_to_the_bit():
     from flexjoint_ilc.arm.campaign import ArmCampaignConfig, run_arm_campaign
     from flexjoint_ilc.arm.trainer import ARM_HYBRID, ArmTrainerConfig
     over = M.PLANTS["load friction at load velocity"]
-    est = M.estimate_errors("ch5_square_2s", 3, 0, over)
+    est = M.estimate_errors("ch5_square_2s", 3, 0, over, friction)
     cfg = ArmCampaignConfig(name="t_est", path="ch5_square_2s", iterations=3, plant_overrides=over,
-                            trainer=ArmTrainerConfig(setting=ARM_HYBRID, reject_growth_factor=math.inf))
+                            trainer=ArmTrainerConfig(setting=ARM_HYBRID, reject_growth_factor=math.inf,
+                                                     stage_a_friction=friction))
     ref = [m["tcp_rms"] for m in run_arm_campaign(cfg, verbose=False)["iterations"]]
     assert est["tcp_rms"] == ref
     assert len(est["e_estimate"]) == 3 and all(len(e) == 6 for e in est["e_estimate"])
@@ -141,11 +143,14 @@ def test_what_docs_read_from_the_committed_iteration_map():
     assert e["e_estimate"][0][0] > e["e_true"][0][0]               # J1: the estimate's error > the error to learn
     assert e["e_estimate"][0][3] > 0.9 * e["e_true"][0][3]         # J4: as large
     assert e["e_estimate"][-1][0] > 2 * e["e_estimate"][0][0]      # J1's grows as the plan changes
-    for k in range(len(e["tcp_rms"])):                              # below 2 Hz the estimate is stage A's
-        for j in (0, 3):
-            assert abs(e["e_estimate_low"][k][j] / e["e_stage_a_low"][k][j] - 1) < 0.05, (k, j)
     g = d["estimate_errors"]["load friction at load velocity | lugre"]
+    for x in (e, g):                                                # below 2 Hz the estimate is stage A's
+        for k in range(len(x["tcp_rms"])):
+            for j in (0, 3):
+                assert abs(x["e_estimate_low"][k][j] / x["e_stage_a_low"][k][j] - 1) < 0.05, (k, j)
     assert g["tcp_rms"][0] == e["tcp_rms"][0]                       # the same initial run
-    assert g["e_estimate"][0][3] < 0.5 * e["e_estimate"][0][3]      # J4: the held friction torque
-    assert g["e_estimate"][0][0] < e["e_estimate"][0][0]            # J1
+    assert g["e_estimate"][0][3] < 0.3 * e["e_estimate"][0][3]      # J4: about three quarters removed
+    assert g["e_estimate"][0][0] < 0.6 * e["e_estimate"][0][0]      # J1: about half
+    for j in (2, 4):                                                # J3, J5: hardly moved
+        assert abs(g["e_estimate_low"][0][j] / e["e_estimate_low"][0][j] - 1) < 0.1, j
     assert g["tcp_rms"][-1] < 0.6 * e["tcp_rms"][-1]                # and RB-A's hybrid learns better from it

@@ -106,8 +106,8 @@ def test_lugre_stage_a_what_docs_say():
     cost = {k: runs[k]["orderings"]["rbb_no_worse"]["estimator_cost_mm"] for k in runs}
     assert cost["passive", "lugre"] < 0.5 * cost["passive", "coulomb"], cost
     r = tcp["passive", "lugre"]["RefILC(L)"]
-    assert np.median(r[:, -1]) < np.median(r[:, 0])
-    for n in (RB_B, "RefILC(M)+TrqILC(M)"):          # they never read stage A: the same numbers
+    assert np.all(r[:, -1] < r[:, 0])
+    for n in (RB_B, "RefILC(M)+TrqILC(M)", M_LITERAL):     # they never read stage A: the same numbers
         for pl in ("default", "passive"):
             assert np.array_equal(tcp[pl, "lugre"][n], tcp[pl, "coulomb"][n]), (pl, n)
     hy = {fr: np.median(tcp["default", fr][ARM_HYBRID][:, -1]) for fr in ("coulomb", "lugre")}
@@ -119,8 +119,10 @@ def test_lugre_stage_a_what_docs_say():
 def test_iteration_map_estimate_table_is_the_committed_rb_a_campaign(friction, name):
     """The map's estimate table (ch9_iteration_map) reruns RB-A's hybrid on the passive plant at seed
     0; written by another command at another commit, it must follow the committed ch. 9 run to the
-    bit. The arm loop is chaotic at the last bit, so this fails on any change of the estimate's
-    arithmetic (a reordered sum in stage A did), which `results same` alone would not name."""
+    bit. The arm loop is chaotic at the last bit, so once either file is regenerated after a change
+    of the estimate's arithmetic (a reordered sum in stage A was one) the two part and this fails.
+    The live guard, without regenerating anything, is test_arm_iteration_map's
+    test_estimate_table_follows_the_rb_a_campaign_to_the_bit."""
     m = _load("ch9_iteration_map", "reproduce-ch9-map")["data"]["estimate_errors"]
     e = m[f"load friction at load velocity | {friction}"]
     runs = _load(name, _TARGET[name])["data"]["runs"][ARM_HYBRID]["0"]["iterations"]

@@ -118,7 +118,8 @@ def reproduce_ch9_parser() -> argparse.ArgumentParser:
     ap.add_argument("--stage-a-friction", choices=["coulomb", "lugre"], default="coulomb",
                     help="the learning estimate's (5.3) friction term: coulomb (the seed's, default) or lugre "
                          "(the nominal LuGre, docs/ilc_arm.md); lugre adds _lugre to the result name")
-    ap.add_argument("--name", default=None, help="result name (default ch9_arm)")
+    ap.add_argument("--name", default=None,
+                    help="result name (default ch9_arm, with _load_friction and _lugre for those options)")
     ap.add_argument("--results", default=None, help="result folder (default docs/results)")
     ap.add_argument("--no-plots", action="store_true")
     return ap

@@ -32,7 +32,9 @@ class StageANominal:
 
     Fms, vs, sigma0m: the same share of Table B.1's breakaway level F_s, its Stribeck velocity and
     its bristle stiffness sigma_0, for the LuGre reading of the friction term (stage_a_friction
-    'lugre', stages.lugre_friction); None when the model has no LuGre set."""
+    'lugre', stages.lugre_friction; sigma_1 = 0 as in Table B.1); None when the model has no LuGre
+    set. The 'friction' scale multiplies every force parameter (F_c, F_s, sigma_0, sigma_2): the
+    bristle dynamics stay the plant's and the force is f times it, as for the Coulomb reading."""
 
     N: np.ndarray
     KJ: np.ndarray
@@ -60,7 +62,7 @@ class StageANominal:
                    Mm=np.array(d.Mm, float) * scale.get("Mm", 1.0),
                    Dm=share * np.asarray(fr.sigma2, float) * f, Fmc=share * np.asarray(fr.Fc, float) * f,
                    Fms=share * np.asarray(fr.Fs, float) * f, vs=np.array(fr.vs, float),
-                   sigma0m=share * np.asarray(fr.sigma0, float))
+                   sigma0m=share * np.asarray(fr.sigma0, float) * f)
 
     def scaled(self, **factors) -> "StageANominal":
         return replace(self, **{k: getattr(self, k) * v for k, v in factors.items()})

@@ -309,6 +309,9 @@ def arm_main(a) -> int:
         tr = ArmTrainerConfig(setting=a.setting, learning_signal=a.signal or "estimate",
                               reject_growth_factor=math.inf if a.no_reject else 2.0,
                               stage_a_friction=a.stage_a_friction)
+        if a.stage_a_friction != "coulomb" and not (tr.learning_signal == "estimate" and tr.load_side):
+            print(f"campaign: note: --stage-a-friction {a.stage_a_friction} has no effect here ({tr.setting}, "
+                  f"signal {tr.learning_signal}): nothing is learned from the ch. 5 estimate", file=sys.stderr)
         cfg = ArmCampaignConfig(a.name, a.path, a.iterations, a.seed, a.nominal_scale, tr, a.force, a.bags_dir,
                                 write_bags=True, domain_id=a.domain_id, timeout_s=a.timeout)
         if cfg.folder.exists() and any(cfg.folder.iterdir()) and not a.overwrite:

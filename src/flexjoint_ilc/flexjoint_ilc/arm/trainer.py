@@ -87,6 +87,12 @@ class ArmTrainerConfig:
     def stages(self):
         return ARM_SETTINGS[self.setting]
 
+    @property
+    def load_side(self) -> bool:
+        """Whether a stage learns from the load side (the ch. 5 estimate, or the truth for RB-B)."""
+        ref_side, trq_model, _ = self.stages
+        return ref_side == "L" or trq_model == "Plu_s2"
+
     def q_filters(self, nom: NominalJoints) -> list:
         cut = self.q_cutoff_hz if self.q_cutoff_hz is not None else default_cutoffs(nom)
         if len(cut) != nom.n:
@@ -255,7 +261,7 @@ def train_arm(rec: ArmIterationRecord, cfg: ArmTrainerConfig) -> Plan:
     ls = dict(rec.meta.get("learner_state") or {})
     info = {"parent": rec.path, "parent_k": rec.k, "record_hash": rec.content_hash(), "setting": cfg.setting,
             "trainer": cfg.to_dict(), "q_cutoff_hz": [q.cutoff_hz for q in qs]}
-    load_side = ref_side == "L" or trq_model == "Plu_s2"
+    load_side = cfg.load_side
     if load_side:
         q_hat, qdd_hat, sig = load_side_signal(rec, cfg)
         sig.pop("stage_a", None)                    # stage A's q_l^o (arrays) is for diagnostics, not the plan
