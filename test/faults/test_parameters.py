@@ -8,11 +8,11 @@ kp:=-5 accepted", "-p config_overrides:='{...}' as docs/fanuc.md shows it".
 import re
 import shlex
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
@@ -133,13 +133,18 @@ def test_documented_config_overrides_quoting_parses():
         for m in DOC_LINE.finditer(doc.read_text()):
             found.append(shlex.split(m.group(1))[0])
     assert found, "no documented config_overrides example"
+    # In a child process that exits without tearing its node down: what is checked is rcl's parse;
+    # a DDS participant's teardown (destroy_node) once spun forever in CI here, and must not hang
+    # the suite over a parse check.
+    code = ("import os, sys, rclpy\n"
+            "ctx = rclpy.context.Context()\n"
+            "rclpy.init(context=ctx, args=['x', '--ros-args', '-p', sys.argv[1]])\n"
+            "node = rclpy.create_node('doc_check', context=ctx, automatically_declare_parameters_from_overrides=True)\n"
+            "v = node.get_parameter('config_overrides').value\n"
+            "print(type(v).__name__, repr(v)[:40], flush=True)\n"
+            "os._exit(0)\n")
     for word in found:
-        ctx = rclpy.context.Context()
-        rclpy.init(context=ctx, args=["x", "--ros-args", "-p", word])
-        try:
-            node = rclpy.create_node("doc_check", context=ctx, automatically_declare_parameters_from_overrides=True)
-            v = node.get_parameter("config_overrides").value
-            assert isinstance(v, str) and v.startswith("{"), word
-            node.destroy_node()
-        finally:
-            rclpy.try_shutdown(context=ctx)
+        r = subprocess.run([sys.executable, "-c", code, word], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, (word, r.stderr[-2000:])
+        kind, _, value = r.stdout.strip().partition(" ")
+        assert kind == "str" and value.startswith("'{"), (word, r.stdout)
