@@ -2,6 +2,8 @@
 recorder core, relative topic names, MCAP) and a foreign bag written by `rosbags` alone (absolute
 topic names, extra joints in another order, an extra topic, receive-order log times, sqlite3) of
 the same run give the same estimates; malformed bags are refused with the reason."""
+import json
+
 import numpy as np
 import pytest
 
@@ -42,7 +44,7 @@ def _msgs(ts, names, order, q, dq, tau, g, a, k, extra=()):
     return t, js, imu
 
 
-def own_bag(path, cfg, data, drop_imu=None):
+def own_bag(path, cfg, data, drop_imu=None, drop=()):
     from flexjoint_ilc.bagio import serialize
     from flexjoint_ilc.bagwrite import IterationRecorder
     from rosbags.typesys import Stores, get_typestore
@@ -52,6 +54,8 @@ def own_bag(path, cfg, data, drop_imu=None):
     rec = IterationRecorder({"bag_path": str(path), "t0_ns": T0, "Ts": 1e-3, "N_s": n, "iteration_k": 0,
                              "sample_topics": [ifc.JOINT_STATES, ifc.EE_IMU], "extra_topics": dict(ifc.ARM_EXTRA_TOPICS)})
     for k in range(n):
+        if k in drop:                    # lost by the recorder: neither stream has the sample
+            continue
         t, js, imu = _msgs(ts, cfg.joint_names, list(range(6)), q, dq, tau, g, a, k)
         rec.offer(ifc.JOINT_STATES, serialize(js, "sensor_msgs/msg/JointState"))
         if k != drop_imu:
@@ -126,3 +130,50 @@ def test_replay_command_on_an_arm_bag(tmp_path, run, capsys):
     assert (tmp_path / "est.covariances.json").is_file()
     assert replay.main(["offline", str(bag), "--robot", "fanuc_m16ib", "--modes", "online_fix", "--no-csv",
                         "--covariances", str(tmp_path / "est.covariances.json")]) == 0
+
+
+def test_bag_with_gaps_is_predicted_across(tmp_path, run, capsys):
+    """A bag whose recorder lost samples (6 in 2 gaps): the whole-record reader refuses it by
+    default; replay's online settings predict across the gaps (the live path, arm.stream) and give
+    one row per sample present, close to the gap-free bag's estimates; Offline (smoother + EM) is
+    refused with the reason and the settings that work."""
+    from flexjoint_estimation import replay
+    cfg, data = run
+    drop = set(range(300, 305)) | {500}
+    full = own_bag(tmp_path / "full", cfg, data)
+    gaps = own_bag(tmp_path / "gaps", cfg, data, drop=drop)
+    with pytest.raises(ValueError, match="lost 6 samples in 2 gaps"):
+        read_arm_bag(gaps, cfg.joint_names, np.array(cfg.drive.N))
+    with pytest.raises(ValueError, match="mode offline .* needs every sample.*--modes online,online_fix"):
+        replay_arm(gaps, ("offline",))
+    off = replay_arm(full, ("offline",), em_max_iter=8)["estimates"]["offline"]
+    cov = tmp_path / "cov.json"                     # the same pre-tuned Q, R for both bags
+    cov.write_text(json.dumps({"covariances": [{"Q": c.Q.tolist(), "R": c.R} for c in off.covs]}))
+    ref = replay_arm(full, ("online_fix", "online"), covariances=cov)
+    got = replay_arm(gaps, ("online_fix", "online"), covariances=cov)
+    keep = np.array([k for k in range(len(data[0])) if k not in drop])
+    np.testing.assert_array_equal(got["bag"].t_ns, ref["bag"].t_ns[keep])
+    assert got["bag"].lost == 6 and got["bag"].gaps == 2 and "gaps" in got["notes"]
+    from flexjoint_estimation.arm.estimator import ArmSettings
+    from flexjoint_estimation.arm.model import ArmKinematics, StageANominal
+    from flexjoint_estimation.arm.replay import _covs_from_json
+    from flexjoint_estimation.arm.stream import ArmStream, ArmStreamSettings
+    nom, kin = StageANominal.from_config(cfg), ArmKinematics(cfg)
+    for mode in ("online_fix", "online"):
+        e, r = got["estimates"][mode], ref["estimates"][mode]
+        assert e.q.shape == (len(keep), 6) and np.isfinite(e.q).all() and (e.var_q > 0).all()
+        assert e.info["lost"] == 6
+        # before the first gap the same estimate (the live path rounds apart from the batch one)
+        np.testing.assert_allclose(e.q[:300], r.q[:300], rtol=0, atol=1e-9 * np.abs(r.q).max())
+        # and throughout, the live node's core fed the bag's samples (test_arm_stream holds how
+        # close prediction across a gap stays to the complete record)
+        live = ArmStream(ArmStreamSettings(ArmSettings(mode=mode, covariances=_covs_from_json(cov))), nom, kin,
+                         dt_ns=1_000_000)
+        outs = []
+        for k in keep:
+            t = T0 + int(k) * 1_000_000
+            outs += live.joint_state(t, cfg.joint_names, data[0][k], data[1][k], data[2][k])
+            outs += live.imu(t, data[3][k], data[4][k])
+        np.testing.assert_allclose(e.q, np.array([o.q for o in outs]), rtol=0, atol=1e-12 * np.abs(e.q).max())
+    assert replay.main(["offline", str(gaps), "--robot", "fanuc_m16ib", "--modes", "online", "--no-csv"]) == 0
+    assert "6 samples lost in 2 gaps: predicted across" in capsys.readouterr().out

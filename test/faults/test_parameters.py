@@ -57,7 +57,8 @@ def test_plant_refuses_bad_startup_parameters(params, match):
 
 def _run(executable, *ros_args):
     install = find_install()
-    pkg = {"controller_node": "flexjoint_control", "plant_node": "flexjoint_sim"}[executable]
+    pkg = {"controller_node": "flexjoint_control", "plant_node": "flexjoint_sim",
+           "estimator_node": "flexjoint_estimation"}[executable]
     exe = install / pkg / "lib" / pkg / executable
     return subprocess.run([str(exe), "--ros-args", *ros_args], capture_output=True, text=True, timeout=120,
                           env=sourced_env(install))
@@ -70,6 +71,25 @@ def test_startup_rejection_is_one_line_and_exit_code_2():
         lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
         assert r.returncode == 2, (exe, r.returncode, r.stderr[-2000:])
         assert len(lines) == 1 and "configuration error" in lines[0] and "Traceback" not in r.stderr, r.stderr
+
+
+def test_arm_estimator_refuses_bad_configuration(tmp_path):
+    """estimator_node robot:=fanuc_m16ib (issue 15 item 6): OnlineFix without pre-tuned covariances,
+    an unreadable or wrong-sized covariances file, an unknown robot, a wrong joint count: one
+    line naming the problem, exit code 2, no traceback."""
+    bad = tmp_path / "cov.json"
+    bad.write_text('{"covariances": [{"Q": [[1e-9, 0], [0, 1e-6]], "R": 1e-8}]}')
+    cases = ((["-p", "robot:=fanuc_m16ib", "-p", "mode:=online_fix"], "give covariances_file"),
+             (["-p", "robot:=fanuc_m16ib", "-p", f"covariances_file:={tmp_path / 'missing.json'}"], "No such file"),
+             (["-p", "robot:=fanuc_m16ib", "-p", f"covariances_file:={bad}"], "needs 6 joints"),
+             (["-p", "robot:=ur5"], "robot 'ur5'"),
+             (["-p", "robot:=fanuc_m16ib", "-p", "joint_names:=[a, b]"], "the model has 6 joints"))
+    for args, want in cases:
+        r = _run("estimator_node", *args)
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert r.returncode == 2, (args, r.returncode, r.stderr[-2000:])
+        assert len(lines) == 1 and "configuration error" in lines[0] and want in lines[0], (args, r.stderr)
+        assert "Traceback" not in r.stderr
 
 
 def test_controller_runtime_changes_applied_or_refused():

@@ -59,6 +59,8 @@ def graph_run(plan, tmp_path_factory, ros_isolation):
         # the end-effector estimator on the plant's ee/imu + vision/tcp, its defaults (lever arm and
         # gravity from the model YAML, initial orientation from joint_states at rest)
         NodeSpec("flexjoint_estimation", "ee_estimator_node", {"use_sim_time": True}),
+        # the six-joint load-side estimator of ch. 5 (issue 15 item 6), its defaults
+        NodeSpec("flexjoint_estimation", "estimator_node", {"robot": "fanuc_m16ib", "use_sim_time": True}),
     ]
     with Graph(nodes, folder / "logs", ros_isolation) as graph:
         orch = Orchestrator(300.0, ros_isolation)
@@ -70,9 +72,13 @@ def graph_run(plan, tmp_path_factory, ros_isolation):
         from nav_msgs.msg import Odometry
         ee = []
         orch.node.create_subscription(Odometry, ifc.EE_ODOM, ee.append, qos_stream(20000))
+        from sensor_msgs.msg import JointState
+        arm_est = {"js": [], "tcp": []}
+        orch.node.create_subscription(JointState, ifc.LOAD_ESTIMATE, arm_est["js"].append, qos_stream(20000))
+        orch.node.create_subscription(Odometry, ifc.ARM_ESTIMATE_TCP, arm_est["tcp"].append, qos_stream(20000))
         try:
             st = orch.status
-            names = ("plant", "controller", "recorder", "ee_estimator")
+            names = ("plant", "controller", "recorder", "ee_estimator", "estimator")
             orch.spin_until(lambda: all(f"/{n}" in st for n in names),
                             "nodes on diagnostics", graph=graph)
             assert st["/plant"].get("robot") == "fanuc_m16ib"
@@ -91,6 +97,11 @@ def graph_run(plan, tmp_path_factory, ros_isolation):
                             graph=graph)
             orch.spin_until(lambda: st.get("/recorder", {}).get("state") == "recording", "recorder to open", graph=graph)
             settle_discovery(orch, graph, before, margin_s=0.5)   # the recorder subscribes to the extras only now
+            # the arm estimator measures the rate on this run's first samples, as the in-process
+            # twin of the test does
+            from std_srvs.srv import Trigger
+            est_reset = orch.node.create_client(Trigger, ifc.ESTIMATOR_RESET)
+            assert orch.call(est_reset, Trigger.Request(), "estimator/reset", graph).success
             wall = time.monotonic()
             orch.call(orch.cli_run, orch.SetBool.Request(data=True), "plant/run", graph)
             orch.spin_until(lambda: st.get("/recorder", {}).get("state") == "closed", "bag to close", graph=graph)
@@ -99,12 +110,15 @@ def graph_run(plan, tmp_path_factory, ros_isolation):
             end_ns = t0 + (N_S - 1) * 1_000_000
             orch.spin_until(lambda: any(_ns(m.header.stamp) >= end_ns for m in ee[-50:]),
                             "ee estimator's output of the last step", graph=graph)
+            orch.spin_until(lambda: any(_ns(m.header.stamp) >= end_ns for m in arm_est["tcp"][-50:]),
+                            "arm estimator's output of the last step", graph=graph)
+            arm_est["diag"] = dict(st["/estimator"])
             rec = dict(st["/recorder"])
             plant_diag = dict(st["/plant"])
             tool = _run_arm_trajectory(graph, orch, tcp)
         finally:
             orch.close()
-    return bag, rec, plant_diag, wall, tool, ee
+    return bag, rec, plant_diag, wall, tool, ee, arm_est
 
 
 def _run_arm_trajectory(graph, orch, tcp):
@@ -246,7 +260,7 @@ def test_ee_estimator_on_the_arm(graph_run):
     the held, delayed vision (B1) in position and the differentiated vision (B2) in velocity against
     the plant's truth (E2 / E1 of spec §8.7, here at the square's 1 m/s)."""
     from scipy.spatial.transform import Rotation
-    bag, *_, ee = graph_run
+    bag, *_, ee, _ = graph_run
     msgs, _ = read_bag(bag)
     t0 = json.loads(msgs[ifc.ITERATION_META][0].data)["t0_ns"]
     gt = {_ns(m.header.stamp): m for m in msgs[ifc.GROUND_TRUTH_TCP]}
@@ -279,3 +293,57 @@ def test_ee_estimator_on_the_arm(graph_run):
     print(f"\nee_estimator on the arm ({len(k)} outputs): position RMS {ep * 1e3:.3f} mm (B1 {e1 * 1e3:.3f}), "
           f"velocity RMS {ev * 1e3:.2f} mm/s (B2 {e2 * 1e3:.2f})")
     assert ep <= 0.2 * e1 and ev <= 0.25 * e2
+
+
+def test_arm_estimator_on_the_arm(graph_run):
+    """estimator_node robot:=fanuc_m16ib beside the lockstep loop (issue 15 item 6): one estimate of
+    the six joints and the TCP per sample from the measured rate on, equal to the ROS-free core
+    (arm.stream.ArmStream) run here over the bag's joint_states + ee/imu, and closer to the plant's
+    load-side truth than the motor encoders (q_m / N), joint by joint and at the TCP."""
+    from flexjoint_estimation.arm.model import ArmKinematics, StageANominal
+    from flexjoint_estimation.arm.stream import ArmStream, ArmStreamSettings
+    bag, *_, est = graph_run
+    msgs, _ = read_bag(bag)
+    t0 = json.loads(msgs[ifc.ITERATION_META][0].data)["t0_ns"]
+    run = {_ns(m.header.stamp): m for m in est["js"] if t0 <= _ns(m.header.stamp) < t0 + N_S * 1_000_000}
+    tcp = {_ns(m.header.stamp): m for m in est["tcp"] if t0 <= _ns(m.header.stamp) < t0 + N_S * 1_000_000}
+    ks = np.array(sorted((t - t0) // 1_000_000 for t in run))
+    rate = ArmStreamSettings().rate_samples
+    assert np.array_equal(ks, np.arange(rate, N_S)), (len(ks), ks[:3])
+    assert sorted(tcp) == sorted(run)
+    d = est["diag"]
+    assert int(d.get("lost", -1)) == 0 and int(d.get("refused", -1)) == 0, d
+    assert list(run[t0 + rate * 1_000_000].name) == NAMES
+    # the same samples through the ROS-free core, in this process
+    cfg = fanuc.load_config()
+    kin = ArmKinematics(cfg)
+    core = ArmStream(ArmStreamSettings(), StageANominal.from_config(cfg), kin, NAMES)
+    outs = []
+    for j, i in zip(msgs[ifc.JOINT_STATES], msgs[ifc.EE_IMU]):
+        outs += core.joint_state(_ns(j.header.stamp), j.name, j.position, j.velocity, j.effort)
+        w, f = i.angular_velocity, i.linear_acceleration
+        outs += core.imu(_ns(i.header.stamp), (w.x, w.y, w.z), (f.x, f.y, f.z))
+    assert [o.t_ns for o in outs] == sorted(run)
+    q_node = np.array([run[o.t_ns].position for o in outs])
+    np.testing.assert_array_equal(q_node, np.array([o.q for o in outs]))
+    p_node = np.array([[tcp[o.t_ns].pose.pose.position.x, tcp[o.t_ns].pose.pose.position.y,
+                        tcp[o.t_ns].pose.pose.position.z] for o in outs])
+    np.testing.assert_array_equal(p_node, np.array([o.p for o in outs]))
+    # against the truth: the estimate beats the motor encoders on every joint that moves
+    gt = {_ns(m.header.stamp): np.array(m.position) for m in msgs[ifc.GROUND_TRUTH]}
+    js = {_ns(m.header.stamp): np.array(m.position) for m in msgs[ifc.JOINT_STATES]}
+    stamps = [o.t_ns for o in outs]
+    q_gt = np.array([gt[t] for t in stamps])
+    q_mot = np.array([js[t] for t in stamps])
+    e_est = np.sqrt(np.mean((q_node - q_gt) ** 2, axis=0))
+    e_mot = np.sqrt(np.mean((q_mot - q_gt) ** 2, axis=0))
+    p_gt = np.array([kin.tcp(q, q * 0, q * 0)[0] for q in q_gt])
+    p_mot = np.array([kin.tcp(q, q * 0, q * 0)[0] for q in q_mot])
+    tcp_est = np.sqrt(np.mean(np.sum((p_node - p_gt) ** 2, axis=1)))
+    tcp_mot = np.sqrt(np.mean(np.sum((p_mot - p_gt) ** 2, axis=1)))
+    print(f"\narm estimator on the arm ({len(outs)} outputs): joint RMS error (urad) estimate "
+          f"{np.round(e_est * 1e6, 1).tolist()}, motor {np.round(e_mot * 1e6, 1).tolist()}; TCP RMS "
+          f"{tcp_est * 1e3:.3f} mm (motor {tcp_mot * 1e3:.3f} mm)")
+    moving = np.ptp(q_gt, axis=0) > 1e-3
+    assert (e_est[moving] < e_mot[moving]).all()
+    assert tcp_est < 0.8 * tcp_mot

@@ -21,7 +21,7 @@ GRAPHS = {"demo.launch.py", "fanuc.launch.py"}      # our lockstep graphs (the e
 
 def test_the_launch_files_exist_and_are_installed():
     assert set(NAMES) == {"demo.launch.py", "fanuc.launch.py", "estimator_on_robot.launch.py",
-                          "ee_estimator_on_robot.launch.py"}
+                          "ee_estimator_on_robot.launch.py", "arm_estimator_on_robot.launch.py"}
     install = install_space()
     for p in LAUNCH_FILES:
         pkg = p.parents[1].name
@@ -94,6 +94,27 @@ def test_estimator_launch_remaps_and_refuses_unknown_arguments():
         launched(path, joint_state="/robot/joint_states")
     with pytest.raises(ValueError, match="not in"):
         launched(path, use_sim_time="yes")
+
+
+def test_arm_estimator_launch_remaps_and_its_params_file_refuses_bad_values(tmp_path):
+    """The arm estimator (estimator_node robot:=fanuc_m16ib) on a driver's topics: remapped inputs,
+    its own params file (every name declared by the arm shell), bad values and typos refused."""
+    path = SRC / "flexjoint_estimation" / "launch" / "arm_estimator_on_robot.launch.py"
+    nodes, _ = launched(path, joint_states="/arm/joint_states", imu="/arm/tool_imu")
+    (n,) = nodes
+    assert ("joint_states", "/arm/joint_states") in n.remappings and ("ee/imu", "/arm/tool_imu") in n.remappings
+    assert any(str(f).endswith("arm_estimator.yaml") for f in n.parameters)
+    good = SRC / "flexjoint_estimation" / "flexjoint_estimation" / "config" / "arm_estimator.yaml"
+    doc = yaml.safe_load(good.read_text())
+    assert doc["estimator"]["ros__parameters"]["robot"] == "fanuc_m16ib"
+    for key, value, want in (("mode", "offline", "mode"), ("max_coast_sampels", 5, "'max_coast_sampels' is not "
+                                                                                     "declared")):
+        bad_doc = yaml.safe_load(good.read_text())
+        bad_doc["estimator"]["ros__parameters"][key] = value
+        bad = tmp_path / "arm_bad.yaml"
+        bad.write_text(yaml.safe_dump(bad_doc))
+        found = problems(launched(path, params_file=str(bad))[0], lockstep=False)
+        assert len(found) == 1 and want in found[0], found
 
 
 def test_ee_estimator_launch_remaps_and_its_params_file_refuses_bad_values(tmp_path):

@@ -19,7 +19,6 @@ the header stamps in the ROS-free core.
 """
 from __future__ import annotations
 
-import time
 from collections import deque
 
 import numpy as np
@@ -31,8 +30,8 @@ from std_srvs.srv import Trigger
 
 from flexjoint_sim import interfaces as ifc
 from flexjoint_sim.paramspec import ConfigError
-from flexjoint_sim.rosutil import (Diagnostics, Parameters, advertise, ns_from_stamp, qos_recorded, qos_sensor,
-                                   run_node, stamp_from_ns, subscribe, wall_timer)
+from flexjoint_sim.rosutil import (Diagnostics, EventReporter, Parameters, advertise, ns_from_stamp, qos_recorded,
+                                   qos_sensor, run_node, stamp_from_ns, subscribe, wall_timer)
 
 from .ee.stream import EEStream, StreamSettings, warm_up
 from .ee_estimator_params import SPECS, help_requested
@@ -90,8 +89,7 @@ class EEEstimatorNode(Node):
         self._acc_cov = np.zeros((6, 6))
         self._acc_cov[3:, 3:] = _ANG_UNKNOWN * np.eye(3)
         self.diag = Diagnostics(self)
-        self._last_report: dict[str, float] = {}
-        self._last_problem = -1e9
+        self.events = EventReporter(self.diag, self.get_logger())
         self.diag.set("ok", "measuring the IMU rate", **self.core.values())
         wall_timer(self, 1.0, self._publish_diag)
         self.get_logger().info(
@@ -190,35 +188,14 @@ class EEEstimatorNode(Node):
         vals = self.core.values()
         if self.core.coasting:
             self.diag.set("warn", "vision lost: coasting on the IMU", **vals)
-        elif self.core.started and time.monotonic() - self._last_problem > 2.0:
+        elif self.core.started and self.events.quiet():
             self.diag.set("ok", "estimating", **vals)
         else:
             self.diag.set(self.diag.level, None, **vals)
         self.diag.publish()
 
     def _report(self) -> None:
-        """Each kind is published at once the first time, then at most every 0.5 s (counts always
-        exact), so a flood of bad samples does not flood DDS or the log."""
-        d = self.diag
-        now = time.monotonic()
-        for kind, level, text in self.core.events:
-            if level != "ok":
-                self._last_problem = now
-            if now - self._last_report.get(kind, -1e9) >= 0.5:
-                self._last_report[kind] = now
-                if level == "ok":
-                    d.counts[kind] = d.counts.get(kind, 0) + 1
-                    d.set(d.level if now - self._last_problem < 2.0 else "ok", text, **self.core.values())
-                    self.get_logger().info(text)
-                    d.publish()
-                else:
-                    d.set(d.level, None, **self.core.values())
-                    d.problem(kind, text, level)
-                continue
-            d.counts[kind] = d.counts.get(kind, 0) + 1
-            if level != "ok":
-                d.level, d.message = level, text
-        self.core.events.clear()
+        self.events.report(self.core.events, self.core.values())
 
 
 def main(args=None):

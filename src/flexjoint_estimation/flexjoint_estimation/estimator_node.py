@@ -1,5 +1,8 @@
 """Estimator node: load-side angle/velocity from motor encoder + gyro + accelerometers (seed ch. 3).
 
+With ``robot:=fanuc_m16ib`` it is the six-joint estimator of seed ch. 5 instead (motor encoders +
+the tool IMU; arm_estimator_node.ArmEstimatorShell, its parameters in arm_estimator_params).
+
 Thin ROS shell around ``flexjoint_estimation.pipeline.EstimatorCore`` (spec 02 §3-§5): it turns
 joint_states, load/imu_1, load/imu_2 (and effort_command for the DKF, optionally a separate gyro
 topic) into plain numbers, pushes them into the core, and publishes what comes out:
@@ -25,6 +28,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
 from flexjoint_sim import interfaces as ifc
+from flexjoint_sim.paramspec import ConfigError
 from flexjoint_sim.rosutil import (Diagnostics, advertise, qos_recorded, qos_sensor, run_node, stamp_from_ns,
                                    subscribe, wall_timer)
 
@@ -54,6 +58,17 @@ def _ns(stamp) -> int:
 class EstimatorNode(Node):
     def __init__(self):
         super().__init__("estimator")
+        from .arm_estimator_params import ROBOTS
+        self.declare_parameter("robot", "single_joint", ParameterDescriptor(
+            description=f"robot model: {' | '.join(ROBOTS)}", read_only=True))
+        robot = self.get_parameter("robot").value
+        if robot not in ROBOTS:
+            raise ConfigError(f"robot {robot!r}: choose one of {ROBOTS}")
+        self.robot = robot
+        if robot == "fanuc_m16ib":          # seed ch. 5: six joints from the encoders + the tool IMU
+            from .arm_estimator_node import ArmEstimatorShell
+            self.arm = ArmEstimatorShell(self)
+            return
         vals = {}
         for k, default in EstimatorSettings().to_mapping().items():
             try:

@@ -7,16 +7,17 @@ launch files, so the ROS `launch` packages are needed only there.
 import os
 
 
-def node_on_robot(package: str, executable: str, name: str, inputs):
+def node_on_robot(package: str, executable: str, name: str, inputs, params_name: str = ""):
     """LaunchDescription of `executable` as node `name`; inputs: (our topic, launch argument, what
-    the driver must publish there), in the order `ros2 launch --show-args` lists them."""
+    the driver must publish there), in the order `ros2 launch --show-args` lists them; params_name:
+    the packaged params file config/<params_name>.yaml (default: the node's name)."""
     from ament_index_python.packages import get_package_share_directory
     from launch import LaunchDescription
     from launch.actions import DeclareLaunchArgument
     from launch.substitutions import LaunchConfiguration
     from launch_ros.actions import Node
 
-    default_params = os.path.join(get_package_share_directory(package), 'config', f'{name}.yaml')
+    default_params = os.path.join(get_package_share_directory(package), 'config', f'{params_name or name}.yaml')
     args = [
         DeclareLaunchArgument('params_file', default_value=default_params,
                               description=f'ros__parameters of the {name} (section {name}:)'),

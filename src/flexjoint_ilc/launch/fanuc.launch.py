@@ -1,4 +1,5 @@
-"""FANUC M-16iB/20 arm graph: 6-DOF plant, controller and bag recorder (seed ch. 9, App. A).
+"""FANUC M-16iB/20 arm graph: 6-DOF plant, controller, bag recorder and the ch. 5 load-side estimator
+(seed ch. 5, 9, App. A).
 
     ros2 launch flexjoint_ilc fanuc.launch.py [params_file:=my.yaml] [namespace:=/cell1]
 
@@ -17,19 +18,21 @@ from launch_ros.actions import Node
 
 
 def generate_launch_description():
-    """Arm plant, controller and recorder with one params file."""
+    """Arm plant, controller, recorder and estimator with one params file."""
     params = LaunchConfiguration('params_file')
     ns = LaunchConfiguration('namespace')
     return LaunchDescription([
         DeclareLaunchArgument(
             'params_file',
             default_value=os.path.join(get_package_share_directory('flexjoint_ilc'), 'config', 'fanuc.yaml'),
-            description='ros__parameters of plant, controller and recorder'),
+            description='ros__parameters of plant, controller, recorder and estimator'),
         DeclareLaunchArgument('namespace', default_value='', description='namespace of every node'),
         Node(package='flexjoint_sim', executable='plant_node', name='plant', namespace=ns,
              parameters=[params], output='screen'),
         Node(package='flexjoint_control', executable='controller_node', name='controller', namespace=ns,
              parameters=[params], output='screen'),
         Node(package='flexjoint_ilc', executable='recorder_node', name='recorder', namespace=ns,
+             parameters=[params], output='screen'),
+        Node(package='flexjoint_estimation', executable='estimator_node', name='estimator', namespace=ns,
              parameters=[params], output='screen'),
     ])

@@ -116,3 +116,15 @@ EE_ESTIMATOR_RESET = "ee_estimator/reset"      # std_srvs/Trigger: measure the r
 TYPES[EE_ODOM] = "nav_msgs/msg/Odometry"
 TYPES[EE_ODOM_OFFLINE] = "nav_msgs/msg/Odometry"
 TYPES[EE_ACCEL] = "geometry_msgs/msg/AccelWithCovarianceStamped"
+
+# --- the arm estimator (estimator_node robot:=fanuc_m16ib, seed ch. 5; flexjoint_estimation.arm_estimator_node).
+# LOAD_ESTIMATE carries the six joints (position, velocity); stamps = the samples estimated.
+# JointState: name = '<joint>/<field>' (ddq, var_q, var_dq, var_ddq), position = values
+ARM_ESTIMATE_DETAIL = "load_estimate/detail"
+# Odometry world -> tcp_est: FK of the estimate, covariances J diag(var) J^T; twist in the TCP axes
+ARM_ESTIMATE_TCP = "load_estimate/tcp"
+# AccelWithCovarianceStamped, world: classical acceleration of the TCP (J qdd + J' qd)
+ARM_ESTIMATE_TCP_ACCEL = "load_estimate/tcp_accel"
+TYPES[ARM_ESTIMATE_DETAIL] = "sensor_msgs/msg/JointState"
+TYPES[ARM_ESTIMATE_TCP] = "nav_msgs/msg/Odometry"
+TYPES[ARM_ESTIMATE_TCP_ACCEL] = "geometry_msgs/msg/AccelWithCovarianceStamped"

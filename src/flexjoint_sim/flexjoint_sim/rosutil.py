@@ -143,6 +143,44 @@ class Diagnostics:
         self.pub.publish(arr)
 
 
+class EventReporter:
+    """A ROS-free core's events (kind, level, text) onto a node's Diagnostics: each kind is
+    published at once the first time, then at most every 0.5 s (counts always exact), so a flood
+    of bad samples does not flood DDS or the log. ``quiet(s)``: no problem for s seconds (the
+    diagnostics tick returns to OK only then)."""
+
+    def __init__(self, diag: "Diagnostics", logger):
+        self.diag, self.logger = diag, logger
+        self._last: dict[str, float] = {}
+        self.last_problem = -1e9
+
+    def quiet(self, seconds: float = 2.0) -> bool:
+        return time.monotonic() - self.last_problem > seconds
+
+    def report(self, events: list, values: dict) -> None:
+        """Report and clear ``events``; ``values``: the core's diagnostic values."""
+        d = self.diag
+        now = time.monotonic()
+        for kind, level, text in events:
+            if level != "ok":
+                self.last_problem = now
+            if now - self._last.get(kind, -1e9) >= 0.5:
+                self._last[kind] = now
+                if level == "ok":
+                    d.counts[kind] = d.counts.get(kind, 0) + 1
+                    d.set(d.level if now - self.last_problem < 2.0 else "ok", text, **values)
+                    self.logger.info(text)
+                    d.publish()
+                else:
+                    d.set(d.level, None, **values)
+                    d.problem(kind, text, level)
+                continue
+            d.counts[kind] = d.counts.get(kind, 0) + 1
+            if level != "ok":
+                d.level, d.message = level, text
+        events.clear()
+
+
 def declare(node, name: str, default, description: str = ""):
     """Declare a parameter with a description and return its value."""
     node.declare_parameter(name, default, ParameterDescriptor(description=description))

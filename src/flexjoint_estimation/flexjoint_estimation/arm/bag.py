@@ -31,13 +31,18 @@ class ArmBag:
     dt: float
     joint_names: tuple
     topics: dict
+    lost: int = 0                          # samples missing from the grid (t_ns holds the present ones)
+    gaps: int = 0                          # runs of missing samples
 
 
-def read_arm_bag(path, joint_names: Sequence[str], N, ns: str = "") -> ArmBag:
+def read_arm_bag(path, joint_names: Sequence[str], N, ns: str = "", allow_gaps: bool = False) -> ArmBag:
     """The arm streams of a bag as an ArmRecord (motor side: q_m = N position, qd_m = N velocity).
 
     Raises ValueError with the reason when the bag cannot be used correctly (missing topic or
-    joint, stamps not strictly increasing, a non-uniform sample grid, IMU samples missing)."""
+    joint, stamps not strictly increasing, stamps off one sample grid, IMU samples missing). Samples
+    missing from the grid (a recorder that dropped some) are counted in ArmBag.lost / gaps, not
+    refused when allow_gaps (the online settings predict across them, replay_arm); else refused,
+    since a whole-record pass would take the samples either side of a gap for neighbours."""
     path = Path(path)
     raw, want = columnar.read_named_topics(path, (ifc.JOINT_STATES, ifc.EE_IMU), ns, "arm bag")
     missing = [w for w, t in want.items() if t is None]
@@ -61,8 +66,14 @@ def read_arm_bag(path, joint_names: Sequence[str], N, ns: str = "") -> ArmBag:
         raise ValueError(f"{path}: joint_states stamps are not strictly increasing")
     dts = np.diff(t)
     dt_ns = int(np.median(dts))
-    if np.abs(dts - dt_ns).max() > 0.01 * dt_ns:
-        raise ValueError(f"{path}: joint_states is not on one sample grid (periods {dts.min()}..{dts.max()} ns)")
+    steps = np.rint(dts / dt_ns)
+    if np.abs(dts - steps * dt_ns).max() > 0.01 * dt_ns:
+        raise ValueError(f"{path}: joint_states is not on one sample grid (periods {dts.min()}..{dts.max()} ns, "
+                         f"median {dt_ns})")
+    lost = int((steps - 1).sum())          # samples missing on the grid: gaps (replay predicts across them)
+    if lost and not allow_gaps:
+        raise ValueError(f"{path}: joint_states lost {lost} samples in {int((steps > 1).sum())} gaps (first after "
+                         f"t={t[np.argmax(steps > 1)] * 1e-9:.6f} s); a whole-record pass needs every sample")
     N = np.asarray(N, float)
     pos, vel, eff = (js[f][:, idx] if order is None else js[f][order][:, idx]
                      for f in ("position", "velocity", "effort"))
@@ -80,4 +91,4 @@ def read_arm_bag(path, joint_names: Sequence[str], N, ns: str = "") -> ArmBag:
         f_a = imu["linear_acceleration"][io][k]
         w_g = imu["angular_velocity"][io][k]
     rec = ArmRecord(pos * N, vel * N, eff, None, f_a, w_g)
-    return ArmBag(rec, t, dt_ns * 1e-9, tuple(joint_names), dict(want))
+    return ArmBag(rec, t, dt_ns * 1e-9, tuple(joint_names), dict(want), lost, int((steps > 1).sum()))

@@ -363,7 +363,35 @@ class ArmEstimator:
             covs = _initial(self._covs(), q_o[None], vel[None], order)
             self.kf = stacked_filter(s.dt, covs, order, adapt=s.mode == "online", N_Q=s.N_Q, N_R=s.N_R)
         x = self.kf.step(q_o, u).reshape(self.n, order)
+        self._u = np.array(u, float)
         self.k += 1
         if order == 2:
             return x[:, 0], x[:, 1], qdd
         return x[:, 0], vel, np.full(self.n, np.nan)
+
+    def coast(self, m: int = 1) -> None:
+        """m samples lost (a gap in the stamps): predicted across, not skipped. The joint filters
+        take m prediction-only steps with the last input (no correction, no adaptation); stage A's
+        and B's filters hold, their differences and running sum go on at the last rates. Before
+        the first sample there is nothing to predict."""
+        m = int(m)
+        if m < 1 or self.k == 0:
+            return
+        if self.engine == "compiled":
+            self._live.coast(m)
+        else:
+            self.rough.coast(m)
+            self.sb.coast(m)
+            for _ in range(m):
+                self.kf.predict_only(self._u)
+        self.k += m
+
+    def variances(self) -> Optional[tuple]:
+        """(var_q, var_dq) (n,) of the last estimate (each joint filter's posterior; var_dq NaN for
+        the gyro variant, whose velocity is stage B's); None before the first sample."""
+        if self.k == 0:
+            return None
+        if self.engine == "compiled":
+            return self._live.posterior()
+        d = np.diag(self.kf.Z).reshape(self.n, self.s.order)
+        return d[:, 0].copy(), (d[:, 1].copy() if self.s.order == 2 else np.full(self.n, np.nan))

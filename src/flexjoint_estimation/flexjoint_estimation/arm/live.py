@@ -283,6 +283,7 @@ class LiveKernels:
             self.cov[i, _M] = as_covariance(cv.P1, m, "M")
             self.Rv[i] = as_covariance(cv.R, 1, "R")[0, 0]
         self._z3 = np.zeros(3)
+        self._span = 1
         self.first = True
 
     def step(self, q_m, dq_m, tau_m, ddq_m, f_a, omega_g):
@@ -292,8 +293,10 @@ class LiveKernels:
         use_ddq = s.qdd_m_source == "desired"
         dd = np.asarray(ddq_m, float) if use_ddq else self._z3
         out = self.out
+        h = s.dt * self._span                     # the differences' span: > dt just after a gap
+        self._span = 1
         _front(np.asarray(q_m, float), np.asarray(dq_m, float), np.asarray(tau_m, float), dd, f, w, first,
-               use_ddq, s.dt, self.par, self.coef, self.SA, self.SL, self.zA, self.zV, self.zF, self.zG,
+               use_ddq, h, self.par, self.coef, self.SA, self.SL, self.zA, self.zV, self.zF, self.zG,
                self.vec, out)
         n = self.n
         q_o = out[0, :n]
@@ -305,7 +308,36 @@ class LiveKernels:
         res = _back(J, jd, R, out, self.vrow, first, self.use_acc, self.adapt, self.cfg, self.gb, self.dqhat,
                     self.X, self.cov, self.Rv, self.mod)
         self.first = False
+        self._u = res[2].copy() if self.s.order == 2 else out[self.vrow, :n].copy()
         return res[0], res[1], res[2]
+
+    def coast(self, m: int) -> None:
+        """m samples lost (ArmEstimator.coast): prediction only, Eqs. (3.10b)/(3.11b) with the last
+        input, as kalman.DiscreteKalmanFilter.predict_only; stage A's and B's filters hold, stage A's
+        next differences span the gap and stage B's running sum goes on at the last acceleration
+        (stages.RoughEstimator.coast, StageB.coast).
+        Numpy, not compiled: it runs once per gap."""
+        if self.first:
+            return
+        n, dt = self.n, self.s.dt
+        self._span += m                           # stage A's next differences span the gap
+        if self.use_acc:
+            self.dqhat += self._u * (m * dt)
+        mm = self.s.order
+        A, Bu = self.mod[:mm], self.mod[mm]
+        for i in range(n):
+            M, Z, Zp, Q = self.cov[i, _M], self.cov[i, _Z], self.cov[i, _ZP], self.cov[i, _Q]
+            for _ in range(m):
+                x = self.X[i].copy()              # the prior is the estimate: no correction
+                Z[...] = M
+                Zp[...] = M
+                self.X[i] = A @ x + Bu * self._u[i]
+                M[...] = A @ M @ A.T + Q
+
+    def posterior(self):
+        """(var_q, var_dq) of the last estimate: the diagonal of each joint's Z (var_dq NaN, order 1)."""
+        Z = self.cov[:, _Z]
+        return Z[:, 0, 0].copy(), (Z[:, 1, 1].copy() if self.s.order == 2 else np.full(self.n, np.nan))
 
 
 def warm_up() -> None:

@@ -43,22 +43,61 @@ def replay_arm(bag, modes=MODES_ALL, covariances=None, config=None, ns: str = ""
     cfg = config if config is not None else load_config()
     kin, nom = ArmKinematics(cfg), StageANominal.from_config(cfg)
     t = time.perf_counter()
-    b = read_arm_bag(bag, cfg.joint_names, nom.N, ns)
+    b = read_arm_bag(bag, cfg.joint_names, nom.N, ns, allow_gaps=True)
     read_s = time.perf_counter() - t
+    if b.lost and "offline" in modes:
+        raise ValueError(f"{bag}: joint_states lost {b.lost} samples in {b.gaps} gaps; mode offline (RTS smoother "
+                         "+ EM over the whole record) needs every sample. Modes online and online_fix predict "
+                         "across the gaps: --modes online,online_fix")
     t = time.perf_counter()
     out, notes = {}, {}
     covs = _covs_from_json(covariances) if covariances else None
+    if b.lost:
+        notes["gaps"] = (f"{b.lost} samples lost in {b.gaps} gaps: predicted across (the live path, "
+                         "arm.stream.ArmStream); no row for a lost sample")
     for mode in modes:
         s = ArmSettings(mode=mode, sensor_config=sensor_config, dt=b.dt, em_max_iter=em_max_iter)
         if mode != "offline":
             if covs is None:
-                covs = fit_covariances(b.record, ArmSettings(mode="online", sensor_config=sensor_config, dt=b.dt,
-                                                             em_max_iter=em_max_iter), nom, kin)
-                notes["covariances"] = "EM on this record's online signals (not causal)"
+                rec, what = (b.record, "this record's") if not b.lost else (_longest_run(b),
+                                                                            "the longest gap-free run's")
+                covs = fit_covariances(rec, ArmSettings(mode="online", sensor_config=sensor_config, dt=b.dt,
+                                                        em_max_iter=em_max_iter), nom, kin)
+                notes["covariances"] = f"EM on {what} online signals (not causal)"
             s = s.replace(covariances=covs)
-        out[mode] = estimate(b.record, s, nom, kin)
+        out[mode] = estimate(b.record, s, nom, kin) if not b.lost else _estimate_across_gaps(b, s, nom, kin)
     return {"estimates": out, "bag": b, "kin": kin, "read_s": read_s, "estimate_s": time.perf_counter() - t,
             "notes": notes}
+
+
+def _longest_run(b):
+    """The longest gap-free stretch of the bag's record (for the pre-tuning fit)."""
+    from .estimator import ArmRecord
+    br = np.flatnonzero(np.diff(b.t_ns) > 1.5 * b.dt * 1e9) + 1
+    edges = np.r_[0, br, len(b.t_ns)]
+    i = int(np.argmax(np.diff(edges)))
+    sl = slice(edges[i], edges[i + 1])
+    r = b.record
+    return ArmRecord(r.q_m[sl], r.dq_m[sl], r.tau_m[sl], None, r.f_a[sl], r.omega_g[sl])
+
+
+def _estimate_across_gaps(b, s, nom, kin):
+    """A record with lost samples through the live path (ArmStream at the bag's sample time), which
+    predicts across each gap; one row per sample present."""
+    from .estimator import ArmEstimate
+    from .stream import ArmStream, ArmStreamSettings
+    dt_ns = int(round(b.dt * 1e9))
+    st = ArmStream(ArmStreamSettings(s), nom, kin, b.joint_names, dt_ns=dt_ns)
+    r, N = b.record, nom.N
+    outs = []
+    for k, t in enumerate(b.t_ns):
+        st.imu(int(t), r.omega_g[k], r.f_a[k])
+        outs += st.joint_state(int(t), b.joint_names, r.q_m[k] / N, r.dq_m[k] / N, r.tau_m[k])
+    if len(outs) != len(b.t_ns):
+        raise ValueError(f"the live path estimated {len(outs)} of {len(b.t_ns)} samples: "
+                         + "; ".join(sorted({e[2] for e in st.events if e[1] == 'error'}))[:500])
+    f = {k: np.array([getattr(o, k) for o in outs]) for k in ("q", "dq", "ddq", "var_q", "var_dq")}
+    return ArmEstimate(f["q"], f["dq"], f["ddq"], f["var_q"], f["var_dq"], [], {"lost": st.counts["lost"]})
 
 
 def write_arm_csv(path, res) -> Path:

@@ -163,12 +163,15 @@ class RoughEstimator:
         self._delta = None
         self._q_prev = None
         self._dq_prev = None
+        self._span = 1                     # periods the next backward differences span (coast)
         self._z = np.zeros(len(self.nom.N))
         self.lp.reset()
 
     def step(self, q_m, dq_m, tau_m, ddq_m=None):
+        h = self.dt * self._span
+        self._span = 1
         if ddq_m is None:                  # encoder acceleration (backward difference)
-            ddq_m = np.zeros_like(dq_m) if self._dq_prev is None else (dq_m - self._dq_prev) / self.dt
+            ddq_m = np.zeros_like(dq_m) if self._dq_prev is None else (dq_m - self._dq_prev) / h
             self._dq_prev = np.array(dq_m, float)
         fric = None
         if self._lugre is not None:
@@ -180,9 +183,15 @@ class RoughEstimator:
         else:
             self._delta = self._a * self._delta + self._b * tJ
         q_o = q_m / self.nom.N - self._delta
-        dq_o = np.zeros_like(q_o) if self._q_prev is None else (q_o - self._q_prev) / self.dt
+        dq_o = np.zeros_like(q_o) if self._q_prev is None else (q_o - self._q_prev) / h
         self._q_prev = q_o
         return q_o, dq_o
+
+    def coast(self, m: int) -> None:
+        """m samples lost: the filters hold, and the next backward differences span the gap
+        (m + 1 periods). Extrapolating the previous samples with their last rates instead would
+        carry the encoder noise of one-period differences m times over (measured: 10x the error)."""
+        self._span += m
 
 
 # --------------------------------------------------------------------------------------------
@@ -332,8 +341,13 @@ class StageB:
         d = (v - self.dq_hat) / self.dt
         qdd = idk_accel(A, b, d, self.sigma0, self.lambda_max)
         self.dq_hat = self.dq_hat + qdd * self.dt
-        self.last = {"A": A, "b": b, "d": d}
+        self.last = {"A": A, "b": b, "d": d, "qdd": qdd}
         return qdd, v
+
+    def coast(self, m: int) -> None:
+        """m samples lost: the running sum (5.12) goes on with the last acceleration."""
+        if self.dq_hat is not None and "qdd" in self.last:
+            self.dq_hat = self.dq_hat + self.last["qdd"] * (m * self.dt)
 
 
 @_njit

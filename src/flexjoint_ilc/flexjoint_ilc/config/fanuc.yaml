@@ -31,6 +31,19 @@ controller:
     qos_overrides:
       /joint_states:
         subscription: {durability: transient_local, reliability: reliable}
+estimator:                # seed ch. 5: the six load-side joints and the TCP from the encoders + tool IMU
+  ros__parameters:
+    use_sim_time: true
+    robot: fanuc_m16ib
+    config_file: ''
+    mode: online               # online_fix: pre-tuned Q, R from covariances_file (replay offline's EM)
+    sensor_config: accel
+    covariances_file: ''
+    qos_overrides:
+      /ee/imu:
+        subscription: {reliability: reliable}
+      /joint_states:
+        subscription: {reliability: reliable}
 recorder:
   ros__parameters:
     use_sim_time: true
