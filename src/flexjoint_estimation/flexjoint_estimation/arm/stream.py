@@ -171,7 +171,7 @@ class ArmStream:
         q = np.asarray(position, float)[idx] * N
         dq = np.asarray(velocity, float)[idx] * N
         tau = np.asarray(effort, float)[idx]
-        if not (np.isfinite(q).all() and np.isfinite(dq).all() and np.isfinite(tau).all()):
+        if not np.isfinite(np.concatenate((q, dq, tau))).all():
             self.counts["refused"] += 1
             self.event("nonfinite_sample", "error", f"joint_states at t={t_ns * 1e-9:.6f} s is not finite: refused "
                        "(predicted across)")
@@ -296,6 +296,5 @@ class ArmStream:
         pin.computeJointJacobians(m, d)
         J = pin.getFrameJacobian(m, d, ft, _LWA)
         return ArmOutput(t, np.array(q, float), np.array(dq, float), np.array(ddq, float), var_q, var_dq, var_ddq,
-                         M.translation.copy(), M.rotation.copy(), np.r_[v.linear, v.angular],
-                         np.r_[a.linear, a.angular], (J * var_q) @ J.T, (J * var_dq) @ J.T, (J * var_ddq) @ J.T,
-                         coast, held)
+                         M.translation.copy(), M.rotation.copy(), v.vector.copy(), a.vector.copy(),   # [linear; angular]
+                         (J * var_q) @ J.T, (J * var_dq) @ J.T, (J * var_ddq) @ J.T, coast, held)
