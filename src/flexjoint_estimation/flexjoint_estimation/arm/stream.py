@@ -296,5 +296,5 @@ class ArmStream:
         pin.computeJointJacobians(m, d)
         J = pin.getFrameJacobian(m, d, ft, _LWA)
         return ArmOutput(t, np.array(q, float), np.array(dq, float), np.array(ddq, float), var_q, var_dq, var_ddq,
-                         M.translation.copy(), M.rotation.copy(), v.vector.copy(), a.vector.copy(),   # [linear; angular]
+                         M.translation.copy(), M.rotation.copy(), v.vector.copy(), a.vector.copy(),  # [lin; ang]
                          (J * var_q) @ J.T, (J * var_dq) @ J.T, (J * var_ddq) @ J.T, coast, held)
