@@ -4,7 +4,8 @@
     ch. 5 square): read (columnar) + stages A-C + RTS smoother, with pre-tuned covariances and with
     EM; yardstick: reading the same bag message by message with `rosbags` (the peer reader);
   * the live estimator step for 6 joints (ArmEstimator.step, online_fix and online); yardstick: one
-    sense + step of the arm plant (FlexibleArm) in the same run;
+    sense + step of the arm plant (FlexibleArm) in the same run; and the arm estimator node's whole
+    per-sample path without DDS (arm.stream.ArmStream, report-only);
   * EM on one joint of that record, 3 iterations: ours against pykalman (same model, same data).
 Goals (issue 15): replay with pre-tuned covariances >= 100x real time (the EM replay is reported,
 not held to it), live step <= 150 us, EM >= 5x pykalman.
@@ -116,6 +117,20 @@ def main() -> int:
             dts[k] = time.perf_counter() - t
         out[f"live_{mode}_step_us_median"] = float(np.median(dts[10:]) * 1e6)
         out[f"live_{mode}_step_us_p99"] = float(np.percentile(dts[10:], 99) * 1e6)
+    # the node's whole per-sample path without DDS (arm.stream: pairing by stamp, the live step,
+    # stage D's FK and the TCP covariances), as estimator_node robot:=fanuc_m16ib runs it
+    from flexjoint_estimation.arm.stream import ArmStream, ArmStreamSettings
+    st = ArmStream(ArmStreamSettings(ArmSettings(mode="online", covariances=covs)), nom, kin, names,
+                   dt_ns=1_000_000)
+    dts = np.empty(rec.T)
+    for k in range(rec.T):
+        tk = 10**9 + k * 1_000_000
+        t = time.perf_counter()
+        st.imu(tk, rec.omega_g[k], rec.f_a[k])
+        st.joint_state(tk, names, rec.q_m[k] / nom.N, rec.dq_m[k] / nom.N, rec.tau_m[k])
+        dts[k] = time.perf_counter() - t
+    out["node_core_online_us_median"] = float(np.median(dts[10:]) * 1e6)
+    out["node_core_online_us_p99"] = float(np.percentile(dts[10:], 99) * 1e6)
     arm = FlexibleArm(cfg, seed=0)
     tau = arm.gravity_hold_torque()
     pst = np.empty(2000)
@@ -154,6 +169,9 @@ def main() -> int:
              f"plant sense + step {fmt(out['yardstick_plant_step_us_median'])} µs"],
             ["live step, 6 joints, Online (adaptive) (µs, median / p99)",
              f"{fmt(out['live_online_step_us_median'])} / {fmt(out['live_online_step_us_p99'])}", "≤ 150", ""],
+            ["the node's per-sample path without DDS, Online: pairing, step, TCP + covariances (µs, median / p99)",
+             f"{fmt(out['node_core_online_us_median'])} / {fmt(out['node_core_online_us_p99'])}", "–",
+             "the 1 kHz period is 1000 µs"],
             ["EM, one joint, 5001 samples, 3 iterations: pykalman / ours",
              f"{fmt(out['em_speed_ratio'])} ({fmt(out['em_pykalman_s'])} s / {fmt(out['em_ours_s'])} s)", "≥ 5", ""]]
     tab = md_table(["measure", "value", "goal", "yardstick (same run)"], rows)
