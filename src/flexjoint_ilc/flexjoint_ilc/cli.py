@@ -80,6 +80,9 @@ def excite_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, help="chirp length (s); default 50 (spec 01 §8.2 a)")
     ap.add_argument("--posture", choices=["f26", "search"], default="f26",
                     help="FANUC chirp posture (spec 01 §8.1): the F26 defaults or searched on the braked arm model")
+    ap.add_argument("--amplitude-rule", choices=["friction", "fixed"], default="friction",
+                    help="FANUC chirp amplitude per joint (procedure.chirp_amplitudes): 'friction' from the YAML's "
+                         "F_s, between 0.1 and 0.5 of the torque limit; 'fixed' 0.1 of the torque limit")
     ap.add_argument("--speeds", type=int, default=15, help="speeds per direction (spec 01 §8.4: 15)")
     ap.add_argument("--fs", nargs="*", help="JOINT=F_s for the sigma_0 plans (N m)")
     ap.add_argument("--from", dest="fs_yaml", help="identified YAML to take F_s from for the sigma_0 plans")

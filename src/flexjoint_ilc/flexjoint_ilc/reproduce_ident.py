@@ -167,6 +167,10 @@ def arm_joint(joint: str, seed: int, duration=None, rs=None) -> dict:
         res = identify([], robot="fanuc_m16ib", records=[run_arm(plan, seed, brakes=True)], verbose=False)
     except IdentRefused as e:
         return {"joint": joint, "seed": seed, **ref, "refused": str(e)}
+    except RuntimeError as e:        # the arm's over-speed trip (run_arm): this joint's run, not the whole table
+        if "over-speed" not in str(e):
+            raise
+        return {"joint": joint, "seed": seed, **ref, "refused": str(e)}
     tm = res["joints"][joint]["two_mass"]
     f_ar, f_r = tm["w_ar_211"] / (2 * np.pi), tm["w_r_211"] / (2 * np.pi)
     return {"joint": joint, "seed": seed, "f_ar": f_ar, "f_r": f_r, **ref,
@@ -304,9 +308,12 @@ def main(argv=None) -> int:
     ap.add_argument("--arm-joints", nargs="*", help="FANUC joints (default: all six)")
     ap.add_argument("--posture", choices=("f26", "search", "both"), default="both",
                     help="FANUC postures (spec 01 §8.1): the F26 defaults, the searched ones, or both tables")
+    ap.add_argument("--arm-amplitude-rule", choices=("friction", "fixed"), default="friction",
+                    help="FANUC chirp amplitude per joint (procedure.chirp_amplitudes): 'friction' (default) "
+                         "4 F_s / (0.2 pi) between 0.1 and 0.5 of the torque limit, 'fixed' 0.1 of it")
     ap.add_argument("--arm-amplitude", type=float, nargs="+", default=None,
                     help="FANUC chirp amplitude as a fraction of each joint's torque limit, one value or one per "
-                         "joint (default: the plan's 0.1)")
+                         "joint (overrides --arm-amplitude-rule)")
     ap.add_argument("--quick", action="store_true", help="short chirp, 5 speeds (a smoke run, not the figures)")
     ap.add_argument("--round-trip-probes", action="store_true",
                     help="the round trip over rounding probes with the identified model of docs/results/ident.json "
@@ -341,7 +348,8 @@ def main(argv=None) -> int:
         setups = {}
         for rule in rules:
             t = time.monotonic()
-            setups[rule] = P.robot_setup("fanuc_m16ib", posture=rule, joints=joints)
+            setups[rule] = P.robot_setup("fanuc_m16ib", posture=rule, joints=joints,
+                                         amplitude_rule=a.arm_amplitude_rule)
             if a.arm_amplitude is not None:
                 setups[rule] = P.with_overrides(setups[rule], chirp_amplitude=np.asarray(a.arm_amplitude)
                                                 * setups[rule].torque_limit)
@@ -354,6 +362,10 @@ def main(argv=None) -> int:
                           f"{'met' if s['accepted'] else 'NOT met'})", flush=True)
                 print(f"posture search: {time.monotonic() - t:.0f} s", flush=True)
         rs0 = setups[rules[0]]
+        data["chirp_amplitude_rule"] = ("explicit" if a.arm_amplitude is not None else a.arm_amplitude_rule)
+        if data["chirp_amplitude_rule"] == "friction":
+            data["chirp_amplitude_rule_constants"] = {"eps": P.AMPLITUDE_EPS, "floor": P.AMPLITUDE_FLOOR,
+                                                      "cap": P.AMPLITUDE_CAP}
         data["chirp_amplitude_Nm"] = [float(v) for v in rs0.chirp_amplitude]
         data["chirp_amplitude_of_torque_limit"] = [float(v) for v in rs0.chirp_amplitude / rs0.torque_limit]
         done = []

@@ -3,7 +3,8 @@
 Single joint (§8.6): the seed's 0.2 N m quadratic chirp 0.5 -> 50 Hz over 50 s (on a 15 rad/s
 motor drift, see excitation.py), 15 speeds per direction from 0.5 to 30 rad/s (Fig. B.5 span), then
 the sigma_0 ramp and step. FANUC M-16iB (§8.1-§8.5): each joint at its F26 posture, the others held
-by their controllers; chirp amplitude 10 % of the joint's torque limit; speeds up to the load-scale
+by their controllers; chirp amplitude by the friction rule below (``chirp_amplitudes``: rule "friction",
+the default; "fixed" is the former 10 % of the joint's torque limit); speeds up to the load-scale
 0.5 rad/s of Figs. B.3-B.4; gravity pairing (B.10) for J2, J3; sigma_0 only where the joint can
 run open loop (J1, J4, J5, J6, §8.5).
 """
@@ -15,7 +16,8 @@ import numpy as np
 
 from .excitation import FANUC_ID_POSTURES, chirp_plan, friction_sweep_plan, log_speeds, sigma0_plan
 
-__all__ = ["RobotSetup", "robot_setup", "POSTURE_RULES", "frf_plan", "sweep_plan", "small_motion_plan",
+__all__ = ["RobotSetup", "robot_setup", "POSTURE_RULES", "AMPLITUDE_RULES", "chirp_amplitudes", "frf_plan",
+           "sweep_plan", "small_motion_plan",
            "braked_arm_response", "braked_arm_modes", "braked_matrices", "ROBOTS"]
 
 ROBOTS = ("single_joint", "fanuc_m16ib")
@@ -57,8 +59,39 @@ class RobotSetup:
 
 POSTURE_RULES = ("f26", "search")
 
+# Chirp amplitude of the FANUC plan per joint (docs/ident.md, "Excitation amplitude rule"). Fixed
+# from quantities known before any run (the robot YAML's F_s and torque limits, the plant's damping
+# ratio), before the reproduction that uses it:
+#   A_i = min(max(4 F_s,i / (pi EPS), FLOOR tau_max,i), CAP tau_max,i)
+# Argument: the non-viscous part of the motor friction is bounded by F_s (the Stribeck peak; the
+# viscous sigma_2 v is the fit's d_m), so its first harmonic at any frequency is at most 4 F_s / pi
+# (a relay of level F_s, the describing-function bound). The FRF's relative error from it is then at
+# most s = 4 F_s / (pi A) at every frequency, and a relative error s whose phase turns with the
+# mode's (1/(zeta w) at the peak) moves a peak or notch of damping ratio zeta by at most ~ s zeta.
+# With the plant's zeta = 0.05 (Proposed F6) and one third of issue 20's 3 % for friction (1 %; the
+# rest for the Welch resolution, the fit and the coupling), s <= 0.01 / 0.05 = 0.2 = EPS. FLOOR keeps
+# the former plan's 10 % where friction asks for less (quantisation and noise set that one); CAP
+# leaves half the limit to the gravity hold and the holding controller (require_unclipped refuses a
+# run that reaches the limit anyway). "fixed" is the former FLOOR tau_max on every joint.
+AMPLITUDE_RULES = ("friction", "fixed")
+AMPLITUDE_EPS = 0.2
+AMPLITUDE_FLOOR = 0.1
+AMPLITUDE_CAP = 0.5
 
-def robot_setup(robot: str, config_file=None, posture: str = "f26", joints=None) -> RobotSetup:
+
+def chirp_amplitudes(Fs, torque_limit, rule: str = "friction") -> np.ndarray:
+    """The chirp amplitude (N m, motor side) per joint by ``rule`` (AMPLITUDE_RULES, see above)."""
+    lim = np.asarray(torque_limit, float)
+    if rule == "fixed":
+        return AMPLITUDE_FLOOR * lim
+    if rule != "friction":
+        raise ValueError(f"amplitude rule must be one of {AMPLITUDE_RULES}, got {rule!r}")
+    need = 4.0 * np.asarray(Fs, float) / (np.pi * AMPLITUDE_EPS)
+    return np.minimum(np.maximum(need, AMPLITUDE_FLOOR * lim), AMPLITUDE_CAP * lim)
+
+
+def robot_setup(robot: str, config_file=None, posture: str = "f26", joints=None,
+                amplitude_rule: str = "friction") -> RobotSetup:
     """Defaults for a robot from its YAML (the one parameter source).
 
     ``posture`` (FANUC): "f26", the default postures of spec 01 §6.6 F26; or "search", the chirp's
@@ -66,9 +99,13 @@ def robot_setup(robot: str, config_file=None, posture: str = "f26", joints=None)
     ``joints`` (default all), with the drift reversing every posture.SPAN so that the joint stays
     where the coupling was scored. The friction and sigma_0 plans keep F26 (gravity-free for J1, J4,
     J5, J6 as §8.1 requires; the search does not ask for that). A searched posture that does not
-    meet the coupling bound is still used (the best found) and ``posture_search`` says so."""
+    meet the coupling bound is still used (the best found) and ``posture_search`` says so.
+    ``amplitude_rule`` (FANUC): the chirp amplitude per joint, chirp_amplitudes (the single joint
+    keeps the seed's 0.2 N m, spec 01 §8.6)."""
     if posture not in POSTURE_RULES:
         raise ValueError(f"posture must be one of {POSTURE_RULES}, got {posture!r}")
+    if amplitude_rule not in AMPLITUDE_RULES:
+        raise ValueError(f"amplitude rule must be one of {AMPLITUDE_RULES}, got {amplitude_rule!r}")
     if robot == "single_joint":
         if posture != "f26":
             raise ValueError(f"posture {posture!r}: only the FANUC arm has postures to choose")
@@ -98,7 +135,9 @@ def robot_setup(robot: str, config_file=None, posture: str = "f26", joints=None)
                 searched[j] = search_posture(j, arm=arm)
             travel = SPAN
         return RobotSetup("fanuc_m16ib", names, N, lim, float(cfg.sim.dt), cfg.sensors.encoder.resolution, postures,
-                          (names[1], names[2]), (names[0], names[3], names[4], names[5]), 0.1 * lim,
+                          (names[1], names[2]), (names[0], names[3], names[4], names[5]),
+                          chirp_amplitudes(np.asarray(cfg.friction.Fs, float) * cfg.friction_enabled, lim,
+                                           amplitude_rule),
                           np.full(6, 0.04), travel, np.column_stack([v_max / 25.0, v_max]), hold,
                           np.column_stack([cfg.limits.q_min, cfg.limits.q_max]), posture, searched,
                           {j: s.posture for j, s in searched.items()} or None)
