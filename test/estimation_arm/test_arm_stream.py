@@ -166,13 +166,14 @@ def test_bad_input_is_refused_loudly(setup):
     assert s.joint_state(t + DT + DT // 2, names, pos[201], vel[201], eff[201]) == []
     s.imu(t + DT + DT // 2, gyr[201], acc[201])
     assert any(e[0] == "off_grid" for e in s.events)
-    # the IMU stops: held up to max_coast samples, then no estimate
+    # the IMU stops: joint_states waits max_wait samples for it, then the previous IMU sample is
+    # held up to max_coast samples after the last real one, then no estimate
     s.events.clear()
     got = []
-    for k in range(202, 240):
+    for k in range(202, 202 + s.s.max_wait + 40):
         got += s.joint_state(T0 + k * DT, names, pos[k], vel[k], eff[k])
     assert any(e[0] == "imu_lost" for e in s.events)
-    assert len(got) <= s.s.max_coast + 1
+    assert 0 < len(got) <= s.s.max_coast + 1 and all(o.imu_held for o in got)
     # the plant restarted: stamps from 0 again -> measuring the rate, then estimating again
     s2 = ArmStream(_settings(), nom, kin)
     _play(s2, [c[:100] for c in cols], names)

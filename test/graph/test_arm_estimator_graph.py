@@ -92,11 +92,13 @@ def test_bad_input_on_the_graph(record, tmp_path):
                         probe.wait(lambda: est and ns_from_stamp(est[-1].header.stamp) >= T0 + (k - 100) * DT,
                                    what=f"estimates up to step {k - 100}")
             end = T0 + (STEPS - 1) * DT
+            tcp = probe.inbox[ifc.ARM_ESTIMATE_TCP]
+            # each topic's last message (they arrive independently)
             probe.wait(lambda: est and ns_from_stamp(est[-1].header.stamp) >= end, what="the last estimate")
+            probe.wait(lambda: tcp and ns_from_stamp(tcp[-1].header.stamp) >= end, what="the last TCP estimate")
             probe.wait(lambda: int(probe.diag.get(NODE, {}).get("samples", -1)) == len(est),
                        what="diagnostics of the whole run")
             g.check_alive()
-            tcp = probe.inbox[ifc.ARM_ESTIMATE_TCP]
             d = dict(probe.diag[NODE])
     finally:
         probe.close()

@@ -110,8 +110,9 @@ def graph_run(plan, tmp_path_factory, ros_isolation):
             end_ns = t0 + (N_S - 1) * 1_000_000
             orch.spin_until(lambda: any(_ns(m.header.stamp) >= end_ns for m in ee[-50:]),
                             "ee estimator's output of the last step", graph=graph)
-            orch.spin_until(lambda: any(_ns(m.header.stamp) >= end_ns for m in arm_est["tcp"][-50:]),
-                            "arm estimator's output of the last step", graph=graph)
+            for topic in ("js", "tcp"):           # each topic's last message (they arrive independently)
+                orch.spin_until(lambda: any(_ns(m.header.stamp) >= end_ns for m in arm_est[topic][-50:]),
+                                f"arm estimator's {topic} output of the last step", graph=graph)
             arm_est["diag"] = dict(st["/estimator"])
             rec = dict(st["/recorder"])
             plant_diag = dict(st["/plant"])

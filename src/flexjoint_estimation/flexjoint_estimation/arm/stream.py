@@ -48,7 +48,11 @@ class ArmStreamSettings:
     rate_samples: int = 50              # joint_states periods the sample time is measured over
     stamp_tolerance: float = 0.25       # periods a stamp may sit off the grid
     max_coast: int = 20                 # lost samples predicted across (more: re-initialised)
-    max_wait: int = 10                  # samples joint_states may run ahead of a missing IMU part
+    # samples joint_states may run ahead of a missing IMU part. Only a dead IMU stream waits this
+    # long (a single missing part is settled as soon as the IMU delivers a later stamp); it must
+    # exceed the bursts in which an executor takes one topic's backlog before the other's
+    max_wait: int = 200
+    max_imu_pending: int = 20000        # IMU parts kept waiting for their joint_states (then the oldest go)
     time_jump_s: float = 0.5            # a stamp this far back: restarted source, re-initialised
     imu_offset_ns: int = 0              # added to the IMU stamps before pairing
     engine: str = "auto"                # ArmEstimator engine
@@ -58,8 +62,8 @@ class ArmStreamSettings:
             raise ValueError("rate_samples must be >= 3")
         if not 0.0 <= self.stamp_tolerance < 0.5:
             raise ValueError("stamp_tolerance must lie in [0, 0.5) periods")
-        if self.max_coast < 0 or self.max_wait < 1:
-            raise ValueError("max_coast must be >= 0 and max_wait >= 1")
+        if self.max_coast < 0 or self.max_wait < 1 or self.max_imu_pending < 1:
+            raise ValueError("max_coast must be >= 0, max_wait and max_imu_pending >= 1")
         if self.estimator.mode == "offline":
             raise ValueError("the live estimator runs mode 'online' or 'online_fix'")
         if self.estimator.sensor_config not in ("accel", "imu"):
@@ -203,9 +207,12 @@ class ArmStream:
         self._imu[t] = (w, f)
         if self._imu_newest is None or t > self._imu_newest:
             self._imu_newest = t
-        if len(self._imu) > 4 * (self.s.max_wait + self.s.max_coast) + 100:
-            for k in sorted(self._imu)[:len(self._imu) // 2]:     # no joint_states for them: drop
+        if len(self._imu) > self.s.max_imu_pending:                # no joint_states for them: drop
+            old = sorted(self._imu)[:len(self._imu) // 2]
+            for k in old:
                 del self._imu[k]
+            self.event("imu_without_joint_states", "warn", f"{len(old)} ee/imu samples had no joint_states sample "
+                       f"within {self.s.max_imu_pending} samples: dropped")
         return self._drain()
 
     # ------------------------------------------------------------------ processing
