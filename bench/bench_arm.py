@@ -3,6 +3,8 @@
   * offline replay of a 6-DOF 5 s arm bag (MCAP written by `rosbags` from a closed-loop run of the
     ch. 5 square): read (columnar) + stages A-C + RTS smoother, with pre-tuned covariances and with
     EM; yardstick: reading the same bag message by message with `rosbags` (the peer reader);
+    the same replay with stage B's kinematics by Pinocchio per sample (report-only: the batched
+    arm.model.RevoluteChain against the path it replaced);
   * the live estimator step for 6 joints (ArmEstimator.step, online_fix and online); yardstick: one
     sense + step of the arm plant (FlexibleArm) in the same run; and the arm estimator node's whole
     per-sample path without DDS (arm.stream.ArmStream, report-only);
@@ -92,17 +94,22 @@ def main() -> int:
         read_arm_bag(bag, names, nom.N)                       # warm: numba kernels, imports
         estimate(record(d), ArmSettings(mode="offline", em_max_iter=1), nom, kin)
 
-        def replay(em_iter):
+        def replay(em_iter, k=kin):
             def f():
                 b = read_arm_bag(bag, names, nom.N)
-                estimate(b.record, ArmSettings(mode="offline", covariances=covs, em_max_iter=em_iter), nom, kin)
+                estimate(b.record, ArmSettings(mode="offline", covariances=covs, em_max_iter=em_iter), nom, k)
             return f
         print("offline replay: read + stages A-C + RTS (pre-tuned covariances, then EM) ...", flush=True)
         rb, rm = best(replay(0), 5)
+        # the same replay with stage B's kinematics by Pinocchio per sample (the path before the
+        # batched RevoluteChain, and the one any model with a non-revolute joint takes)
+        pb_, pm_ = best(replay(0, ArmKinematics(cfg, batched=False)), 5)
         eb, em_ = best(replay(200), 3)
         yb, ym = best(lambda: rosbags_read(bag), 3)
         rd, _ = best(lambda: read_arm_bag(bag, names, nom.N), 5)
     out.update({"replay_pretuned_x_realtime_best": T_s / rb, "replay_pretuned_x_realtime_median": T_s / rm,
+                "replay_pinocchio_loop_x_realtime_best": T_s / pb_,
+                "replay_pinocchio_loop_x_realtime_median": T_s / pm_,
                 "replay_em_x_realtime_best": T_s / eb, "replay_em_x_realtime_median": T_s / em_,
                 "read_columnar_s": rd, "yardstick_rosbags_read_s": yb,
                 "yardstick_rosbags_read_x_realtime": T_s / yb})
@@ -160,6 +167,10 @@ def main() -> int:
     rows = [["offline replay, read + A-C + RTS, pre-tuned Q/R (x real time, best / median)",
              f"{fmt(out['replay_pretuned_x_realtime_best'])} / {fmt(out['replay_pretuned_x_realtime_median'])}", "≥ 100",
              f"rosbags reads the same bag at {fmt(out['yardstick_rosbags_read_x_realtime'])}x real time"],
+            ["the same replay, stage B's kinematics by Pinocchio per sample (x real time, best / median)",
+             f"{fmt(out['replay_pinocchio_loop_x_realtime_best'])} / "
+             f"{fmt(out['replay_pinocchio_loop_x_realtime_median'])}", "–",
+             f"batched kinematics (row above) {fmt(pb_ / rb)}x faster"],
             # report-only: issue 15's 100x goal is for stages A-C + smoother with pre-tuned Q/R (the
             # row above); EM (<= 200 E-steps of the smoother) is covariance estimation, not that path
             ["offline replay, read + A-C + EM (≤ 200 it.) + RTS (x real time, best / median)",

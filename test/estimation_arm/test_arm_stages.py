@@ -2,8 +2,10 @@
 tests of §13.4.5, on the project's plant (flexjoint_sim.fanuc.FlexibleArm) and its Pinocchio
 model."""
 import numpy as np
+import pinocchio as pin
 import pytest
 
+from flexjoint_estimation import batch
 from flexjoint_estimation.arm import estimator as AE
 from flexjoint_estimation.arm import stages as S
 from flexjoint_estimation.arm.model import ArmKinematics, StageANominal, load_config
@@ -113,7 +115,6 @@ def test_jdot_qdot_matches_finite_difference(kin):
 
 def _sensor_straightforward(kin, q, dq):
     """The five Pinocchio calls of spec 04 §4.2 [Impl] per sample, as a reader would write them."""
-    import pinocchio as pin
     m, d, f, L = kin.model, kin.model.createData(), kin.fs, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
     pin.forwardKinematics(m, d, q, dq, np.zeros(kin.n))
     R = pin.updateFramePlacement(m, d, f).rotation.copy()
@@ -123,25 +124,92 @@ def _sensor_straightforward(kin, q, dq):
 
 
 def test_sensor_series_equals_the_per_sample_pinocchio_calls_bit_for_bit(kin):
-    """The offline stage B's kinematics loop (ArmKinematics.sensor_series: no updateFramePlacement,
-    R_a read from data.oMf after getFrameJacobian) gives every bit the straightforward calls give,
-    also when other queries use the same data in between (the held oMf element stays live)."""
+    """The Pinocchio-per-sample series (ArmKinematics.sensor_series_pinocchio: no
+    updateFramePlacement, R_a read from data.oMf after getFrameJacobian) gives every bit the
+    straightforward calls give, also when other queries use the same data in between (the held oMf
+    element stays live)."""
     rng = np.random.default_rng(11)
     Q = np.array(_postures(kin.cfg, 40, seed=12))
     dQ = rng.standard_normal(Q.shape) * 2.0
     dQ[:3] = 0.0                                                    # at rest too
     ref = [np.array(x) for x in zip(*(_sensor_straightforward(kin, q, v) for q, v in zip(Q, dQ)))]
     for _ in range(2):
-        got = kin.sensor_series(Q, dQ)
+        got = kin.sensor_series_pinocchio(Q, dQ)
         for name, a, b in zip(("J", "jdqd", "R"), got, ref):
             assert a.shape == b.shape and np.array_equal(a, b), name
         kin.tcp(Q[5], dQ[5], dQ[6])                                 # other frames' queries in between
         kin.point(Q[7])
         kin.sensor(Q[8], dQ[8])
-    J1, j1, R1 = kin.sensor_series(Q[:1], dQ[:1])
+    J1, j1, R1 = kin.sensor_series_pinocchio(Q[:1], dQ[:1])
     assert np.array_equal(J1[0], ref[0][0]) and np.array_equal(j1[0], ref[1][0]) and np.array_equal(R1[0], ref[2][0])
-    J, j, R = kin.sensor_series(Q[:0], dQ[:0])
+    J, j, R = kin.sensor_series_pinocchio(Q[:0], dQ[:0])
     assert J.shape == (0, 6, kin.n) and j.shape == (0, 3) and R.shape == (0, 3, 3)
+
+
+def _pinocchio_series(model, frame, Q, dQ):
+    """The sensor quantities by the straightforward per-sample Pinocchio calls, for any model."""
+    d, L, out = model.createData(), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED, []
+    for q, v in zip(Q, dQ):
+        pin.forwardKinematics(model, d, q, v, np.zeros(model.nv))
+        R = pin.updateFramePlacement(model, d, frame).rotation.copy()
+        a = pin.getFrameClassicalAcceleration(model, d, frame, L).linear.copy()
+        pin.computeJointJacobians(model, d)
+        out.append((pin.getFrameJacobian(model, d, frame, L).copy(), a, R))
+    return [np.array(x) for x in zip(*out)]
+
+
+def _assert_series_close(got, ref):
+    for name, a, b in zip(("J", "jdqd", "R"), got, ref):
+        assert a.shape == b.shape, name
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * np.max(np.abs(b)), err_msg=name)
+
+
+@pytest.mark.skipif(not batch.HAVE_NUMBA, reason="RevoluteChain is the numba path")
+def test_batched_sensor_series_equals_pinocchio(kin):
+    """The default sensor_series (RevoluteChain, one compiled pass over Pinocchio's own joint
+    placements and axes) equals the per-sample Pinocchio calls to 1e-12 of each quantity's scale,
+    on random postures and fast motions of the FANUC arm, at rest and for one sample."""
+    assert kin.chain is not None and ArmKinematics(kin.cfg, batched=False).chain is None
+    rng = np.random.default_rng(21)
+    Q = rng.uniform(-np.pi, np.pi, (300, kin.n))
+    dQ = rng.standard_normal(Q.shape) * 3.0
+    dQ[:3] = 0.0
+    ref = _pinocchio_series(kin.model, kin.fs, Q, dQ)
+    _assert_series_close(kin.sensor_series(Q, dQ), ref)
+    _assert_series_close(kin.sensor_series(Q[:1], dQ[:1]), [r[:1] for r in ref])
+    assert kin.sensor_series(Q[:0], dQ[:0])[0].shape == (0, 6, kin.n)
+
+
+@pytest.mark.skipif(not batch.HAVE_NUMBA, reason="RevoluteChain is the numba path")
+def test_revolute_chain_on_a_tree_with_unaligned_axes_and_its_refusals():
+    """RevoluteChain reads any Pinocchio tree: a branch the frame is not on leaves zero columns, an
+    unaligned axis and a rotated joint placement are Pinocchio's; a prismatic or 2-q joint on the
+    chain makes of() decline (None), so ArmKinematics falls back to Pinocchio per sample."""
+    from flexjoint_estimation.arm.model import RevoluteChain
+    rng = np.random.default_rng(3)
+
+    def placement():
+        return pin.SE3(pin.exp3(rng.standard_normal(3)), rng.standard_normal(3) * 0.3)
+
+    m = pin.Model()
+    a = m.addJoint(0, pin.JointModelRevoluteUnaligned(*(rng.standard_normal(3))), placement(), "a")
+    b = m.addJoint(a, pin.JointModelRX(), placement(), "b")
+    m.addJoint(a, pin.JointModelRY(), placement(), "branch")                   # not on the frame's chain
+    c = m.addJoint(b, pin.JointModelRZ(), placement(), "c")
+    f = m.addFrame(pin.Frame("sensor", c, placement(), pin.FrameType.OP_FRAME))
+    mid = m.addFrame(pin.Frame("mid", b, placement(), pin.FrameType.OP_FRAME))
+    Q = rng.uniform(-np.pi, np.pi, (50, m.nq))
+    dQ = rng.standard_normal((50, m.nv)) * 2.0
+    for frame in (f, mid):
+        chain = RevoluteChain.of(m, frame)
+        ref = _pinocchio_series(m, frame, Q, dQ)
+        _assert_series_close(chain.series(Q, dQ), ref)
+    assert np.all(chain.series(Q, dQ)[0][:, :, [2, 3]] == 0.0)                # branch, c: not on mid's chain
+    for bad in (pin.JointModelPX(), pin.JointModelRUBZ()):
+        m2 = pin.Model()
+        j = m2.addJoint(m2.addJoint(0, pin.JointModelRZ(), placement(), "r"), bad, placement(), "bad")
+        assert RevoluteChain.of(m2, m2.addFrame(pin.Frame("s", j, placement(), pin.FrameType.OP_FRAME))) is None
+        assert RevoluteChain.of(m2, m2.addFrame(pin.Frame("t", 1, placement(), pin.FrameType.OP_FRAME))) is not None
 
 
 def test_det3_of_the_damping_test_equals_lapack():

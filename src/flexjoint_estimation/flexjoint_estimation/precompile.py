@@ -29,7 +29,8 @@ def main(argv=None) -> int:
     t = time.perf_counter()
     from .arm.live import warm_up as arm_warm_up
     arm_warm_up()
-    print(f"numba arm live-step kernels (ArmEstimator) ready in {time.perf_counter() - t:.1f} s", flush=True)
+    print(f"numba arm kernels (ArmEstimator live steps, offline stage B) ready in {time.perf_counter() - t:.1f} s",
+          flush=True)
     return 0
 
 

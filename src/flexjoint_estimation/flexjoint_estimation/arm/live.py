@@ -341,7 +341,8 @@ class LiveKernels:
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) the live kernels for the 6-joint accel, imu and gyro steps."""
+    """Compile (or load from numba's cache) the live kernels for the 6-joint accel, imu and gyro steps,
+    and the offline stage B's (the batched sensor kinematics and the per-sample solve)."""
     if not batch.HAVE_NUMBA:
         return
     from .estimator import ArmEstimator, ArmSettings
@@ -349,6 +350,9 @@ def warm_up() -> None:
     cfg = load_config()
     nom, kin = StageANominal.from_config(cfg), ArmKinematics(cfg)
     z = np.zeros(len(nom.N))
+    from .stages import stage_b                # offline: the batched kinematics and stage B's pass
+    Z = np.zeros((2, len(nom.N)))
+    stage_b(kin, Z, Z, np.zeros((2, 3)), np.zeros((2, 3)), 1e-3, use_gyro=True)
     for sc in ("accel", "imu", "gyro"):
         for mode in ("online", "online_fix"):
             e = ArmEstimator(ArmSettings(mode=mode, sensor_config=sc), nom, kin)

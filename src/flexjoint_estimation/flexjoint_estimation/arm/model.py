@@ -14,7 +14,9 @@ import pinocchio as pin
 
 from flexjoint_sim.fanuc import FanucConfig, FanucRobot, load_config
 
-__all__ = ["StageANominal", "ArmKinematics", "load_config", "SCALE_S0U", "FanucConfig"]
+from ..batch import HAVE_NUMBA, _njit
+
+__all__ = ["StageANominal", "ArmKinematics", "RevoluteChain", "load_config", "SCALE_S0U", "FanucConfig"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 # spec 04 §13.1 item 4: the S0-U model uncertainty of the estimator's nominal parameters
@@ -76,7 +78,7 @@ class ArmKinematics:
     tcp_frame: where the Cartesian estimate is reported (stage D)."""
 
     def __init__(self, cfg: Optional[FanucConfig] = None, sensor_frame: str = "imu", tcp_frame: str = "tcp",
-                 robot: Optional[FanucRobot] = None):
+                 robot: Optional[FanucRobot] = None, batched: bool = True):
         self.cfg = cfg if cfg is not None else load_config()
         self.robot = robot if robot is not None else FanucRobot(self.cfg)
         self.model = self.robot.model
@@ -89,6 +91,8 @@ class ArmKinematics:
         self.g = np.array(self.cfg.gravity, float)          # g_s, world (seed: [0, 0, -9.8])
         self.joint_names = tuple(self.cfg.joint_names)
         self._zero = np.zeros(self.n)
+        # None when the sensor's chain has a joint other than 1-DOF revolute: Pinocchio per sample
+        self.chain = RevoluteChain.of(self.model, self.fs) if batched else None
 
     def sensor(self, q, dq):
         """(J (6, n) world-aligned [J_p; J_w] of the sensor point, J_p' q' (3,), R_a (3, 3))."""
@@ -100,12 +104,21 @@ class ArmKinematics:
         return pin.getFrameJacobian(m, d, f, _LWA), jdqd, R
 
     def sensor_series(self, Q, dQ):
-        """sensor() along a record: (J (T, 6, n), J_p' q' (T, 3), R_a (T, 3, 3)), equal bit for bit
-        (test_arm_stages holds it): the same Pinocchio quantities without the per-sample method call
-        and tuple, and without updateFramePlacement -- getFrameJacobian already stores
-        oMf[frame] = oMi[parent] * placement, the product updateFramePlacement makes, so R_a is read
-        from that element (held once: indexing data.oMf per sample costs more than the call saved).
-        The offline stage B's hot loop: the Pinocchio calls are most of an arm replay."""
+        """sensor() along a record: (J (T, 6, n), J_p' q' (T, 3), R_a (T, 3, 3)). The offline stage
+        B's hot loop: per-sample Pinocchio calls were 70 % of an arm replay (bench_arm). With
+        batched (the default) and a chain of 1-DOF revolute joints, the same model is evaluated for
+        all samples at once (RevoluteChain, equal to Pinocchio to rounding: test_arm_stages);
+        otherwise sensor_series_pinocchio."""
+        if self.chain is not None:
+            return self.chain.series(Q, dQ)
+        return self.sensor_series_pinocchio(Q, dQ)
+
+    def sensor_series_pinocchio(self, Q, dQ):
+        """sensor() along a record with Pinocchio per sample, equal bit for bit to sensor()
+        (test_arm_stages holds it), without the per-sample method call and tuple, and without
+        updateFramePlacement -- getFrameJacobian already stores oMf[frame] = oMi[parent] *
+        placement, the product updateFramePlacement makes, so R_a is read from that element (held
+        once: indexing data.oMf per sample costs more than the call saved)."""
         T, n = Q.shape
         J, jd, R = np.empty((T, 6, n)), np.empty((T, 3)), np.empty((T, 3, 3))
         m, d, f = self.model, self.data, self.fs
@@ -149,3 +162,143 @@ class ArmKinematics:
     def tcp_jacobian(self, q) -> np.ndarray:
         """6 x n TCP Jacobian (world-aligned), for covariance propagation of the TCP estimate."""
         return self.robot.jacobian(q, "tcp")
+
+
+@_njit
+def _chain_pass(Q, dQ, iv, R0, p0, ax, Rf, pf, J, jd, Rout):
+    """RevoluteChain.series per sample, compiled (the joints of the chain in order, each the
+    parent of the next; c = 0 is the root). Writes J (T, 6, nv), jd (T, 3), Rout (T, 3, 3)."""
+    T, nj = Q.shape[0], iv.shape[0]
+    R = np.zeros((nj + 1, 3, 3))
+    p, w, v, z = np.zeros((nj + 1, 3)), np.zeros((nj + 1, 3)), np.zeros((nj + 1, 3)), np.zeros((nj + 1, 3))
+    for r in range(3):
+        R[0, r, r] = 1.0
+    Rb, E = np.empty((3, 3)), np.empty((3, 3))
+    pF, vF, d, u, wz = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    J[...] = 0.0
+    for k in range(T):
+        for j in range(nj):
+            c = j + 1
+            for r in range(3):                                   # oMi = oM_parent jointPlacement
+                p[c, r] = p[j, r] + R[j, r, 0] * p0[j, 0] + R[j, r, 1] * p0[j, 1] + R[j, r, 2] * p0[j, 2]
+                for s in range(3):
+                    Rb[r, s] = R[j, r, 0] * R0[j, 0, s] + R[j, r, 1] * R0[j, 1, s] + R[j, r, 2] * R0[j, 2, s]
+            for r in range(3):
+                d[r] = p[c, r] - p[j, r]
+            _cross3(w[j], d, u)
+            qd = dQ[k, iv[j]]
+            for r in range(3):
+                v[c, r] = v[j, r] + u[r]
+                z[c, r] = Rb[r, 0] * ax[j, 0] + Rb[r, 1] * ax[j, 1] + Rb[r, 2] * ax[j, 2]
+                w[c, r] = w[j, r] + z[c, r] * qd
+            _axis_rotation(ax[j], Q[k, iv[j]], E)                  # exp(a q), Rodrigues
+            for r in range(3):
+                for s in range(3):
+                    R[c, r, s] = Rb[r, 0] * E[0, s] + Rb[r, 1] * E[1, s] + Rb[r, 2] * E[2, s]
+        for r in range(3):                                       # the frame on the last joint
+            pF[r] = p[nj, r] + R[nj, r, 0] * pf[0] + R[nj, r, 1] * pf[1] + R[nj, r, 2] * pf[2]
+            d[r] = pF[r] - p[nj, r]
+            for s in range(3):
+                Rout[k, r, s] = R[nj, r, 0] * Rf[0, s] + R[nj, r, 1] * Rf[1, s] + R[nj, r, 2] * Rf[2, s]
+        _cross3(w[nj], d, u)
+        for r in range(3):
+            vF[r] = v[nj, r] + u[r]
+            jd[k, r] = 0.0
+        for j in range(nj):
+            c, col = j + 1, iv[j]
+            for r in range(3):
+                d[r] = pF[r] - p[c, r]
+            _cross3(z[c], d, u)                                  # J_p column z x (p_f - p_i)
+            for r in range(3):
+                J[k, r, col] = u[r]
+                J[k, 3 + r, col] = z[c, r]
+            qd = dQ[k, col]                                      # (w x z) x r + z x (v_f - v_i)
+            _cross3(w[c], z[c], wz)
+            _cross3(wz, d, u)
+            for r in range(3):
+                jd[k, r] += qd * u[r]
+                d[r] = vF[r] - v[c, r]
+            _cross3(z[c], d, u)
+            for r in range(3):
+                jd[k, r] += qd * u[r]
+
+
+@_njit
+def _cross3(a, b, out):
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@_njit
+def _axis_rotation(a, q, E):
+    """E = I + sin q [a]x + (1 - cos q) [a]x^2 = cos q I + sin q [a]x + (1 - cos q) a a^T."""
+    sq, cq = np.sin(q), np.cos(q)
+    for r in range(3):
+        for s in range(3):
+            E[r, s] = (1.0 - cq) * a[r] * a[s]
+        E[r, r] += cq
+    E[0, 1] -= sq * a[2]
+    E[1, 0] += sq * a[2]
+    E[0, 2] += sq * a[1]
+    E[2, 0] -= sq * a[1]
+    E[1, 2] -= sq * a[0]
+    E[2, 1] += sq * a[0]
+
+
+class RevoluteChain:
+    """A Pinocchio model's chain from the root to one frame, evaluated along a whole record at once.
+
+    Pinocchio's Python API takes one configuration per call, so a 5 s record at 1 kHz is 5000 x 4
+    calls whose binding overhead, not arithmetic, cost 70 % of an offline arm replay (bench_arm).
+    For a chain of 1-DOF revolute joints (each joint's motion subspace a unit rotation axis,
+    constant in its frame: RX, RY, RZ, RevoluteUnaligned) the quantities of ArmKinematics.sensor
+    have short closed forms over Pinocchio's own joint placements, axes and frame placement
+    (nothing is taken from anywhere else), evaluated by one compiled pass (_chain_pass):
+      oMi = oM_parent * jointPlacement_i * exp(a_i q_i);  z_i = world axis of joint i;
+      J_p[:, i] = z_i x (p_f - p_i),  J_w[:, i] = z_i  (LOCAL_WORLD_ALIGNED);
+      w_i = w_parent + z_i qd_i,  v_i = v_parent + w_parent x (p_i - p_parent);
+      J_p' q' = sum_i qd_i [(w_i x z_i) x (p_f - p_i) + z_i x (v_f - v_i)],
+    the frame's classical acceleration at q'' = 0 (getFrameClassicalAcceleration, LWA). Equal to
+    the per-sample Pinocchio calls to rounding (test_arm_stages: 1e-12 of each quantity's scale).
+    Needs numba (without it, of() declines and ArmKinematics uses Pinocchio per sample)."""
+
+    def __init__(self, iv, R0, p0, axes, frame_placement, nv):
+        self.iv, self.R0, self.p0, self.axes = iv, R0, p0, axes
+        self.Rf, self.pf = frame_placement
+        self.nv = nv
+
+    @classmethod
+    def of(cls, model, frame_id: int) -> Optional["RevoluteChain"]:
+        """The chain to frame_id, or None when a joint of it is not 1-DOF revolute (or no numba)."""
+        if not HAVE_NUMBA:
+            return None
+        data = model.createData()
+        pin.forwardKinematics(model, data, pin.neutral(model))
+        frame = model.frames[frame_id]
+        support = list(model.supports[frame.parentJoint])             # root ... parent joint, a path
+        iv, R0, p0, axes = [], [], [], []
+        for i in support[1:]:                                         # [0] is the universe
+            if model.nqs[i] != 1 or model.nvs[i] != 1:
+                return None
+            S = np.asarray(data.joints[i].S, float).ravel()             # [linear; angular]
+            if np.any(S[:3] != 0.0) or abs(np.linalg.norm(S[3:]) - 1.0) > 1e-12:
+                return None
+            M = model.jointPlacements[i]
+            iv.append(model.idx_vs[i])
+            R0.append(M.rotation)
+            p0.append(M.translation)
+            axes.append(S[3:])
+        P = frame.placement
+        f = lambda x, shape: np.ascontiguousarray(np.reshape(np.array(x, float), shape))  # noqa: E731
+        nj = len(iv)
+        return cls(np.array(iv, np.int64), f(R0, (nj, 3, 3)), f(p0, (nj, 3)), f(axes, (nj, 3)),
+                   (f(P.rotation, (3, 3)), f(P.translation, (3,))), model.nv)
+
+    def series(self, Q, dQ):
+        """(J (T, 6, nv), J_p' q' (T, 3), R_f (T, 3, 3)) of the frame, as ArmKinematics.sensor."""
+        Q, dQ = np.ascontiguousarray(Q, float), np.ascontiguousarray(dQ, float)
+        T = Q.shape[0]
+        J, jd, R = np.empty((T, 6, self.nv)), np.empty((T, 3)), np.empty((T, 3, 3))
+        _chain_pass(Q, dQ, self.iv, self.R0, self.p0, self.axes, self.Rf, self.pf, J, jd, R)
+        return J, jd, R
