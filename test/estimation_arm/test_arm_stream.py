@@ -101,30 +101,43 @@ def test_tcp_is_the_forward_kinematics_of_the_estimate(setup):
     assert (o.var_ddq > 0).all()
 
 
+def _after_gap(setup, engine, gap):
+    """(stream, table of the run with `gap` lost, |q - q of the complete run| max after the gap per
+    joint, moving joints, their motion), both runs OnlineFix."""
+    cols, truth, nom, kin, cfg = setup
+    full = _table(_play(ArmStream(_settings(engine, "online_fix"), nom, kin), cols, cfg.joint_names))
+    s = ArmStream(_settings(engine, "online_fix"), nom, kin)
+    tab = _table(_play(s, cols, cfg.joint_names, skip=gap))
+    after, i_full = np.searchsorted(tab["k"], gap[-1] + 1), np.searchsorted(full["k"], gap[-1] + 1)
+    motion = np.ptp(truth[RATE:], axis=0)
+    d = np.abs(tab["q"][after:] - full["q"][i_full:]).max(axis=0)
+    return s, tab, full, after, i_full, d, motion > 1e-3, motion
+
+
 @pytest.mark.parametrize("engine", ["compiled", "python"])
 def test_lost_samples_are_predicted_across(setup, engine):
     """Ten samples lost mid-motion: counted, predicted across (one estimate per received sample,
-    none for the lost ones), and the estimate after the gap stays within a small fraction of the
+    none for the lost ones), and the estimate after the gap stays within 1 % of each moving joint's
     motion of the complete run's; the variance grows across the gap and returns to the complete
     run's (fixed Q, R: the Riccati recursion forgets the gap; the online adaptation would carry it
     on for ~N_Q samples)."""
-    cols, truth, nom, kin, cfg = setup
-    full = _table(_play(ArmStream(_settings(engine, "online_fix"), nom, kin), cols, cfg.joint_names))
     gap = range(1000, 1010)
-    s = ArmStream(_settings(engine, "online_fix"), nom, kin)
-    tab = _table(_play(s, cols, cfg.joint_names, skip=gap))
+    s, tab, full, after, i_full, d, moving, motion = _after_gap(setup, engine, gap)
     assert s.counts["lost"] == 10 and s.counts["reinit"] == 0
     assert not set(gap) & set(tab["k"].tolist()) and len(tab["k"]) == len(full["k"]) - 10
     assert any(e[0] == "lost_samples" for e in s.events)
-    after = np.searchsorted(tab["k"], 1010)
-    i_full = np.searchsorted(full["k"], 1010)
-    motion = np.ptp(truth[RATE:], axis=0)
-    moving = motion > 1e-3
-    d = np.abs(tab["q"][after:] - full["q"][i_full:]).max(axis=0)
-    # (measured: <= 0.4 % of the motion; with coast() a no-op, 1-4 %)
     assert (d[moving] < 0.01 * motion[moving]).all(), d / motion
     assert tab["var_q"][after, 0] > full["var_q"][i_full, 0]
     assert abs(tab["var_q"][-1, 0] - full["var_q"][-1, 0]) < 0.01 * full["var_q"][-1, 0]
+
+
+def test_without_the_prediction_across_a_gap_the_bound_fails(setup, monkeypatch):
+    """The counterfactual of the test above: with ArmEstimator.coast a no-op (the lost samples
+    simply skipped) the same gap leaves a moving joint's estimate more than 1 % of its motion off
+    the complete run's, so the 1 % bound above measures the prediction, not a lenient margin."""
+    monkeypatch.setattr(AE.ArmEstimator, "coast", lambda self, m: None)
+    _, _, _, _, _, d, moving, motion = _after_gap(setup, "compiled", range(1000, 1010))
+    assert (d[moving] >= 0.01 * motion[moving]).any(), d / motion
 
 
 def test_coast_is_the_same_on_both_engines(setup):

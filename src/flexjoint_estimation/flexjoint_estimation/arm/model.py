@@ -105,7 +105,7 @@ class ArmKinematics:
 
     def sensor_series(self, Q, dQ):
         """sensor() along a record: (J (T, 6, n), J_p' q' (T, 3), R_a (T, 3, 3)). The offline stage
-        B's hot loop: per-sample Pinocchio calls were 70 % of an arm replay (bench_arm). With
+        B's hot loop: per-sample Pinocchio calls were most of an arm replay (bench_arm compares). With
         batched (the default) and a chain of 1-DOF revolute joints, the same model is evaluated for
         all samples at once (RevoluteChain, equal to Pinocchio to rounding: test_arm_stages);
         otherwise sensor_series_pinocchio."""
@@ -250,7 +250,7 @@ class RevoluteChain:
     """A Pinocchio model's chain from the root to one frame, evaluated along a whole record at once.
 
     Pinocchio's Python API takes one configuration per call, so a 5 s record at 1 kHz is 5000 x 4
-    calls whose binding overhead, not arithmetic, cost 70 % of an offline arm replay (bench_arm).
+    calls whose binding overhead, not arithmetic, was most of an offline arm replay (bench_arm).
     For a chain of 1-DOF revolute joints (each joint's motion subspace a unit rotation axis,
     constant in its frame: RX, RY, RZ, RevoluteUnaligned) the quantities of ArmKinematics.sensor
     have short closed forms over Pinocchio's own joint placements, axes and frame placement
