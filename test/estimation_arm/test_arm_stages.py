@@ -181,10 +181,29 @@ def test_batched_sensor_series_equals_pinocchio(kin):
 
 
 @pytest.mark.skipif(not batch.HAVE_NUMBA, reason="RevoluteChain is the numba path")
+def test_a_chain_that_disagrees_with_pinocchio_is_dropped_loudly(monkeypatch):
+    """ArmKinematics checks the chain against Pinocchio at its first sensor_series; a disagreement
+    (none is known: this is the guard behind the joint-type whitelist) warns and falls back to the
+    per-sample Pinocchio path for good, bit for bit."""
+    from flexjoint_estimation.arm.model import RevoluteChain
+    k = ArmKinematics(load_config())
+    monkeypatch.setattr(RevoluteChain, "agrees", lambda self, model, frame_id: False)
+    Q, dQ = np.array(_postures(k.cfg, 5, seed=2)), np.ones((5, k.n))
+    with pytest.warns(RuntimeWarning, match="fall back to Pinocchio"):
+        got = k.sensor_series(Q, dQ)
+    assert k.chain is None
+    for a, b in zip(got, k.sensor_series_pinocchio(Q, dQ)):
+        assert np.array_equal(a, b)
+
+
+@pytest.mark.skipif(not batch.HAVE_NUMBA, reason="RevoluteChain is the numba path")
 def test_revolute_chain_on_a_tree_with_unaligned_axes_and_its_refusals():
     """RevoluteChain reads any Pinocchio tree: a branch the frame is not on leaves zero columns, an
-    unaligned axis and a rotated joint placement are Pinocchio's; a prismatic or 2-q joint on the
-    chain makes of() decline (None), so ArmKinematics falls back to Pinocchio per sample."""
+    unaligned axis and a rotated joint placement are Pinocchio's, and a 2-q joint (RUBZ) on another
+    branch ahead of the chain shifts the configuration index away from the velocity index. A joint
+    on the chain that is not RX/RY/RZ/RevoluteUnaligned makes of() decline (None), so ArmKinematics
+    falls back to Pinocchio per sample: prismatic, 2-q, helical with pitch, and a single-joint
+    composite (constant unit axis, nq = nv = 1, but an inner placement the closed forms lack)."""
     from flexjoint_estimation.arm.model import RevoluteChain
     rng = np.random.default_rng(3)
 
@@ -192,20 +211,25 @@ def test_revolute_chain_on_a_tree_with_unaligned_axes_and_its_refusals():
         return pin.SE3(pin.exp3(rng.standard_normal(3)), rng.standard_normal(3) * 0.3)
 
     m = pin.Model()
+    m.addJoint(0, pin.JointModelRUBZ(), placement(), "wheel")                  # nq 2, nv 1, first in q
     a = m.addJoint(0, pin.JointModelRevoluteUnaligned(*(rng.standard_normal(3))), placement(), "a")
     b = m.addJoint(a, pin.JointModelRX(), placement(), "b")
     m.addJoint(a, pin.JointModelRY(), placement(), "branch")                   # not on the frame's chain
     c = m.addJoint(b, pin.JointModelRZ(), placement(), "c")
     f = m.addFrame(pin.Frame("sensor", c, placement(), pin.FrameType.OP_FRAME))
     mid = m.addFrame(pin.Frame("mid", b, placement(), pin.FrameType.OP_FRAME))
-    Q = rng.uniform(-np.pi, np.pi, (50, m.nq))
+    assert m.nq == m.nv + 1
+    Q = np.array([pin.randomConfiguration(m, -np.pi * np.ones(m.nq), np.pi * np.ones(m.nq)) for _ in range(50)])
     dQ = rng.standard_normal((50, m.nv)) * 2.0
     for frame in (f, mid):
         chain = RevoluteChain.of(m, frame)
-        ref = _pinocchio_series(m, frame, Q, dQ)
-        _assert_series_close(chain.series(Q, dQ), ref)
-    assert np.all(chain.series(Q, dQ)[0][:, :, [2, 3]] == 0.0)                # branch, c: not on mid's chain
-    for bad in (pin.JointModelPX(), pin.JointModelRUBZ()):
+        assert chain.agrees(m, frame)
+        _assert_series_close(chain.series(Q, dQ), _pinocchio_series(m, frame, Q, dQ))
+    assert np.all(chain.series(Q, dQ)[0][:, :, [0, 3, 4]] == 0.0)             # wheel, branch, c: off mid's chain
+    with pytest.raises(ValueError, match="expected"):
+        chain.series(dQ, dQ)                                                   # velocities passed as q
+    comp = pin.JointModelComposite(pin.JointModelRZ(), placement())
+    for bad in (pin.JointModelPX(), pin.JointModelRUBZ(), pin.JointModelHX(0.1), comp):
         m2 = pin.Model()
         j = m2.addJoint(m2.addJoint(0, pin.JointModelRZ(), placement(), "r"), bad, placement(), "bad")
         assert RevoluteChain.of(m2, m2.addFrame(pin.Frame("s", j, placement(), pin.FrameType.OP_FRAME))) is None

@@ -6,6 +6,7 @@ accelerometer point (spec 04 §4.2) and the TCP (stage D).
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, replace
 from typing import Mapping, Optional
 
@@ -93,6 +94,7 @@ class ArmKinematics:
         self._zero = np.zeros(self.n)
         # None when the sensor's chain has a joint other than 1-DOF revolute: Pinocchio per sample
         self.chain = RevoluteChain.of(self.model, self.fs) if batched else None
+        self._chain_checked = False
 
     def sensor(self, q, dq):
         """(J (6, n) world-aligned [J_p; J_w] of the sensor point, J_p' q' (3,), R_a (3, 3))."""
@@ -109,6 +111,12 @@ class ArmKinematics:
         batched (the default) and a chain of 1-DOF revolute joints, the same model is evaluated for
         all samples at once (RevoluteChain, equal to Pinocchio to rounding: test_arm_stages);
         otherwise sensor_series_pinocchio."""
+        if self.chain is not None and not self._chain_checked:
+            self._chain_checked = True
+            if not self.chain.agrees(self.model, self.fs):          # a guard: the whitelist should hold
+                warnings.warn("RevoluteChain disagrees with Pinocchio on this model: stage B's kinematics "
+                              "fall back to Pinocchio per sample", RuntimeWarning, stacklevel=2)
+                self.chain = None
         if self.chain is not None:
             return self.chain.series(Q, dQ)
         return self.sensor_series_pinocchio(Q, dQ)
@@ -165,9 +173,10 @@ class ArmKinematics:
 
 
 @_njit
-def _chain_pass(Q, dQ, iv, R0, p0, ax, Rf, pf, J, jd, Rout):
+def _chain_pass(Q, dQ, iq, iv, R0, p0, ax, Rf, pf, J, jd, Rout):
     """RevoluteChain.series per sample, compiled (the joints of the chain in order, each the
-    parent of the next; c = 0 is the root). Writes J (T, 6, nv), jd (T, 3), Rout (T, 3, 3)."""
+    parent of the next; c = 0 is the root; joint j's angle is Q[:, iq[j]], its rate dQ[:, iv[j]]).
+    Writes J (T, 6, nv), jd (T, 3), Rout (T, 3, 3)."""
     T, nj = Q.shape[0], iv.shape[0]
     R = np.zeros((nj + 1, 3, 3))
     p, w, v, z = np.zeros((nj + 1, 3)), np.zeros((nj + 1, 3)), np.zeros((nj + 1, 3)), np.zeros((nj + 1, 3))
@@ -191,7 +200,7 @@ def _chain_pass(Q, dQ, iv, R0, p0, ax, Rf, pf, J, jd, Rout):
                 v[c, r] = v[j, r] + u[r]
                 z[c, r] = Rb[r, 0] * ax[j, 0] + Rb[r, 1] * ax[j, 1] + Rb[r, 2] * ax[j, 2]
                 w[c, r] = w[j, r] + z[c, r] * qd
-            _axis_rotation(ax[j], Q[k, iv[j]], E)                  # exp(a q), Rodrigues
+            _axis_rotation(ax[j], Q[k, iq[j]], E)                  # exp(a q), Rodrigues
             for r in range(3):
                 for s in range(3):
                     R[c, r, s] = Rb[r, 0] * E[0, s] + Rb[r, 1] * E[1, s] + Rb[r, 2] * E[2, s]
@@ -261,30 +270,37 @@ class RevoluteChain:
       J_p' q' = sum_i qd_i [(w_i x z_i) x (p_f - p_i) + z_i x (v_f - v_i)],
     the frame's classical acceleration at q'' = 0 (getFrameClassicalAcceleration, LWA). Equal to
     the per-sample Pinocchio calls to rounding (test_arm_stages: 1e-12 of each quantity's scale).
-    Needs numba (without it, of() declines and ArmKinematics uses Pinocchio per sample)."""
+    Needs numba (without it, of() declines and ArmKinematics uses Pinocchio per sample). The
+    placements are read once, at of(): a model edited afterwards needs a new chain."""
 
-    def __init__(self, iv, R0, p0, axes, frame_placement, nv):
-        self.iv, self.R0, self.p0, self.axes = iv, R0, p0, axes
+    # joint types whose motion is a rotation about a constant axis through the joint frame's origin,
+    # with nq = nv = 1 (composite, helical, mimic, unbounded and the rest take Pinocchio per sample)
+    REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
+
+    def __init__(self, iq, iv, R0, p0, axes, frame_placement, nq, nv):
+        self.iq, self.iv, self.R0, self.p0, self.axes = iq, iv, R0, p0, axes
         self.Rf, self.pf = frame_placement
-        self.nv = nv
+        self.nq, self.nv = nq, nv
 
     @classmethod
     def of(cls, model, frame_id: int) -> Optional["RevoluteChain"]:
-        """The chain to frame_id, or None when a joint of it is not 1-DOF revolute (or no numba)."""
+        """The chain to frame_id, or None when a joint of it is not one of REVOLUTE or numba is
+        missing."""
         if not HAVE_NUMBA:
             return None
         data = model.createData()
         pin.forwardKinematics(model, data, pin.neutral(model))
         frame = model.frames[frame_id]
         support = list(model.supports[frame.parentJoint])             # root ... parent joint, a path
-        iv, R0, p0, axes = [], [], [], []
-        for i in support[1:]:                                         # [0] is the universe
-            if model.nqs[i] != 1 or model.nvs[i] != 1:
+        iq, iv, R0, p0, axes = [], [], [], [], []
+        for prev, i in zip(support, support[1:]):                     # [0] is the universe
+            if model.joints[i].shortname() not in cls.REVOLUTE or model.parents[i] != prev:
                 return None
             S = np.asarray(data.joints[i].S, float).ravel()             # [linear; angular]
             if np.any(S[:3] != 0.0) or abs(np.linalg.norm(S[3:]) - 1.0) > 1e-12:
                 return None
             M = model.jointPlacements[i]
+            iq.append(model.idx_qs[i])
             iv.append(model.idx_vs[i])
             R0.append(M.rotation)
             p0.append(M.translation)
@@ -292,13 +308,34 @@ class RevoluteChain:
         P = frame.placement
         f = lambda x, shape: np.ascontiguousarray(np.reshape(np.array(x, float), shape))  # noqa: E731
         nj = len(iv)
-        return cls(np.array(iv, np.int64), f(R0, (nj, 3, 3)), f(p0, (nj, 3)), f(axes, (nj, 3)),
-                   (f(P.rotation, (3, 3)), f(P.translation, (3,))), model.nv)
+        chain = cls(np.array(iq, np.int64), np.array(iv, np.int64), f(R0, (nj, 3, 3)), f(p0, (nj, 3)),
+                    f(axes, (nj, 3)), (f(P.rotation, (3, 3)), f(P.translation, (3,))), model.nq, model.nv)
+        return chain
+
+    def agrees(self, model, frame_id: int) -> bool:
+        """The chain against the straightforward Pinocchio calls at one random state (ArmKinematics
+        asks once, at its first sensor_series, not at construction: the live node never needs the
+        kernel loaded)."""
+        rng = np.random.default_rng(0)
+        q = pin.randomConfiguration(model, -np.pi * np.ones(model.nq), np.pi * np.ones(model.nq))
+        v = rng.standard_normal(model.nv)
+        d, L = model.createData(), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        pin.forwardKinematics(model, d, q, v, np.zeros(model.nv))
+        R = pin.updateFramePlacement(model, d, frame_id).rotation
+        a = pin.getFrameClassicalAcceleration(model, d, frame_id, L).linear
+        pin.computeJointJacobians(model, d)
+        J = pin.getFrameJacobian(model, d, frame_id, L)
+        got = self.series(q[None], v[None])
+        return all(np.allclose(x[0], y, rtol=0, atol=1e-9 * max(1.0, np.abs(y).max()))
+                   for x, y in zip(got, (J, a, R)))
 
     def series(self, Q, dQ):
         """(J (T, 6, nv), J_p' q' (T, 3), R_f (T, 3, 3)) of the frame, as ArmKinematics.sensor."""
         Q, dQ = np.ascontiguousarray(Q, float), np.ascontiguousarray(dQ, float)
         T = Q.shape[0]
+        if Q.shape != (T, self.nq) or dQ.shape != (T, self.nv):         # the kernel does not bound-check
+            raise ValueError(f"RevoluteChain.series: Q (T, {self.nq}) and dQ (T, {self.nv}) expected, "
+                             f"got {Q.shape} and {dQ.shape}")
         J, jd, R = np.empty((T, 6, self.nv)), np.empty((T, 3)), np.empty((T, 3, 3))
-        _chain_pass(Q, dQ, self.iv, self.R0, self.p0, self.axes, self.Rf, self.pf, J, jd, R)
+        _chain_pass(Q, dQ, self.iq, self.iv, self.R0, self.p0, self.axes, self.Rf, self.pf, J, jd, R)
         return J, jd, R

@@ -416,8 +416,9 @@ def sensor_series(kin: ArmKinematics, Q, dQ):
 
 def stage_b(kin: ArmKinematics, q_o, dq_o, f_a, omega_g, dt, use_accel=True, use_gyro=False,
             sigma0: float = DLS_SIGMA0, lambda_max: float = DLS_LAMBDA_MAX, accel_bias=None):
-    """Stage B over a record: (qdd_hat (T, n) or None, velocity used (T, n)). Kinematics per sample
-    by Pinocchio, the closed forms in one compiled pass."""
+    """Stage B over a record: (qdd_hat (T, n) or None, velocity used (T, n)). Kinematics by
+    ArmKinematics.sensor_series (RevoluteChain's compiled pass, or Pinocchio per sample for other
+    joint types), the closed forms in one compiled pass."""
     q_o = np.ascontiguousarray(q_o, float)
     v = np.ascontiguousarray(dq_o, float)
     J, jd, R = sensor_series(kin, q_o, v)
