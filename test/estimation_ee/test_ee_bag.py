@@ -87,3 +87,36 @@ def test_bags_we_cannot_use_are_refused(tmp_path, rec, case):
         return
     with pytest.raises(ValueError, match=match):
         read_ee_bag(path, R0=rec.R0)
+
+
+@pytest.mark.parametrize("frames", [("world",), ("world", "earth")])
+def test_vision_points_decode_as_rosbags_does(frames):
+    """vision/tcp is decoded column-wise when every message has one layout and frame_id, else by
+    `rosbags` message by message; both give rosbags' stamps and points bit for bit (NaN kept)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from flexjoint_estimation import columnar
+    from flexjoint_estimation.columnar import RawTopic
+    from flexjoint_estimation.ee.bag import _points
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    T = ts.types
+    rng = np.random.default_rng(2)
+    xyz = rng.normal(size=(40, 3))
+    xyz[5, 1] = np.nan
+    stamps = 10**9 + 7 + np.arange(40) * 10**7
+    rows = []
+    for i in range(40):
+        h = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=int(stamps[i]) // 10**9,
+                                                                            nanosec=int(stamps[i]) % 10**9),
+                                     frame_id=frames[i % len(frames)])
+        m = T["geometry_msgs/msg/PointStamped"](header=h, point=T["geometry_msgs/msg/Point"](*xyz[i]))
+        rows.append(np.frombuffer(ts.serialize_cdr(m, m.__msgtype__), np.uint8))
+    raw = RawTopic("/vision/tcp", "geometry_msgs/msg/PointStamped", stamps.astype(np.int64), np.stack(rows))
+    if len(frames) == 1:
+        assert columnar.decode(raw)["frame_id"] == "world"            # the column-wise path
+    else:
+        with pytest.raises(columnar.NotColumnar, match="differ in layout"):
+            columnar.decode(raw)                                      # the rosbags path
+    st, p = _points(raw)
+    np.testing.assert_array_equal(st, stamps)
+    np.testing.assert_array_equal(p, xyz)

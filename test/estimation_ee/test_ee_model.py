@@ -61,17 +61,63 @@ def test_project_so3_equals_svd_polar_factor(eps):
         np.testing.assert_allclose(got @ got.T, np.eye(3), atol=1e-14)
 
 
-def test_batched_projection_equals_the_per_sample_one():
-    """recover_series' stacked projection = model.project_so3 matrix by matrix, including
-    far-from-orthogonal and reflected (det < 0) inputs that take the SVD branch."""
-    from flexjoint_estimation.ee.mdkkf import _project_so3_batch
+def test_recover_series_equals_the_per_sample_recovery():
+    """recover_series = model.recover sample by sample (bit for bit: the same compiled code),
+    with R NaN where psi or R^o is not finite and p, v still the plain differences."""
+    from flexjoint_estimation.ee.mdkkf import recover_series
     rng = np.random.default_rng(4)
-    A = np.array([_rand_rot(rng) + e * rng.normal(size=(3, 3)) for e in (1e-9, 1e-6, 1e-3, 0.3) for _ in range(25)])
-    A[::17] = A[::17] @ np.diag([1.0, 1.0, -1.0])
-    got = _project_so3_batch(A)
-    for a, g in zip(A, got):
-        np.testing.assert_allclose(g, M.project_so3(a), atol=1e-13)
-        assert np.linalg.det(g) > 0
+    n = 60
+    Ro = np.array([_rand_rot(rng) for _ in range(n)])
+    po, vo = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    dx = rng.normal(size=(n, 9)) * np.repeat([1e-3, 1e-2, 3e-3], 3)
+    dx[7, 7], Ro[11, 0, 0] = np.nan, np.inf
+    p, v, R = recover_series(po, vo, Ro, dx)
+    for k in range(n):
+        np.testing.assert_array_equal(p[k], po[k] - dx[k, :3])
+        np.testing.assert_array_equal(v[k], vo[k] - dx[k, 3:6])
+        if k in (7, 11):
+            assert np.isnan(R[k]).all()
+            continue
+        np.testing.assert_array_equal(R[k], M.recover(po[k], vo[k], Ro[k], dx[k])[2])
+        np.testing.assert_allclose(R[k], M.project_so3(np.linalg.solve(np.eye(3) - M.skew(dx[k, 6:]), Ro[k])),
+                                   atol=1e-15)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_fast_linearisation_and_propagation_equal_the_dense_forms(seed):
+    """phi_qd_into = phi_gamma + Gamma W Gamma^T; congruence_into = Phi Z Phi^T + Qd and
+    phi_mv_into = Phi x (dense numpy); open_loop_step and rotate_back = their matrix forms."""
+    rng = np.random.default_rng(10 + seed)
+    R, Ro = _rand_rot(rng), _rand_rot(rng)
+    w, f, r = rng.normal(size=3) * 2, rng.normal(size=3) * 10, rng.normal(size=3) * 0.2
+    Ts = 1e-3 * (1 + seed)
+    A, B = rng.normal(size=(3, 3)), rng.normal(size=(3, 3))
+    W = np.zeros((6, 6))
+    W[:3, :3], W[3:, 3:] = A @ A.T * 1e-5, B @ B.T * 1e-3
+    Phi, Gam = M.phi_gamma(*M.error_blocks(R, w, f, r), R, r, Ts)
+    Qd = Gam @ W @ Gam.T
+    P2, Q2 = np.full((9, 9), np.nan), np.full((9, 9), np.nan)
+    M.phi_qd_into(R, w, f, r, Ts, W, P2, Q2)
+    np.testing.assert_allclose(P2, Phi, rtol=0, atol=1e-16)
+    np.testing.assert_allclose(Q2, Qd, rtol=0, atol=1e-14 * np.abs(Qd).max())
+    X = rng.normal(size=(9, 9))
+    Z = X @ X.T
+    out = np.full((9, 9), np.nan)
+    M.congruence_into(Phi, Z, Qd, out)
+    want = Phi @ Z @ Phi.T + Qd
+    np.testing.assert_allclose(out, want, rtol=0, atol=1e-14 * np.abs(want).max())
+    assert np.array_equal(out, out.T)
+    x, y = rng.normal(size=9), np.full(9, np.nan)
+    M.phi_mv_into(Phi, x, y)
+    np.testing.assert_allclose(y, Phi @ x, rtol=0, atol=1e-15)
+    po, vo, g = rng.normal(size=3), rng.normal(size=3), np.array([0.0, 0.0, -9.81])
+    p1, v1, R1 = M.open_loop_step(po, vo, Ro, w, f, r, g, Ts)
+    Wx = M.skew(w)
+    R1w = M.project_so3(Ro @ (np.eye(3) + Ts * Wx + 0.5 * Ts * Ts * Wx @ Wx))
+    a = R1w @ f + g
+    np.testing.assert_allclose(R1, R1w, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(p1, po + Ts * vo - Ts * R1w @ np.cross(r, w) + 0.5 * Ts * Ts * a, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(v1, vo + Ts * a, rtol=0, atol=1e-15)
 
 
 def test_open_loop_constant_rate_matches_exponential():

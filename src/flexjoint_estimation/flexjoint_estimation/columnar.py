@@ -38,7 +38,8 @@ __all__ = ["RawTopic", "NotColumnar", "read_raw_topics", "decode", "Layout", "la
 
 _JS = "sensor_msgs/msg/JointState"
 _IMU = "sensor_msgs/msg/Imu"
-SUPPORTED = (_JS, _IMU)
+_PS = "geometry_msgs/msg/PointStamped"
+SUPPORTED = (_JS, _IMU, _PS)
 
 
 class NotColumnar(Exception):
@@ -374,6 +375,8 @@ def layout_of(msgtype: str, first: bytes) -> Layout:
                      ("angular_velocity_covariance", 9), ("linear_acceleration", 3),
                      ("linear_acceleration_covariance", 9)):
             arrays[f] = w.doubles(n)
+    elif msgtype == _PS:
+        arrays["point"] = w.doubles(3)
     else:
         raise NotColumnar(f"type {msgtype} has no columnar decoder")
     if w.o > len(first) or len(first) - w.o > 7:
@@ -394,6 +397,9 @@ def _crosscheck(lay: Layout, first: bytes, cols: dict) -> None:
         ok = ok and tuple(m.name) == lay.names
         for f in ("position", "velocity", "effort"):
             ok = ok and np.array_equal(np.asarray(getattr(m, f), float), cols[f][0], equal_nan=True)
+    elif lay.msgtype == _PS:
+        ok = ok and np.array_equal(np.asarray([m.point.x, m.point.y, m.point.z], float), cols["point"][0],
+                                   equal_nan=True)
     else:
         for f in ("orientation", "angular_velocity", "linear_acceleration"):
             v = getattr(m, f)
@@ -406,7 +412,7 @@ def _crosscheck(lay: Layout, first: bytes, cols: dict) -> None:
 
 
 def decode(raw: RawTopic, fields=None) -> dict:
-    """Columns of a fixed-layout JointState / Imu topic:
+    """Columns of a fixed-layout JointState / Imu / PointStamped topic:
     stamp_ns (int64 header stamps), frame_id, names (JointState), and one (n, count) float64
     array per numeric field (fields: only these; None = all). Raises NotColumnar if any message
     differs in layout; the layout is cross-checked on every field of the first message."""

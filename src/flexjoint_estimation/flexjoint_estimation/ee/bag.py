@@ -42,7 +42,14 @@ class EEBag:
 
 
 def _points(raw) -> tuple:
-    """(stamp_ns, xyz) of a PointStamped topic, deserialised by `rosbags` (100 Hz: few messages)."""
+    """(stamp_ns, xyz) of a PointStamped topic: the columnar decoder (cross-checked against
+    `rosbags` on the first message), or `rosbags` message by message when the layout varies
+    (e.g. frame_ids of different lengths)."""
+    try:
+        c = columnar.decode(raw, ("point",))
+        return c["stamp_ns"], c["point"].copy()
+    except columnar.NotColumnar:
+        pass
     from ..bagreplay import typestore
     ts = typestore()
     st, xyz = np.empty(len(raw.log_ns), np.int64), np.empty((len(raw.log_ns), 3))

@@ -21,7 +21,7 @@ from typing import Optional
 import numpy as np
 
 from .mdkkf import STATUSES, EEEstimate, _gain, record_arrays
-from .model import EESettings, _njit, error_blocks, open_loop_step, phi_gamma, project_so3, skew
+from .model import EESettings, _njit, congruence_into, open_loop_step, phi_qd_into, project_so3, rotate_back
 
 __all__ = ["held_position", "differentiated_velocity", "open_loop_series", "HistoryReplayFilter"]
 
@@ -80,20 +80,19 @@ def _open_loop_pass(gyro, accel, R0, p0, v0, r, g, Ts):
 
 
 @_njit
-def _b4_step(m, S3, SR, SP, zhas, r, g, Ts, W, joseph):
+def _b4_step(m, S3, SR, SP, SX, zhas, r, g, Ts, W, joseph):
     """Predict slot m from slot m-1 with the IMU sample stored at m (Phi, Gamma linearised at
     m-1, as the MD-KKF "online"), then correct with the sample captured at m, if any, and inject
     (closed loop: the state is the navigation solution itself)."""
     H = zhas.shape[0]
     i0, i1 = (m - 1) % H, m % H
     R0 = SR[i0, 0]
-    F13, F23 = error_blocks(R0, S3[i0, 2], S3[i0, 3], r)
-    Phi, Gam = phi_gamma(F13, F23, R0, r, Ts)
-    P = Phi @ SP[i0] @ Phi.T + Gam @ W @ Gam.T
+    Phi, Qd = SX[0], SX[1]                     # scratch, as the MD-KKF's ring slots
+    phi_qd_into(R0, S3[i0, 2], S3[i0, 3], r, Ts, W, Phi, Qd)
+    congruence_into(Phi, SP[i0], Qd, SP[i1])
     p, v, R = open_loop_step(S3[i0, 0], S3[i0, 1], R0, S3[i1, 2], S3[i1, 3], r, g, Ts)
     S3[i1, 0], S3[i1, 1] = p, v
     SR[i1, 0] = R
-    SP[i1] = P
     if zhas[i1]:
         _b4_correct(i1, S3, SR, SP, joseph)
 
@@ -104,18 +103,18 @@ def _b4_correct(i, S3, SR, SP, joseph):
     dx = L @ (S3[i, 4] - S3[i, 0])             # prior error estimate 0: innovation z - p
     S3[i, 0] -= dx[0:3]
     S3[i, 1] -= dx[3:6]
-    SR[i, 0] = project_so3(np.linalg.solve(np.eye(3) - skew(dx[6:9].copy()), SR[i, 0]))
+    SR[i, 0] = rotate_back(dx[6:9], SR[i, 0])
     SP[i] = Z
 
 
 @_njit
-def _b4_replay(j, k, S3, SR, SP, zhas, r, g, Ts, W, joseph):
+def _b4_replay(j, k, S3, SR, SP, SX, zhas, r, g, Ts, W, joseph):
     for m in range(j, k + 1):
-        _b4_step(m, S3, SR, SP, zhas, r, g, Ts, W, joseph)
+        _b4_step(m, S3, SR, SP, SX, zhas, r, g, Ts, W, joseph)
 
 
 @_njit
-def _b4_position(j, z, V, k, k_start, horizon, S3, SR, SP, zhas, r, g, Ts, W, joseph):
+def _b4_position(j, z, V, k, k_start, horizon, S3, SR, SP, SX, zhas, r, g, Ts, W, joseph):
     """A sample captured at j <= k: store it, revert to j - 1 and re-run j..k.
     Returns (status code as in mdkkf.STATUSES, replayed steps)."""
     for a in range(3):
@@ -135,12 +134,12 @@ def _b4_position(j, z, V, k, k_start, horizon, S3, SR, SP, zhas, r, g, Ts, W, jo
         _b4_correct(i, S3, SR, SP, joseph)
         j0 = j + 1
     if j0 <= k:
-        _b4_replay(j0, k, S3, SR, SP, zhas, r, g, Ts, W, joseph)
+        _b4_replay(j0, k, S3, SR, SP, SX, zhas, r, g, Ts, W, joseph)
     return 0, k - j0 + 1
 
 
 @_njit
-def _b4_record_kernel(k0, gyro, accel, ev_k, ev_j, ev_z, V, horizon, S3, SR, SP, zhas, r, g, Ts, W, joseph,
+def _b4_record_kernel(k0, gyro, accel, ev_k, ev_j, ev_z, V, horizon, S3, SR, SP, SX, zhas, r, g, Ts, W, joseph,
                       RTv, RTR, RTP, counts):
     """B4 over a whole record in one compiled pass (the calls of imu() / position())."""
     T = gyro.shape[0]
@@ -157,9 +156,9 @@ def _b4_record_kernel(k0, gyro, accel, ev_k, ev_j, ev_z, V, horizon, S3, SR, SP,
             i = k % H
             S3[i, 2], S3[i, 3] = gyro[k], accel[k]
             zhas[i] = False
-            _b4_step(k, S3, SR, SP, zhas, r, g, Ts, W, joseph)
+            _b4_step(k, S3, SR, SP, SX, zhas, r, g, Ts, W, joseph)
         while e < ev_k.shape[0] and ev_k[e] == k:
-            st, m = _b4_position(ev_j[e], ev_z[e], V, k, k0, horizon, S3, SR, SP, zhas, r, g, Ts, W, joseph)
+            st, m = _b4_position(ev_j[e], ev_z[e], V, k, k0, horizon, S3, SR, SP, SX, zhas, r, g, Ts, W, joseph)
             counts[st] += 1
             n += m
             e += 1
@@ -190,6 +189,7 @@ class HistoryReplayFilter:
         self._S3 = np.zeros((H, 5, 3))          # p, v, w, f, z
         self._SR = np.zeros((H, 2, 3, 3))       # R, V of z
         self._SP = np.zeros((H, 9, 9))
+        self._SX = np.zeros((2, 9, 9))          # scratch: Phi, Gamma W Gamma^T of the step
         self._zhas = np.zeros(H, dtype=np.bool_)
         self._W = np.ascontiguousarray(self.s.W)
         self._r, self._g = self.s.lever_arm.copy(), self.s.gravity.copy()
@@ -226,7 +226,7 @@ class HistoryReplayFilter:
             z, V = self._pending.pop(k)
             self._S3[i, 4], self._SR[i, 1], self._zhas[i] = z, V, True
         s = self.s
-        _b4_step(k, self._S3, self._SR, self._SP, self._zhas, self._r, self._g, s.Ts, self._W, s.joseph)
+        _b4_step(k, self._S3, self._SR, self._SP, self._SX, self._zhas, self._r, self._g, s.Ts, self._W, s.joseph)
         self.k = k
 
     def position(self, j: int, z, V=None) -> str:
@@ -246,7 +246,8 @@ class HistoryReplayFilter:
             self.counts[st] += 1
             return st
         s = self.s
-        code, n = _b4_position(j, z, V, k, self.k_start, s.horizon_steps, self._S3, self._SR, self._SP, self._zhas,
+        code, n = _b4_position(j, z, V, k, self.k_start, s.horizon_steps, self._S3, self._SR, self._SP, self._SX,
+                               self._zhas,
                                self._r, self._g, s.Ts, self._W, s.joseph)
         st = STATUSES[code]
         self.counts[st] += 1
@@ -263,7 +264,8 @@ class HistoryReplayFilter:
         T = gyro.shape[0]
         s = self.s
         n = _b4_record_kernel(self.k_start, gyro, accel, ev_k, ev_j, ev_z, V, s.horizon_steps, self._S3, self._SR,
-                              self._SP, self._zhas, self._r, self._g, s.Ts, self._W, s.joseph, RTv, RTR, RTP, counts)
+                              self._SP, self._SX, self._zhas, self._r, self._g, s.Ts, self._W, s.joseph, RTv, RTR, RTP,
+                              counts)
         if n < 0:
             raise ValueError(f"HistoryReplayFilter.run_record: non-finite IMU sample at step {-n}")
         self.k = T - 1

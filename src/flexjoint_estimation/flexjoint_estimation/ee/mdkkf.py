@@ -36,7 +36,8 @@ from typing import Optional
 
 import numpy as np
 
-from .model import EESettings, _njit, error_blocks, open_loop_step, phi_gamma, project_so3, recover, skew
+from .model import (EESettings, _inv3, _njit, congruence_into, open_loop_step, phi_mv_into, phi_qd_into, project_so3,
+                    recover, rotate_back)
 
 __all__ = ["MDKKF", "Reference", "EEEstimate", "FUSED", "STATUSES"]
 
@@ -69,16 +70,26 @@ class EEEstimate:
 @_njit
 def _gain(M, V, joseph):
     """L = M C^T (C M C^T + V)^-1 and Z = M - L C M (4.15a, c) for C = [-I 0 0]:
-    C M C^T = M_pp, M C^T = -M[:, :3]; a linear solve, no explicit inverse."""
-    S = M[0:3, 0:3] + V
-    L = -np.linalg.solve(S, np.ascontiguousarray(M[0:3, :])).T     # S symmetric: (S^-1 M[:3,:])^T
+    C M C^T = M_pp, M C^T = -M[:, :3], so L = -(S^-1 M[:3, :])^T with S = M_pp + V (3x3, SPD)."""
+    Si = _inv3(M[0:3, 0:3] + V)
+    L = np.empty((9, 3))
+    for a in range(9):
+        for c in range(3):
+            L[a, c] = -(Si[c, 0] * M[0, a] + Si[c, 1] * M[1, a] + Si[c, 2] * M[2, a])
+    Z = np.empty((9, 9))
     if joseph:
         IKC = np.eye(9)
         IKC[:, 0:3] += L                                             # I - L C
-        Z = IKC @ M @ IKC.T + L @ V @ L.T
+        Zj = IKC @ np.ascontiguousarray(M) @ IKC.T + L @ np.ascontiguousarray(V) @ L.T
+        Z[:, :] = Zj
     else:
-        Z = M + L @ M[0:3, :]                                        # M - L C M
-    return np.ascontiguousarray(L), 0.5 * (Z + Z.T)
+        for a in range(9):                                           # M - L C M = M + L M[:3, :]
+            for b in range(9):
+                Z[a, b] = M[a, b] + L[a, 0] * M[0, b] + L[a, 1] * M[1, b] + L[a, 2] * M[2, b]
+    for a in range(9):
+        for b in range(a):
+            Z[a, b] = Z[b, a] = 0.5 * (Z[a, b] + Z[b, a])
+    return L, Z
 
 
 @_njit
@@ -99,25 +110,23 @@ def _imu_kernel(k, w, f, V3, R3, V9, M9, has, r, g, Ts, W, use_ref, rPhi, rQd, r
             return False                                             # rejected, state untouched
     H = has.shape[0]
     i0, i1 = (k - 1) % H, k % H
+    Phi, Qd = M9[i0, 0], M9[i0, 1]
     if use_ref:
-        Phi, Qd = rPhi[k - 1 - rk0], rQd[k - 1 - rk0]
+        Phi[:, :], Qd[:, :] = rPhi[k - 1 - rk0], rQd[k - 1 - rk0]
     else:                                                            # linearised at the open loop
-        F13, F23 = error_blocks(R3[i0, 0], V3[i0, 2], V3[i0, 3], r)
-        Phi, Gam = phi_gamma(F13, F23, R3[i0, 0], r, Ts)
-        Qd = Gam @ W @ Gam.T
-    M9[i0, 0], M9[i0, 1] = Phi, Qd
+        phi_qd_into(R3[i0, 0], V3[i0, 2], V3[i0, 3], r, Ts, W, Phi, Qd)
     p1, v1, R1 = open_loop_step(V3[i0, 0], V3[i0, 1], R3[i0, 0], w, f, r, g, Ts)   # Step 1 (4.7)
     V3[i1, 0], V3[i1, 1], V3[i1, 2], V3[i1, 3] = p1, v1, w, f
     R3[i1, 0] = R1
-    dx = Phi @ V9[i0, 1]                                             # Step 2 (4.14a)
-    V9[i1, 0], V9[i1, 1] = dx, dx
+    phi_mv_into(Phi, V9[i0, 1], V9[i1, 0])                          # Step 2 (4.14a)
+    V9[i1, 1] = V9[i1, 0]
     V9[i1, 2] = 0.0
     has[i1] = False
     if pre:
         M9[i1, 2], M9[i1, 3] = rM[k - rk0], rM[k - rk0]
     else:
-        M = Phi @ M9[i0, 3] @ Phi.T + Qd                             # (4.15b)
-        M9[i1, 2], M9[i1, 3] = M, M
+        congruence_into(Phi, M9[i0, 3], Qd, M9[i1, 2])              # (4.15b)
+        M9[i1, 3] = M9[i1, 2]
     if log_on:
         _log(k, i1, V3, R3, V9, M9, lk0, Lv, LR, LP)
     return True
@@ -130,36 +139,34 @@ def _rerun_kernel(j, k, V3, R3, V9, M9, has, pre, rL, rZ, rk0, joseph, log_on, l
     H = has.shape[0]
     m = j
     i = m % H
-    dx = V9[i, 0].copy()
-    M = M9[i, 2].copy()
     n = 0
-    while True:
+    while True:                                                      # V9[i, 0] / M9[i, 2]: a priori at m
+        dx = V9[i, 1]
         if has[i]:
             if pre:
                 L, Z = rL[m - rk0], rZ[m - rk0]
             else:
-                L, Z = _gain(M, R3[i, 1], joseph)
-            innov = V3[i, 4] - V3[i, 0] + dx[0:3]                    # dy - C dx^o, (4.14c) with (4.16)
-            dx = dx + L @ innov                                      # (4.14b), first branch
+                L, Z = _gain(M9[i, 2], R3[i, 1], joseph)
+            for a in range(9):                                       # (4.14b), first branch, with
+                dx[a] = V9[i, 0, a]                                  # dy - C dx^o of (4.14c), (4.16)
+                for c in range(3):
+                    dx[a] += L[a, c] * (V3[i, 4, c] - V3[i, 0, c] + V9[i, 0, c])
+            M9[i, 3] = Z
         else:
-            Z = M
-        V9[i, 1] = dx
-        M9[i, 3] = Z
+            dx[:] = V9[i, 0]
+            M9[i, 3] = M9[i, 2]
         if log_on:
             _log(m, i, V3, R3, V9, M9, lk0, Lv, LR, LP)
         if m == k:
             break
-        Phi = M9[i, 0]
-        Qd = M9[i, 1]
+        i0 = i
         m += 1
         i = m % H
-        dx = Phi @ dx - V9[i, 2]                                     # (4.14a), procedure step 4
-        V9[i, 0] = dx
-        if pre:
-            M = M9[i, 2].copy()
-        else:
-            M = Phi @ Z @ Phi.T + Qd
-            M9[i, 2] = M
+        phi_mv_into(M9[i0, 0], V9[i0, 1], V9[i, 0])                 # (4.14a), procedure step 4
+        for a in range(9):
+            V9[i, 0, a] -= V9[i, 2, a]
+        if not pre:
+            congruence_into(M9[i0, 0], M9[i0, 3], M9[i0, 1], M9[i, 2])
         n += 1
     return n
 
@@ -172,7 +179,7 @@ def _inject_kernel(k, V3, R3, V9, M9, log_on, lk0, Lv, LR, LP):
     d = V9[i, 1].copy()
     V3[i, 0] -= d[0:3]
     V3[i, 1] -= d[3:6]
-    R3[i, 0] = project_so3(np.linalg.solve(np.eye(3) - skew(d[6:9].copy()), R3[i, 0]))
+    R3[i, 0] = rotate_back(d[6:9], R3[i, 0])
     V9[i, 2] += d
     V9[i, 0] -= d
     V9[i, 1] = 0.0
@@ -250,10 +257,7 @@ def _reference_arrays(R, w, f, r, Ts, W):
     Phi = np.empty((T, 9, 9))
     Qd = np.empty((T, 9, 9))
     for k in range(T):
-        F13, F23 = error_blocks(R[k], w[k], f[k], r)
-        P, G = phi_gamma(F13, F23, R[k], r, Ts)
-        Phi[k] = P
-        Qd[k] = G @ W @ G.T
+        phi_qd_into(R[k], w[k], f[k], r, Ts, W, Phi[k], Qd[k])
     return Phi, Qd
 
 
@@ -272,7 +276,8 @@ def _schedule_kernel(Phi, Qd, M0, V, Nv, phase, k0, joseph):
         else:
             Z = M
         Zs[i] = Z
-        M = Phi[i] @ Z @ Phi[i].T + Qd[i]
+        M = np.empty((9, 9))
+        congruence_into(Phi[i], Z, Qd[i], M)
     return L, Ms, Zs
 
 
@@ -539,40 +544,18 @@ def record_arrays(gyro, accel, stamps, arrivals, z, V):
 
 
 def recover_series(po, vo, Ro, dx):
-    """Vectorised (4.17) over a log: (p, v_wr, R) arrays."""
-    p = po - dx[:, 0:3]
-    v = vo - dx[:, 3:6]
-    psi = dx[:, 6:9]
-    n = len(psi)
-    Sk = np.zeros((n, 3, 3))
-    Sk[:, 0, 1], Sk[:, 0, 2], Sk[:, 1, 2] = -psi[:, 2], psi[:, 1], -psi[:, 0]
-    Sk[:, 1, 0], Sk[:, 2, 0], Sk[:, 2, 1] = psi[:, 2], -psi[:, 1], psi[:, 0]
-    ok = np.isfinite(psi).all(axis=1) & np.isfinite(Ro.reshape(n, 9)).all(axis=1)
-    R = np.full((n, 3, 3), np.nan)
-    if ok.any():
-        R[ok] = _project_so3_batch(np.linalg.solve(np.eye(3) - Sk[ok], Ro[ok]))
+    """(4.17) over a log: (p, v_wr, R) arrays; R NaN where psi or R^o is not finite."""
+    return _recover_series(np.ascontiguousarray(po, dtype=float), np.ascontiguousarray(vo, dtype=float),
+                           np.ascontiguousarray(Ro, dtype=float), np.ascontiguousarray(dx, dtype=float))
+
+
+@_njit
+def _recover_series(po, vo, Ro, dx):
+    n = dx.shape[0]
+    p, v, R = np.empty((n, 3)), np.empty((n, 3)), np.full((n, 3, 3), np.nan)
+    for k in range(n):
+        p[k] = po[k] - dx[k, 0:3]
+        v[k] = vo[k] - dx[k, 3:6]
+        if np.isfinite(dx[k, 6:9]).all() and np.isfinite(Ro[k]).all():
+            R[k] = recover(po[k], vo[k], Ro[k], dx[k])[2]
     return p, v, R
-
-
-def _project_so3_batch(A):
-    """model.project_so3 over a stack: the Newton polar iteration Q <- (Q + Q^-T) / 2 (one or two
-    steps for these near-orthogonal matrices, an order of magnitude cheaper than an SVD each),
-    the SVD polar factor for the matrices it does not settle (det <= 0 or no convergence)."""
-    Q = A.copy()
-    todo = np.linalg.det(Q) > 0
-    for _ in range(30):
-        if not todo.any():
-            break
-        Qi = Q[todo]
-        Qn = 0.5 * (Qi + np.swapaxes(np.linalg.inv(Qi), -1, -2))
-        d = np.abs(Qn - Qi).max(axis=(1, 2))
-        Q[todo] = Qn
-        idx = np.flatnonzero(todo)
-        todo[idx[d < 1e-15]] = False
-    rest = np.flatnonzero(todo | ~(np.linalg.det(A) > 0))
-    if len(rest):
-        U, _, Vt = np.linalg.svd(A[rest])
-        D = np.ones((len(rest), 3))
-        D[:, 2] = np.sign(np.linalg.det(U @ Vt))
-        Q[rest] = (U * D[:, None, :]) @ Vt
-    return Q

@@ -20,8 +20,9 @@ except ImportError:                       # pragma: no cover
     def _njit(f):
         return f
 
-__all__ = ["EESettings", "skew", "project_so3", "open_loop_step", "error_blocks", "phi_gamma",
-           "recover", "tcp_velocity", "rotation_error", "C_POS", "GAIN_MODES", "VARIANTS"]
+__all__ = ["EESettings", "skew", "project_so3", "open_loop_step", "error_blocks", "phi_gamma", "phi_qd_into",
+           "phi_mv_into", "congruence_into", "rotate_back", "recover", "tcp_velocity", "rotation_error", "C_POS",
+           "GAIN_MODES", "VARIANTS"]
 
 # (4.11b): dy = p~ - p^o = C dx + n_p
 C_POS = np.hstack([-np.eye(3), np.zeros((3, 6))])
@@ -66,6 +67,32 @@ def _inv3(A):
 
 
 @_njit
+def _polar_newton(Q) -> bool:
+    """In place: Q <- (Q + Q^-T) / 2 until the step is below 1e-15 (True), or False after 30
+    steps. Q^-T = cofactors / det, written out (no allocation; the arithmetic of _inv3)."""
+    for _ in range(30):
+        c00 = Q[1, 1] * Q[2, 2] - Q[1, 2] * Q[2, 1]
+        c01 = Q[1, 2] * Q[2, 0] - Q[1, 0] * Q[2, 2]
+        c02 = Q[1, 0] * Q[2, 1] - Q[1, 1] * Q[2, 0]
+        c10 = Q[0, 2] * Q[2, 1] - Q[0, 1] * Q[2, 2]
+        c11 = Q[0, 0] * Q[2, 2] - Q[0, 2] * Q[2, 0]
+        c12 = Q[0, 1] * Q[2, 0] - Q[0, 0] * Q[2, 1]
+        c20 = Q[0, 1] * Q[1, 2] - Q[0, 2] * Q[1, 1]
+        c21 = Q[0, 2] * Q[1, 0] - Q[0, 0] * Q[1, 2]
+        c22 = Q[0, 0] * Q[1, 1] - Q[0, 1] * Q[1, 0]
+        det = Q[0, 0] * c00 + Q[0, 1] * c01 + Q[0, 2] * c02
+        d = 0.0
+        for i, ci in enumerate(((c00, c01, c02), (c10, c11, c12), (c20, c21, c22))):
+            for j in range(3):
+                qn = 0.5 * (Q[i, j] + ci[j] / det)
+                d = max(d, abs(qn - Q[i, j]))
+                Q[i, j] = qn
+        if d < 1e-15:
+            return True
+    return False
+
+
+@_njit
 def project_so3(R) -> np.ndarray:
     """Nearest rotation, the polar factor U V^T of R = U S V^T (spec §5.2, R7). Computed by the
     Newton polar iteration Q <- (Q + Q^-T) / 2, which converges quadratically to that factor for
@@ -73,13 +100,8 @@ def project_so3(R) -> np.ndarray:
     magnitude cheaper than a LAPACK SVD per sample). SVD for det <= 0 or no convergence.
     Tested equal to the SVD projection."""
     Q = np.ascontiguousarray(R).copy()
-    if _det3(Q) > 0:
-        for _ in range(30):
-            Qn = 0.5 * (Q + _inv3(Q).T)
-            d = np.abs(Qn - Q).max()
-            Q = Qn
-            if d < 1e-15:
-                return Q
+    if _det3(Q) > 0 and _polar_newton(Q):
+        return Q
     U, _, Vt = np.linalg.svd(np.ascontiguousarray(R))
     Q = U @ Vt
     if _det3(Q) < 0:
@@ -88,16 +110,54 @@ def project_so3(R) -> np.ndarray:
     return Q
 
 
+@_njit
+def rotate_back(psi, Ro) -> np.ndarray:
+    """project_so3((I - [psi x])^-1 R^o): the orientation update of (4.17c) and of an injection."""
+    A = np.eye(3)
+    A[0, 1], A[0, 2], A[1, 2] = psi[2], -psi[1], psi[0]
+    A[1, 0], A[2, 0], A[2, 1] = -psi[2], psi[1], -psi[0]
+    Ai = _inv3(A)
+    R = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = Ai[i, 0] * Ro[0, j] + Ai[i, 1] * Ro[1, j] + Ai[i, 2] * Ro[2, j]
+    return project_so3(R)
+
+
 # Eq. (4.7): open-loop inertial prediction, sample k+1 drives the step k -> k+1
 @_njit
 def open_loop_step(po, vo, Ro, w, f, r, g, Ts):
     """(p^o, v^o, R^o)(k) and the IMU sample (w~, f~)(k+1) -> (p^o, v^o, R^o)(k+1), Eq. (4.7),
-    R^o projected onto SO(3) after the truncated exponential (§5.2)."""
-    Wx = skew(w)
-    R1 = project_so3(Ro @ (np.eye(3) + Ts * Wx + (0.5 * Ts * Ts) * (Wx @ Wx)))   # (4.7a)
-    a = R1 @ f + g                                                              # R^o f~ + g^s
-    p1 = po + Ts * vo - Ts * (R1 @ np.cross(r, w)) + (0.5 * Ts * Ts) * a        # (4.7b) row 1; [r x] w
-    v1 = vo + Ts * a                                                            # (4.7b) row 2
+    R^o projected onto SO(3) after the truncated exponential (§5.2). Written out in scalars: a
+    1 kHz filter runs it once per sample, and B4 once per sample of every replay."""
+    h, h2 = Ts, 0.5 * Ts * Ts
+    # E = I + Ts [w x] + Ts^2/2 [w x]^2, with [w x]^2 = w w^T - |w|^2 I
+    ww = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+    E = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            E[i, j] = h2 * w[i] * w[j]
+        E[i, i] += 1.0 - h2 * ww
+    E[0, 1] -= h * w[2]
+    E[0, 2] += h * w[1]
+    E[1, 2] -= h * w[0]
+    E[1, 0] += h * w[2]
+    E[2, 0] -= h * w[1]
+    E[2, 1] += h * w[0]
+    R1 = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            R1[i, j] = Ro[i, 0] * E[0, j] + Ro[i, 1] * E[1, j] + Ro[i, 2] * E[2, j]
+    if not (_det3(R1) > 0 and _polar_newton(R1)):
+        R1 = project_so3(R1)                                                   # (4.7a)
+    rw0 = r[1] * w[2] - r[2] * w[1]                                            # [r x] w
+    rw1 = r[2] * w[0] - r[0] * w[2]
+    rw2 = r[0] * w[1] - r[1] * w[0]
+    p1, v1 = np.empty(3), np.empty(3)
+    for i in range(3):
+        a = R1[i, 0] * f[0] + R1[i, 1] * f[1] + R1[i, 2] * f[2] + g[i]          # R^o f~ + g^s
+        p1[i] = po[i] + h * vo[i] - h * (R1[i, 0] * rw0 + R1[i, 1] * rw1 + R1[i, 2] * rw2) + h2 * a   # (4.7b)
+        v1[i] = vo[i] + h * a
     return p1, v1, R1
 
 
@@ -128,6 +188,96 @@ def phi_gamma(F13, F23, Ro, r, Ts):
     return Phi, Gam
 
 
+@_njit
+def phi_qd_into(R, w, f, r, Ts, W, Phi, Qd) -> None:
+    """Phi(k) and Gamma(k) W Gamma(k)^T of phi_gamma(error_blocks(R, w, f, r), R, r, Ts), written
+    into the 9x9 arrays Phi and Qd without temporaries (the filters' per-sample linearisation;
+    tested equal to phi_gamma). W = blkdiag(Sigma_w, Sigma_f), its off-diagonal blocks ignored."""
+    h, h2, h3 = Ts, 0.5 * Ts * Ts, Ts ** 3 / 6.0
+    c = np.empty(3)                                   # c = R [r x] w, a = R f
+    a = np.empty(3)
+    rw0, rw1, rw2 = r[1] * w[2] - r[2] * w[1], r[2] * w[0] - r[0] * w[2], r[0] * w[1] - r[1] * w[0]
+    for i in range(3):
+        c[i] = R[i, 0] * rw0 + R[i, 1] * rw1 + R[i, 2] * rw2
+        a[i] = R[i, 0] * f[0] + R[i, 1] * f[1] + R[i, 2] * f[2]
+    F13 = np.empty((3, 3))                            # -[c x]
+    F23 = np.empty((3, 3))                            # [a x]
+    F13[0, 0] = F13[1, 1] = F13[2, 2] = 0.0
+    F23[0, 0] = F23[1, 1] = F23[2, 2] = 0.0
+    F13[0, 1], F13[0, 2], F13[1, 2] = c[2], -c[1], c[0]
+    F13[1, 0], F13[2, 0], F13[2, 1] = -c[2], c[1], -c[0]
+    F23[0, 1], F23[0, 2], F23[1, 2] = -a[2], a[1], -a[0]
+    F23[1, 0], F23[2, 0], F23[2, 1] = a[2], -a[1], a[0]
+    Phi[:, :] = 0.0
+    for i in range(9):
+        Phi[i, i] = 1.0
+    for i in range(3):
+        Phi[i, 3 + i] = h
+        for j in range(3):
+            Phi[i, 6 + j] = h * F13[i, j] + h2 * F23[i, j]
+            Phi[3 + i, 6 + j] = h * F23[i, j]
+    # Gamma = [[G00, G01], [G10, G11], [G20, 0]] (phi_gamma), columns (n_w, n_f)
+    G = np.zeros((9, 6))
+    for i in range(3):
+        for j in range(3):
+            rs = R[i, (j + 1) % 3] * r[(j + 2) % 3] - R[i, (j + 2) % 3] * r[(j + 1) % 3]   # (R [r x])_ij
+            f13r = F13[i, 0] * R[0, j] + F13[i, 1] * R[1, j] + F13[i, 2] * R[2, j]
+            f23r = F23[i, 0] * R[0, j] + F23[i, 1] * R[1, j] + F23[i, 2] * R[2, j]
+            G[i, j] = -h * rs - h2 * f13r - h3 * f23r
+            G[i, 3 + j] = h2 * R[i, j]
+            G[3 + i, j] = -h2 * f23r
+            G[3 + i, 3 + j] = h * R[i, j]
+            G[6 + i, j] = -h * R[i, j]
+    GW = np.empty((9, 6))                             # Gamma W, W block-diagonal
+    for i in range(9):
+        for j in range(3):
+            GW[i, j] = G[i, 0] * W[0, j] + G[i, 1] * W[1, j] + G[i, 2] * W[2, j]
+            GW[i, 3 + j] = G[i, 3] * W[3, 3 + j] + G[i, 4] * W[4, 3 + j] + G[i, 5] * W[5, 3 + j]
+    for i in range(9):
+        for j in range(i + 1):
+            s = 0.0
+            for m in range(6):
+                s += GW[i, m] * G[j, m]
+            Qd[i, j] = s
+            Qd[j, i] = s
+
+
+@_njit
+def phi_mv_into(Phi, x, out) -> None:
+    """out = Phi x for a Phi of phi_gamma's pattern: identity, Ts I at (p, v), blocks at
+    (p, psi) and (v, psi); the other entries are read as the identity's."""
+    for i in range(3):
+        out[i] = x[i] + Phi[i, 3 + i] * x[3 + i] + Phi[i, 6] * x[6] + Phi[i, 7] * x[7] + Phi[i, 8] * x[8]
+        out[3 + i] = x[3 + i] + Phi[3 + i, 6] * x[6] + Phi[3 + i, 7] * x[7] + Phi[3 + i, 8] * x[8]
+        out[6 + i] = x[6 + i]
+
+
+@_njit
+def congruence_into(Phi, Z, Qd, out) -> None:
+    """out = Phi Z Phi^T + Qd (4.15b) for a Phi of phi_gamma's pattern (see phi_mv_into) and a
+    symmetric Z: the two block-sparse products cost about a fifth of the dense ones and need no
+    temporaries beyond one 9x9. Exactly symmetric. Tested against the dense product."""
+    Y = np.empty((9, 9))                              # Y = Phi Z (rows)
+    for j in range(9):
+        for i in range(3):
+            Y[i, j] = (Z[i, j] + Phi[i, 3 + i] * Z[3 + i, j] + Phi[i, 6] * Z[6, j] + Phi[i, 7] * Z[7, j]
+                       + Phi[i, 8] * Z[8, j])
+            Y[3 + i, j] = Z[3 + i, j] + Phi[3 + i, 6] * Z[6, j] + Phi[3 + i, 7] * Z[7, j] + Phi[3 + i, 8] * Z[8, j]
+            Y[6 + i, j] = Z[6 + i, j]
+    for i in range(9):                                # out = Y Phi^T + Qd, lower triangle mirrored
+        for j in range(3):
+            if j <= i:
+                out[i, j] = (Y[i, j] + Phi[j, 3 + j] * Y[i, 3 + j] + Phi[j, 6] * Y[i, 6] + Phi[j, 7] * Y[i, 7]
+                             + Phi[j, 8] * Y[i, 8]) + Qd[i, j]
+            if 3 + j <= i:
+                out[i, 3 + j] = (Y[i, 3 + j] + Phi[3 + j, 6] * Y[i, 6] + Phi[3 + j, 7] * Y[i, 7]
+                                 + Phi[3 + j, 8] * Y[i, 8]) + Qd[i, 3 + j]
+            if 6 + j <= i:
+                out[i, 6 + j] = Y[i, 6 + j] + Qd[i, 6 + j]
+        for j in range(i):
+            out[j, i] = out[i, j]
+
+
 def F_G(R, Ro, w, f, r):
     """Continuous F(t), G(t) of Eq. (4.12) (for tests and the scipy oracle)."""
     F13, F23 = error_blocks(R, w, f, r)
@@ -147,10 +297,7 @@ def F_G(R, Ro, w, f, r):
 def recover(po, vo, Ro, dx):
     """a-posteriori (p^_TCP, v^_wr, R^) from the open loop and the error estimate, Eq. (4.17);
     R^ = (I - [psi x])^-1 R^o, then projected onto SO(3) (spec R7)."""
-    p = po - dx[0:3]
-    v = vo - dx[3:6]
-    R = np.linalg.solve(np.eye(3) - skew(dx[6:9].copy()), np.ascontiguousarray(Ro))
-    return p, v, project_so3(R)
+    return po - dx[0:3], vo - dx[3:6], rotate_back(dx[6:9], Ro)
 
 
 def rotation_error(R_hat, R_true) -> np.ndarray:
