@@ -10,7 +10,11 @@
     the compiled pass, process CPU time against the bag's duration.
 CPU times are process CPU (time.process_time): wall time on a shared machine counts other jobs.
 Goals (issue 16): MD-KKF CPU per sample <= 1/2 of B4's at a 10 ms delay; offline replay >= 100x
-real time. Writes docs/results/bench_ee.json/.md (volatile: date and load recorded). The accuracy
+real time. At a 10 ms delay B4 re-runs 11 of every 10 steps, so it costs about 2.1 filter steps
+per sample; the online-gain MD-KKF (B4's own linearisation) re-propagates its covariance over
+the same 10 steps, so its ratio stays below that bound. The seed's configuration, gains
+pre-computed on the desired trajectory (Remark 4.1), does no covariance work at run time; both
+ratios are reported. Writes docs/results/bench_ee.json/.md (volatile: date and load recorded). The accuracy
 of both filters on the same data is in docs/results/estimation_ee (reproduce_ee).
 """
 from __future__ import annotations
@@ -70,7 +74,10 @@ def main() -> int:
     run_mdkkf(r10, sref, ref, live=True)
     pre_live = _cpu(lambda: run_mdkkf(r10, sref, ref, live=True)["rt"], n)
     pre_rec = _cpu(lambda: run_mdkkf(r10, sref, ref)["rt"], n)
-    out.update({"mdkkf_precomputed_live_us": pre_live, "mdkkf_precomputed_record_us": pre_rec})
+    d10 = out["delays_ms"]["10"]
+    out.update({"mdkkf_precomputed_live_us": pre_live, "mdkkf_precomputed_record_us": pre_rec,
+                "live_ratio_b4_over_mdkkf_precomputed": d10["b4_live_us"] / pre_live,
+                "record_ratio_b4_over_mdkkf_precomputed": d10["b4_record_us"] / pre_rec})
     with tempfile.TemporaryDirectory() as tmp:
         bag_path = write_ee_bag(Path(tmp) / "ee", rec)
 
@@ -94,6 +101,10 @@ def main() -> int:
     tab2 = md_table(["measure", "value", "goal"], [
         ["MD-KKF, gains pre-computed on the desired trajectory, per-sample calls (µs/step)", fmt(pre_live), "–"],
         ["MD-KKF, gains pre-computed, compiled pass (µs/step)", fmt(pre_rec), "–"],
+        ["B4 (10 ms) / MD-KKF with gains pre-computed, per-sample calls",
+         fmt(out["live_ratio_b4_over_mdkkf_precomputed"]), "≥ 2"],
+        ["B4 (10 ms) / MD-KKF with gains pre-computed, compiled pass",
+         fmt(out["record_ratio_b4_over_mdkkf_precomputed"]), "≥ 2"],
         [f"offline replay of a {rec.T * rec.Ts:.0f} s ee/imu + vision/tcp MCAP bag (read + compiled pass, online "
          "gains): x real time", fmt(rt_factor), "≥ 100"]])
     path = write_result("bench_ee", out, {"b4": tab, "speed": tab2}, command="python bench/bench_ee.py", volatile=True)

@@ -163,8 +163,10 @@ def _b4_record_kernel(k0, gyro, accel, ev_k, ev_j, ev_z, V, horizon, S3, SR, SP,
             n += m
             e += 1
         i = k % H
-        RTv[k, 0:3], RTv[k, 3:6] = S3[i, 0], S3[i, 1]
-        RTR[k] = SR[i, 0]
+        for a in range(3):                          # element by element, as the MD-KKF's log
+            RTv[k, a], RTv[k, 3 + a] = S3[i, 0, a], S3[i, 1, a]
+            for c in range(3):
+                RTR[k, a, c] = SR[i, 0, a, c]
         for a in range(9):
             RTP[k, a] = SP[i, a, a]
     return n

@@ -93,13 +93,24 @@ def _gain(M, V, joseph):
 
 
 @_njit
+def _put(n, i, V3, R3, V9, M9, Lv, LR, LP):
+    """Row n of a log (p^o, v^o, dx; R^o; diag Z) from ring slot i, element by element (slice
+    assignments cost more than the filter step itself here)."""
+    for a in range(3):
+        Lv[n, a] = V3[i, 0, a]
+        Lv[n, 3 + a] = V3[i, 1, a]
+        for b in range(3):
+            LR[n, a, b] = R3[i, 0, a, b]
+    for a in range(9):
+        Lv[n, 6 + a] = V9[i, 1, a]
+        LP[n, a] = M9[i, 3, a, a]
+
+
+@_njit
 def _log(m, i, V3, R3, V9, M9, lk0, Lv, LR, LP):
     n = m - lk0
     if 0 <= n < Lv.shape[0]:
-        Lv[n, 0:3], Lv[n, 3:6], Lv[n, 6:15] = V3[i, 0], V3[i, 1], V9[i, 1]
-        LR[n] = R3[i, 0]
-        for a in range(9):
-            LP[n, a] = M9[i, 3, a, a]
+        _put(n, i, V3, R3, V9, M9, Lv, LR, LP)
 
 
 @_njit
@@ -243,11 +254,7 @@ def _record_kernel(k0, gyro, accel, ev_k, ev_j, ev_z, V, horizon, variant_b, V3,
             counts[st] += 1
             n += m
             e += 1
-        i = k % H
-        RTv[k, 0:3], RTv[k, 3:6], RTv[k, 6:15] = V3[i, 0], V3[i, 1], V9[i, 1]
-        RTR[k] = R3[i, 0]
-        for a in range(9):
-            RTP[k, a] = M9[i, 3, a, a]
+        _put(k, k % H, V3, R3, V9, M9, RTv, RTR, RTP)
     return n
 
 
