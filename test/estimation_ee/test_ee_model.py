@@ -118,6 +118,14 @@ def test_fast_linearisation_and_propagation_equal_the_dense_forms(seed):
     np.testing.assert_allclose(R1, R1w, rtol=0, atol=1e-15)
     np.testing.assert_allclose(p1, po + Ts * vo - Ts * R1w @ np.cross(r, w) + 0.5 * Ts * Ts * a, rtol=0, atol=1e-15)
     np.testing.assert_allclose(v1, vo + Ts * a, rtol=0, atol=1e-15)
+    psi = rng.normal(size=3) * 1e-3
+    np.testing.assert_allclose(M.rotate_back(psi, Ro), M.project_so3(np.linalg.solve(np.eye(3) - M.skew(psi), Ro)),
+                               rtol=0, atol=1e-15)
+    # the in-place projections keep the unprojected matrix for the SVD branch (det <= 0 here)
+    bad = np.diag([1.0, 1.0, -1.0]) @ Ro
+    z3 = np.zeros(3)
+    np.testing.assert_allclose(M.open_loop_step(z3, z3, bad, z3, z3, z3, z3, Ts)[2], M.project_so3(bad), atol=1e-15)
+    np.testing.assert_allclose(M.rotate_back(z3, bad), M.project_so3(bad), atol=1e-15)
 
 
 def test_open_loop_constant_rate_matches_exponential():

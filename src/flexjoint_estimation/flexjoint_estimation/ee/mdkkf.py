@@ -36,8 +36,8 @@ from typing import Optional
 
 import numpy as np
 
-from .model import (EESettings, _inv3, _njit, congruence_into, open_loop_step, phi_mv_into, phi_qd_into, project_so3,
-                    recover, rotate_back)
+from .model import (EESettings, _inv3, _njit, _rotate_back_into, congruence_into, open_loop_step, phi_mv_into,
+                    phi_qd_into, project_so3, recover, rotate_back)
 
 __all__ = ["MDKKF", "Reference", "EEEstimate", "FUSED", "STATUSES"]
 
@@ -560,9 +560,12 @@ def recover_series(po, vo, Ro, dx):
 def _recover_series(po, vo, Ro, dx):
     n = dx.shape[0]
     p, v, R = np.empty((n, 3)), np.empty((n, 3)), np.full((n, 3, 3), np.nan)
+    A = np.empty((3, 3))
     for k in range(n):
-        p[k] = po[k] - dx[k, 0:3]
-        v[k] = vo[k] - dx[k, 3:6]
-        if np.isfinite(dx[k, 6:9]).all() and np.isfinite(Ro[k]).all():
-            R[k] = recover(po[k], vo[k], Ro[k], dx[k])[2]
+        for a in range(3):
+            p[k, a] = po[k, a] - dx[k, a]
+            v[k, a] = vo[k, a] - dx[k, 3 + a]
+        if not (np.isfinite(dx[k, 6:9]).all() and np.isfinite(Ro[k]).all()):
+            continue
+        _rotate_back_into(dx[k, 6:9], Ro[k], A, R[k])
     return p, v, R

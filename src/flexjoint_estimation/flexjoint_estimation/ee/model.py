@@ -111,17 +111,27 @@ def project_so3(R) -> np.ndarray:
 
 
 @_njit
-def rotate_back(psi, Ro) -> np.ndarray:
-    """project_so3((I - [psi x])^-1 R^o): the orientation update of (4.17c) and of an injection."""
-    A = np.eye(3)
+def _rotate_back_into(psi, Ro, A, out) -> None:
+    """out = project_so3((I - [psi x])^-1 R^o); A a 3x3 scratch."""
+    A[:, :] = 0.0
+    A[0, 0] = A[1, 1] = A[2, 2] = 1.0
     A[0, 1], A[0, 2], A[1, 2] = psi[2], -psi[1], psi[0]
     A[1, 0], A[2, 0], A[2, 1] = -psi[2], psi[1], -psi[0]
     Ai = _inv3(A)
-    R = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
-            R[i, j] = Ai[i, 0] * Ro[0, j] + Ai[i, 1] * Ro[1, j] + Ai[i, 2] * Ro[2, j]
-    return project_so3(R)
+            out[i, j] = Ai[i, 0] * Ro[0, j] + Ai[i, 1] * Ro[1, j] + Ai[i, 2] * Ro[2, j]
+    A[:, :] = out                                    # the unprojected matrix, for the SVD branch
+    if not (_det3(out) > 0 and _polar_newton(out)):
+        out[:, :] = project_so3(A)
+
+
+@_njit
+def rotate_back(psi, Ro) -> np.ndarray:
+    """project_so3((I - [psi x])^-1 R^o): the orientation update of (4.17c) and of an injection."""
+    out = np.empty((3, 3))
+    _rotate_back_into(psi, Ro, np.empty((3, 3)), out)
+    return out
 
 
 # Eq. (4.7): open-loop inertial prediction, sample k+1 drives the step k -> k+1
@@ -148,8 +158,9 @@ def open_loop_step(po, vo, Ro, w, f, r, g, Ts):
     for i in range(3):
         for j in range(3):
             R1[i, j] = Ro[i, 0] * E[0, j] + Ro[i, 1] * E[1, j] + Ro[i, 2] * E[2, j]
+    E[:, :] = R1                                     # the unprojected matrix, for the SVD branch
     if not (_det3(R1) > 0 and _polar_newton(R1)):
-        R1 = project_so3(R1)                                                   # (4.7a)
+        R1 = project_so3(E)                                                    # (4.7a)
     rw0 = r[1] * w[2] - r[2] * w[1]                                            # [r x] w
     rw1 = r[2] * w[0] - r[0] * w[2]
     rw2 = r[0] * w[1] - r[1] * w[0]
@@ -194,14 +205,13 @@ def phi_qd_into(R, w, f, r, Ts, W, Phi, Qd) -> None:
     into the 9x9 arrays Phi and Qd without temporaries (the filters' per-sample linearisation;
     tested equal to phi_gamma). W = blkdiag(Sigma_w, Sigma_f), its off-diagonal blocks ignored."""
     h, h2, h3 = Ts, 0.5 * Ts * Ts, Ts ** 3 / 6.0
-    c = np.empty(3)                                   # c = R [r x] w, a = R f
-    a = np.empty(3)
     rw0, rw1, rw2 = r[1] * w[2] - r[2] * w[1], r[2] * w[0] - r[0] * w[2], r[0] * w[1] - r[1] * w[0]
-    for i in range(3):
-        c[i] = R[i, 0] * rw0 + R[i, 1] * rw1 + R[i, 2] * rw2
-        a[i] = R[i, 0] * f[0] + R[i, 1] * f[1] + R[i, 2] * f[2]
-    F13 = np.empty((3, 3))                            # -[c x]
-    F23 = np.empty((3, 3))                            # [a x]
+    c = (R[0, 0] * rw0 + R[0, 1] * rw1 + R[0, 2] * rw2, R[1, 0] * rw0 + R[1, 1] * rw1 + R[1, 2] * rw2,
+         R[2, 0] * rw0 + R[2, 1] * rw1 + R[2, 2] * rw2)                            # c = R [r x] w
+    a = (R[0, 0] * f[0] + R[0, 1] * f[1] + R[0, 2] * f[2], R[1, 0] * f[0] + R[1, 1] * f[1] + R[1, 2] * f[2],
+         R[2, 0] * f[0] + R[2, 1] * f[1] + R[2, 2] * f[2])                          # a = R f
+    FF = np.empty((2, 3, 3))
+    F13, F23 = FF[0], FF[1]                           # -[c x], [a x]
     F13[0, 0] = F13[1, 1] = F13[2, 2] = 0.0
     F23[0, 0] = F23[1, 1] = F23[2, 2] = 0.0
     F13[0, 1], F13[0, 2], F13[1, 2] = c[2], -c[1], c[0]
@@ -217,7 +227,8 @@ def phi_qd_into(R, w, f, r, Ts, W, Phi, Qd) -> None:
             Phi[i, 6 + j] = h * F13[i, j] + h2 * F23[i, j]
             Phi[3 + i, 6 + j] = h * F23[i, j]
     # Gamma = [[G00, G01], [G10, G11], [G20, 0]] (phi_gamma), columns (n_w, n_f)
-    G = np.zeros((9, 6))
+    GG = np.zeros((2, 9, 6))
+    G, GW = GG[0], GG[1]
     for i in range(3):
         for j in range(3):
             rs = R[i, (j + 1) % 3] * r[(j + 2) % 3] - R[i, (j + 2) % 3] * r[(j + 1) % 3]   # (R [r x])_ij
@@ -228,8 +239,7 @@ def phi_qd_into(R, w, f, r, Ts, W, Phi, Qd) -> None:
             G[3 + i, j] = -h2 * f23r
             G[3 + i, 3 + j] = h * R[i, j]
             G[6 + i, j] = -h * R[i, j]
-    GW = np.empty((9, 6))                             # Gamma W, W block-diagonal
-    for i in range(9):
+    for i in range(9):                                # GW = Gamma W, W block-diagonal
         for j in range(3):
             GW[i, j] = G[i, 0] * W[0, j] + G[i, 1] * W[1, j] + G[i, 2] * W[2, j]
             GW[i, 3 + j] = G[i, 3] * W[3, 3 + j] + G[i, 4] * W[4, 3 + j] + G[i, 5] * W[5, 3 + j]
