@@ -317,7 +317,7 @@ class RevoluteChain:
         asks once, at its first sensor_series, not at construction: the live node never needs the
         kernel loaded)."""
         rng = np.random.default_rng(0)
-        q = pin.randomConfiguration(model, -np.pi * np.ones(model.nq), np.pi * np.ones(model.nq))
+        q = pin.integrate(model, pin.neutral(model), rng.uniform(-np.pi, np.pi, model.nv))   # seeded, any joint type
         v = rng.standard_normal(model.nv)
         d, L = model.createData(), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         pin.forwardKinematics(model, d, q, v, np.zeros(model.nv))
