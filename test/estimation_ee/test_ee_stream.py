@@ -142,8 +142,9 @@ def test_published_covariances_match_monte_carlo(settings):
     po, vo = np.array([1.0, 0.1, 0.8]), np.array([0.3, -0.2, 0.4])
     w, f = np.array([0.5, -0.3, 0.8]), np.array([1.0, 0.5, 9.0])
     r = s.lever_arm
+    w_old, dtN = w - np.array([0.02, -0.01, 0.015]), 0.01         # the gyro 10 steps back
     # truth = the recovery with dx^ = dx (here 0); the estimate errs by e
-    est = outputs(po, vo, R, np.zeros(9), P, w, f, s)
+    est = outputs(po, vo, R, np.zeros(9), P, w, f, s, w_old=w_old, dtN=dtN)
     p0, v0, R0 = recover(po, vo, R, np.zeros(9))
     np.testing.assert_allclose(est.p_tcp, p0, rtol=0, atol=1e-15)
     q = Rotation.from_matrix(R0).as_quat()
@@ -159,9 +160,17 @@ def test_published_covariances_match_monte_carlo(settings):
     RhT = np.swapaxes(Rh, 1, 2)
     evb = np.einsum("kij,kj->ki", RhT, v + np.einsum("kij,kj->ki", Rh, np.cross(wm, r))) - est.v_body
     ea = np.einsum("kij,kj->ki", Rh, fm) + s.gravity - est.a_wr
+    # TCP acceleration: a_wr + R^ (alpha x r + w x (w x r)), alpha from the gyro dtN back (own noise)
+    al = (wm - (w_old + rng.multivariate_normal(np.zeros(3), s.gyro_cov, N))) / dtN
+    u = fm + np.cross(al, r) + np.cross(wm, np.cross(wm, r))
+    e6 = np.c_[np.einsum("kij,kj->ki", Rh, u) + s.gravity - est.a_tcp, np.einsum("kij,kj->ki", Rh, al) - est.alpha]
+    al0 = (w - w_old) / dtN
+    np.testing.assert_allclose(est.alpha, R0 @ al0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(est.a_tcp, R0 @ (f + np.cross(al0, r) + np.cross(w, np.cross(w, r))) + s.gravity,
+                               rtol=0, atol=1e-12)
     pose = est.pose_cov
     for name, C_mc, C in (("pose", np.cov(np.c_[ep, erot].T), pose), ("twist", np.cov(np.c_[evb, nw].T), est.twist_cov),
-                          ("accel", np.cov(ea.T), est.accel_cov)):
+                          ("accel", np.cov(ea.T), est.accel_cov), ("accel6", np.cov(e6.T), est.accel6_cov)):
         scale = np.sqrt(np.outer(np.diag(C), np.diag(C)))
         err = np.abs(C_mc - C) / scale
         assert err.max() < 0.05, (name, err.max())
@@ -171,3 +180,27 @@ def test_published_covariances_match_monte_carlo(settings):
     flipped[3:, :3] *= -1
     scale = np.sqrt(np.outer(np.diag(pose), np.diag(pose)))
     assert (np.abs(np.cov(np.c_[ep, erot].T) - flipped) / scale).max() > 0.1
+
+
+def test_tcp_acceleration_error_is_what_its_covariance_says(rec, settings):
+    """ee/mdkkf/accel on a noisy record: the TCP's linear acceleration (IMU point + alpha x r +
+    w x (w x r)) against the truth's (the derivative of the true TCP velocity) errs by what the
+    published covariance says, RMS within 15 %, for a short and the default gyro-difference window
+    (the short one is dominated by the differentiated gyro noise through the lever arm); before
+    the window has filled, alpha is 0 with a huge variance."""
+    a_true = np.gradient(rec.truth.v_tcp, rec.Ts, axis=0)
+    for win in (0.01, StreamSettings().alpha_window_s):
+        st, out = feed(rec, cfg_of(settings, alpha_window_s=win))
+        ks = np.array(sorted(out))
+        N = int(round(win / rec.Ts))
+        k0 = st.f.k_start
+        early = [k for k in ks if k - N < k0]            # outputs start ~11 steps after k0
+        assert early or N <= 11
+        assert all(np.array_equal(out[k].rt.alpha, np.zeros(3)) and out[k].rt.accel6_cov[3, 3] > 0.99e6 for k in early)
+        use = ks[(ks - N >= k0) & (ks < rec.T - 1)]
+        e = np.array([out[k].rt.a_tcp for k in use]) - a_true[use]
+        pred = np.mean([np.trace(out[k].rt.accel6_cov[:3, :3]) for k in use])
+        ratio = np.sqrt(np.mean(np.sum(e ** 2, axis=1)) / pred)
+        print(f"window {win * 1e3:g} ms: RMS |a_TCP error| {np.sqrt(np.mean(np.sum(e ** 2, axis=1))):.3f} m/s^2, "
+              f"predicted {np.sqrt(pred):.3f} (ratio {ratio:.3f})")
+        assert 0.85 < ratio < 1.15

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PointStamped
+from geometry_msgs.msg import AccelWithCovarianceStamped, PointStamped
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from sensor_msgs.msg import Imu
@@ -67,6 +67,7 @@ def node(tmp_path_factory):
         with Graph([spec], tmp_path_factory.mktemp("ee_graph")) as g:
             probe.listen(ifc.EE_ODOM, Odometry)
             probe.listen(ifc.EE_ODOM_OFFLINE, Odometry)
+            probe.listen(ifc.EE_ACCEL, AccelWithCovarianceStamped)
             pi, pv = probe.publisher(ifc.EE_IMU, Imu), probe.publisher(ifc.VISION, PointStamped)
             reset = probe.client(Trigger, ifc.EE_ESTIMATOR_RESET)
             probe.wait(lambda: NODE in probe.diag and pi.get_subscription_count() > 0
@@ -84,7 +85,7 @@ class Run:
         g, self.probe, pi, pv, reset = node
         probe = self.probe
         assert probe.call(reset, Trigger.Request()).success
-        for t in (ifc.EE_ODOM, ifc.EE_ODOM_OFFLINE):
+        for t in (ifc.EE_ODOM, ifc.EE_ODOM_OFFLINE, ifc.EE_ACCEL):
             probe.inbox[t].clear()
         self.counts0 = dict(probe.diag.get(NODE, {}))
         self.rec, self.t0 = rec, t0_ns
@@ -120,12 +121,15 @@ class Run:
         probe.wait(lambda: odom and ns_from_stamp(odom[-1].header.stamp) >= end, what="the last output")
         probe.wait(lambda: off and ns_from_stamp(off[-1].header.stamp) >= end - LAG * DT,
                    what="the last off-line output")
+        acc = probe.inbox[ifc.EE_ACCEL]
+        probe.wait(lambda: acc and ns_from_stamp(acc[-1].header.stamp) >= end, what="the last acceleration")
         # the node's diagnostics (1 s tick) once they account for every output received
         probe.wait(lambda: int(probe.diag.get(NODE, {}).get("outputs", -1)) == len(odom),
                    what="ee_estimator diagnostics of the whole run")
         g.check_alive()
         self.rt = self._table(odom)
         self.off = self._table(probe.inbox[ifc.EE_ODOM_OFFLINE])
+        self.acc = {(ns_from_stamp(m.header.stamp) - self.t0) // DT: m for m in acc}
 
     def _table(self, msgs):
         k = np.array([(ns_from_stamp(m.header.stamp) - self.t0) // DT for m in msgs])
@@ -216,6 +220,18 @@ def test_live_estimates_equal_the_offline_core(node):
     assert float(r.probe.diag[NODE]["imu_rate_hz"]) == pytest.approx(1000.0, abs=1e-6)
     # spec 03 §9.2: the estimate's own frame, not the URDF's tcp
     assert {m.child_frame_id for m in r.probe.inbox[ifc.EE_ODOM]} == {"tcp_est"}
+    # ee/mdkkf/accel, one per output: the angular acceleration is the gyro's alone (order-independent,
+    # equal always); the TCP's linear one and the covariance equal where the real-time state is
+    assert sorted(r.acc) == list(ks)
+    vec = lambda v: np.array([v.x, v.y, v.z])                         # noqa: E731
+    for k, dk in zip(ks, d):
+        m, e = r.acc[k], ref[k].rt
+        assert m.header.frame_id == "world"
+        np.testing.assert_allclose(vec(m.accel.accel.angular), e.alpha, rtol=0,
+                                   atol=1e-12 * (1 + np.abs(e.alpha).max()))
+        if dk == 0:
+            np.testing.assert_allclose(vec(m.accel.accel.linear), e.a_tcp, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(np.asarray(m.accel.covariance).reshape(6, 6), e.accel6_cov, rtol=1e-12, atol=0)
 
 
 def test_output_qos_parameter(node, tmp_path):

@@ -9,8 +9,10 @@ stamped at capture) into plain numbers and publishes, per IMU sample,
                          angular the gyro; covariances (6x6 row-major, rotations as world small
                          angles) from the MD-KKF's covariance
   ee/mdkkf/odom_offline  the off-line (recomputed) estimate of the instant offline_lag_ms back
-  ee/mdkkf/accel         geometry_msgs/AccelWithCovarianceStamped: linear acceleration of the IMU
-                         point, world axes; the angular part is not estimated (0, variance 1e6)
+  ee/mdkkf/accel         geometry_msgs/AccelWithCovarianceStamped, world axes: linear acceleration of
+                         the TCP (the IMU's, plus alpha x r + w x (w x r) with the lever arm r), and
+                         the angular acceleration alpha from the gyro difference over alpha_window_ms;
+                         6x6 covariance, first order (ee/stream.py)
   /diagnostics           measured IMU rate, vision delay and period, every refused sample by kind
 
 The initial orientation is the IMU's from the motor encoders at rest (joint_states, the model
@@ -36,8 +38,6 @@ from flexjoint_sim.rosutil import (Diagnostics, EventReporter, Parameters, adver
 from .ee.stream import EEStream, StreamSettings, warm_up
 from .ee_estimator_params import SPECS, help_requested
 
-_ANG_UNKNOWN = 1e6          # variance of the angular acceleration, which nothing estimates
-
 
 class EEEstimatorNode(Node):
     def __init__(self):
@@ -53,8 +53,9 @@ class EEEstimatorNode(Node):
                 continue
             default = {"lever_arm": geo.lever_arm.tolist(), "gravity": geo.gravity.tolist()}.get(name)
             v[name] = P.declare(SPECS[name], default=default)
-        if v["offline_lag_ms"] >= v["horizon_ms"]:
-            raise ConfigError(f"offline_lag_ms = {v['offline_lag_ms']} must be below horizon_ms = {v['horizon_ms']}")
+        if v["offline_lag_ms"] + v["alpha_window_ms"] >= v["horizon_ms"]:
+            raise ConfigError(f"offline_lag_ms + alpha_window_ms = {v['offline_lag_ms']} + {v['alpha_window_ms']} must "
+                              f"be below horizon_ms = {v['horizon_ms']}")
         P.start(self._refuse)
         filt = dict(lever_arm=v["lever_arm"], gravity=v["gravity"], gyro_cov=v["gyro_cov"],
                     accel_cov=v["accel_cov"], position_cov=v["position_cov"], P0_diag=v["P0_diag"],
@@ -64,7 +65,7 @@ class EEEstimatorNode(Node):
             rate_samples=v["rate_samples"], stamp_tolerance=v["stamp_tolerance"],
             max_gap_s=v["max_imu_gap_ms"] * 1e-3, vision_timeout_s=v["vision_timeout_ms"] * 1e-3,
             delay_warn_s=v["vision_delay_warn_ms"] * 1e-3, rest_gyro_max=v["rest_gyro_max"],
-            rest_accel_tol=v["rest_accel_tol"])
+            rest_accel_tol=v["rest_accel_tol"], alpha_window_s=v["alpha_window_ms"] * 1e-3)
         self.v = v
         warm_up(self.stream_cfg)                 # compile / load the kernels before reporting ready
         self.core = EEStream(self.stream_cfg, self._orientation_at)
@@ -86,8 +87,6 @@ class EEEstimatorNode(Node):
             m.child_frame_id = v["child_frame_id"]
         self.m_acc = AccelWithCovarianceStamped()
         self.m_acc.header.frame_id = "world"
-        self._acc_cov = np.zeros((6, 6))
-        self._acc_cov[3:, 3:] = _ANG_UNKNOWN * np.eye(3)
         self.diag = Diagnostics(self)
         self.events = EventReporter(self.diag, self.get_logger())
         self.diag.set("ok", "measuring the IMU rate", **self.core.values())
@@ -175,10 +174,10 @@ class EEEstimatorNode(Node):
         self.pub_odom.publish(self.m_odom)
         a = self.m_acc
         a.header.stamp = st
-        la = a.accel.accel.linear
-        la.x, la.y, la.z = e.vec[85:88].tolist()
-        self._acc_cov[:3, :3] = e.vec[88:97].reshape(3, 3)
-        a.accel.covariance = self._acc_cov.ravel()
+        la, aa = a.accel.accel.linear, a.accel.accel.angular
+        la.x, la.y, la.z = e.vec[109:112].tolist()            # Est slices a_tcp, alpha, accel6_cov
+        aa.x, aa.y, aa.z = e.vec[112:115].tolist()
+        a.accel.covariance = e.vec[115:151]
         self.pub_acc.publish(a)
         if o.offline is not None:
             self._fill(self.m_off, stamp_from_ns(o.offline_t_ns), o.offline)

@@ -110,7 +110,7 @@ ARM_EXTRA_TOPICS = {**ARM_EXTRA_TOPICS, GROUND_TRUTH_TCP_TWIST: TYPES[GROUND_TRU
 EE_ODOM = "ee/mdkkf/odom"
 # Odometry: the off-line (recomputed) estimate of an instant offline_lag_ms back, stamped with that instant
 EE_ODOM_OFFLINE = "ee/mdkkf/odom_offline"
-# AccelWithCovarianceStamped: linear acceleration of the IMU point (world axes); angular not estimated
+# AccelWithCovarianceStamped, world axes: linear acceleration of the TCP, angular acceleration (gyro difference)
 EE_ACCEL = "ee/mdkkf/accel"
 EE_ESTIMATOR_RESET = "ee_estimator/reset"      # std_srvs/Trigger: measure the rate and start again
 TYPES[EE_ODOM] = "nav_msgs/msg/Odometry"

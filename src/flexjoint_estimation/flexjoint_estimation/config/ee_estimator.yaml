@@ -8,6 +8,7 @@ ee_estimator:
     variant: A
     horizon_ms: 200.0                 # vision older than this (stamp age) is counted and dropped
     offline_lag_ms: 50.0              # ee/mdkkf/odom_offline lag (0: off)
+    alpha_window_ms: 50.0             # ee/mdkkf/accel: angular acceleration from the gyro over this span
     rate_samples: 50
     stamp_tolerance: 0.25
     max_imu_gap_ms: 20.0

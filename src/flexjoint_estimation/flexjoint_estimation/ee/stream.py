@@ -58,6 +58,7 @@ class StreamSettings:
     rest_accel_tol: float = 0.3                    # m/s^2, | |mean f| - |g| |
     rest_window: int = 50
     grid_alpha: float = 0.02                       # IMU grid tracking gain (phase); period gain alpha^2/(2-alpha)
+    alpha_window_s: float = 0.05                   # angular acceleration: gyro difference over this span
 
     def __post_init__(self):
         # the off-line output of k - lag is read from the filter's ring of horizon + 1 steps: a lag
@@ -67,6 +68,10 @@ class StreamSettings:
                              f"{self.horizon_s} (the off-line output is recomputed inside the horizon)")
         if not (0.0 < self.grid_alpha < 1.0):
             raise ValueError(f"grid_alpha = {self.grid_alpha} must be in (0, 1)")
+        # the gyro sample alpha_window_s before the off-line output's step must still be in the ring
+        if not (0.0 < self.alpha_window_s and self.offline_lag_s + self.alpha_window_s < self.horizon_s):
+            raise ValueError(f"alpha_window_s = {self.alpha_window_s} must be > 0 and offline_lag_s + alpha_window_s "
+                             f"below horizon_s = {self.horizon_s}")
 
 
 @dataclass
@@ -241,6 +246,10 @@ class EEStream:
                              f"{self.s.horizon_steps} IMU steps")
         self.f = MDKKF(self.s)
         self._Sw, self._Sf = np.ascontiguousarray(self.s.gyro_cov), np.ascontiguousarray(self.s.accel_cov)
+        self._Na = max(1, int(round(self.cfg.alpha_window_s * 1e9 / Ts)))
+        if int(round(self.cfg.offline_lag_s * 1e9 / Ts)) + self._Na > self.s.horizon_steps:
+            raise ValueError(f"offline lag + alpha window ({self.cfg.offline_lag_s} + {self.cfg.alpha_window_s} s) "
+                             f"is beyond the horizon of {self.s.horizon_steps} IMU steps")
         self.last_k = -1
         self._event("imu_rate", "ok", f"IMU period measured from {len(t)} stamps: {Tsf * 1e-6:.4f} ms")
         r = list(r)
@@ -270,8 +279,10 @@ class EEStream:
         i = m % f.H
         out = np.empty(N_OUT)
         V3 = f._V3
-        _outputs_kernel(V3[i, 0], V3[i, 1], f._R3[i, 0], f._V9[i, 1], f._M9[i, 3], V3[i, 2], V3[i, 3], s.lever_arm,
-                        s.gravity, self._Sw, self._Sf, out)
+        N = self._Na                    # angular acceleration from the gyro N steps back, if filtered
+        dtN = N * s.Ts if m - N >= f.k_start else 0.0
+        _outputs_kernel(V3[i, 0], V3[i, 1], f._R3[i, 0], f._V9[i, 1], f._M9[i, 3], V3[i, 2], V3[i, 3],
+                        V3[(m - N) % f.H, 2], dtN, s.lever_arm, s.gravity, self._Sw, self._Sf, out)
         return Est(m, out)
 
     # -- vision ------------------------------------------------------------------------------
@@ -377,12 +388,21 @@ class EEStream:
 #         -R^T (e_v - [v_wr x] e_psi) - [r x] n_w (the lever-arm terms cancel in body axes);
 #         the angular part is the gyro sample itself, Cov Sigma_w
 #   accel a^_wr = R^ f~ + g (world, IMU point): [(R f) x] P_psipsi [(R f) x]^T + R Sigma_f R^T
+#   TCP   a^_TCP = a^_wr + R^ (alpha x r + w x (w x r)), alpha^ = (w~(k) - w~(k - N)) / (N Ts) in body
+#         axes (published in world axes, R^ alpha^): with u = f~ + alpha x r + w x (w x r), the error
+#         -[(R u) x] e_psi + R (n_f - [r x] n_alpha + J_w n_w), J_w = d(w x (w x r))/dw
+#         = (w.r) I + w r^T - 2 r w^T; Cov n_alpha = 2 Sigma_w / (N Ts)^2, Cov(n_alpha, n_w) =
+#         Sigma_w / (N Ts) (the gyro noise of different samples independent). Before N samples:
+#         alpha^ = 0 with variance _ALPHA_UNKNOWN. The gyro noise's share in e_psi is left out.
 # ------------------------------------------------------------------------------------------
+
+_ALPHA_UNKNOWN = 1e6            # variance of an angular acceleration with no gyro history yet
 
 #: slices of the output vector (Est.vec)
 SL = {"p_tcp": (0, 3), "quat": (3, 7), "pose_cov": (7, 43), "v_body": (43, 46), "w": (46, 49),
-      "twist_cov": (49, 85), "a_wr": (85, 88), "accel_cov": (88, 97), "v_tcp": (97, 100), "P_diag": (100, 109)}
-N_OUT = 109
+      "twist_cov": (49, 85), "a_wr": (85, 88), "accel_cov": (88, 97), "v_tcp": (97, 100), "P_diag": (100, 109),
+      "a_tcp": (109, 112), "alpha": (112, 115), "accel6_cov": (115, 151)}
+N_OUT = 151
 
 
 @_njit
@@ -406,7 +426,7 @@ def _quat_xyzw(R, q):
 
 
 @_njit
-def _outputs_kernel(po, vo, Ro, dx, P, w, f, r, g, Sw, Sf, out):
+def _outputs_kernel(po, vo, Ro, dx, P, w, f, w_old, dtN, r, g, Sw, Sf, out):
     p, v, R = recover(po, vo, Ro, dx)
     v_tcp = v + R @ np.cross(w, r)
     out[0:3] = p
@@ -438,6 +458,31 @@ def _outputs_kernel(po, vo, Ro, dx, P, w, f, r, g, Sw, Sf, out):
     out[97:100] = v_tcp
     for a in range(9):
         out[100 + a] = P[a, a]
+    # TCP acceleration and angular acceleration (block comment above)
+    if dtN > 0:
+        al = (w - w_old) / dtN
+        Sa = 2.0 * Sw / (dtN * dtN)
+        Caw = Sw / dtN
+    else:
+        al = np.zeros(3)
+        Sa = _ALPHA_UNKNOWN * np.eye(3)
+        Caw = np.zeros((3, 3))
+    wr = np.dot(w, r)
+    u = f + np.cross(al, r) + w * wr - r * np.dot(w, w)             # w x (w x r) = w (w.r) - r |w|^2
+    Jw = wr * np.eye(3) + np.outer(w, r) - 2.0 * np.outer(r, w)
+    Ru, Ra = R @ u, R @ al
+    out[109:112] = Ru + g
+    out[112:115] = Ra
+    Nl = Sf + Sr @ Sa @ Sr.T + Jw @ Sw @ Jw.T - Sr @ Caw @ Jw.T - Jw @ Caw.T @ Sr.T   # n_f - [r x] n_a + J_w n_w
+    Nx = -Sr @ Sa + Jw @ Caw.T                                       # Cov(that, n_alpha)
+    Pp = np.ascontiguousarray(P[6:9, 6:9])
+    Su, Sal = skew(Ru), skew(Ra)
+    c6 = np.empty((6, 6))
+    c6[:3, :3] = Su @ Pp @ Su.T + R @ Nl @ RT
+    c6[:3, 3:] = Su @ Pp @ Sal.T + R @ Nx @ RT
+    c6[3:, :3] = c6[:3, 3:].T
+    c6[3:, 3:] = Sal @ Pp @ Sal.T + R @ Sa @ RT
+    out[115:151] = (0.5 * (c6 + c6.T)).ravel()
 
 
 class Est:
@@ -460,12 +505,15 @@ class Est:
         return float(self.vec[100] + self.vec[101] + self.vec[102])
 
 
-def outputs(po, vo, Ro, dx, P, w, f, s: EESettings, k: int = 0) -> Est:
-    """The published quantities (Est) from one step's filter state (see the block comment above)."""
+def outputs(po, vo, Ro, dx, P, w, f, s: EESettings, k: int = 0, w_old=None, dtN: float = 0.0) -> Est:
+    """The published quantities (Est) from one step's filter state (see the block comment above);
+    w_old: the gyro sample dtN seconds before w (None: no angular acceleration yet)."""
     out = np.empty(N_OUT)
     c = np.ascontiguousarray
+    w_old = np.zeros(3) if w_old is None else w_old
     _outputs_kernel(c(po, dtype=float), c(vo, dtype=float), c(Ro, dtype=float), c(dx, dtype=float), c(P, dtype=float),
-                    c(w, dtype=float), c(f, dtype=float), s.lever_arm, s.gravity, c(s.gyro_cov), c(s.accel_cov), out)
+                    c(w, dtype=float), c(f, dtype=float), c(w_old, dtype=float), float(dtN), s.lever_arm, s.gravity,
+                    c(s.gyro_cov), c(s.accel_cov), out)
     return Est(k, out)
 
 
