@@ -121,11 +121,15 @@ def test_fast_linearisation_and_propagation_equal_the_dense_forms(seed):
     psi = rng.normal(size=3) * 1e-3
     np.testing.assert_allclose(M.rotate_back(psi, Ro), M.project_so3(np.linalg.solve(np.eye(3) - M.skew(psi), Ro)),
                                rtol=0, atol=1e-15)
-    # the in-place projections keep the unprojected matrix for the SVD branch (det <= 0 here)
-    bad = np.diag([1.0, 1.0, -1.0]) @ Ro
+    # inputs Newton leaves to the SVD: reflected (det < 0) and overflowing (det = inf; a NaN step
+    # must not count as converged), through the in-place projections too
     z3 = np.zeros(3)
-    np.testing.assert_allclose(M.open_loop_step(z3, z3, bad, z3, z3, z3, z3, Ts)[2], M.project_so3(bad), atol=1e-15)
-    np.testing.assert_allclose(M.rotate_back(z3, bad), M.project_so3(bad), atol=1e-15)
+    for bad in (np.diag([1.0, 1.0, -1.0]) @ Ro, 1e200 * Ro):
+        U, _, Vt = np.linalg.svd(bad)
+        want = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+        np.testing.assert_allclose(M.project_so3(bad), want, atol=1e-15)
+        np.testing.assert_allclose(M.open_loop_step(z3, z3, bad, z3, z3, z3, z3, Ts)[2], want, atol=1e-15)
+        np.testing.assert_allclose(M.rotate_back(z3, bad), want, atol=1e-15)
 
 
 def test_open_loop_constant_rate_matches_exponential():

@@ -204,3 +204,49 @@ def test_tcp_acceleration_error_is_what_its_covariance_says(rec, settings):
         print(f"window {win * 1e3:g} ms: RMS |a_TCP error| {np.sqrt(np.mean(np.sum(e ** 2, axis=1))):.3f} m/s^2, "
               f"predicted {np.sqrt(pred):.3f} (ratio {ratio:.3f})")
         assert 0.85 < ratio < 1.15
+
+
+def test_tcp_acceleration_covariance_keeps_the_gyro_correlation(settings):
+    """The gyro sample w enters alpha = (w - w_old) / dtN and w x (w x r): the two share its noise,
+    Cov(n_alpha, n_w) = Sigma_w / dtN. At a fast rotation and a long lever arm that term moves the
+    TCP acceleration's covariance by more than the Monte Carlo bound: the published covariance
+    matches the correlated Monte Carlo and not one with the current gyro noise drawn twice."""
+    rng = np.random.default_rng(5)
+    s = settings.replace(lever_arm=np.array([0.4, -0.2, 0.3]))
+    R = np.eye(3)
+    w, w_old, f, dtN = np.array([6.0, -4.0, 8.0]), np.array([5.9, -4.1, 8.2]), np.array([1.0, 0.5, 9.0]), 0.02
+    est = outputs(np.zeros(3), np.zeros(3), R, np.zeros(9), np.zeros((9, 9)), w, f, s, w_old=w_old, dtN=dtN)
+    N, r = 40000, s.lever_arm
+    g = lambda: rng.multivariate_normal(np.zeros(3), s.gyro_cov, N)   # noqa: E731
+    nw, nw_old, nw_twin = g(), g(), g()
+    fm = f + rng.multivariate_normal(np.zeros(3), s.accel_cov, N)
+
+    def spread(n_in_alpha):
+        al = (w + n_in_alpha - (w_old + nw_old)) / dtN
+        wm = w + nw
+        return np.cov(np.c_[fm + np.cross(al, r) + np.cross(wm, np.cross(wm, r)), al].T)
+    C = est.accel6_cov
+    scale = np.sqrt(np.outer(np.diag(C), np.diag(C)))
+    same, twice = ((np.abs(spread(n) - C) / scale).max() for n in (nw, nw_twin))
+    print(f"\nmax |MC - C| / sqrt(Cii Cjj): correlated {same:.3f}, current gyro noise drawn twice {twice:.3f}")
+    assert same < 0.05 and twice > 0.1
+
+
+def test_alpha_window_within_the_horizon(rec, settings):
+    """alpha_window_s must lie below the horizon (the gyro sample it reaches back to is in the
+    ring); the off-line output, offline_lag_s older, takes the part of the window the ring still
+    holds: horizon 100 ms, lag 80 ms, window 50 ms -> 20 steps there, 50 in real time."""
+    from scipy.spatial.transform import Rotation
+    with pytest.raises(ValueError, match="alpha_window_s"):
+        cfg_of(settings, alpha_window_s=0.2, horizon_s=0.2)
+    st, out = feed(rec, cfg_of(settings, horizon_s=0.1, offline_lag_s=0.08, alpha_window_s=0.05))
+    G, k0 = rec.gyro, st.f.k_start
+    checked = 0
+    for k, o in out.items():
+        for e, n in ((o.rt, 50), (o.offline, 20)):
+            if e is None or e.k - n < k0:
+                continue
+            Rh = Rotation.from_quat(e.quat).as_matrix()
+            np.testing.assert_allclose(Rh.T @ e.alpha, (G[e.k] - G[e.k - n]) / (n * rec.Ts), rtol=0, atol=1e-9)
+            checked += 1
+    assert checked > 2 * (rec.T - k0) - 400

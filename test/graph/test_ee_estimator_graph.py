@@ -220,16 +220,24 @@ def test_live_estimates_equal_the_offline_core(node):
     assert float(r.probe.diag[NODE]["imu_rate_hz"]) == pytest.approx(1000.0, abs=1e-6)
     # spec 03 §9.2: the estimate's own frame, not the URDF's tcp
     assert {m.child_frame_id for m in r.probe.inbox[ifc.EE_ODOM]} == {"tcp_est"}
-    # ee/mdkkf/accel, one per output: the angular acceleration is the gyro's alone (order-independent,
-    # equal always); the TCP's linear one and the covariance equal where the real-time state is
+    # ee/mdkkf/accel, one per output, world axes. The angular acceleration in the IMU axes is the
+    # gyro's alone (order-independent): R^T alpha, with R^ from the same step's odometry, equal at
+    # every step. The TCP's linear acceleration and the covariance depend on R^ too: equal where
+    # the real-time state is
+    from scipy.spatial.transform import Rotation
     assert sorted(r.acc) == list(ks)
     vec = lambda v: np.array([v.x, v.y, v.z])                         # noqa: E731
+    quat = {(ns_from_stamp(m.header.stamp) - r.t0) // DT: m.pose.pose.orientation for m in r.probe.inbox[ifc.EE_ODOM]}
     for k, dk in zip(ks, d):
         m, e = r.acc[k], ref[k].rt
         assert m.header.frame_id == "world"
-        np.testing.assert_allclose(vec(m.accel.accel.angular), e.alpha, rtol=0,
-                                   atol=1e-12 * (1 + np.abs(e.alpha).max()))
+        q = quat[k]
+        Rn = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
+        Rr = Rotation.from_quat(e.quat).as_matrix()
+        a_b = Rr.T @ e.alpha
+        np.testing.assert_allclose(Rn.T @ vec(m.accel.accel.angular), a_b, rtol=0, atol=1e-12 * (1 + np.abs(a_b).max()))
         if dk == 0:
+            np.testing.assert_allclose(vec(m.accel.accel.angular), e.alpha, rtol=0, atol=0)
             np.testing.assert_allclose(vec(m.accel.accel.linear), e.a_tcp, rtol=0, atol=1e-12)
             np.testing.assert_allclose(np.asarray(m.accel.covariance).reshape(6, 6), e.accel6_cov, rtol=1e-12, atol=0)
 

@@ -53,9 +53,9 @@ class EEEstimatorNode(Node):
                 continue
             default = {"lever_arm": geo.lever_arm.tolist(), "gravity": geo.gravity.tolist()}.get(name)
             v[name] = P.declare(SPECS[name], default=default)
-        if v["offline_lag_ms"] + v["alpha_window_ms"] >= v["horizon_ms"]:
-            raise ConfigError(f"offline_lag_ms + alpha_window_ms = {v['offline_lag_ms']} + {v['alpha_window_ms']} must "
-                              f"be below horizon_ms = {v['horizon_ms']}")
+        for name in ("offline_lag_ms", "alpha_window_ms"):
+            if v[name] >= v["horizon_ms"]:
+                raise ConfigError(f"{name} = {v[name]} must be below horizon_ms = {v['horizon_ms']}")
         P.start(self._refuse)
         filt = dict(lever_arm=v["lever_arm"], gravity=v["gravity"], gyro_cov=v["gyro_cov"],
                     accel_cov=v["accel_cov"], position_cov=v["position_cov"], P0_diag=v["P0_diag"],

@@ -52,7 +52,7 @@ SPECS = {s.name: s for s in (
     Spec("offline_lag_ms", 50.0, "ee/mdkkf/odom_offline: the recomputed estimate this far back (0: off; "
          "< horizon_ms)", lo=0.0, hi=5000.0, read_only=True),
     Spec("alpha_window_ms", 50.0, "ee/mdkkf/accel: angular acceleration from the gyro difference over this span "
-         "(noise falls, lag N/2 grows; offline_lag_ms + this < horizon_ms)", lo=0.001, hi=1000.0, read_only=True),
+         "(noise falls, lag N/2 grows; < horizon_ms)", lo=0.001, hi=1000.0, read_only=True),
     Spec("rate_samples", 50, "IMU stamps the period is measured from", lo=3, hi=100000, read_only=True),
     Spec("stamp_tolerance", 0.25, "how far (IMU periods) a stamp may sit off the IMU grid", lo=0.0, hi=0.5,
          hi_open=True, read_only=True),

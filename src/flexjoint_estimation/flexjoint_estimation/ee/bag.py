@@ -43,8 +43,8 @@ class EEBag:
 
 def _points(raw) -> tuple:
     """(stamp_ns, xyz) of a PointStamped topic: the columnar decoder (cross-checked against
-    `rosbags` on the first message), or `rosbags` message by message when the layout varies
-    (e.g. frame_ids of different lengths)."""
+    `rosbags` on the first message), or `rosbags` message by message when the messages' fixed
+    bytes differ (e.g. two frame_ids of one length; different lengths are refused by the reader)."""
     try:
         c = columnar.decode(raw, ("point",))
         return c["stamp_ns"], c["point"].copy()

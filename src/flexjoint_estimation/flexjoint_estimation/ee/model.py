@@ -81,15 +81,37 @@ def _polar_newton(Q) -> bool:
         c21 = Q[0, 2] * Q[1, 0] - Q[0, 0] * Q[1, 2]
         c22 = Q[0, 0] * Q[1, 1] - Q[0, 1] * Q[1, 0]
         det = Q[0, 0] * c00 + Q[0, 1] * c01 + Q[0, 2] * c02
+        if not (np.isfinite(det) and det != 0.0):        # overflow / singular: the caller's SVD
+            return False
         d = 0.0
         for i, ci in enumerate(((c00, c01, c02), (c10, c11, c12), (c20, c21, c22))):
             for j in range(3):
                 qn = 0.5 * (Q[i, j] + ci[j] / det)
-                d = max(d, abs(qn - Q[i, j]))
+                dd = abs(qn - Q[i, j])
+                d = max(d, dd) if dd == dd else np.inf  # a NaN step never counts as converged
                 Q[i, j] = qn
         if d < 1e-15:
             return True
     return False
+
+
+@_njit
+def _svd_polar(A) -> np.ndarray:
+    """The polar factor U V^T of A by LAPACK's SVD, reflected to det +1 (the branch Newton leaves)."""
+    U, _, Vt = np.linalg.svd(np.ascontiguousarray(A))
+    Q = U @ Vt
+    if _det3(Q) < 0:
+        U[:, 2] = -U[:, 2]
+        Q = U @ Vt
+    return Q
+
+
+@_njit
+def _project_into(Q, scratch) -> None:
+    """Q <- project_so3(Q) in place; scratch (3x3) keeps the input for the SVD branch."""
+    scratch[:, :] = Q
+    if not (_det3(Q) > 0 and _polar_newton(Q)):
+        Q[:, :] = _svd_polar(scratch)
 
 
 @_njit
@@ -102,12 +124,7 @@ def project_so3(R) -> np.ndarray:
     Q = np.ascontiguousarray(R).copy()
     if _det3(Q) > 0 and _polar_newton(Q):
         return Q
-    U, _, Vt = np.linalg.svd(np.ascontiguousarray(R))
-    Q = U @ Vt
-    if _det3(Q) < 0:
-        U[:, 2] = -U[:, 2]
-        Q = U @ Vt
-    return Q
+    return _svd_polar(R)
 
 
 @_njit
@@ -121,9 +138,7 @@ def _rotate_back_into(psi, Ro, A, out) -> None:
     for i in range(3):
         for j in range(3):
             out[i, j] = Ai[i, 0] * Ro[0, j] + Ai[i, 1] * Ro[1, j] + Ai[i, 2] * Ro[2, j]
-    A[:, :] = out                                    # the unprojected matrix, for the SVD branch
-    if not (_det3(out) > 0 and _polar_newton(out)):
-        out[:, :] = project_so3(A)
+    _project_into(out, A)
 
 
 @_njit
@@ -158,9 +173,7 @@ def open_loop_step(po, vo, Ro, w, f, r, g, Ts):
     for i in range(3):
         for j in range(3):
             R1[i, j] = Ro[i, 0] * E[0, j] + Ro[i, 1] * E[1, j] + Ro[i, 2] * E[2, j]
-    E[:, :] = R1                                     # the unprojected matrix, for the SVD branch
-    if not (_det3(R1) > 0 and _polar_newton(R1)):
-        R1 = project_so3(E)                                                    # (4.7a)
+    _project_into(R1, E)                                                       # (4.7a)
     rw0 = r[1] * w[2] - r[2] * w[1]                                            # [r x] w
     rw1 = r[2] * w[0] - r[0] * w[2]
     rw2 = r[0] * w[1] - r[1] * w[0]

@@ -68,10 +68,11 @@ class StreamSettings:
                              f"{self.horizon_s} (the off-line output is recomputed inside the horizon)")
         if not (0.0 < self.grid_alpha < 1.0):
             raise ValueError(f"grid_alpha = {self.grid_alpha} must be in (0, 1)")
-        # the gyro sample alpha_window_s before the off-line output's step must still be in the ring
-        if not (0.0 < self.alpha_window_s and self.offline_lag_s + self.alpha_window_s < self.horizon_s):
-            raise ValueError(f"alpha_window_s = {self.alpha_window_s} must be > 0 and offline_lag_s + alpha_window_s "
-                             f"below horizon_s = {self.horizon_s}")
+        # the gyro sample alpha_window_s back must be in the ring (the off-line output, lag steps
+        # older, takes what is left of it: _est)
+        if not (0.0 < self.alpha_window_s < self.horizon_s):
+            raise ValueError(f"alpha_window_s = {self.alpha_window_s} must be > 0 and below horizon_s = "
+                             f"{self.horizon_s}")
 
 
 @dataclass
@@ -246,10 +247,7 @@ class EEStream:
                              f"{self.s.horizon_steps} IMU steps")
         self.f = MDKKF(self.s)
         self._Sw, self._Sf = np.ascontiguousarray(self.s.gyro_cov), np.ascontiguousarray(self.s.accel_cov)
-        self._Na = max(1, int(round(self.cfg.alpha_window_s * 1e9 / Ts)))
-        if int(round(self.cfg.offline_lag_s * 1e9 / Ts)) + self._Na > self.s.horizon_steps:
-            raise ValueError(f"offline lag + alpha window ({self.cfg.offline_lag_s} + {self.cfg.alpha_window_s} s) "
-                             f"is beyond the horizon of {self.s.horizon_steps} IMU steps")
+        self._Na = min(max(1, int(round(self.cfg.alpha_window_s * 1e9 / Ts))), self.s.horizon_steps)
         self.last_k = -1
         self._event("imu_rate", "ok", f"IMU period measured from {len(t)} stamps: {Tsf * 1e-6:.4f} ms")
         r = list(r)
@@ -279,8 +277,10 @@ class EEStream:
         i = m % f.H
         out = np.empty(N_OUT)
         V3 = f._V3
-        N = self._Na                    # angular acceleration from the gyro N steps back, if filtered
-        dtN = N * s.Ts if m - N >= f.k_start else 0.0
+        # angular acceleration from the gyro N steps back: the window, or what the ring still holds
+        # behind an off-line step m < k (its slots k - horizon .. k), if the filter ran that long
+        N = min(self._Na, f.H - 1 - (f.k - m))
+        dtN = N * s.Ts if N >= 1 and m - N >= f.k_start else 0.0
         _outputs_kernel(V3[i, 0], V3[i, 1], f._R3[i, 0], f._V9[i, 1], f._M9[i, 3], V3[i, 2], V3[i, 3],
                         V3[(m - N) % f.H, 2], dtN, s.lever_arm, s.gravity, self._Sw, self._Sf, out)
         return Est(m, out)
@@ -510,7 +510,8 @@ def outputs(po, vo, Ro, dx, P, w, f, s: EESettings, k: int = 0, w_old=None, dtN:
     w_old: the gyro sample dtN seconds before w (None: no angular acceleration yet)."""
     out = np.empty(N_OUT)
     c = np.ascontiguousarray
-    w_old = np.zeros(3) if w_old is None else w_old
+    if w_old is None:
+        w_old, dtN = np.zeros(3), 0.0
     _outputs_kernel(c(po, dtype=float), c(vo, dtype=float), c(Ro, dtype=float), c(dx, dtype=float), c(P, dtype=float),
                     c(w, dtype=float), c(f, dtype=float), c(w_old, dtype=float), float(dtN), s.lever_arm, s.gravity,
                     c(s.gyro_cov), c(s.accel_cov), out)
