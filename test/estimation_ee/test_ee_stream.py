@@ -234,19 +234,22 @@ def test_tcp_acceleration_covariance_keeps_the_gyro_correlation(settings):
 
 def test_alpha_window_within_the_horizon(rec, settings):
     """alpha_window_s must lie below the horizon (the gyro sample it reaches back to is in the
-    ring); the off-line output, offline_lag_s older, takes the part of the window the ring still
-    holds: horizon 100 ms, lag 80 ms, window 50 ms -> 20 steps there, 50 in real time."""
+    ring): horizon 100 ms, lag 80 ms, window 90 ms runs, alpha from the gyro 90 steps back. The
+    off-line output carries no acceleration (ee/mdkkf/odom_offline has none), so none is computed."""
     from scipy.spatial.transform import Rotation
     with pytest.raises(ValueError, match="alpha_window_s"):
-        cfg_of(settings, alpha_window_s=0.2, horizon_s=0.2)
-    st, out = feed(rec, cfg_of(settings, horizon_s=0.1, offline_lag_s=0.08, alpha_window_s=0.05))
+        cfg_of(settings, alpha_window_s=0.1, horizon_s=0.1)
+    st, out = feed(rec, cfg_of(settings, horizon_s=0.1, offline_lag_s=0.08, alpha_window_s=0.09))
     G, k0 = rec.gyro, st.f.k_start
     checked = 0
     for k, o in out.items():
-        for e, n in ((o.rt, 50), (o.offline, 20)):
-            if e is None or e.k - n < k0:
-                continue
-            Rh = Rotation.from_quat(e.quat).as_matrix()
-            np.testing.assert_allclose(Rh.T @ e.alpha, (G[e.k] - G[e.k - n]) / (n * rec.Ts), rtol=0, atol=1e-9)
-            checked += 1
-    assert checked > 2 * (rec.T - k0) - 400
+        if o.offline is not None:
+            assert np.isnan(o.offline.a_tcp).all() and np.isnan(o.offline.accel6_cov).all()
+            assert np.isfinite(o.offline.p_tcp).all()
+        e = o.rt
+        if e.k - 90 < k0:
+            continue
+        Rh = Rotation.from_quat(e.quat).as_matrix()
+        np.testing.assert_allclose(Rh.T @ e.alpha, (G[e.k] - G[e.k - 90]) / (90 * rec.Ts), rtol=0, atol=1e-9)
+        checked += 1
+    assert checked > rec.T - k0 - 200

@@ -68,8 +68,7 @@ class StreamSettings:
                              f"{self.horizon_s} (the off-line output is recomputed inside the horizon)")
         if not (0.0 < self.grid_alpha < 1.0):
             raise ValueError(f"grid_alpha = {self.grid_alpha} must be in (0, 1)")
-        # the gyro sample alpha_window_s back must be in the ring (the off-line output, lag steps
-        # older, takes what is left of it: _est)
+        # the gyro sample alpha_window_s back must be in the ring (real-time output only)
         if not (0.0 < self.alpha_window_s < self.horizon_s):
             raise ValueError(f"alpha_window_s = {self.alpha_window_s} must be > 0 and below horizon_s = "
                              f"{self.horizon_s}")
@@ -260,7 +259,7 @@ class EEStream:
         o = Output(k, self._stamps[k], self._est(k))
         lag = int(round(c.offline_lag_s * 1e9 / self.Ts_ns))
         if lag > 0 and k - lag >= self.f.k_start:
-            o.offline = self._est(k - lag)
+            o.offline = self._est(k - lag, accel=False)
             o.offline_t_ns = self._stamps[k - lag]
         self.outputs += 1
         if self.last_vision_k is not None and not self.coasting and \
@@ -270,19 +269,18 @@ class EEStream:
                                                "coasting on the IMU (the covariance grows)")
         return o
 
-    def _est(self, m) -> "Est":
+    def _est(self, m, accel: bool = True) -> "Est":
         """Step 4 (4.17) at m (now: real time; earlier: the off-line value) and its covariances,
-        straight from the filter's ring buffers (MDKKF.estimate_at without its per-call numpy)."""
+        straight from the filter's ring buffers (MDKKF.estimate_at without its per-call numpy);
+        accel: also the TCP and angular acceleration (ee/mdkkf/accel, real time only)."""
         f, s = self.f, self.s
         i = m % f.H
         out = np.empty(N_OUT)
         V3 = f._V3
-        # angular acceleration from the gyro N steps back: the window, or what the ring still holds
-        # behind an off-line step m < k (its slots k - horizon .. k), if the filter ran that long
-        N = min(self._Na, f.H - 1 - (f.k - m))
-        dtN = N * s.Ts if N >= 1 and m - N >= f.k_start else 0.0
+        N = self._Na                    # the gyro N <= horizon steps back is in the ring, if filtered
+        dtN = N * s.Ts if m - N >= f.k_start else 0.0
         _outputs_kernel(V3[i, 0], V3[i, 1], f._R3[i, 0], f._V9[i, 1], f._M9[i, 3], V3[i, 2], V3[i, 3],
-                        V3[(m - N) % f.H, 2], dtN, s.lever_arm, s.gravity, self._Sw, self._Sf, out)
+                        V3[(m - N) % f.H, 2], dtN, accel, s.lever_arm, s.gravity, self._Sw, self._Sf, out)
         return Est(m, out)
 
     # -- vision ------------------------------------------------------------------------------
@@ -426,7 +424,7 @@ def _quat_xyzw(R, q):
 
 
 @_njit
-def _outputs_kernel(po, vo, Ro, dx, P, w, f, w_old, dtN, r, g, Sw, Sf, out):
+def _outputs_kernel(po, vo, Ro, dx, P, w, f, w_old, dtN, accel, r, g, Sw, Sf, out):
     p, v, R = recover(po, vo, Ro, dx)
     v_tcp = v + R @ np.cross(w, r)
     out[0:3] = p
@@ -458,7 +456,27 @@ def _outputs_kernel(po, vo, Ro, dx, P, w, f, w_old, dtN, r, g, Sw, Sf, out):
     out[97:100] = v_tcp
     for a in range(9):
         out[100 + a] = P[a, a]
-    # TCP acceleration and angular acceleration (block comment above)
+    if accel:
+        _tcp_accel_into(R, RT, P, w, f, w_old, dtN, r, g, Sw, Sf, Sr, out)
+    else:                                            # the off-line odometry carries no acceleration
+        out[109:151] = np.nan
+
+
+@_njit
+def _mm(A, B):
+    """A B for the small blocks below, in loops (numba's @ calls BLAS per 3x3 product)."""
+    C = np.zeros((A.shape[0], B.shape[1]))
+    for i in range(A.shape[0]):
+        for k in range(A.shape[1]):
+            a = A[i, k]
+            for j in range(B.shape[1]):
+                C[i, j] += a * B[k, j]
+    return C
+
+
+@_njit
+def _tcp_accel_into(R, RT, P, w, f, w_old, dtN, r, g, Sw, Sf, Sr, out):
+    """a^_TCP, R^ alpha^ and their 6x6 covariance into out[109:151] (block comment above)."""
     if dtN > 0:
         al = (w - w_old) / dtN
         Sa = 2.0 * Sw / (dtN * dtN)
@@ -473,15 +491,18 @@ def _outputs_kernel(po, vo, Ro, dx, P, w, f, w_old, dtN, r, g, Sw, Sf, out):
     Ru, Ra = R @ u, R @ al
     out[109:112] = Ru + g
     out[112:115] = Ra
-    Nl = Sf + Sr @ Sa @ Sr.T + Jw @ Sw @ Jw.T - Sr @ Caw @ Jw.T - Jw @ Caw.T @ Sr.T   # n_f - [r x] n_a + J_w n_w
-    Nx = -Sr @ Sa + Jw @ Caw.T                                       # Cov(that, n_alpha)
+    SrT, JwT = np.ascontiguousarray(Sr.T), np.ascontiguousarray(Jw.T)
+    SrCJ = _mm(_mm(Sr, Caw), JwT)
+    Nl = Sf + _mm(_mm(Sr, Sa), SrT) + _mm(_mm(Jw, Sw), JwT) - SrCJ - SrCJ.T      # n_f - [r x] n_a + J_w n_w
+    Nx = -_mm(Sr, Sa) + _mm(Jw, np.ascontiguousarray(Caw.T))         # Cov(that, n_alpha)
     Pp = np.ascontiguousarray(P[6:9, 6:9])
     Su, Sal = skew(Ru), skew(Ra)
+    SuT, SalT = np.ascontiguousarray(Su.T), np.ascontiguousarray(Sal.T)
     c6 = np.empty((6, 6))
-    c6[:3, :3] = Su @ Pp @ Su.T + R @ Nl @ RT
-    c6[:3, 3:] = Su @ Pp @ Sal.T + R @ Nx @ RT
+    c6[:3, :3] = _mm(_mm(Su, Pp), SuT) + _mm(_mm(R, Nl), RT)
+    c6[:3, 3:] = _mm(_mm(Su, Pp), SalT) + _mm(_mm(R, Nx), RT)
     c6[3:, :3] = c6[:3, 3:].T
-    c6[3:, 3:] = Sal @ Pp @ Sal.T + R @ Sa @ RT
+    c6[3:, 3:] = _mm(_mm(Sal, Pp), SalT) + _mm(_mm(R, Sa), RT)
     out[115:151] = (0.5 * (c6 + c6.T)).ravel()
 
 
@@ -513,8 +534,8 @@ def outputs(po, vo, Ro, dx, P, w, f, s: EESettings, k: int = 0, w_old=None, dtN:
     if w_old is None:
         w_old, dtN = np.zeros(3), 0.0
     _outputs_kernel(c(po, dtype=float), c(vo, dtype=float), c(Ro, dtype=float), c(dx, dtype=float), c(P, dtype=float),
-                    c(w, dtype=float), c(f, dtype=float), c(w_old, dtype=float), float(dtN), s.lever_arm, s.gravity,
-                    c(s.gyro_cov), c(s.accel_cov), out)
+                    c(w, dtype=float), c(f, dtype=float), c(w_old, dtype=float), float(dtN), True, s.lever_arm,
+                    s.gravity, c(s.gyro_cov), c(s.accel_cov), out)
     return Est(k, out)
 
 
