@@ -83,6 +83,10 @@ def excite_parser() -> argparse.ArgumentParser:
     ap.add_argument("--amplitude-rule", choices=["friction", "fixed"], default="friction",
                     help="FANUC chirp amplitude per joint (procedure.chirp_amplitudes): 'friction' from the YAML's "
                          "F_s, between 0.1 and 0.5 of the torque limit; 'fixed' 0.1 of the torque limit")
+    ap.add_argument("--drift-rule", choices=["stribeck", "fixed"], default="stribeck",
+                    help="FANUC drift under the chirp (procedure.drift_speeds): 'stribeck' 3 v_s at the motor for a "
+                         "joint whose angle does not enter M(q) (J1), reversing at its limits, else 0.04 rad/s; "
+                         "'fixed' 0.04 rad/s at the load on every joint")
     ap.add_argument("--speeds", type=int, default=15, help="speeds per direction (spec 01 §8.4: 15)")
     ap.add_argument("--fs", nargs="*", help="JOINT=F_s for the sigma_0 plans (N m)")
     ap.add_argument("--from", dest="fs_yaml", help="identified YAML to take F_s from for the sigma_0 plans")

@@ -208,12 +208,13 @@ def _fs_from_yaml(robot: str, path, joint: str) -> float:
 
 def build_plans(robot: str, joints=None, kinds=("frf", "friction_sweep"), *, config_file=None, duration=None,
                 speeds_count: int = 15, Fs: dict | None = None, fs_yaml=None, posture: str = "f26",
-                amplitude_rule: str = "friction") -> list:
-    """The plans of spec 01 §8 for the chosen joints (default: all) and kinds; ``posture`` and
-    ``amplitude_rule`` as procedure.robot_setup (the chirp's posture and amplitude rules)."""
+                amplitude_rule: str = "friction", drift_rule: str = "stribeck") -> list:
+    """The plans of spec 01 §8 for the chosen joints (default: all) and kinds; ``posture``,
+    ``amplitude_rule`` and ``drift_rule`` as procedure.robot_setup (the chirp's posture, amplitude
+    and drift rules)."""
     from flexjoint_sim.ident import procedure as P
     search = posture == "search" and "frf" in kinds
-    rs = P.robot_setup(robot, config_file, posture if search else "f26", joints, amplitude_rule)
+    rs = P.robot_setup(robot, config_file, posture if search else "f26", joints, amplitude_rule, drift_rule)
     for j, s in rs.posture_search.items():
         print(f"{j}: searched chirp posture {np.degrees(s.posture).round(1).tolist()} deg, [M_l]_ii "
               f"{s.coupling.Jl:.4g}, coupling over the drift {s.c_span:.4f} (bound {s.c_max}: "
@@ -250,7 +251,7 @@ def main(argv=None) -> int:
         fs = {k: float(v) for k, _, v in (s.partition("=") for s in (a.fs or []))}
         plans = build_plans(a.robot, a.joints, a.kinds, config_file=a.config, duration=a.duration,
                             speeds_count=a.speeds, Fs=fs, fs_yaml=a.fs_yaml, posture=a.posture,
-                            amplitude_rule=a.amplitude_rule)
+                            amplitude_rule=a.amplitude_rule, drift_rule=a.drift_rule)
     except ValueError as e:
         print(f"excite: {e}", file=sys.stderr)
         return 1

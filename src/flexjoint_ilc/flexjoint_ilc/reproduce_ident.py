@@ -163,13 +163,17 @@ def arm_joint(joint: str, seed: int, duration=None, rs=None) -> dict:
     plan = P.frf_plan(rs, joint, **({"duration": duration} if duration else {}))
     ref = arm_reference(joint, rs.frf_posture(joint))
     ref["posture"] = [float(v) for v in rs.frf_posture(joint)]
+    ref["drift_motor_speed"] = float(plan.info["bias_velocity"])
     try:
-        res = identify([], robot="fanuc_m16ib", records=[run_arm(plan, seed, brakes=True)], verbose=False)
-    except IdentRefused as e:
-        return {"joint": joint, "seed": seed, **ref, "refused": str(e)}
+        rec = run_arm(plan, seed, brakes=True)
     except RuntimeError as e:        # the arm's over-speed trip (run_arm): this joint's run, not the whole table
         if "over-speed" not in str(e):
             raise
+        return {"joint": joint, "seed": seed, **ref, "refused": str(e)}
+    ref["stribeck_share"] = stribeck_share(rec, plan)
+    try:
+        res = identify([], robot="fanuc_m16ib", records=[rec], verbose=False)
+    except IdentRefused as e:
         return {"joint": joint, "seed": seed, **ref, "refused": str(e)}
     tm = res["joints"][joint]["two_mass"]
     f_ar, f_r = tm["w_ar_211"] / (2 * np.pi), tm["w_r_211"] / (2 * np.pi)
@@ -177,6 +181,23 @@ def arm_joint(joint: str, seed: int, duration=None, rs=None) -> dict:
             "err_f_ar": f_ar / ref["f_ar_true"] - 1, "err_f_r": f_r / ref["f_r_true"] - 1,
             "Jl": tm["params"]["Jl"], "kj": tm["params"]["kj"], "Jm": tm["params"]["Jm"],
             "median_coherence": float(np.median(res["joints"][joint]["frf"]["coherence"]))}
+
+
+def stribeck_share(rec, plan, config_file=None) -> float:
+    """Share of the chirp's analysis windows in which the recorded motor speed |v_m| is below the
+    YAML's Stribeck velocity v_s: where friction is not the sliding offset the two-mass fit assumes
+    (docs/ident.md, "Drift rule"). v_m from the motor encoder, differenced over 5 samples."""
+    from flexjoint_sim.fanuc import load_config
+    from flexjoint_sim import interfaces as ifc
+    cfg = load_config(config_file)
+    i = plan.index
+    q = np.asarray(rec.streams[ifc.JOINT_STATES]["position"], float)[:, i] * plan.info["gear_ratio"]
+    k = 5
+    v = (q[k:] - q[:-k]) / (k * plan.Ts)
+    vs = float(cfg.friction.vs[i])
+    inside = [np.abs(v[a:max(a, b - k)]) < vs for a, b in plan.info["segments"]]
+    n = sum(x.size for x in inside)
+    return float(sum(x.sum() for x in inside) / n) if n else float("nan")
 
 
 def _search_summary(s) -> dict:
@@ -237,6 +258,15 @@ def tables(data: dict) -> dict:
     return t
 
 
+def _drift_cell(js) -> str:
+    """The drift the joint's chirp rode on and the measured share of its windows below v_s (older
+    result files have neither)."""
+    if "drift_motor_speed" not in js[0]:
+        return "–"
+    sh = [a["stribeck_share"] for a in js if a.get("stribeck_share") is not None]
+    return f"{fmt(js[0]['drift_motor_speed'], 3)}: " + (_mmm(sh, 2) if sh else "–")
+
+
 def _arm_table(arm, search=None) -> str:
     """The per-joint table of one posture rule; ``search`` (joint -> search summary) adds the
     searched posture and its coupling score."""
@@ -248,16 +278,17 @@ def _arm_table(arm, search=None) -> str:
             ar.append([joint, fmt(js[0]["Jl_posture"], 4),
                        f"{fmt(js[0]['f_ar_211'], 4)} / {fmt(js[0]['f_r_211'], 4)}", fmt(js[0]["f_ar_true"], 4),
                        f"refused ({len(refused)} of {len(js)} seeds): " + refused[0].replace("|", "/"), "–",
-                       fmt(js[0]["f_r_true"], 4), "–", "–", "**no** (refused)"])
+                       fmt(js[0]["f_r_true"], 4), "–", "–", _drift_cell(js), "**no** (refused)"])
             continue
         worst = max(max(abs(a["err_f_ar"]), abs(a["err_f_r"])) for a in js)
         ar.append([joint, fmt(js[0]["Jl_posture"], 4), f"{fmt(js[0]['f_ar_211'], 4)} / {fmt(js[0]['f_r_211'], 4)}",
                    fmt(js[0]["f_ar_true"], 4), _mmm([a["f_ar"] for a in js], 4),
                    _mmm([a["err_f_ar"] for a in js], 2, pct=True), fmt(js[0]["f_r_true"], 4),
                    _mmm([a["f_r"] for a in js], 4), _mmm([a["err_f_r"] for a in js], 2, pct=True),
-                   "yes" if worst <= ARM_BOUND else "**no**"])
+                   _drift_cell(js), "yes" if worst <= ARM_BOUND else "**no**"])
     head = ["joint", "[M_l(q)]_ii", "(2.11) with [M_l]_ii: f_ar / f_r Hz", "arm f_ar Hz", "f_ar identified",
-            "error %", "arm f_r Hz", "f_r identified", "error %", f"within {fmt(100 * ARM_BOUND, 2)} %"]
+            "error %", "arm f_r Hz", "f_r identified", "error %",
+            "drift (motor rad/s): share of the windows below v_s", f"within {fmt(100 * ARM_BOUND, 2)} %"]
     if search is not None:
         head[1:1] = ["searched posture q2..q6 (deg)", "coupling c over the drift (bound)"]
         for row in ar:
@@ -311,6 +342,9 @@ def main(argv=None) -> int:
     ap.add_argument("--arm-amplitude-rule", choices=("friction", "fixed"), default="friction",
                     help="FANUC chirp amplitude per joint (procedure.chirp_amplitudes): 'friction' (default) "
                          "4 F_s / (0.2 pi) between 0.1 and 0.5 of the torque limit, 'fixed' 0.1 of it")
+    ap.add_argument("--arm-drift-rule", choices=("stribeck", "fixed"), default="stribeck",
+                    help="FANUC drift under the chirp (procedure.drift_speeds): 'stribeck' (default) 3 v_s at the "
+                         "motor for a joint whose angle does not enter M(q), 'fixed' 0.04 rad/s at the load")
     ap.add_argument("--arm-amplitude", type=float, nargs="+", default=None,
                     help="FANUC chirp amplitude as a fraction of each joint's torque limit, one value or one per "
                          "joint (overrides --arm-amplitude-rule)")
@@ -349,7 +383,7 @@ def main(argv=None) -> int:
         for rule in rules:
             t = time.monotonic()
             setups[rule] = P.robot_setup("fanuc_m16ib", posture=rule, joints=joints,
-                                         amplitude_rule=a.arm_amplitude_rule)
+                                         amplitude_rule=a.arm_amplitude_rule, drift_rule=a.arm_drift_rule)
             if a.arm_amplitude is not None:
                 setups[rule] = P.with_overrides(setups[rule], chirp_amplitude=np.asarray(a.arm_amplitude)
                                                 * setups[rule].torque_limit)
@@ -366,6 +400,12 @@ def main(argv=None) -> int:
         if data["chirp_amplitude_rule"] == "friction":
             data["chirp_amplitude_rule_constants"] = {"eps": P.AMPLITUDE_EPS, "floor": P.AMPLITUDE_FLOOR,
                                                       "cap": P.AMPLITUDE_CAP}
+        data["drift_rule"] = rs0.drift_rule
+        if rs0.drift_rule == "stribeck":
+            data["drift_rule_constants"] = {"k_stribeck": P.DRIFT_STRIBECK_K, "load_speed": P.DRIFT_LOAD_SPEED,
+                                            "margin_rad": P.DRIFT_MARGIN}
+        data["cyclic_joints"] = [n for n, c in zip(names, rs0.cyclic) if c]
+        data["drift_motor_speed"] = [float(v) for v in rs0.bias_load_speed * rs0.N]
         data["chirp_amplitude_Nm"] = [float(v) for v in rs0.chirp_amplitude]
         data["chirp_amplitude_of_torque_limit"] = [float(v) for v in rs0.chirp_amplitude / rs0.torque_limit]
         done = []

@@ -16,7 +16,8 @@ import numpy as np
 
 from .excitation import FANUC_ID_POSTURES, chirp_plan, friction_sweep_plan, log_speeds, sigma0_plan
 
-__all__ = ["RobotSetup", "robot_setup", "POSTURE_RULES", "AMPLITUDE_RULES", "chirp_amplitudes", "frf_plan",
+__all__ = ["RobotSetup", "robot_setup", "POSTURE_RULES", "AMPLITUDE_RULES", "chirp_amplitudes", "DRIFT_RULES",
+           "cyclic_joints", "drift_speeds", "frf_plan",
            "sweep_plan", "small_motion_plan",
            "braked_arm_response", "braked_arm_modes", "braked_matrices", "ROBOTS"]
 
@@ -45,6 +46,8 @@ class RobotSetup:
     posture_rule: str = "f26"          # spec 01 §8.1: "f26" defaults or "search"
     posture_search: dict = field(default_factory=dict)   # joint -> posture.PostureSearch (rule "search")
     frf_postures: dict | None = None   # the chirp's posture per joint where it is not ``postures`` (searched)
+    cyclic: np.ndarray | None = None   # (n,) bool: the joint's own angle does not enter M(q) (cyclic_joints)
+    drift_rule: str = "fixed"          # DRIFT_RULES: how bias_load_speed was chosen
 
     def frf_posture(self, joint: str) -> np.ndarray:
         """Where the joint's chirp runs: the searched posture (rule "search"), else ``postures``."""
@@ -78,6 +81,56 @@ AMPLITUDE_EPS = 0.2
 AMPLITUDE_FLOOR = 0.1
 AMPLITUDE_CAP = 0.5
 
+# Drift under the FANUC chirp (docs/ident.md, "Drift rule"), fixed before the run that uses it. The
+# chirp rides on a constant motor drift so that LuGre friction acts as its sliding value (Coulomb
+# offset plus viscous slope) instead of the Stribeck curve's steep part and the bristles' stiffness.
+# The former plan drifts at 0.04 rad/s at the load on every joint; on J1 that is 6 rad/s at the
+# motor against Table B.1's v_s = 14 rad/s, inside the Stribeck region. Rule "stribeck":
+#   v_i = max(DRIFT_LOAD_SPEED N_i, DRIFT_STRIBECK_K v_s,i)   for a joint whose angle does not enter M(q)
+#   v_i = DRIFT_LOAD_SPEED N_i                                  otherwise (unchanged)
+# K = 3 puts the Stribeck term (F_s - F_c) exp(-(v/v_s)^2) at exp(-9) ~ 1e-4 of its peak at the drift,
+# and leaves the chirp's velocity swing (not known before the run) one v_s before the term reaches
+# 2 % (exp(-4)). Only a cyclic joint may drift faster: M(q) does not depend on its angle (the first
+# joint of any serial chain), so its chirp sees the same arm wherever it is, and it reverses only at
+# its limits (DRIFT_MARGIN from each). Any other joint's modes change with its own angle, which is why
+# a searched posture bounds its drift to posture.SPAN, and at 0.04 rad/s the SPAN legs hold the
+# Welch windows the analysis needs; a faster drift there would shorten them. "fixed" is the former
+# plan on every joint.
+DRIFT_RULES = ("stribeck", "fixed")
+DRIFT_LOAD_SPEED = 0.04           # rad/s at the load: the former drift of every joint
+DRIFT_STRIBECK_K = 3.0
+DRIFT_MARGIN = 0.05               # load rad kept from each joint limit by a cyclic joint's drift
+
+
+def cyclic_joints(M_of_q, q_limits, samples: int = 3, seed: int = 0) -> np.ndarray:
+    """(n,) bool: joints whose own angle does not enter the inertia matrix M(q), checked numerically
+    (each joint moved alone to a random angle at ``samples`` random postures inside ``q_limits``)."""
+    lim = np.asarray(q_limits, float)
+    n = lim.shape[0]
+    rng = np.random.default_rng(seed)
+    out = np.ones(n, bool)
+    for _ in range(samples):
+        q = rng.uniform(lim[:, 0], lim[:, 1])
+        M = np.asarray(M_of_q(q))
+        tol = 1e-9 * np.abs(M).max()
+        for i in range(n):
+            q2 = q.copy()
+            q2[i] = rng.uniform(lim[i, 0], lim[i, 1])
+            out[i] &= bool(np.allclose(M_of_q(q2), M, rtol=0.0, atol=tol))
+    return out
+
+
+def drift_speeds(N, vs, cyclic, rule: str = "stribeck") -> np.ndarray:
+    """The chirp's drift per joint (rad/s at the load) by ``rule`` (DRIFT_RULES, see above)."""
+    N = np.asarray(N, float)
+    base = np.full(N.size, DRIFT_LOAD_SPEED)
+    if rule == "fixed":
+        return base
+    if rule != "stribeck":
+        raise ValueError(f"drift rule must be one of {DRIFT_RULES}, got {rule!r}")
+    fast = np.maximum(base, DRIFT_STRIBECK_K * np.asarray(vs, float) / N)
+    return np.where(np.asarray(cyclic, bool), fast, base)
+
 
 def chirp_amplitudes(Fs, torque_limit, rule: str = "friction") -> np.ndarray:
     """The chirp amplitude (N m, motor side) per joint by ``rule`` (AMPLITUDE_RULES, see above)."""
@@ -91,7 +144,7 @@ def chirp_amplitudes(Fs, torque_limit, rule: str = "friction") -> np.ndarray:
 
 
 def robot_setup(robot: str, config_file=None, posture: str = "f26", joints=None,
-                amplitude_rule: str = "friction") -> RobotSetup:
+                amplitude_rule: str = "friction", drift_rule: str = "stribeck") -> RobotSetup:
     """Defaults for a robot from its YAML (the one parameter source).
 
     ``posture`` (FANUC): "f26", the default postures of spec 01 §6.6 F26; or "search", the chirp's
@@ -101,11 +154,14 @@ def robot_setup(robot: str, config_file=None, posture: str = "f26", joints=None,
     J5, J6 as §8.1 requires; the search does not ask for that). A searched posture that does not
     meet the coupling bound is still used (the best found) and ``posture_search`` says so.
     ``amplitude_rule`` (FANUC): the chirp amplitude per joint, chirp_amplitudes (the single joint
-    keeps the seed's 0.2 N m, spec 01 §8.6)."""
+    keeps the seed's 0.2 N m, spec 01 §8.6). ``drift_rule`` (FANUC): the drift under the chirp per
+    joint, drift_speeds (the single joint keeps its 15 rad/s motor drift, excitation.py)."""
     if posture not in POSTURE_RULES:
         raise ValueError(f"posture must be one of {POSTURE_RULES}, got {posture!r}")
     if amplitude_rule not in AMPLITUDE_RULES:
         raise ValueError(f"amplitude rule must be one of {AMPLITUDE_RULES}, got {amplitude_rule!r}")
+    if drift_rule not in DRIFT_RULES:
+        raise ValueError(f"drift rule must be one of {DRIFT_RULES}, got {drift_rule!r}")
     if robot == "single_joint":
         if posture != "f26":
             raise ValueError(f"posture {posture!r}: only the FANUC arm has postures to choose")
@@ -134,13 +190,16 @@ def robot_setup(robot: str, config_file=None, posture: str = "f26", joints=None,
             for j in joints or names:
                 searched[j] = search_posture(j, arm=arm)
             travel = SPAN
+        q_lim = np.column_stack([cfg.limits.q_min, cfg.limits.q_max])
+        cyclic = cyclic_joints(rob.M_l, q_lim)
+        vs = np.asarray(cfg.friction.vs, float)
         return RobotSetup("fanuc_m16ib", names, N, lim, float(cfg.sim.dt), cfg.sensors.encoder.resolution, postures,
                           (names[1], names[2]), (names[0], names[3], names[4], names[5]),
                           chirp_amplitudes(np.asarray(cfg.friction.Fs, float) * cfg.friction_enabled, lim,
                                            amplitude_rule),
-                          np.full(6, 0.04), travel, np.column_stack([v_max / 25.0, v_max]), hold,
-                          np.column_stack([cfg.limits.q_min, cfg.limits.q_max]), posture, searched,
-                          {j: s.posture for j, s in searched.items()} or None)
+                          drift_speeds(N, vs, cyclic, drift_rule), travel, np.column_stack([v_max / 25.0, v_max]),
+                          hold, q_lim, posture, searched, {j: s.posture for j, s in searched.items()} or None,
+                          cyclic, drift_rule)
     raise ValueError(f"robot must be one of {ROBOTS}, got {robot!r}")
 
 
@@ -150,7 +209,30 @@ def frf_plan(rs: RobotSetup, joint: str, **kw):
     q_frf = rs.frf_posture(joint)
     args = dict(amplitude=float(rs.chirp_amplitude[i]), bias_velocity=float(rs.bias_load_speed[i] * rs.N[i]),
                 travel=rs.travel, hold_torque=rs.hold_torque)
+    cyc = rs.cyclic is not None and bool(rs.cyclic[i]) and rs.q_limits is not None and "travel" not in kw
+    if cyc:
+        # a cyclic joint (drift rule above): the posture bounds nothing, the limits bound the drift
+        lo, hi = rs.q_limits[i] + np.array([DRIFT_MARGIN, -DRIFT_MARGIN])
+        v = abs(kw.get("bias_velocity", args["bias_velocity"])) / rs.N[i]
+        if v * (kw.get("duration", 50.0) + 3.0) > hi - lo:       # one way does not fit: reverse at the limits
+            args["travel"] = float(hi - lo)
+        else:
+            args["travel"] = None
     args.update(kw)
+    if cyc and args["travel"] is not None:
+        # the ramps before the first leg and at each reversal add to the legs: shrink the travel by
+        # the plan's own overshoot, then centre its excursion in the limits
+        for _ in range(6):
+            p = chirp_plan(joint, rs.joint_names, q_frf, float(rs.N[i]), rs.Ts, **dict(args, start_offset=0.0))
+            a, b = p.info["travel_load_rad"]
+            excess = (b - a) - (hi - lo)
+            if excess <= 1e-9:
+                break
+            args["travel"] = float(args["travel"] - excess)
+        else:
+            raise ValueError(f"{joint}: the drift of {v:.3g} rad/s does not fit its limits {rs.q_limits[i]}")
+        args["start_offset"] = float(0.5 * (lo + hi) - 0.5 * (a + b) - q_frf[i])
+        return chirp_plan(joint, rs.joint_names, q_frf, float(rs.N[i]), rs.Ts, **args)
     if args.get("bias_velocity") and args.get("travel") is None and rs.q_limits is not None:
         # one-way drift over the whole run, centred on the posture, shifted inside the joint limits
         span = abs(args["bias_velocity"]) / rs.N[i] * (args.get("duration", 50.0) + 3.0)
