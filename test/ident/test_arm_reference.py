@@ -46,9 +46,8 @@ def test_arm_joint_identified_into_a_yaml_the_arm_loads(tmp_path):
     from flexjoint_ilc.ident_runs import run_arm
     from flexjoint_ilc.identify import identify
     from flexjoint_sim.fanuc import FlexibleArm, load_config
-    # the former fixed 10 % amplitude: this test is about the YAML the fit writes, and J1's chirp at the
-    # friction rule's amplitude is refused (docs/ident.md, "What the searched postures and the amplitude
-    # rule give"), which test_ident_arm_results holds from the stored run
+    # the former fixed 10 % amplitude on a short chirp: this test is about the YAML the fit writes; the
+    # accuracy of the default plan (the two rules, 50 s) is test_ident_arm_results' from the stored run
     rs = P.robot_setup("fanuc_m16ib", amplitude_rule="fixed")
     rec = run_arm(P.frf_plan(rs, "joint1", duration=8.0), seed=2)
     assert rec.meta["brakes"] == ["joint2", "joint3", "joint4", "joint5", "joint6"]
