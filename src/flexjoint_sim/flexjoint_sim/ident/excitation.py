@@ -154,7 +154,7 @@ def chirp_plan(joint: str, joint_names, posture, N: float, Ts: float = 1e-3, *, 
         r[-kt:] *= w[::-1]
     # drift legs: cruise `travel` between reversals (first leg half of it)
     segments = []
-    j, sign, first = 0, 1.0, True
+    j, sign, first = 0, (1.0 if bias_velocity >= 0 else -1.0), True     # the first leg's direction
     while j < k:
         if bias_velocity and travel:
             leg = (0.5 if first else 1.0) * travel * N / abs(bias_velocity)

@@ -102,9 +102,10 @@ DRIFT_STRIBECK_K = 3.0
 DRIFT_MARGIN = 0.05               # load rad kept from each joint limit by a cyclic joint's drift
 
 
-def cyclic_joints(M_of_q, q_limits, samples: int = 3, seed: int = 0) -> np.ndarray:
-    """(n,) bool: joints whose own angle does not enter the inertia matrix M(q), checked numerically
-    (each joint moved alone to a random angle at ``samples`` random postures inside ``q_limits``)."""
+def cyclic_joints(M_of_q, q_limits, G_of_q=None, samples: int = 3, seed: int = 0) -> np.ndarray:
+    """(n,) bool: joints whose own angle enters neither the inertia matrix M(q) nor, if given, the
+    gravity torque G(q), checked numerically (each joint moved alone to a random angle at
+    ``samples`` random postures inside ``q_limits``; each entry of M to 1e-9 of sqrt(M_ii M_jj))."""
     lim = np.asarray(q_limits, float)
     n = lim.shape[0]
     rng = np.random.default_rng(seed)
@@ -112,11 +113,16 @@ def cyclic_joints(M_of_q, q_limits, samples: int = 3, seed: int = 0) -> np.ndarr
     for _ in range(samples):
         q = rng.uniform(lim[:, 0], lim[:, 1])
         M = np.asarray(M_of_q(q))
-        tol = 1e-9 * np.abs(M).max()
+        d = np.sqrt(np.abs(np.diag(M)))
+        tol_M = 1e-9 * np.outer(d, d)
+        G = None if G_of_q is None else np.asarray(G_of_q(q))
         for i in range(n):
             q2 = q.copy()
             q2[i] = rng.uniform(lim[i, 0], lim[i, 1])
-            out[i] &= bool(np.allclose(M_of_q(q2), M, rtol=0.0, atol=tol))
+            same = bool(np.all(np.abs(np.asarray(M_of_q(q2)) - M) <= tol_M))
+            if G is not None:
+                same &= bool(np.allclose(G_of_q(q2), G, rtol=0.0, atol=1e-9 * (np.abs(G).max() + 1.0)))
+            out[i] &= same
     return out
 
 
@@ -191,7 +197,7 @@ def robot_setup(robot: str, config_file=None, posture: str = "f26", joints=None,
                 searched[j] = search_posture(j, arm=arm)
             travel = SPAN
         q_lim = np.column_stack([cfg.limits.q_min, cfg.limits.q_max])
-        cyclic = cyclic_joints(rob.M_l, q_lim)
+        cyclic = cyclic_joints(rob.M_l, q_lim, rob.G)
         vs = np.asarray(cfg.friction.vs, float)
         return RobotSetup("fanuc_m16ib", names, N, lim, float(cfg.sim.dt), cfg.sensors.encoder.resolution, postures,
                           (names[1], names[2]), (names[0], names[3], names[4], names[5]),
@@ -209,7 +215,8 @@ def frf_plan(rs: RobotSetup, joint: str, **kw):
     q_frf = rs.frf_posture(joint)
     args = dict(amplitude=float(rs.chirp_amplitude[i]), bias_velocity=float(rs.bias_load_speed[i] * rs.N[i]),
                 travel=rs.travel, hold_torque=rs.hold_torque)
-    cyc = rs.cyclic is not None and bool(rs.cyclic[i]) and rs.q_limits is not None and "travel" not in kw
+    cyc = (rs.drift_rule == "stribeck" and rs.cyclic is not None and bool(rs.cyclic[i])
+           and rs.q_limits is not None and "travel" not in kw)
     if cyc:
         # a cyclic joint (drift rule above): the posture bounds nothing, the limits bound the drift
         lo, hi = rs.q_limits[i] + np.array([DRIFT_MARGIN, -DRIFT_MARGIN])
@@ -221,17 +228,20 @@ def frf_plan(rs: RobotSetup, joint: str, **kw):
     args.update(kw)
     if cyc and args["travel"] is not None:
         # the ramps before the first leg and at each reversal add to the legs: shrink the travel by
-        # the plan's own overshoot, then centre its excursion in the limits
-        for _ in range(6):
+        # the plan's own overshoot (legs are whole samples, so a residue below a sample's travel can
+        # stall this: from the sixth pass on, shrink by one sample's travel more), then centre its
+        # excursion in the limits unless the caller placed it
+        for k in range(12):
             p = chirp_plan(joint, rs.joint_names, q_frf, float(rs.N[i]), rs.Ts, **dict(args, start_offset=0.0))
             a, b = p.info["travel_load_rad"]
             excess = (b - a) - (hi - lo)
             if excess <= 1e-9:
                 break
-            args["travel"] = float(args["travel"] - excess)
+            args["travel"] = float(args["travel"] - excess - (v * rs.Ts if k >= 5 else 0.0))
         else:
             raise ValueError(f"{joint}: the drift of {v:.3g} rad/s does not fit its limits {rs.q_limits[i]}")
-        args["start_offset"] = float(0.5 * (lo + hi) - 0.5 * (a + b) - q_frf[i])
+        if "start_offset" not in kw:
+            args["start_offset"] = float(0.5 * (lo + hi) - 0.5 * (a + b) - q_frf[i])
         return chirp_plan(joint, rs.joint_names, q_frf, float(rs.N[i]), rs.Ts, **args)
     if args.get("bias_velocity") and args.get("travel") is None and rs.q_limits is not None:
         # one-way drift over the whole run, centred on the posture, shifted inside the joint limits
