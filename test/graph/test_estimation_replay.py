@@ -61,7 +61,9 @@ def live(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("est_replay")
     probe = Probe("est_live_probe")
     raw = {t: [] for t in REC}
-    nodes = [NodeSpec("flexjoint_sim", "plant_node", {"run_steps": N_LIVE, "lockstep_timeout_s": 1.0}),
+    # a generous lockstep timeout: under CPU load the probe answers late, and a step taken on the
+    # timeout (zero torque) is not what the recorded command says
+    nodes = [NodeSpec("flexjoint_sim", "plant_node", {"run_steps": N_LIVE, "lockstep_timeout_s": 30.0}),
              NodeSpec("flexjoint_estimation", "estimator_node", dict(PARAMS, use_sim_time=True))]
     g = Graph(nodes, tmp / "logs").start()
     try:
@@ -100,6 +102,8 @@ def live(tmp_path_factory):
         probe.spin_for(0.3)
         live_phase[0] = False
         g.check_alive()
+        # every step was taken on the probe's command, not on the timeout
+        assert probe.count("/plant", "lockstep_timeout") == 0, probe.diag.get("/plant")
         bag = write_raw_bag(tmp / "live", raw)
         yield tmp, bag, g, probe
     finally:
